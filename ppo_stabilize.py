@@ -1,0 +1,893 @@
+# ppo_stabilize.py: PPO (rsl_rl semantics) on MuJoCo stabilization tasks with zeroth-order rewards.
+#
+# Reproduces Sections 4-5 of "Sufficiency of Zeroth-Order Reward Shaping for Policy Gradient in
+# Stabilization Control" (paper.tex): the reward family r_beta = r0(q) - beta * min(e_v(v), c) of Table 1,
+# the success predicates of Table 4, the evaluation metrics of eq. 7 and the PPO settings of Tables 5-6.
+#
+#   python ppo_stabilize.py                                 # Cartpole, beta = 0, CPU preset
+#   python ppo_stabilize.py --task pendubot --beta 1 --velocity-cap 4
+#   python ppo_stabilize.py --task acrobot --obs no-velocity
+#   python ppo_stabilize.py --task cartpole --preset paper --device cuda
+#
+# Layout, top to bottom: Args -> task table (Tables 1 and 4) -> batched MuJoCo environment (gymnasium VectorEnv)
+# -> agent (actor, critic, observation normalizer) -> PPO (GAE, losses, adaptive-KL schedule) -> evaluation (eq. 7)
+# -> run folder and checkpoints -> main.
+import csv
+import dataclasses
+import hashlib
+import json
+import math
+import os
+import sys
+import time
+from dataclasses import dataclass
+from typing import Callable, Dict, NamedTuple, Optional, Tuple
+
+import gymnasium as gym
+import mujoco
+import numpy as np
+import torch
+import torch.nn as nn
+import tyro
+from mujoco import rollout as mj_rollout
+
+ASSETS = os.path.join(os.path.dirname(os.path.abspath(__file__)), "assets")
+EVAL_BANK_SEED = 20270101  # one fixed seed: the evaluation bank is identical across runs, betas and training seeds
+OBS_MODES = ("full", "no-velocity")
+PRESETS = ("cpu", "paper")
+
+
+@dataclass
+class Args:
+    # --- experiment ---
+    task: str = "cartpole"
+    """task name: acrobot, pendubot, cartpole, double_cartpole"""
+    beta: float = 0.0
+    """velocity-penalty weight beta in r_beta = r0 - beta * min(e_v, c) (Table 1); must be >= 0"""
+    velocity_cap: Optional[float] = None
+    """cap c on the velocity error, e_v^(c) = min(e_v, c) (eq. 3 / generic_velocity_cap); None = uncapped"""
+    obs: str = "full"
+    """policy observation: 'full' (configuration + velocities) or 'no-velocity' (every velocity removed)"""
+    preset: str = "cpu"
+    """'cpu': per-task settings tuned for 2 CPU cores; 'paper': exactly Tables 5-6 (4096 envs x 600 steps)"""
+    seed: int = 0
+    """seed of torch, of the training environments' initial states and of the minibatch order"""
+    device: str = "cpu"
+    """torch device for networks and rollout storage ('cpu', 'cuda', 'cuda:1'); MuJoCo always runs on CPU threads"""
+    run_name: Optional[str] = None
+    """run folder name under --runs-dir; default: task, beta, cap, obs, preset, seed and a hash of the config"""
+    runs_dir: str = "runs"
+    """parent folder of run folders"""
+    resume: Optional[str] = None
+    """continue a run: its folder or one of its checkpoint files (.pt)"""
+    progress: bool = True
+    """show a progress bar (iteration, SPS, return, last eval)"""
+    sim_threads: Optional[int] = None
+    """MuJoCo rollout threads; None = all CPU cores"""
+    torch_threads: Optional[int] = None
+    """torch intra-op threads; None = all CPU cores"""
+
+    # --- scale (None = take the preset's value) ---
+    num_envs: Optional[int] = None
+    """parallel environments"""
+    num_steps: Optional[int] = None
+    """rollout steps per environment per PPO iteration"""
+    iterations: Optional[int] = None
+    """PPO iterations"""
+    checkpoint_interval: Optional[int] = None
+    """checkpoint + evaluation every this many iterations (and at the last iteration)"""
+    hidden: Optional[Tuple[int, ...]] = None
+    """hidden widths of the actor and of the critic, e.g. --hidden 64 64"""
+    activation: Optional[str] = None
+    """hidden activation: elu, lrelu, relu, tanh"""
+    eval_bank_size: Optional[int] = None
+    """number of fixed initial states in the evaluation bank (paper: 128)"""
+
+    # --- PPO (rsl_rl semantics, Tables 5-6; None = preset value) ---
+    learning_rate: Optional[float] = None
+    """initial Adam learning rate (then adapted by the KL schedule)"""
+    desired_kl: Optional[float] = None
+    """target KL of the adaptive learning-rate schedule"""
+    init_std: Optional[float] = None
+    """initial state-independent action std (learned)"""
+    entropy_coef: Optional[float] = None
+    """entropy bonus coefficient"""
+    action_clip: Optional[float] = None
+    """clip actions sent to the simulator to [-x, x] (runner action clipping); None = not set"""
+    gamma: float = 0.99
+    """discount"""
+    gae_lambda: float = 0.95
+    """GAE lambda"""
+    clip_param: float = 0.2
+    """PPO ratio clip epsilon, also the value-clip range"""
+    epochs: int = 5
+    """learning epochs per rollout"""
+    minibatches: int = 4
+    """minibatches per epoch"""
+    value_loss_coef: float = 1.0
+    """value-loss coefficient"""
+    max_grad_norm: float = 1.0
+    """gradient-norm clip, applied to actor and critic parameters separately (rsl_rl v4+)"""
+
+
+class ConfigError(ValueError):
+    """Bad user input: reported as one line, exit status 2, nothing written."""
+
+
+# ----------------------------------------------------------------------------------------------------------------
+# Task table (Tables 1 and 4). One row per task; rewards and predicates are batched numpy functions of the
+# post-step physics state. Tasks with targets (quadcopter, Franka, humanoid) use `goal`; tasks with contacts or
+# position servos only change their MJCF and their row.
+# ----------------------------------------------------------------------------------------------------------------
+class PhysState(NamedTuple):
+    qpos: np.ndarray  # (N, nq)
+    qvel: np.ndarray  # (N, nv)
+    sensor: np.ndarray  # (N, nsensordata)
+    goal: np.ndarray  # (N, goal_dim), zero columns for tasks without targets
+
+
+def e_c(theta: np.ndarray) -> np.ndarray:
+    # Table 1: angular error e_c(theta) = 1 - cos(theta)
+    return 1.0 - np.cos(theta)
+
+
+def wrap_angle(theta: np.ndarray) -> np.ndarray:
+    return (theta + np.pi) % (2.0 * np.pi) - np.pi
+
+
+@dataclass(frozen=True)
+class Task:
+    name: str
+    xml: str  # file in assets/
+    control_hz: float  # policy rate; the MJCF timestep sets the number of physics substeps
+    episode_steps: int  # control steps per episode (time-out)
+    eval_bank_size: int  # paper: 128 (640 for humanoid)
+    goal_dim: int
+    observe: Callable[[PhysState, bool], np.ndarray]  # (state, with_velocity) -> obs
+    reward_terms: Callable[[PhysState], Tuple[np.ndarray, np.ndarray]]  # -> (r0, e_v), Table 1
+    success: Callable[[PhysState], np.ndarray]  # Table 4 predicate C_{i,t}
+    sample_initial: Callable[[np.random.Generator, int], Tuple[np.ndarray, np.ndarray, np.ndarray]]
+    terminated: Optional[Callable[[PhysState], np.ndarray]]  # None: no termination (time-outs only)
+    cpu_preset: Dict[str, object]  # per-task overrides of CPU_PRESET
+
+
+def planar_task(name, xml, n_links, cart, r0_offset, cpu_preset, init_noise=0.2, cart_noise=0.5) -> Task:
+    """The four planar swing-ups. qpos = [cart x]? + [theta1, theta2 (relative)]?; 0 is upright, pi hangs down."""
+    first_hinge = 1 if cart else 0
+
+    def absolute_angles(qpos):  # theta1, theta2a = theta1 + theta2, ...
+        return np.cumsum(qpos[:, first_hinge:first_hinge + n_links], axis=1)
+
+    def observe(s: PhysState, with_velocity: bool):
+        hinge = s.qpos[:, first_hinge:]
+        parts = ([s.qpos[:, :1]] if cart else []) + [np.cos(hinge), np.sin(hinge)]  # wrap-safe angles
+        if with_velocity:
+            parts.append(s.qvel)
+        return np.concatenate(parts, axis=1)
+
+    def reward_terms(s: PhysState):
+        # Table 1: r0 = offset - 3 * sum_i e_c(absolute angle i); e_v = sum of squared joint velocities
+        # (acrobot/pendubot: th1'^2 + th2'^2; cartpole: v_c^2 + th'^2; double cart: v_c^2 + th1'^2 + th2'^2)
+        r0 = r0_offset - 3.0 * e_c(absolute_angles(s.qpos)).sum(axis=1)
+        e_v = np.square(s.qvel).sum(axis=1)
+        return r0, e_v
+
+    def success(s: PhysState):
+        # Table 4: every absolute angle within 0.15 rad of upright and every joint speed (cart included) < 0.5
+        angles_ok = (np.abs(wrap_angle(absolute_angles(s.qpos))) < 0.15).all(axis=1)
+        return angles_ok & (np.abs(s.qvel) < 0.5).all(axis=1)
+
+    def sample_initial(rng: np.random.Generator, n: int):
+        # swing-up starts: near hanging down (theta1 = pi), randomized angles and velocities
+        nq = n_links + first_hinge
+        qpos = rng.uniform(-init_noise, init_noise, size=(n, nq))
+        qpos[:, first_hinge] += np.pi
+        if cart:
+            qpos[:, 0] = rng.uniform(-cart_noise, cart_noise, size=n)
+        qvel = rng.uniform(-init_noise, init_noise, size=(n, nq))
+        return qpos, qvel, np.zeros((n, 0))
+
+    return Task(name=name, xml=xml, control_hz=60.0, episode_steps=600, eval_bank_size=128, goal_dim=0,
+                observe=observe, reward_terms=reward_terms, success=success, sample_initial=sample_initial,
+                terminated=None, cpu_preset=cpu_preset)
+
+
+# CPU preset shared by all tasks, then per-task overrides (tuned on 2 cores; see README "CPU preset").
+CPU_PRESET = dict(num_envs=128, num_steps=100, iterations=600, checkpoint_interval=25, hidden=(64, 64),
+                  activation="lrelu", learning_rate=1e-3, desired_kl=0.01, init_std=0.7, entropy_coef=0.005,
+                  action_clip=None)
+# Tables 5-6, six-task shared column (the humanoid column comes with the humanoid task).
+PAPER_PRESET = dict(num_envs=4096, num_steps=600, iterations=2300, checkpoint_interval=150, hidden=(256, 256, 256),
+                    activation="lrelu", learning_rate=1e-3, desired_kl=0.01, init_std=0.7, entropy_coef=0.005,
+                    action_clip=None)
+
+TASKS: Dict[str, Task] = {
+    t.name: t for t in [
+        # name, MJCF, links, cart, r0 offset (Table 1), CPU-preset overrides
+        planar_task("acrobot", "acrobot.xml", 2, False, 1.0, dict(iterations=1500)),
+        planar_task("pendubot", "pendubot.xml", 2, False, 1.0, dict(iterations=1000)),
+        planar_task("cartpole", "cartpole.xml", 1, True, 1.0, dict(iterations=500)),
+        planar_task("double_cartpole", "double_cartpole.xml", 2, True, 2.0, dict(iterations=1500)),
+    ]
+}
+
+
+# ----------------------------------------------------------------------------------------------------------------
+# Batched environment: N MuJoCo copies stepped by mujoco.rollout C threads, gymnasium VectorEnv API
+# (SAME_STEP autoreset: a finished env is reset inside step(); its last observation is in info["final_obs"]).
+# ----------------------------------------------------------------------------------------------------------------
+class StabilizeVecEnv(gym.vector.VectorEnv):
+    metadata = {"autoreset_mode": gym.vector.AutoresetMode.SAME_STEP}
+
+    def __init__(self, task: Task, num_envs: int, obs_mode: str = "full", beta: float = 0.0,
+                 velocity_cap: Optional[float] = None, seed: int = 0, sim_threads: Optional[int] = None):
+        self.task, self.num_envs, self.beta, self.velocity_cap = task, num_envs, beta, velocity_cap
+        self.with_velocity = obs_mode == "full"
+        self.model = mujoco.MjModel.from_xml_path(os.path.join(ASSETS, task.xml))
+        m = self.model
+        self.substeps = max(1, round(1.0 / (task.control_hz * m.opt.timestep)))
+        self.dt = self.substeps * m.opt.timestep  # control period
+        self.spec = mujoco.mjtState.mjSTATE_FULLPHYSICS
+        self.nstate = mujoco.mj_stateSize(m, self.spec)
+        assert self.nstate == 1 + m.nq + m.nv + m.na, "state layout assumed [time, qpos, qvel, act]"
+        nthread = sim_threads or os.cpu_count() or 1
+        self._pool = mj_rollout.Rollout(nthread=nthread)
+        self._datas = [mujoco.MjData(m) for _ in range(nthread)]
+        self._models = [m] * num_envs
+        self.state = np.zeros((num_envs, self.nstate))
+        self.goal = np.zeros((num_envs, task.goal_dim))
+        self.sensor = np.zeros((num_envs, m.nsensordata))
+        self.episode_step = np.zeros(num_envs, dtype=np.int64)
+        self.diverged_total = 0
+        self._ctrl = np.zeros((num_envs, self.substeps, m.nu))
+        self._out = np.zeros((num_envs, self.substeps, self.nstate))
+        self._sens_out = np.zeros((num_envs, self.substeps, m.nsensordata))
+        self.rng = np.random.default_rng(seed)
+        obs_dim = self._observe().shape[1]
+        self.single_observation_space = gym.spaces.Box(-np.inf, np.inf, (obs_dim,), np.float32)
+        self.single_action_space = gym.spaces.Box(-1.0, 1.0, (m.nu,), np.float32)  # MJCF ctrlrange clamps
+        self.observation_space = gym.vector.utils.batch_space(self.single_observation_space, num_envs)
+        self.action_space = gym.vector.utils.batch_space(self.single_action_space, num_envs)
+
+    # --- state views ---
+    def _phys(self) -> PhysState:
+        nq, nv = self.model.nq, self.model.nv
+        return PhysState(self.state[:, 1:1 + nq], self.state[:, 1 + nq:1 + nq + nv], self.sensor, self.goal)
+
+    def _observe(self) -> np.ndarray:
+        return self.task.observe(self._phys(), self.with_velocity).astype(np.float32)
+
+    def _set_states(self, idx: np.ndarray, qpos: np.ndarray, qvel: np.ndarray, goal: np.ndarray):
+        nq, nv = self.model.nq, self.model.nv
+        self.state[idx] = 0.0  # time 0, act 0
+        self.state[idx, 1:1 + nq] = qpos
+        self.state[idx, 1 + nq:1 + nq + nv] = qvel
+        self.goal[idx] = goal
+        self.episode_step[idx] = 0
+        if self.model.nsensordata:  # sensors of reset states (only on resets: a Python loop over reset envs)
+            data = self._datas[0]
+            for i in np.atleast_1d(idx):
+                mujoco.mj_setState(self.model, data, self.state[i], self.spec)
+                mujoco.mj_forward(self.model, data)
+                self.sensor[i] = data.sensordata
+
+    def _reset_envs(self, idx: np.ndarray):
+        qpos, qvel, goal = self.task.sample_initial(self.rng, len(idx))
+        self._set_states(idx, qpos, qvel, goal)
+
+    # --- gymnasium VectorEnv API ---
+    def reset(self, *, seed=None, options=None):
+        if seed is not None:
+            self.rng = np.random.default_rng(seed)
+        self._reset_envs(np.arange(self.num_envs))
+        return self._observe(), {}
+
+    def reset_to(self, qpos: np.ndarray, qvel: np.ndarray, goal: np.ndarray):
+        """Reset every env to given initial states (the evaluation bank)."""
+        self._set_states(np.arange(self.num_envs), qpos, qvel, goal)
+        return self._observe(), {}
+
+    def randomize_episode_clock(self):
+        """Spread episode time-outs over [0, episode_steps), as Isaac Lab's init_at_random_ep_len."""
+        self.episode_step[:] = self.rng.integers(0, self.task.episode_steps, size=self.num_envs)
+
+    def step(self, actions):
+        task, m = self.task, self.model
+        self._ctrl[:] = np.asarray(actions, dtype=np.float64).reshape(self.num_envs, 1, m.nu)
+        t_before = self.state[:, 0].copy()
+        self._pool.rollout(self._models, self._datas, self.state, self._ctrl, control_spec=mujoco.mjtState.mjSTATE_CTRL,
+                           skip_checks=True, nstep=self.substeps, state=self._out, sensordata=self._sens_out)
+        self.state[:] = self._out[:, -1]
+        self.sensor[:] = self._sens_out[:, -1]
+        # divergence: MuJoCo warnings stop a rollout (its time stops advancing) or the state is not finite
+        diverged = ~np.isfinite(self.state).all(axis=1) | (self.state[:, 0] < t_before + self.dt - 0.5 * m.opt.timestep)
+        if diverged.any():
+            self.state[diverged] = 0.0
+            self.sensor[diverged] = 0.0
+        s = self._phys()
+        r0, e_v = task.reward_terms(s)
+        e_v_used = e_v if self.velocity_cap is None else np.minimum(e_v, self.velocity_cap)
+        reward = r0 - self.beta * e_v_used  # Table 1 / eq. 3: r_beta,c = r0 - beta * min(e_v, c)
+        success = task.success(s)
+        terminated = task.terminated(s) if task.terminated is not None else np.zeros(self.num_envs, dtype=bool)
+        self.episode_step += 1
+        truncated = (self.episode_step >= task.episode_steps) | diverged
+        terminated &= ~diverged
+        for arr in (reward, r0, e_v, success):
+            arr[diverged] = 0
+        obs = self._observe()
+        done = terminated | truncated
+        info = {"r0": r0, "e_v": e_v, "success": success, "diverged": diverged}
+        if done.any():
+            idx = np.flatnonzero(done)
+            info["final_obs"], info["_final_obs"] = obs.copy(), done
+            self._reset_envs(idx)
+            self.diverged_total += int(diverged.sum())
+            obs[idx] = self._observe()[idx]
+        return obs, reward.astype(np.float32), terminated, truncated, info
+
+    def close(self, **kwargs):
+        self._pool.close()
+
+    # --- snapshots for exact resume ---
+    def snapshot(self) -> dict:
+        return dict(state=self.state.copy(), goal=self.goal.copy(), sensor=self.sensor.copy(),
+                    episode_step=self.episode_step.copy(), rng=self.rng.bit_generator.state,
+                    diverged_total=self.diverged_total)
+
+    def restore(self, snap: dict):
+        self.state[:], self.goal[:], self.sensor[:] = snap["state"], snap["goal"], snap["sensor"]
+        self.episode_step[:] = snap["episode_step"]
+        self.rng.bit_generator.state = snap["rng"]
+        self.diverged_total = snap["diverged_total"]
+
+
+def eval_bank(task: Task, size: int):
+    """The fixed evaluation bank: `size` initial states from the training distribution, one fixed seed."""
+    return task.sample_initial(np.random.default_rng(EVAL_BANK_SEED), size)
+
+
+# ----------------------------------------------------------------------------------------------------------------
+# Agent: separate actor and critic MLPs, scalar state-independent std, empirical observation normalization
+# (rsl_rl: Table 5; rsl_rl_ppo.md facts 3-12).
+# ----------------------------------------------------------------------------------------------------------------
+ACTIVATIONS = {"elu": nn.ELU, "lrelu": nn.LeakyReLU, "relu": nn.ReLU, "tanh": nn.Tanh}
+
+
+class EmpiricalNormalization(nn.Module):
+    # rsl_rl EmpiricalNormalization: pooled running mean/var, output (x - mean) / (std + eps), eps = 0.01, no clip
+    def __init__(self, dim: int, eps: float = 1e-2):
+        super().__init__()
+        self.eps = eps
+        self.register_buffer("mean", torch.zeros(dim))
+        self.register_buffer("var", torch.ones(dim))
+        self.register_buffer("count", torch.zeros((), dtype=torch.long))
+
+    def forward(self, x):
+        return (x - self.mean) / (self.var.sqrt() + self.eps)
+
+    @torch.no_grad()
+    def update(self, x):
+        n_b = x.shape[0]
+        self.count += n_b
+        rate = n_b / self.count.item()
+        batch_mean, batch_var = x.mean(0), x.var(0, unbiased=False)
+        delta = batch_mean - self.mean
+        self.mean += rate * delta
+        self.var += rate * (batch_var - self.var + delta * (batch_mean - self.mean))
+
+
+def mlp(in_dim: int, hidden: Tuple[int, ...], out_dim: int, activation: str) -> nn.Sequential:
+    layers, d = [], in_dim
+    for h in hidden:
+        layers += [nn.Linear(d, h), ACTIVATIONS[activation]()]
+        d = h
+    layers.append(nn.Linear(d, out_dim))  # linear head, PyTorch default init (as rsl_rl)
+    return nn.Sequential(*layers)
+
+
+class Agent(nn.Module):
+    def __init__(self, obs_dim: int, act_dim: int, hidden, activation: str, init_std: float):
+        super().__init__()
+        self.normalizer = EmpiricalNormalization(obs_dim)
+        self.actor = mlp(obs_dim, hidden, act_dim, activation)
+        self.critic = mlp(obs_dim, hidden, 1, activation)
+        self.std = nn.Parameter(init_std * torch.ones(act_dim))  # "scalar" std type, learned
+
+    def actor_parameters(self):
+        return list(self.actor.parameters()) + [self.std]
+
+    def distribution(self, obs) -> torch.distributions.Normal:
+        mean = self.actor(self.normalizer(obs))
+        return torch.distributions.Normal(mean, self.std.clamp_min(1e-6).expand_as(mean))
+
+    def value(self, obs):
+        return self.critic(self.normalizer(obs)).squeeze(-1)
+
+    def act_deterministic(self, obs):
+        return self.actor(self.normalizer(obs))
+
+
+# ----------------------------------------------------------------------------------------------------------------
+# PPO pieces (rsl_rl_ppo.md facts 13-26)
+# ----------------------------------------------------------------------------------------------------------------
+def compute_gae(rewards, values, dones, last_values, gamma: float, lam: float):
+    """GAE over [T, N] tensors; `rewards` already contain the time-out bootstrap gamma * V(s_t) (fact 14).
+    Returns (returns, advantages). dones cut the recursion for terminations and time-outs alike (fact 15)."""
+    T = rewards.shape[0]
+    advantages = torch.zeros_like(rewards)
+    next_adv = torch.zeros_like(last_values)
+    next_values = last_values
+    for t in reversed(range(T)):
+        not_done = 1.0 - dones[t]
+        delta = rewards[t] + not_done * gamma * next_values - values[t]
+        next_adv = delta + not_done * gamma * lam * next_adv
+        advantages[t] = next_adv
+        next_values = values[t]
+    return advantages + values, advantages
+
+
+def adaptive_lr(lr: float, kl_mean: float, desired_kl: float) -> float:
+    """rsl_rl's adaptive schedule (fact 25), applied every minibatch."""
+    if kl_mean > 2.0 * desired_kl:
+        return max(1e-5, lr / 1.5)
+    if 0.0 < kl_mean < desired_kl / 2.0:
+        return min(1e-2, lr * 1.5)
+    return lr
+
+
+def ppo_update(agent: Agent, optimizer: torch.optim.Optimizer, batch: dict, cfg: dict, lr: float,
+               generator: torch.Generator):
+    """5 epochs x 4 minibatches over one randperm reused every epoch (fact 17). Returns (lr, stats)."""
+    n = batch["obs"].shape[0]
+    mb_size = n // cfg["minibatches"]
+    perm = torch.randperm(n, generator=generator).to(batch["obs"].device)
+    stats = {"policy_loss": 0.0, "value_loss": 0.0, "entropy": 0.0, "kl": 0.0, "clip_fraction": 0.0}
+    n_updates = 0
+    eps = cfg["clip_param"]
+    for _ in range(cfg["epochs"]):
+        for k in range(cfg["minibatches"]):
+            idx = perm[k * mb_size:(k + 1) * mb_size]
+            obs, actions = batch["obs"][idx], batch["actions"][idx]
+            dist = agent.distribution(obs)
+            log_prob = dist.log_prob(actions).sum(-1)
+            entropy = dist.entropy().sum(-1)
+            values = agent.value(obs)
+            with torch.no_grad():  # KL(old || new), summed over action dims, mean over the minibatch (fact 24)
+                old = torch.distributions.Normal(batch["mu"][idx], batch["sigma"][idx])
+                kl_mean = torch.distributions.kl_divergence(old, dist).sum(-1).mean().item()
+            if cfg["desired_kl"] is not None:
+                lr = adaptive_lr(lr, kl_mean, cfg["desired_kl"])
+                for g in optimizer.param_groups:
+                    g["lr"] = lr
+            adv = batch["advantages"][idx]
+            ratio = torch.exp(log_prob - batch["log_prob"][idx])
+            surrogate = torch.max(-adv * ratio, -adv * ratio.clamp(1 - eps, 1 + eps)).mean()  # fact 19
+            old_values, returns = batch["values"][idx], batch["returns"][idx]
+            v_clipped = old_values + (values - old_values).clamp(-eps, eps)
+            value_loss = torch.max((values - returns).square(), (v_clipped - returns).square()).mean()  # fact 20
+            loss = surrogate + cfg["value_loss_coef"] * value_loss - cfg["entropy_coef"] * entropy.mean()
+            optimizer.zero_grad()
+            loss.backward()
+            nn.utils.clip_grad_norm_(agent.actor_parameters(), cfg["max_grad_norm"])  # fact 22 (v4/v5)
+            nn.utils.clip_grad_norm_(agent.critic.parameters(), cfg["max_grad_norm"])
+            optimizer.step()
+            stats["policy_loss"] += surrogate.item()
+            stats["value_loss"] += value_loss.item()
+            stats["entropy"] += entropy.mean().item()
+            stats["kl"] += kl_mean
+            stats["clip_fraction"] += ((ratio - 1).abs() > eps).float().mean().item()
+            n_updates += 1
+    return lr, {k: v / n_updates for k, v in stats.items()}
+
+
+# ----------------------------------------------------------------------------------------------------------------
+# Evaluation (eq. 7): deterministic policy mean, 600 steps on the fixed bank
+# ----------------------------------------------------------------------------------------------------------------
+def success_metrics(inside: np.ndarray, dt: float) -> dict:
+    """eq. 7 from C_{i,t} of shape [T, N]: Success Rate = fraction of trajectories that ever enter the set;
+    Dwell = dt * mean over trajectories of the longest contiguous run inside; occupancy = fraction of steps inside."""
+    inside = np.asarray(inside, dtype=bool)
+    T, N = inside.shape
+    run = np.zeros(N, dtype=np.int64)
+    longest = np.zeros(N, dtype=np.int64)
+    for t in range(T):  # vectorized over trajectories
+        run = np.where(inside[t], run + 1, 0)
+        np.maximum(longest, run, out=longest)
+    return {"success_rate": float(inside.any(axis=0).mean()), "dwell": float(dt * longest.mean()),
+            "occupancy": float(inside.mean())}
+
+
+@torch.no_grad()
+def evaluate(agent: Agent, env: StabilizeVecEnv, bank, device, action_clip: Optional[float]) -> dict:
+    obs, _ = env.reset_to(*bank)
+    inside, r0_sum, ev_sum = [], 0.0, 0.0
+    for _ in range(env.task.episode_steps):
+        action = agent.act_deterministic(torch.as_tensor(obs, device=device))
+        if action_clip is not None:
+            action = action.clamp(-action_clip, action_clip)
+        obs, _, _, _, info = env.step(action.cpu().numpy())
+        inside.append(info["success"])
+        r0_sum += info["r0"].mean()
+        ev_sum += info["e_v"].mean()
+    metrics = success_metrics(np.stack(inside), env.dt)
+    metrics.update(mean_r0=float(r0_sum / env.task.episode_steps), mean_e_v=float(ev_sum / env.task.episode_steps))
+    return metrics
+
+
+# ----------------------------------------------------------------------------------------------------------------
+# Configuration, run folder and checkpoints
+# ----------------------------------------------------------------------------------------------------------------
+RUNTIME_FIELDS = ("device", "run_name", "runs_dir", "resume", "progress", "sim_threads", "torch_threads")
+
+
+def resolve_config(args: Args) -> dict:
+    """Validate the arguments and fill every None from the preset. Raises ConfigError with a one-line message."""
+    if args.task not in TASKS:
+        raise ConfigError(f"unknown task {args.task!r}; choose one of: {', '.join(TASKS)}")
+    if not (args.beta >= 0.0 and math.isfinite(args.beta)):
+        raise ConfigError(f"--beta must be a finite number >= 0, got {args.beta}")
+    if args.velocity_cap is not None and not (args.velocity_cap > 0.0 and math.isfinite(args.velocity_cap)):
+        raise ConfigError(f"--velocity-cap must be > 0 (or None for no cap), got {args.velocity_cap}")
+    if args.obs not in OBS_MODES:
+        raise ConfigError(f"unknown --obs {args.obs!r}; choose one of: {', '.join(OBS_MODES)}")
+    if args.preset not in PRESETS:
+        raise ConfigError(f"unknown --preset {args.preset!r}; choose one of: {', '.join(PRESETS)}")
+    task = TASKS[args.task]
+    preset = dict(PAPER_PRESET) if args.preset == "paper" else {**CPU_PRESET, **task.cpu_preset}
+    cfg = {k: v for k, v in dataclasses.asdict(args).items() if k not in RUNTIME_FIELDS}
+    for key, value in preset.items():
+        if cfg.get(key) is None:
+            cfg[key] = value
+    if cfg["eval_bank_size"] is None:
+        cfg["eval_bank_size"] = task.eval_bank_size
+    cfg["hidden"] = list(cfg["hidden"])
+    for key in ("num_envs", "num_steps", "iterations", "checkpoint_interval", "eval_bank_size", "epochs",
+                "minibatches"):
+        if not cfg[key] >= 1:
+            raise ConfigError(f"--{key.replace('_', '-')} must be >= 1, got {cfg[key]}")
+    if cfg["num_envs"] * cfg["num_steps"] < cfg["minibatches"]:
+        raise ConfigError(f"num_envs * num_steps = {cfg['num_envs'] * cfg['num_steps']} is smaller than "
+                          f"--minibatches {cfg['minibatches']}")
+    if not cfg["hidden"] or min(cfg["hidden"]) < 1:
+        raise ConfigError(f"--hidden needs one or more positive widths, got {cfg['hidden']}")
+    if cfg["activation"] not in ACTIVATIONS:
+        raise ConfigError(f"unknown --activation {cfg['activation']!r}; choose one of: {', '.join(ACTIVATIONS)}")
+    for key in ("learning_rate", "init_std", "gamma", "clip_param", "max_grad_norm"):
+        if not cfg[key] > 0:
+            raise ConfigError(f"--{key.replace('_', '-')} must be > 0, got {cfg[key]}")
+    if not 0 < cfg["gamma"] <= 1 or not 0 <= cfg["gae_lambda"] <= 1:
+        raise ConfigError(f"--gamma must be in (0, 1] and --gae-lambda in [0, 1], got {cfg['gamma']}, "
+                          f"{cfg['gae_lambda']}")
+    if cfg["desired_kl"] is not None and not cfg["desired_kl"] > 0:
+        raise ConfigError(f"--desired-kl must be > 0 (or None for a fixed learning rate), got {cfg['desired_kl']}")
+    if cfg["action_clip"] is not None and not cfg["action_clip"] > 0:
+        raise ConfigError(f"--action-clip must be > 0 (or None), got {cfg['action_clip']}")
+    return cfg
+
+
+def default_run_name(cfg: dict) -> str:
+    digest = hashlib.sha1(json.dumps(cfg, sort_keys=True).encode()).hexdigest()[:8]
+    cap = "none" if cfg["velocity_cap"] is None else f"{cfg['velocity_cap']:g}"
+    return f"{cfg['task']}__beta{cfg['beta']:g}__cap{cap}__{cfg['obs']}__{cfg['preset']}__s{cfg['seed']}__{digest}"
+
+
+def atomic_torch_save(obj, path: str):
+    tmp = f"{path}.tmp{os.getpid()}"
+    torch.save(obj, tmp)
+    os.replace(tmp, path)
+
+
+def atomic_write_json(obj, path: str):
+    tmp = f"{path}.tmp{os.getpid()}"
+    with open(tmp, "w") as f:
+        json.dump(obj, f, indent=2, sort_keys=True)
+    os.replace(tmp, path)
+
+
+def latest_checkpoint(run_dir: str) -> Optional[str]:
+    ckpt_dir = os.path.join(run_dir, "checkpoints")
+    if not os.path.isdir(ckpt_dir):
+        return None
+    names = [f for f in os.listdir(ckpt_dir) if f.startswith("model_") and f.endswith(".pt")]
+    if not names:
+        return None
+    return os.path.join(ckpt_dir, max(names, key=lambda f: int(f[6:-3])))
+
+
+def load_checkpoint(path: str, cfg: dict) -> dict:
+    """Load a checkpoint and check it belongs to the same experiment; ConfigError otherwise."""
+    if os.path.isdir(path):
+        found = latest_checkpoint(path)
+        if found is None:
+            raise ConfigError(f"--resume {path}: no checkpoints/model_*.pt in that folder")
+        path = found
+    if not os.path.isfile(path):
+        raise ConfigError(f"--resume {path}: no such checkpoint file or run folder")
+    try:
+        ckpt = torch.load(path, map_location="cpu", weights_only=False)
+        saved = ckpt["config"]
+    except Exception as exc:  # a foreign or truncated file
+        raise ConfigError(f"--resume {path}: not a ppo_stabilize checkpoint ({type(exc).__name__})") from None
+    if saved["task"] != cfg["task"]:
+        raise ConfigError(f"--resume {path}: checkpoint is for task {saved['task']!r}, not {cfg['task']!r}")
+    if ckpt["obs_dim"] != observation_dim(cfg):
+        raise ConfigError(f"--resume {path}: checkpoint observation size {ckpt['obs_dim']} (obs={saved['obs']!r}) "
+                          f"does not match {observation_dim(cfg)} (obs={cfg['obs']!r})")
+    differing = sorted(k for k in cfg if k != "iterations" and saved.get(k) != cfg[k])
+    if differing:
+        raise ConfigError(f"--resume {path}: config differs from the checkpoint's in {', '.join(differing)} "
+                          f"(only --iterations may change when resuming)")
+    ckpt["path"] = path
+    return ckpt
+
+
+def observation_dim(cfg: dict) -> int:
+    task = TASKS[cfg["task"]]
+    model = mujoco.MjModel.from_xml_path(os.path.join(ASSETS, task.xml))
+    s = PhysState(np.zeros((1, model.nq)), np.zeros((1, model.nv)), np.zeros((1, model.nsensordata)),
+                  np.zeros((1, task.goal_dim)))
+    return task.observe(s, cfg["obs"] == "full").shape[1]
+
+
+def truncate_log(path: str, last_iteration: int, key: str = "iteration"):
+    """On resume, drop log rows written after the checkpoint being resumed (they will be produced again)."""
+    if not os.path.exists(path):
+        return
+    with open(path) as f:
+        lines = f.readlines()
+    if path.endswith(".csv"):
+        header, rows = lines[:1], lines[1:]
+        col = header[0].strip().split(",").index(key) if header else 0
+        keep = header + [r for r in rows if int(r.split(",")[col]) <= last_iteration]
+    else:
+        keep = [r for r in lines if json.loads(r)[key] <= last_iteration]
+    with open(path + ".tmp", "w") as f:
+        f.writelines(keep)
+    os.replace(path + ".tmp", path)
+
+
+def prepare_run(args: Args, cfg: dict):
+    """Decide the run folder and whether to resume. All checks happen before anything is written.
+    Returns (run_dir, checkpoint or None, finished_summary or None)."""
+    if args.resume is not None:
+        ckpt = load_checkpoint(args.resume, cfg)
+        run_dir = os.path.dirname(os.path.dirname(os.path.abspath(ckpt["path"])))
+        return run_dir, ckpt, None
+    run_dir = os.path.join(args.runs_dir, args.run_name or default_run_name(cfg))
+    config_path = os.path.join(run_dir, "config.json")
+    if os.path.exists(config_path):
+        with open(config_path) as f:
+            saved = json.load(f)
+        if saved != cfg:
+            differing = sorted(k for k in set(saved) | set(cfg) if saved.get(k) != cfg.get(k))
+            raise ConfigError(f"run folder {run_dir} already exists with another config (differs in "
+                              f"{', '.join(differing)}); choose another --run-name or use --resume")
+        summary_path = os.path.join(run_dir, "summary.json")
+        if os.path.exists(summary_path):
+            with open(summary_path) as f:
+                return run_dir, None, json.load(f)
+        found = latest_checkpoint(run_dir)
+        if found is not None:  # same experiment, interrupted: continue it
+            return run_dir, load_checkpoint(found, cfg), None
+    return run_dir, None, None
+
+
+# ----------------------------------------------------------------------------------------------------------------
+# Training
+# ----------------------------------------------------------------------------------------------------------------
+METRIC_FIELDS = ["iteration", "env_steps", "wall_s", "sps", "mean_return", "mean_episode_r0", "mean_r0",
+                 "mean_e_v", "policy_loss", "value_loss", "entropy", "kl", "clip_fraction", "learning_rate",
+                 "action_std", "diverged_total"]
+
+
+def train(args: Args, cfg: dict, run_dir: str, ckpt: Optional[dict]) -> dict:
+    from torch.utils.tensorboard import SummaryWriter
+
+    device = torch.device(args.device)
+    threads = os.cpu_count() or 1
+    torch.set_num_threads(args.torch_threads or threads)
+    torch.manual_seed(cfg["seed"])
+    task = TASKS[cfg["task"]]
+    env = StabilizeVecEnv(task, cfg["num_envs"], cfg["obs"], cfg["beta"], cfg["velocity_cap"], seed=cfg["seed"],
+                          sim_threads=args.sim_threads)
+    bank = eval_bank(task, cfg["eval_bank_size"])
+    eval_env = StabilizeVecEnv(task, cfg["eval_bank_size"], cfg["obs"], cfg["beta"], cfg["velocity_cap"],
+                               sim_threads=args.sim_threads)
+    obs_dim, act_dim = env.single_observation_space.shape[0], env.single_action_space.shape[0]
+    agent = Agent(obs_dim, act_dim, tuple(cfg["hidden"]), cfg["activation"], cfg["init_std"]).to(device)
+    optimizer = torch.optim.Adam(agent.parameters(), lr=cfg["learning_rate"])
+    generator = torch.Generator().manual_seed(cfg["seed"])
+    lr, start_it, best, wall_offset, env_steps = cfg["learning_rate"], 0, None, 0.0, 0
+    returns_window = []
+    os.makedirs(os.path.join(run_dir, "checkpoints"), exist_ok=True)
+    if ckpt is not None:
+        agent.load_state_dict(ckpt["agent"])
+        optimizer.load_state_dict(ckpt["optimizer"])
+        lr, start_it, best = ckpt["learning_rate"], ckpt["iteration"] + 1, ckpt["best"]
+        wall_offset, env_steps, returns_window = ckpt["wall_s"], ckpt["env_steps"], ckpt["returns_window"]
+        generator.set_state(ckpt["generator"])
+        torch.set_rng_state(ckpt["torch_rng"])
+        env.restore(ckpt["env"])
+        obs = env._observe()
+        for name in ("metrics.csv", "eval.jsonl"):
+            truncate_log(os.path.join(run_dir, name), ckpt["iteration"])
+        print(f"resuming {run_dir} from iteration {ckpt['iteration']} ({ckpt['path']})")
+    else:
+        obs, _ = env.reset()
+        env.randomize_episode_clock()
+        for name in ("metrics.csv", "eval.jsonl"):  # no checkpoint: nothing to keep from an earlier attempt
+            if os.path.exists(os.path.join(run_dir, name)):
+                os.remove(os.path.join(run_dir, name))
+    atomic_write_json(cfg, os.path.join(run_dir, "config.json"))
+    writer = SummaryWriter(run_dir, purge_step=start_it if ckpt is not None else None)
+    if ckpt is None:
+        writer.add_text("config", "|key|value|\n|-|-|\n" + "\n".join(f"|{k}|{v}|" for k, v in cfg.items()))
+    new_csv = not os.path.exists(os.path.join(run_dir, "metrics.csv"))
+    metrics_file = open(os.path.join(run_dir, "metrics.csv"), "a", newline="")
+    metrics_csv = csv.DictWriter(metrics_file, fieldnames=METRIC_FIELDS)
+    if new_csv:
+        metrics_csv.writeheader()
+
+    T, N = cfg["num_steps"], cfg["num_envs"]
+    buf = {k: torch.zeros((T, N, d), device=device) for k, d in
+           (("obs", obs_dim), ("actions", act_dim), ("mu", act_dim), ("sigma", act_dim))}
+    buf.update({k: torch.zeros((T, N), device=device) for k in ("rewards", "dones", "values", "log_prob")})
+    episode_return = np.zeros(N)
+    episode_r0 = np.zeros(N)
+    last_eval = None
+    bar = None
+    if args.progress:
+        from tqdm import tqdm
+        bar = tqdm(total=cfg["iterations"], initial=start_it, desc=cfg["task"], dynamic_ncols=True)
+    obs_t = torch.as_tensor(obs, device=device)
+    start_time = time.time()
+    it = start_it - 1
+    for it in range(start_it, cfg["iterations"]):
+        it_start = time.time()
+        r0_acc, ev_acc, finished_returns, finished_r0 = 0.0, 0.0, [], []
+        with torch.inference_mode():
+            for t in range(T):
+                dist = agent.distribution(obs_t)
+                action = dist.sample()
+                value = agent.value(obs_t)
+                env_action = action if cfg["action_clip"] is None else action.clamp(-cfg["action_clip"],
+                                                                                    cfg["action_clip"])
+                next_obs, reward, terminated, truncated, info = env.step(env_action.cpu().numpy())
+                next_obs_t = torch.as_tensor(next_obs, device=device)
+                agent.normalizer.update(next_obs_t)  # post-step observation, rollout only (fact 12)
+                reward_t = torch.as_tensor(reward, device=device)
+                truncated_t = torch.as_tensor(truncated, device=device, dtype=torch.float32)
+                buf["obs"][t], buf["actions"][t], buf["values"][t] = obs_t, action, value
+                buf["log_prob"][t] = dist.log_prob(action).sum(-1)
+                buf["mu"][t], buf["sigma"][t] = dist.mean, dist.stddev
+                buf["rewards"][t] = reward_t + cfg["gamma"] * value * truncated_t  # time-out bootstrap (fact 14)
+                buf["dones"][t] = torch.as_tensor(terminated | truncated, device=device, dtype=torch.float32)
+                episode_return += reward
+                episode_r0 += info["r0"]
+                r0_acc += info["r0"].mean()
+                ev_acc += info["e_v"].mean()
+                done = terminated | truncated
+                if done.any():
+                    finished_returns.extend(episode_return[done].tolist())
+                    finished_r0.extend(episode_r0[done].tolist())
+                    episode_return[done] = 0.0
+                    episode_r0[done] = 0.0
+                obs_t = next_obs_t
+            last_values = agent.value(obs_t)
+        returns, advantages = compute_gae(buf["rewards"], buf["values"], buf["dones"], last_values, cfg["gamma"],
+                                          cfg["gae_lambda"])
+        advantages = (advantages - advantages.mean()) / (advantages.std() + 1e-8)  # whole batch (fact 16)
+        batch = {k: v.reshape(T * N, *v.shape[2:]) for k, v in buf.items()}
+        batch["returns"], batch["advantages"] = returns.reshape(-1), advantages.reshape(-1)
+        lr, stats = ppo_update(agent, optimizer, batch, cfg, lr, generator)
+        env_steps += T * N
+
+        # --- logging: eq. appendix_mean_return over the episodes finished in this iteration ---
+        returns_window = (returns_window + finished_returns)[-100:]
+        now = time.time()
+        row = dict(iteration=it, env_steps=env_steps, wall_s=round(wall_offset + now - start_time, 2),
+                   sps=round(T * N / (now - it_start)),
+                   mean_return=float(np.mean(finished_returns)) if finished_returns else float("nan"),
+                   mean_episode_r0=float(np.mean(finished_r0)) if finished_r0 else float("nan"),
+                   mean_r0=r0_acc / T, mean_e_v=ev_acc / T, learning_rate=lr,
+                   action_std=agent.std.mean().item(), diverged_total=env.diverged_total, **stats)
+        metrics_csv.writerow({k: row[k] for k in METRIC_FIELDS})
+        metrics_file.flush()
+        for key in ("mean_return", "mean_episode_r0", "mean_r0", "mean_e_v"):
+            if math.isfinite(row[key]):
+                writer.add_scalar(f"train/{key}", row[key], it)
+        for key in ("policy_loss", "value_loss", "entropy", "kl", "clip_fraction"):
+            writer.add_scalar(f"loss/{key}", row[key], it)
+        writer.add_scalar("train/learning_rate", lr, it)
+        writer.add_scalar("train/action_std", row["action_std"], it)
+        writer.add_scalar("perf/sps", row["sps"], it)
+        writer.add_scalar("perf/diverged_total", env.diverged_total, it)
+
+        # --- checkpoint + evaluation: every checkpoint_interval iterations and at the last one ---
+        if it % cfg["checkpoint_interval"] == 0 or it == cfg["iterations"] - 1:
+            agent.eval()
+            last_eval = evaluate(agent, eval_env, bank, device, cfg["action_clip"])
+            agent.train()
+            last_eval.update(iteration=it, env_steps=env_steps, wall_s=row["wall_s"])
+            for key in ("success_rate", "dwell", "occupancy", "mean_r0", "mean_e_v"):
+                writer.add_scalar(f"eval/{key}", last_eval[key], it)
+            with open(os.path.join(run_dir, "eval.jsonl"), "a") as f:
+                f.write(json.dumps(last_eval) + "\n")
+            is_best = best is None or (last_eval["dwell"], last_eval["success_rate"]) > (best["dwell"],
+                                                                                         best["success_rate"])
+            if is_best:
+                best = dict(last_eval)
+            state = dict(agent=agent.state_dict(), optimizer=optimizer.state_dict(), learning_rate=lr, iteration=it,
+                         config=cfg, obs_dim=obs_dim, best=best, wall_s=row["wall_s"], env_steps=env_steps,
+                         returns_window=returns_window, generator=generator.get_state(),
+                         torch_rng=torch.get_rng_state(), env=env.snapshot(), eval=last_eval)
+            path = os.path.join(run_dir, "checkpoints", f"model_{it}.pt")
+            atomic_torch_save(state, path)
+            if is_best:
+                atomic_torch_save(state, os.path.join(run_dir, "checkpoints", "best.pt"))
+        if bar is not None:
+            post = dict(sps=row["sps"], ret=f"{np.mean(returns_window):.1f}" if returns_window else "-")
+            if last_eval is not None:
+                post.update(dwell=f"{last_eval['dwell']:.2f}s", succ=f"{last_eval['success_rate']:.2f}")
+            bar.set_postfix(post)
+            bar.update(1)
+    if bar is not None:
+        bar.close()
+    metrics_file.close()
+    writer.close()
+    env.close()
+    eval_env.close()
+    if last_eval is None:  # nothing ran (resumed at the end): use the last checkpoint's evaluation
+        last_eval = ckpt["eval"] if ckpt is not None else None
+    summary = dict(task=cfg["task"], beta=cfg["beta"], velocity_cap=cfg["velocity_cap"], obs=cfg["obs"],
+                   preset=cfg["preset"], seed=cfg["seed"], iterations=cfg["iterations"], env_steps=env_steps,
+                   wall_s=wall_offset + time.time() - start_time, final=last_eval, best=best,
+                   diverged_total=env.diverged_total, run_dir=run_dir, machine=machine_description(),
+                   device=str(device))
+    atomic_write_json(summary, os.path.join(run_dir, "summary.json"))
+    return summary
+
+
+def machine_description() -> str:
+    import platform
+    return f"{platform.machine()} {platform.processor() or ''} {os.cpu_count()} cores, torch {torch.__version__}, " \
+           f"mujoco {mujoco.__version__}".replace("  ", " ")
+
+
+def print_summary(summary: dict):
+    f, b = summary["final"], summary["best"]
+    print(f"{summary['task']} beta={summary['beta']:g} cap={summary['velocity_cap']} obs={summary['obs']} "
+          f"seed={summary['seed']}: {summary['env_steps']:,} env steps in {summary['wall_s']:.0f} s")
+    for name, e in (("final", f), ("best", b)):
+        if e is not None:
+            print(f"  {name:5s} (it {e['iteration']}): success rate {e['success_rate']:.3f}, dwell {e['dwell']:.2f} s, "
+                  f"occupancy {e['occupancy']:.3f}")
+    print(f"  run folder: {summary['run_dir']}")
+
+
+def main(argv=None) -> int:
+    args = tyro.cli(Args, args=argv)
+    try:
+        cfg = resolve_config(args)
+        if args.device.startswith("cuda") and not torch.cuda.is_available():
+            raise ConfigError(f"--device {args.device}: CUDA is not available on this machine; use --device cpu")
+        try:
+            torch.device(args.device)
+        except RuntimeError:
+            raise ConfigError(f"--device {args.device!r} is not a torch device (e.g. cpu, cuda, cuda:0)") from None
+        run_dir, ckpt, finished = prepare_run(args, cfg)
+    except ConfigError as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        return 2
+    if finished is not None:
+        print(f"run already finished with this config: {run_dir} (summary.json); nothing to do")
+        print_summary(finished)
+        return 0
+    summary = train(args, cfg, run_dir, ckpt)
+    print_summary(summary)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

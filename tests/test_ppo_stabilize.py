@@ -1,0 +1,336 @@
+"""Tests of ppo_stabilize.py: formulas against hand values, metrics on synthetic trajectories, PPO pieces against
+plain-loop references, the environment, the CLI (smoke per task, bad input, resume, reproducibility)."""
+import json
+import math
+import os
+import subprocess
+import sys
+
+import mujoco
+import numpy as np
+import pytest
+import torch
+
+ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+sys.path.insert(0, ROOT)
+import ppo_stabilize as ps  # noqa: E402
+
+PLANAR = ["acrobot", "pendubot", "cartpole", "double_cartpole"]
+TINY = ["--num-envs", "8", "--num-steps", "16", "--iterations", "2", "--checkpoint-interval", "1",
+        "--eval-bank-size", "4", "--hidden", "8", "--no-progress", "--sim-threads", "1", "--torch-threads", "1"]
+
+
+def run_cli(*args, cwd=None):
+    return subprocess.run([sys.executable, os.path.join(ROOT, "ppo_stabilize.py"), *args], capture_output=True,
+                          text=True, cwd=cwd, timeout=300)
+
+
+def state(task, qpos, qvel):
+    qpos, qvel = np.atleast_2d(np.asarray(qpos, float)), np.atleast_2d(np.asarray(qvel, float))
+    return ps.PhysState(qpos, qvel, np.zeros((len(qpos), 0)), np.zeros((len(qpos), ps.TASKS[task].goal_dim)))
+
+
+# --- Table 1: rewards and velocity errors against hand-computed values ---
+def test_acrobot_reward_hanging_down_is_minus_11():
+    r0, e_v = ps.TASKS["acrobot"].reward_terms(state("acrobot", [math.pi, 0.0], [0.0, 0.0]))
+    assert r0[0] == pytest.approx(1 - 3 * (2 + 2))  # theta1 = pi, theta2a = pi + 0
+    assert e_v[0] == 0.0
+
+
+def test_pendubot_reward_uses_absolute_second_angle():
+    # theta1 = pi/2, theta2 = -pi/2 -> theta2a = 0: r0 = 1 - 3 * (1 - cos(pi/2) + 1 - cos 0) = -2
+    r0, e_v = ps.TASKS["pendubot"].reward_terms(state("pendubot", [math.pi / 2, -math.pi / 2], [1.0, -2.0]))
+    assert r0[0] == pytest.approx(-2.0)
+    assert e_v[0] == pytest.approx(1.0 + 4.0)
+
+
+def test_cartpole_and_double_cartpole_rewards():
+    r0, e_v = ps.TASKS["cartpole"].reward_terms(state("cartpole", [1.5, math.pi / 3], [0.5, -1.0]))
+    assert r0[0] == pytest.approx(1 - 3 * (1 - 0.5))  # cart position does not enter r0
+    assert e_v[0] == pytest.approx(0.25 + 1.0)
+    r0, e_v = ps.TASKS["double_cartpole"].reward_terms(state("double_cartpole", [0.3, 0.0, math.pi], [1, 2, 3]))
+    assert r0[0] == pytest.approx(2 - 3 * (0 + 2))  # theta1 = 0, theta2a = pi
+    assert e_v[0] == pytest.approx(1 + 4 + 9)
+
+
+def test_env_reward_is_r0_minus_beta_times_capped_e_v():
+    task = ps.TASKS["pendubot"]
+    qpos, qvel = np.array([[0.1, 0.2], [3.0, 0.0]]), np.array([[3.0, 1.0], [0.1, 0.1]])
+    env = ps.StabilizeVecEnv(task, 2, beta=2.0, velocity_cap=4.0, sim_threads=1)
+    env.reset_to(qpos, qvel, np.zeros((2, 0)))
+    _, reward, _, _, info = env.step(np.zeros((2, 1)))
+    expected = info["r0"] - 2.0 * np.minimum(info["e_v"], 4.0)
+    assert info["e_v"][0] > 4.0 > info["e_v"][1]  # one capped, one not
+    np.testing.assert_allclose(reward, expected, rtol=1e-6)
+    env_raw = ps.StabilizeVecEnv(task, 2, beta=2.0, sim_threads=1)
+    env_raw.reset_to(qpos, qvel, np.zeros((2, 0)))
+    _, reward_raw, _, _, info_raw = env_raw.step(np.zeros((2, 1)))
+    np.testing.assert_allclose(reward_raw, info_raw["r0"] - 2.0 * info_raw["e_v"], rtol=1e-6)
+
+
+# --- Table 4: success predicates ---
+@pytest.mark.parametrize("task,qpos,qvel,inside", [
+    ("acrobot", [0.1, 0.04], [0.4, -0.4], True),
+    ("acrobot", [0.1, 0.06], [0.0, 0.0], False),  # theta2a = 0.16
+    ("acrobot", [0.0, 0.0], [0.0, 0.6], False),
+    ("acrobot", [2 * math.pi + 0.1, 0.0], [0.0, 0.0], True),  # wrapped angle
+    ("pendubot", [-0.14, 0.0], [-0.49, 0.49], True),
+    ("cartpole", [2.0, 0.1], [0.4, 0.4], True),  # cart position does not matter
+    ("cartpole", [0.0, 0.1], [0.6, 0.0], False),  # cart speed does
+    ("double_cartpole", [0.0, 0.1, -0.2], [0.1, 0.1, 0.1], True),  # theta2a = -0.1
+    ("double_cartpole", [0.0, 0.1, 0.1], [0.1, 0.1, 0.1], False),  # theta2a = 0.2
+])
+def test_success_predicates(task, qpos, qvel, inside):
+    assert bool(ps.TASKS[task].success(state(task, qpos, qvel))[0]) is inside
+
+
+# --- eq. 7: success rate, dwell, occupancy on synthetic trajectories ---
+def test_success_metrics_synthetic():
+    C = np.array([
+        [0, 1, 1, 0, 1, 1, 1, 0],  # gaps: longest run 3
+        [1, 1, 0, 0, 0, 0, 1, 1],  # runs at both edges: 2
+        [1, 1, 1, 1, 1, 1, 1, 1],  # all inside: 8
+        [0, 0, 0, 0, 0, 0, 0, 0],  # never: 0
+    ], dtype=bool).T  # [T, N]
+    m = ps.success_metrics(C, dt=0.5)
+    assert m["success_rate"] == pytest.approx(3 / 4)
+    assert m["dwell"] == pytest.approx(0.5 * (3 + 2 + 8 + 0) / 4)
+    assert m["occupancy"] == pytest.approx((5 + 4 + 8) / 32)
+
+
+# --- PPO pieces ---
+def test_gae_with_time_outs_matches_plain_loop():
+    rng = np.random.default_rng(0)
+    T, N, gamma, lam = 7, 3, 0.9, 0.8
+    r, v = rng.normal(size=(T, N)), rng.normal(size=(T, N))
+    d = np.zeros((T, N))
+    d[2, 0] = d[5, 1] = d[6, 2] = 1.0
+    last = rng.normal(size=N)
+    ref_adv = np.zeros((T, N))
+    for n in range(N):  # plain per-env loop, written from the textbook recursion
+        gae = 0.0
+        for t in reversed(range(T)):
+            nv = last[n] if t == T - 1 else v[t + 1, n]
+            delta = r[t, n] + gamma * nv * (1 - d[t, n]) - v[t, n]
+            gae = delta + gamma * lam * (1 - d[t, n]) * gae
+            ref_adv[t, n] = gae
+    ret, adv = ps.compute_gae(*(torch.tensor(x) for x in (r, v, d, last)), gamma, lam)
+    np.testing.assert_allclose(adv.numpy(), ref_adv, rtol=1e-10)
+    np.testing.assert_allclose(ret.numpy(), ref_adv + v, rtol=1e-10)
+
+
+def test_time_out_bootstrap_in_training_rewards():
+    # a time-out step's reward gets + gamma * V(s_t), so its return target is r + gamma V(s_t) (fact 14)
+    r, v = torch.tensor([[1.0]]), torch.tensor([[5.0]])
+    ret, _ = ps.compute_gae(r + 0.99 * v * 1.0, v, torch.tensor([[1.0]]), torch.tensor([100.0]), 0.99, 0.95)
+    assert ret.item() == pytest.approx(1.0 + 0.99 * 5.0)
+
+
+def test_adaptive_kl_schedule():
+    assert ps.adaptive_lr(1e-3, 0.05, 0.01) == pytest.approx(1e-3 / 1.5)
+    assert ps.adaptive_lr(1e-3, 0.001, 0.01) == pytest.approx(1.5e-3)
+    assert ps.adaptive_lr(1e-3, 0.01, 0.01) == 1e-3
+    assert ps.adaptive_lr(1e-3, 0.0, 0.01) == 1e-3  # kl == 0 leaves the rate alone
+    assert ps.adaptive_lr(1e-5, 1.0, 0.01) == 1e-5  # floor
+    assert ps.adaptive_lr(1e-2, 0.0001, 0.01) == 1e-2  # ceiling
+
+
+def test_normalizer_matches_numpy():
+    rng = np.random.default_rng(1)
+    norm = ps.EmpiricalNormalization(3)
+    chunks = [rng.normal(loc=[1, -2, 5], scale=[0.5, 3, 1], size=(n, 3)) for n in (10, 37, 5, 100)]
+    for c in chunks:
+        norm.update(torch.tensor(c, dtype=torch.float64).float())
+    allx = np.concatenate(chunks)
+    np.testing.assert_allclose(norm.mean.numpy(), allx.mean(0), rtol=1e-4, atol=1e-5)
+    np.testing.assert_allclose(norm.var.numpy(), allx.var(0), rtol=1e-4)
+    x = torch.tensor(allx[:4]).float()
+    np.testing.assert_allclose(norm(x).numpy(), (allx[:4] - allx.mean(0)) / (allx.std(0) + 0.01), rtol=1e-4,
+                               atol=1e-5)
+
+
+def test_ppo_update_reduces_value_loss_and_keeps_shapes():
+    torch.manual_seed(0)
+    agent = ps.Agent(4, 1, (16,), "elu", 0.7)
+    opt = torch.optim.Adam(agent.parameters(), lr=1e-3)
+    n = 256
+    obs = torch.randn(n, 4)
+    with torch.no_grad():
+        dist = agent.distribution(obs)
+        act = dist.sample()
+        batch = dict(obs=obs, actions=act, mu=dist.mean, sigma=dist.stddev, log_prob=dist.log_prob(act).sum(-1),
+                     values=agent.value(obs), returns=obs[:, 0] * 2, advantages=torch.randn(n))
+    cfg = dict(minibatches=4, epochs=5, clip_param=0.2, desired_kl=0.01, value_loss_coef=1.0, entropy_coef=0.0,
+               max_grad_norm=1.0)
+    before = ((agent.value(obs) - batch["returns"]) ** 2).mean().item()
+    for _ in range(60):
+        batch["values"] = agent.value(obs).detach()
+        lr, stats = ps.ppo_update(agent, opt, batch, cfg, 1e-3, torch.Generator().manual_seed(0))
+    after = ((agent.value(obs) - batch["returns"]) ** 2).mean().item()
+    assert after < 0.5 * before
+    assert set(stats) == {"policy_loss", "value_loss", "entropy", "kl", "clip_fraction"}
+
+
+# --- environment ---
+@pytest.mark.parametrize("task,actuated", [("acrobot", "elbow"), ("pendubot", "shoulder"), ("cartpole", "slider"),
+                                           ("double_cartpole", "slider")])
+def test_mjcf_loads_with_right_actuated_joint(task, actuated):
+    m = mujoco.MjModel.from_xml_path(os.path.join(ps.ASSETS, ps.TASKS[task].xml))
+    assert m.nu == 1
+    joint = mujoco.mj_id2name(m, mujoco.mjtObj.mjOBJ_JOINT, m.actuator_trnid[0, 0])
+    assert joint == actuated
+    assert m.actuator_ctrllimited[0] and tuple(m.actuator_ctrlrange[0]) == (-1.0, 1.0)
+    assert round(1 / (60 * m.opt.timestep)) == 2  # 60 Hz control, two substeps
+
+
+@pytest.mark.parametrize("task", PLANAR)
+def test_observation_modes(task):
+    full = ps.StabilizeVecEnv(ps.TASKS[task], 3, "full", sim_threads=1)
+    novel = ps.StabilizeVecEnv(ps.TASKS[task], 3, "no-velocity", sim_threads=1)
+    o_full, _ = full.reset(seed=0)
+    o_nov, _ = novel.reset(seed=0)
+    nv = full.model.nv
+    assert o_full.shape[1] == o_nov.shape[1] + nv  # exactly the velocities are removed
+    np.testing.assert_allclose(o_full[:, :-nv], o_nov)
+    np.testing.assert_allclose(o_full[:, -nv:], full.state[:, 1 + full.model.nq:], rtol=1e-6)
+    # wrap-safe: angle and angle + 2 pi give the same observation
+    s = full._phys()
+    shifted = s.qpos.copy()
+    shifted[:, -1] += 2 * np.pi
+    o2 = full.task.observe(ps.PhysState(shifted, s.qvel, s.sensor, s.goal), True)
+    np.testing.assert_allclose(o2, full.task.observe(s, True), atol=1e-9)
+
+
+def test_initial_states_hang_down_and_bank_is_fixed():
+    task = ps.TASKS["acrobot"]
+    q1, v1, _ = ps.eval_bank(task, 128)
+    q2, _, _ = ps.eval_bank(task, 128)
+    np.testing.assert_array_equal(q1, q2)
+    assert q1.shape == (128, 2) and np.all(np.abs(q1[:, 0] - np.pi) <= 0.2) and np.all(np.abs(v1) <= 0.2)
+
+
+def test_env_autoreset_time_out_and_final_obs():
+    task = ps.TASKS["cartpole"]
+    env = ps.StabilizeVecEnv(task, 2, sim_threads=1)
+    env.reset(seed=0)
+    env.episode_step[:] = [task.episode_steps - 1, 0]
+    obs, _, term, trunc, info = env.step(np.zeros((2, 1)))
+    assert trunc.tolist() == [True, False] and not term.any()
+    assert info["_final_obs"].tolist() == [True, False]
+    assert env.episode_step.tolist() == [0, 1]
+    assert not np.allclose(info["final_obs"][0], obs[0])  # env 0 was reset, its returned obs is the new start
+    assert env.single_observation_space.shape == (5,) and env.observation_space.shape == (2, 5)
+
+
+def test_cart_is_held_by_rail_limit_not_terminated():
+    task = ps.TASKS["cartpole"]
+    env = ps.StabilizeVecEnv(task, 1, sim_threads=1)
+    env.reset_to(np.array([[2.3, np.pi]]), np.array([[3.0, 0.0]]), np.zeros((1, 0)))
+    for _ in range(120):
+        _, _, term, trunc, _ = env.step(np.ones((1, 1)))
+        assert not term.any() and not trunc.any()
+    assert env.state[0, 1] < 2.45  # the joint limit (2.4 m, soft) stops the cart
+
+
+def test_divergence_resets_env_and_is_counted():
+    env = ps.StabilizeVecEnv(ps.TASKS["acrobot"], 3, sim_threads=1)
+    env.reset(seed=0)
+    env.state[1, 3] = np.nan  # a non-finite velocity makes MuJoCo warn and stop that rollout
+    obs, reward, term, trunc, info = env.step(np.zeros((3, 1)))
+    assert info["diverged"].tolist() == [False, True, False]
+    assert trunc[1] and env.diverged_total == 1
+    assert np.isfinite(obs).all() and np.isfinite(reward).all()
+    assert env.episode_step[1] == 0
+
+
+def test_env_matches_plain_mujoco_stepping():
+    task = ps.TASKS["double_cartpole"]
+    env = ps.StabilizeVecEnv(task, 4, sim_threads=2)
+    env.reset(seed=3)
+    actions = np.random.default_rng(0).uniform(-2, 2, size=(5, 4, 1))
+    m, d = env.model, mujoco.MjData(env.model)
+    start = env.state.copy()
+    for a in actions:
+        env.step(a)
+    for i in range(4):  # the same env stepped with mj_step in a Python loop
+        mujoco.mj_setState(m, d, start[i], env.spec)
+        for a in actions:
+            d.ctrl[:] = a[i]
+            for _ in range(env.substeps):
+                mujoco.mj_step(m, d)
+        np.testing.assert_allclose(env.state[i, 1:], np.concatenate([d.qpos, d.qvel]), rtol=1e-12, atol=1e-12)
+
+
+# --- CLI ---
+@pytest.mark.parametrize("task", PLANAR)
+def test_cli_smoke_per_task(task, tmp_path):
+    out = run_cli("--task", task, "--runs-dir", str(tmp_path), *TINY)
+    assert out.returncode == 0, out.stderr
+    (run,) = os.listdir(tmp_path)
+    files = set(os.listdir(tmp_path / run))
+    assert {"config.json", "summary.json", "metrics.csv", "eval.jsonl", "checkpoints"} <= files
+    assert any(f.startswith("events.out.tfevents") for f in files)
+    summary = json.loads((tmp_path / run / "summary.json").read_text())
+    assert summary["iterations"] == 2 and 0 <= summary["final"]["success_rate"] <= 1
+    assert sorted(os.listdir(tmp_path / run / "checkpoints")) == ["best.pt", "model_0.pt", "model_1.pt"]
+    assert len((tmp_path / run / "eval.jsonl").read_text().splitlines()) == 2
+
+
+@pytest.mark.parametrize("flags,needle", [
+    (["--task", "walker"], "unknown task 'walker'; choose one of: acrobot, pendubot, cartpole, double_cartpole"),
+    (["--beta", "-1"], "--beta must be a finite number >= 0"),
+    (["--velocity-cap", "0"], "--velocity-cap must be > 0"),
+    (["--obs", "position"], "unknown --obs 'position'; choose one of: full, no-velocity"),
+    (["--preset", "gpu"], "unknown --preset 'gpu'"),
+    (["--resume", "/nonexistent/run"], "no such checkpoint file or run folder"),
+    (["--num-envs", "0"], "--num-envs must be >= 1"),
+])
+def test_bad_input_one_line_error_and_no_run_folder(flags, needle, tmp_path):
+    out = run_cli(*TINY, "--runs-dir", str(tmp_path / "runs"), *flags)
+    assert out.returncode == 2
+    assert needle in out.stderr and len(out.stderr.strip().splitlines()) == 1, out.stderr
+    assert not (tmp_path / "runs").exists()
+
+
+def test_resume_incompatible_checkpoint_and_run_name_clash(tmp_path):
+    runs = str(tmp_path / "runs")
+    assert run_cli("--task", "cartpole", "--runs-dir", runs, "--run-name", "a", *TINY).returncode == 0
+    ckpt = os.path.join(runs, "a", "checkpoints", "model_1.pt")
+    out = run_cli("--task", "acrobot", "--resume", ckpt, "--runs-dir", runs, *TINY)
+    assert out.returncode == 2 and "checkpoint is for task 'cartpole', not 'acrobot'" in out.stderr
+    out = run_cli("--task", "cartpole", "--obs", "no-velocity", "--resume", ckpt, "--runs-dir", runs, *TINY)
+    assert out.returncode == 2 and "observation size 5" in out.stderr
+    bad = tmp_path / "junk.pt"
+    bad.write_text("not a checkpoint")
+    out = run_cli("--resume", str(bad), "--runs-dir", runs, *TINY)
+    assert out.returncode == 2 and "not a ppo_stabilize checkpoint" in out.stderr
+    out = run_cli("--task", "cartpole", "--beta", "1", "--runs-dir", runs, "--run-name", "a", *TINY)
+    assert out.returncode == 2 and "already exists with another config (differs in beta)" in out.stderr
+    assert sorted(os.listdir(runs)) == ["a"]
+    # the same config again: the finished run is reported, not overwritten
+    before = (tmp_path / "runs" / "a" / "summary.json").read_text()
+    out = run_cli("--task", "cartpole", "--runs-dir", runs, "--run-name", "a", *TINY)
+    assert out.returncode == 0 and "already finished" in out.stdout
+    assert (tmp_path / "runs" / "a" / "summary.json").read_text() == before
+
+
+def test_seed_reproducibility_and_resume_continues_exactly(tmp_path):
+    runs = str(tmp_path / "runs")
+    flags = ["--task", "pendubot", "--runs-dir", runs, *TINY]
+    flags[flags.index("--iterations") + 1] = "4"
+    assert run_cli(*flags, "--run-name", "x").returncode == 0
+    assert run_cli(*flags, "--run-name", "y").returncode == 0
+    def metrics(name):  # drop wall-clock columns
+        rows = (tmp_path / "runs" / name / "metrics.csv").read_text().splitlines()
+        return [",".join(c for j, c in enumerate(r.split(",")) if j not in (2, 3)) for r in rows]
+    assert metrics("x") == metrics("y")
+    # a run stopped after iteration 1 and resumed to 4 iterations reproduces the uninterrupted run
+    short = list(flags)
+    short[short.index("--iterations") + 1] = "2"
+    assert run_cli(*short, "--run-name", "z").returncode == 0
+    out = run_cli(*flags, "--resume", os.path.join(runs, "z"))
+    assert out.returncode == 0, out.stderr
+    assert metrics("z") == metrics("x")
+    ex = [json.loads(l)["dwell"] for l in (tmp_path / "runs" / "x" / "eval.jsonl").read_text().splitlines()]
+    ez = [json.loads(l)["dwell"] for l in (tmp_path / "runs" / "z" / "eval.jsonl").read_text().splitlines()]
+    assert ex == ez
