@@ -148,11 +148,16 @@ class Task:
     success: Callable[[PhysState], np.ndarray]  # Table 4 predicate C_{i,t}
     sample_initial: Callable[[np.random.Generator, int], Tuple[np.ndarray, np.ndarray, np.ndarray]]
     terminated: Optional[Callable[[PhysState], np.ndarray]]  # None: no termination (time-outs only)
+    speed_limit: Optional[np.ndarray]  # per-dof |qvel| clamp after each control step (PhysX-style max joint velocity)
     cpu_preset: Dict[str, object]  # per-task overrides of CPU_PRESET
 
 
-def planar_task(name, xml, n_links, cart, r0_offset, cpu_preset, init_noise=0.2, cart_noise=0.5) -> Task:
-    """The four planar swing-ups. qpos = [cart x]? + [theta1, theta2 (relative)]?; 0 is upright, pi hangs down."""
+def planar_task(name, xml, n_links, cart, r0_offset, cpu_preset, init_noise=0.2, cart_noise=0.5,
+                hinge_speed_limit=20.0, cart_speed_limit=10.0) -> Task:
+    """The four planar swing-ups. qpos = [cart x]? + [theta1, theta2 (relative)]?; 0 is upright, pi hangs down.
+    Joint speeds are clamped (20 rad/s, 10 m/s): with no damping, pumping would otherwise spin the links up without
+    bound (hundreds of rad/s within an episode). The clamp is far outside the success set (0.5 rad/s), so it adds no
+    dissipation near the target (the paper's Assumption 1)."""
     first_hinge = 1 if cart else 0
 
     def absolute_angles(qpos):  # theta1, theta2a = theta1 + theta2, ...
@@ -189,11 +194,12 @@ def planar_task(name, xml, n_links, cart, r0_offset, cpu_preset, init_noise=0.2,
 
     return Task(name=name, xml=xml, control_hz=60.0, episode_steps=600, eval_bank_size=128, goal_dim=0,
                 observe=observe, reward_terms=reward_terms, success=success, sample_initial=sample_initial,
-                terminated=None, cpu_preset=cpu_preset)
+                terminated=None, cpu_preset=cpu_preset,
+                speed_limit=np.array([cart_speed_limit] * cart + [hinge_speed_limit] * n_links))
 
 
 # CPU preset shared by all tasks, then per-task overrides (tuned on 2 cores; see README "CPU preset").
-CPU_PRESET = dict(num_envs=128, num_steps=100, iterations=600, checkpoint_interval=25, hidden=(64, 64),
+CPU_PRESET = dict(num_envs=128, num_steps=600, iterations=300, checkpoint_interval=10, hidden=(64, 64),
                   activation="lrelu", learning_rate=1e-3, desired_kl=0.01, init_std=0.7, entropy_coef=0.005,
                   action_clip=None)
 # Tables 5-6, six-task shared column (the humanoid column comes with the humanoid task).
@@ -299,6 +305,9 @@ class StabilizeVecEnv(gym.vector.VectorEnv):
                            skip_checks=True, nstep=self.substeps, state=self._out, sensordata=self._sens_out)
         self.state[:] = self._out[:, -1]
         self.sensor[:] = self._sens_out[:, -1]
+        if task.speed_limit is not None:
+            qvel = self.state[:, 1 + m.nq:1 + m.nq + m.nv]
+            np.clip(qvel, -task.speed_limit, task.speed_limit, out=qvel)
         # divergence: MuJoCo warnings stop a rollout (its time stops advancing) or the state is not finite
         diverged = ~np.isfinite(self.state).all(axis=1) | (self.state[:, 0] < t_before + self.dt - 0.5 * m.opt.timestep)
         if diverged.any():

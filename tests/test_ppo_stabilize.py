@@ -334,3 +334,35 @@ def test_seed_reproducibility_and_resume_continues_exactly(tmp_path):
     ex = [json.loads(l)["dwell"] for l in (tmp_path / "runs" / "x" / "eval.jsonl").read_text().splitlines()]
     ez = [json.loads(l)["dwell"] for l in (tmp_path / "runs" / "z" / "eval.jsonl").read_text().splitlines()]
     assert ex == ez
+
+
+def test_paper_preset_is_tables_5_and_6():
+    cfg = ps.resolve_config(ps.Args(task="acrobot", preset="paper"))
+    assert (cfg["num_envs"], cfg["num_steps"], cfg["iterations"], cfg["checkpoint_interval"]) == (4096, 600, 2300, 150)
+    assert cfg["hidden"] == [256, 256, 256] and cfg["activation"] == "lrelu"
+    assert (cfg["learning_rate"], cfg["desired_kl"], cfg["init_std"], cfg["entropy_coef"]) == (1e-3, 0.01, 0.7, 0.005)
+    assert (cfg["epochs"], cfg["minibatches"], cfg["gamma"], cfg["gae_lambda"], cfg["clip_param"]) == (5, 4, 0.99,
+                                                                                                      0.95, 0.2)
+    assert cfg["action_clip"] is None and cfg["value_loss_coef"] == 1.0 and cfg["max_grad_norm"] == 1.0
+    # every field can still be overridden
+    assert ps.resolve_config(ps.Args(task="acrobot", preset="paper", num_envs=16))["num_envs"] == 16
+
+
+def test_paper_preset_first_iteration_runs(tmp_path):
+    out = run_cli("--task", "double_cartpole", "--preset", "paper", "--num-envs", "32", "--iterations", "1",
+                  "--eval-bank-size", "4", "--runs-dir", str(tmp_path), "--no-progress")
+    assert out.returncode == 0, out.stderr
+    (run,) = os.listdir(tmp_path)
+    cfg = json.loads((tmp_path / run / "config.json").read_text())
+    assert cfg["hidden"] == [256, 256, 256] and cfg["num_steps"] == 600
+    assert sorted(os.listdir(tmp_path / run / "checkpoints")) == ["best.pt", "model_0.pt"]
+
+
+def test_joint_speed_limit_clamps_runaway_spinning():
+    task = ps.TASKS["pendubot"]
+    env = ps.StabilizeVecEnv(task, 1, sim_threads=1)
+    env.reset_to(np.array([[np.pi, 0.0]]), np.array([[19.9, 0.0]]), np.zeros((1, 0)))
+    for _ in range(600):  # bang-bang pumping along the motion: without the clamp speeds reach hundreds of rad/s
+        env.step(np.sign(env.state[:, 3:4]) + (env.state[:, 3:4] == 0))
+        assert np.all(np.abs(env.state[:, 3:]) <= 20.0)
+    assert env.diverged_total == 0
