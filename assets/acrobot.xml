@@ -2,13 +2,16 @@
      Links: uniform rods, m = 1 kg, l = 1 m, centre of mass at 0.5 m, I_com = m l^2 / 12.
      Joint angles: qpos = 0 is upright (link pointing along +z); hanging down is theta1 = pi.
      theta1 = shoulder (absolute angle of link 1), theta2 = elbow (relative), theta2a = theta1 + theta2.
-     Control: 60 Hz, two 1/120 s RK4 substeps. No joint damping (the paper's low-dissipation setting).
+     Control: 60 Hz, two 1/120 s semi-implicit Euler substeps. No joint damping (the paper's low-dissipation setting).
      Torque bound 6 N m on the elbow (ctrl in [-1, 1] times gear 6, clamped by MuJoCo):
      the shoulder is passive, so swing-up must pump energy through link coupling;
-     6 N m is enough to hold link 2 horizontal (m g lc = 4.9 N m) but the arm cannot be lifted directly. -->
+     6 N m is enough to hold link 2 horizontal (m g lc = 4.9 N m) but the arm cannot be lifted directly.
+     Joint speeds are clamped by ppo_stabilize.py after every control step (20 rad/s hinges, 10 m/s cart; a
+     PhysX-style max joint velocity): without damping, pumping spins the links up without bound and the integrator
+     blows up. The clamp acts only far from the success set (< 0.5 rad/s). -->
 <mujoco model="acrobot">
   <compiler angle="radian"/>
-  <option timestep="0.008333333333333333" integrator="RK4" gravity="0 0 -9.81"/>
+  <option timestep="0.008333333333333333" integrator="Euler" gravity="0 0 -9.81"/>
   <worldbody>
     <body name="link1" pos="0 0 0">
       <joint name="shoulder" type="hinge" axis="0 1 0" damping="0"/>

@@ -3,12 +3,15 @@
      qpos = [cart x, pole angle]; pole angle 0 is upright, hanging down is pi.
      Rail: the cart is kept on it by a joint limit at +-2.4 m (a constraint, not a termination: the reward is negative
      near hanging down, so a termination would teach the agent to terminate).
-     Control: 60 Hz, two 1/120 s RK4 substeps, no damping.
+     Control: 60 Hz, two 1/120 s semi-implicit Euler substeps, no damping.
      Force bound 10 N (ctrl in [-1, 1] times gear 10): the cart's acceleration is at most 10/1.5 = 6.7 m/s^2 < g,
-     so the pole cannot be flipped up in one push and the swing-up must pump energy. -->
+     so the pole cannot be flipped up in one push and the swing-up must pump energy.
+     Joint speeds are clamped by ppo_stabilize.py after every control step (20 rad/s hinges, 10 m/s cart; a
+     PhysX-style max joint velocity): without damping, pumping spins the links up without bound and the integrator
+     blows up. The clamp acts only far from the success set (< 0.5 rad/s). -->
 <mujoco model="cartpole">
   <compiler angle="radian"/>
-  <option timestep="0.008333333333333333" integrator="RK4" gravity="0 0 -9.81"/>
+  <option timestep="0.008333333333333333" integrator="Euler" gravity="0 0 -9.81"/>
   <worldbody>
     <body name="cart" pos="0 0 0">
       <joint name="slider" type="slide" axis="1 0 0" limited="true" range="-2.4 2.4" damping="0"/>

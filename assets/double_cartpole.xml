@@ -2,12 +2,15 @@
      Cart: 1 kg. Links: uniform rods m = 0.5 kg, l = 0.5 m, centre of mass 0.25 m, I_com = m l^2 / 12.
      qpos = [cart x, theta1 (absolute angle of link 1), theta2 (relative)]; 0 is upright, hanging down is theta1 = pi.
      Rail: joint limit at +-2.4 m (a constraint, not a termination).
-     Control: 60 Hz, two 1/120 s RK4 substeps, no damping.
+     Control: 60 Hz, two 1/120 s semi-implicit Euler substeps, no damping.
      Force bound 15 N (ctrl in [-1, 1] times gear 15): cart acceleration at most 15/2 = 7.5 m/s^2 < g,
-     so the links cannot be thrown up in one push and the swing-up must pump energy. -->
+     so the links cannot be thrown up in one push and the swing-up must pump energy.
+     Joint speeds are clamped by ppo_stabilize.py after every control step (20 rad/s hinges, 10 m/s cart; a
+     PhysX-style max joint velocity): without damping, pumping spins the links up without bound and the integrator
+     blows up. The clamp acts only far from the success set (< 0.5 rad/s). -->
 <mujoco model="double_cartpole">
   <compiler angle="radian"/>
-  <option timestep="0.008333333333333333" integrator="RK4" gravity="0 0 -9.81"/>
+  <option timestep="0.008333333333333333" integrator="Euler" gravity="0 0 -9.81"/>
   <worldbody>
     <body name="cart" pos="0 0 0">
       <joint name="slider" type="slide" axis="1 0 0" limited="true" range="-2.4 2.4" damping="0"/>
