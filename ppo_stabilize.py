@@ -210,10 +210,10 @@ PAPER_PRESET = dict(num_envs=4096, num_steps=600, iterations=2300, checkpoint_in
 TASKS: Dict[str, Task] = {
     t.name: t for t in [
         # name, MJCF, links, cart, r0 offset (Table 1), CPU-preset overrides
-        planar_task("acrobot", "acrobot.xml", 2, False, 1.0, dict(iterations=1500)),
-        planar_task("pendubot", "pendubot.xml", 2, False, 1.0, dict(iterations=1000)),
-        planar_task("cartpole", "cartpole.xml", 1, True, 1.0, dict(iterations=500)),
-        planar_task("double_cartpole", "double_cartpole.xml", 2, True, 2.0, dict(iterations=1500)),
+        planar_task("acrobot", "acrobot.xml", 2, False, 1.0, dict(iterations=300)),
+        planar_task("pendubot", "pendubot.xml", 2, False, 1.0, dict(iterations=400)),
+        planar_task("cartpole", "cartpole.xml", 1, True, 1.0, dict(iterations=250)),
+        planar_task("double_cartpole", "double_cartpole.xml", 2, True, 2.0, dict(iterations=600)),
     ]
 }
 
