@@ -709,12 +709,14 @@ def train(args: Args, cfg: dict, run_dir: str, ckpt: Optional[dict]) -> dict:
     generator = torch.Generator().manual_seed(cfg["seed"])
     lr, start_it, best, wall_offset, env_steps = cfg["learning_rate"], 0, None, 0.0, 0
     returns_window = []
+    episode_sums = np.zeros((2, cfg["num_envs"]))  # running return and r0 sum of each env's current episode
     os.makedirs(os.path.join(run_dir, "checkpoints"), exist_ok=True)
     if ckpt is not None:
         agent.load_state_dict(ckpt["agent"])
         optimizer.load_state_dict(ckpt["optimizer"])
         lr, start_it, best = ckpt["learning_rate"], ckpt["iteration"] + 1, ckpt["best"]
         wall_offset, env_steps, returns_window = ckpt["wall_s"], ckpt["env_steps"], ckpt["returns_window"]
+        episode_sums = ckpt["episode_sums"]
         generator.set_state(ckpt["generator"])
         torch.set_rng_state(ckpt["torch_rng"])
         env.restore(ckpt["env"])
@@ -742,8 +744,7 @@ def train(args: Args, cfg: dict, run_dir: str, ckpt: Optional[dict]) -> dict:
     buf = {k: torch.zeros((T, N, d), device=device) for k, d in
            (("obs", obs_dim), ("actions", act_dim), ("mu", act_dim), ("sigma", act_dim))}
     buf.update({k: torch.zeros((T, N), device=device) for k in ("rewards", "dones", "values", "log_prob")})
-    episode_return = np.zeros(N)
-    episode_r0 = np.zeros(N)
+    episode_return, episode_r0 = episode_sums  # views: updated in place, saved with checkpoints
     last_eval = None
     bar = None
     if args.progress:
@@ -829,7 +830,7 @@ def train(args: Args, cfg: dict, run_dir: str, ckpt: Optional[dict]) -> dict:
                 best = dict(last_eval)
             state = dict(agent=agent.state_dict(), optimizer=optimizer.state_dict(), learning_rate=lr, iteration=it,
                          config=cfg, obs_dim=obs_dim, best=best, wall_s=row["wall_s"], env_steps=env_steps,
-                         returns_window=returns_window, generator=generator.get_state(),
+                         returns_window=returns_window, episode_sums=episode_sums.copy(), generator=generator.get_state(),
                          torch_rng=torch.get_rng_state(), env=env.snapshot(), eval=last_eval)
             path = os.path.join(run_dir, "checkpoints", f"model_{it}.pt")
             atomic_torch_save(state, path)
