@@ -132,7 +132,8 @@ def e_c(theta: np.ndarray) -> np.ndarray:
 
 
 def wrap_angle(theta: np.ndarray) -> np.ndarray:
-    return (theta + np.pi) % (2.0 * np.pi) - np.pi
+    """Angle in [-pi, pi]; exact (no rounding) for angles already in range."""
+    return theta - 2.0 * np.pi * np.round(theta / (2.0 * np.pi))
 
 
 @dataclass(frozen=True)
@@ -300,30 +301,30 @@ class StabilizeVecEnv(gym.vector.VectorEnv):
     def step(self, actions):
         task, m = self.task, self.model
         self._ctrl[:] = np.asarray(actions, dtype=np.float64).reshape(self.num_envs, 1, m.nu)
-        t_before = self.state[:, 0].copy()
         self._pool.rollout(self._models, self._datas, self.state, self._ctrl, control_spec=mujoco.mjtState.mjSTATE_CTRL,
                            skip_checks=True, nstep=self.substeps, state=self._out, sensordata=self._sens_out)
-        self.state[:] = self._out[:, -1]
-        self.sensor[:] = self._sens_out[:, -1]
+        new_state, new_sensor = self._out[:, -1], self._sens_out[:, -1]
+        # divergence: a MuJoCo warning stops that rollout (its time stops advancing) or the state is not finite.
+        # The env keeps its last valid (pre-step) state, which gives this step's reward and final_obs, and is reset.
+        diverged = ~np.isfinite(new_state).all(axis=1) | (
+            new_state[:, 0] < self.state[:, 0] + self.dt - 0.5 * m.opt.timestep)
+        if diverged.any():
+            new_state[diverged], new_sensor[diverged] = self.state[diverged], self.sensor[diverged]
+        self.state[:], self.sensor[:] = new_state, new_sensor
         if task.speed_limit is not None:
             qvel = self.state[:, 1 + m.nq:1 + m.nq + m.nv]
             np.clip(qvel, -task.speed_limit, task.speed_limit, out=qvel)
-        # divergence: MuJoCo warnings stop a rollout (its time stops advancing) or the state is not finite
-        diverged = ~np.isfinite(self.state).all(axis=1) | (self.state[:, 0] < t_before + self.dt - 0.5 * m.opt.timestep)
-        if diverged.any():
-            self.state[diverged] = 0.0
-            self.sensor[diverged] = 0.0
         s = self._phys()
         r0, e_v = task.reward_terms(s)
         e_v_used = e_v if self.velocity_cap is None else np.minimum(e_v, self.velocity_cap)
         reward = r0 - self.beta * e_v_used  # Table 1 / eq. 3: r_beta,c = r0 - beta * min(e_v, c)
+        if diverged.any():  # only a non-finite state given to step() can leave non-finite values here
+            reward, r0, e_v = (np.nan_to_num(x, nan=0.0, posinf=0.0, neginf=0.0) for x in (reward, r0, e_v))
         success = task.success(s)
         terminated = task.terminated(s) if task.terminated is not None else np.zeros(self.num_envs, dtype=bool)
         self.episode_step += 1
         truncated = (self.episode_step >= task.episode_steps) | diverged
         terminated &= ~diverged
-        for arr in (reward, r0, e_v, success):
-            arr[diverged] = 0
         obs = self._observe()
         done = terminated | truncated
         info = {"r0": r0, "e_v": e_v, "success": success, "diverged": diverged}
@@ -436,6 +437,11 @@ def compute_gae(rewards, values, dones, last_values, gamma: float, lam: float):
     return advantages + values, advantages
 
 
+def bootstrap_time_outs(rewards, values, time_outs, gamma: float):
+    """rsl_rl time-out bootstrapping (fact 14): r_t += gamma * V(s_t) on time-out steps, V of the pre-step obs."""
+    return rewards + gamma * values * time_outs
+
+
 def adaptive_lr(lr: float, kl_mean: float, desired_kl: float) -> float:
     """rsl_rl's adaptive schedule (fact 25), applied every minibatch."""
     if kl_mean > 2.0 * desired_kl:
@@ -511,16 +517,19 @@ def success_metrics(inside: np.ndarray, dt: float) -> dict:
 def evaluate(agent: Agent, env: StabilizeVecEnv, bank, device, action_clip: Optional[float]) -> dict:
     obs, _ = env.reset_to(*bank)
     inside, r0_sum, ev_sum = [], 0.0, 0.0
+    diverged = np.zeros(env.num_envs, dtype=bool)  # a diverged trajectory is outside the set from then on
     for _ in range(env.task.episode_steps):
         action = agent.act_deterministic(torch.as_tensor(obs, device=device))
         if action_clip is not None:
             action = action.clamp(-action_clip, action_clip)
         obs, _, _, _, info = env.step(action.cpu().numpy())
-        inside.append(info["success"])
+        diverged |= info["diverged"]
+        inside.append(info["success"] & ~diverged)
         r0_sum += info["r0"].mean()
         ev_sum += info["e_v"].mean()
     metrics = success_metrics(np.stack(inside), env.dt)
-    metrics.update(mean_r0=float(r0_sum / env.task.episode_steps), mean_e_v=float(ev_sum / env.task.episode_steps))
+    metrics.update(mean_r0=float(r0_sum / env.task.episode_steps), mean_e_v=float(ev_sum / env.task.episode_steps),
+                   diverged=int(diverged.sum()))
     return metrics
 
 
@@ -568,6 +577,9 @@ def resolve_config(args: Args) -> dict:
     if not 0 < cfg["gamma"] <= 1 or not 0 <= cfg["gae_lambda"] <= 1:
         raise ConfigError(f"--gamma must be in (0, 1] and --gae-lambda in [0, 1], got {cfg['gamma']}, "
                           f"{cfg['gae_lambda']}")
+    for key in ("entropy_coef", "value_loss_coef"):
+        if not cfg[key] >= 0:
+            raise ConfigError(f"--{key.replace('_', '-')} must be >= 0, got {cfg[key]}")
     if cfg["desired_kl"] is not None and not cfg["desired_kl"] > 0:
         raise ConfigError(f"--desired-kl must be > 0 (or None for a fixed learning rate), got {cfg['desired_kl']}")
     if cfg["action_clip"] is not None and not cfg["action_clip"] > 0:
@@ -656,6 +668,25 @@ def truncate_log(path: str, last_iteration: int, key: str = "iteration"):
     os.replace(path + ".tmp", path)
 
 
+def set_aside_later_checkpoints(run_dir: str, ckpt: dict):
+    """Resuming from an older checkpoint: move the later ones (an abandoned branch) into a subfolder, never delete
+    them, and make best.pt the best of the branch being continued."""
+    ckpt_dir = os.path.join(run_dir, "checkpoints")
+    later = [f for f in os.listdir(ckpt_dir) if f.startswith("model_") and f.endswith(".pt")
+             and int(f[6:-3]) > ckpt["iteration"]]
+    if not later:
+        return
+    aside = os.path.join(ckpt_dir, f"abandoned_after_{ckpt['iteration']}_{int(time.time())}")
+    os.makedirs(aside)
+    for f in later + (["best.pt"] if os.path.exists(os.path.join(ckpt_dir, "best.pt")) else []):
+        os.replace(os.path.join(ckpt_dir, f), os.path.join(aside, f))
+    best_file = os.path.join(ckpt_dir, f"model_{ckpt['best']['iteration']}.pt") if ckpt["best"] else None
+    if best_file and os.path.exists(best_file):
+        atomic_torch_save(torch.load(best_file, map_location="cpu", weights_only=False),
+                          os.path.join(ckpt_dir, "best.pt"))
+    print(f"checkpoints after iteration {ckpt['iteration']} moved to {aside}")
+
+
 def prepare_run(args: Args, cfg: dict):
     """Decide the run folder and whether to resume. All checks happen before anything is written.
     Returns (run_dir, checkpoint or None, finished_summary or None)."""
@@ -719,10 +750,13 @@ def train(args: Args, cfg: dict, run_dir: str, ckpt: Optional[dict]) -> dict:
         episode_sums = ckpt["episode_sums"]
         generator.set_state(ckpt["generator"])
         torch.set_rng_state(ckpt["torch_rng"])
+        if device.type == "cuda" and ckpt.get("cuda_rng") is not None:
+            torch.cuda.set_rng_state(ckpt["cuda_rng"], device)
         env.restore(ckpt["env"])
         obs = env._observe()
         for name in ("metrics.csv", "eval.jsonl"):
             truncate_log(os.path.join(run_dir, name), ckpt["iteration"])
+        set_aside_later_checkpoints(run_dir, ckpt)
         print(f"resuming {run_dir} from iteration {ckpt['iteration']} ({ckpt['path']})")
     else:
         obs, _ = env.reset()
@@ -771,7 +805,7 @@ def train(args: Args, cfg: dict, run_dir: str, ckpt: Optional[dict]) -> dict:
                 buf["obs"][t], buf["actions"][t], buf["values"][t] = obs_t, action, value
                 buf["log_prob"][t] = dist.log_prob(action).sum(-1)
                 buf["mu"][t], buf["sigma"][t] = dist.mean, dist.stddev
-                buf["rewards"][t] = reward_t + cfg["gamma"] * value * truncated_t  # time-out bootstrap (fact 14)
+                buf["rewards"][t] = bootstrap_time_outs(reward_t, value, truncated_t, cfg["gamma"])
                 buf["dones"][t] = torch.as_tensor(terminated | truncated, device=device, dtype=torch.float32)
                 episode_return += reward
                 episode_r0 += info["r0"]
@@ -831,7 +865,8 @@ def train(args: Args, cfg: dict, run_dir: str, ckpt: Optional[dict]) -> dict:
             state = dict(agent=agent.state_dict(), optimizer=optimizer.state_dict(), learning_rate=lr, iteration=it,
                          config=cfg, obs_dim=obs_dim, best=best, wall_s=row["wall_s"], env_steps=env_steps,
                          returns_window=returns_window, episode_sums=episode_sums.copy(), generator=generator.get_state(),
-                         torch_rng=torch.get_rng_state(), env=env.snapshot(), eval=last_eval)
+                         torch_rng=torch.get_rng_state(), env=env.snapshot(), eval=last_eval,
+                         cuda_rng=torch.cuda.get_rng_state(device) if device.type == "cuda" else None)
             path = os.path.join(run_dir, "checkpoints", f"model_{it}.pt")
             atomic_torch_save(state, path)
             if is_best:
@@ -880,12 +915,16 @@ def main(argv=None) -> int:
     args = tyro.cli(Args, args=argv)
     try:
         cfg = resolve_config(args)
-        if args.device.startswith("cuda") and not torch.cuda.is_available():
-            raise ConfigError(f"--device {args.device}: CUDA is not available on this machine; use --device cpu")
         try:
-            torch.device(args.device)
+            device = torch.device(args.device)
         except RuntimeError:
             raise ConfigError(f"--device {args.device!r} is not a torch device (e.g. cpu, cuda, cuda:0)") from None
+        if device.type == "cuda" and not torch.cuda.is_available():
+            raise ConfigError(f"--device {args.device}: CUDA is not available on this machine; use --device cpu")
+        if device.type == "cuda" and (device.index or 0) >= torch.cuda.device_count():
+            raise ConfigError(f"--device {args.device}: this machine has {torch.cuda.device_count()} CUDA device(s)")
+        if device.type not in ("cpu", "cuda"):
+            raise ConfigError(f"--device {args.device}: only cpu and cuda are supported")
         run_dir, ckpt, finished = prepare_run(args, cfg)
     except ConfigError as exc:
         print(f"error: {exc}", file=sys.stderr)

@@ -1,5 +1,6 @@
 """Tests of ppo_stabilize.py: formulas against hand values, metrics on synthetic trajectories, PPO pieces against
 plain-loop references, the environment, the CLI (smoke per task, bad input, resume, reproducibility)."""
+import copy
 import json
 import math
 import os
@@ -79,6 +80,13 @@ def test_env_reward_is_r0_minus_beta_times_capped_e_v():
     ("cartpole", [0.0, 0.1], [0.6, 0.0], False),  # cart speed does
     ("double_cartpole", [0.0, 0.1, -0.2], [0.1, 0.1, 0.1], True),  # theta2a = -0.1
     ("double_cartpole", [0.0, 0.1, 0.1], [0.1, 0.1, 0.1], False),  # theta2a = 0.2
+    ("acrobot", [0.0, 0.15], [0.0, 0.0], False),  # strict: theta2a = 0.15 is outside
+    ("acrobot", [0.0, 0.0], [0.0, 0.5], False),  # strict speed bound
+    ("pendubot", [0.0, 0.0], [0.1, 0.51], False),  # fast second link
+    ("pendubot", [-2 * math.pi + 0.05, 0.0], [0.0, 0.0], True),  # wrap near -2 pi
+    ("pendubot", [math.pi, 0.0], [0.0, 0.0], False),  # hanging down
+    ("double_cartpole", [0.0, 0.0, 0.0], [0.6, 0.0, 0.0], False),  # cart speed
+    ("double_cartpole", [0.0, 0.0, 0.0], [0.0, 0.0, -0.6], False),  # second link speed
 ])
 def test_success_predicates(task, qpos, qvel, inside):
     assert bool(ps.TASKS[task].success(state(task, qpos, qvel))[0]) is inside
@@ -119,11 +127,14 @@ def test_gae_with_time_outs_matches_plain_loop():
     np.testing.assert_allclose(ret.numpy(), ref_adv + v, rtol=1e-10)
 
 
-def test_time_out_bootstrap_in_training_rewards():
-    # a time-out step's reward gets + gamma * V(s_t), so its return target is r + gamma V(s_t) (fact 14)
-    r, v = torch.tensor([[1.0]]), torch.tensor([[5.0]])
-    ret, _ = ps.compute_gae(r + 0.99 * v * 1.0, v, torch.tensor([[1.0]]), torch.tensor([100.0]), 0.99, 0.95)
-    assert ret.item() == pytest.approx(1.0 + 0.99 * 5.0)
+def test_time_out_bootstrap():
+    # only time-out steps get + gamma * V(s_t) (fact 14); the done then cuts GAE, so the target is r + gamma V(s_t)
+    r, v, time_out = torch.tensor([[1.0, 1.0]]), torch.tensor([[5.0, 5.0]]), torch.tensor([[1.0, 0.0]])
+    boot = ps.bootstrap_time_outs(r, v, time_out, 0.99)
+    assert boot.tolist() == [[pytest.approx(1.0 + 0.99 * 5.0), 1.0]]
+    ret, _ = ps.compute_gae(boot, v, torch.tensor([[1.0, 0.0]]), torch.tensor([100.0, 100.0]), 0.99, 0.95)
+    assert ret[0, 0].item() == pytest.approx(1.0 + 0.99 * 5.0)
+    assert ret[0, 1].item() == pytest.approx(1.0 + 0.99 * 100.0)  # not done: bootstraps from the next value
 
 
 def test_adaptive_kl_schedule():
@@ -171,6 +182,83 @@ def test_ppo_update_reduces_value_loss_and_keeps_shapes():
     assert set(stats) == {"policy_loss", "value_loss", "entropy", "kl", "clip_fraction"}
 
 
+def _ppo_batch(agent, n=64, seed=0):
+    g = torch.Generator().manual_seed(seed)
+    obs = torch.randn(n, 4, generator=g)
+    with torch.no_grad():
+        dist = agent.distribution(obs)
+        act = dist.mean + dist.stddev * torch.randn(n, 2, generator=g)
+        values = agent.value(obs)
+        return dict(obs=obs, actions=act, mu=dist.mean, sigma=dist.stddev, log_prob=dist.log_prob(act).sum(-1),
+                    values=values + 0.3 * torch.randn(n, generator=g),  # old values differ: value clip active
+                    returns=values + 2.0 * torch.randn(n, generator=g), advantages=torch.randn(n, generator=g))
+
+
+def test_ppo_update_step_matches_hand_written_loss():
+    # one epoch, one minibatch, plain SGD: the parameter change must be -lr * grad of the loss written from the
+    # formulas (Gaussian log-density by hand, ratio clip, value clip with the same eps, entropy bonus)
+    torch.manual_seed(0)
+    agent = ps.Agent(4, 2, (8,), "tanh", 0.7)
+    batch = _ppo_batch(agent)
+    with torch.no_grad():  # a policy step away from the rollout policy, so the ratio clip is active
+        for p in agent.actor.parameters():
+            p.add_(0.3 * torch.randn_like(p))
+    ref = copy.deepcopy(agent)
+    cfg = dict(minibatches=1, epochs=1, clip_param=0.2, desired_kl=None, value_loss_coef=0.7, entropy_coef=0.05,
+               max_grad_norm=1e9)
+    lr = 0.05
+    ps.ppo_update(agent, torch.optim.SGD(agent.parameters(), lr=lr), batch, cfg, lr, torch.Generator())
+    mu = ref.actor(ref.normalizer(batch["obs"]))
+    sigma = ref.std
+    log_prob = (-0.5 * ((batch["actions"] - mu) / sigma) ** 2 - torch.log(sigma) - 0.5 * math.log(2 * math.pi)).sum(-1)
+    entropy = (0.5 + 0.5 * math.log(2 * math.pi) + torch.log(sigma)).sum() * torch.ones(len(mu))
+    ratio = torch.exp(log_prob - batch["log_prob"])
+    adv = batch["advantages"]
+    clipped_ratio = torch.where(ratio > 1.2, torch.tensor(1.2), torch.where(ratio < 0.8, torch.tensor(0.8), ratio))
+    assert ((ratio - 1).abs() > 0.2).any()
+    surrogate = torch.maximum(-adv * ratio, -adv * clipped_ratio).mean()
+    v = ref.critic(ref.normalizer(batch["obs"])).squeeze(-1)
+    v_old, ret = batch["values"], batch["returns"]
+    v_clip = v_old + torch.where(v - v_old > 0.2, torch.tensor(0.2), torch.where(v - v_old < -0.2, torch.tensor(-0.2),
+                                                                                 v - v_old))
+    value_loss = torch.maximum((v - ret) ** 2, (v_clip - ret) ** 2).mean()
+    loss = surrogate + 0.7 * value_loss - 0.05 * entropy.mean()
+    loss.backward()
+    for (name, p_new), p_ref in zip(agent.named_parameters(), ref.parameters()):
+        np.testing.assert_allclose((p_new - p_ref).detach().numpy(), (-lr * p_ref.grad).numpy(), rtol=1e-4,
+                                   atol=1e-7, err_msg=name)
+
+
+def test_ppo_update_clips_actor_and_critic_gradients_separately():
+    torch.manual_seed(1)
+    agent = ps.Agent(4, 2, (8,), "tanh", 0.7)
+    batch = _ppo_batch(agent, seed=1)
+    batch["returns"] = batch["returns"] * 1000  # huge critic gradient
+    before = copy.deepcopy(agent)
+    cfg = dict(minibatches=1, epochs=1, clip_param=0.2, desired_kl=None, value_loss_coef=1.0, entropy_coef=0.0,
+               max_grad_norm=0.01)
+    ps.ppo_update(agent, torch.optim.SGD(agent.parameters(), lr=1.0), batch, cfg, 1.0, torch.Generator())
+    def step_norm(params_new, params_old):
+        return torch.sqrt(sum(((a - b) ** 2).sum() for a, b in zip(params_new, params_old))).item()
+    # each group's step is its own clipped gradient: norm 0.01 for both (a joint clip would starve the actor)
+    assert step_norm(agent.critic.parameters(), before.critic.parameters()) == pytest.approx(0.01, rel=1e-3)
+    assert step_norm(agent.actor_parameters(), before.actor_parameters()) == pytest.approx(0.01, rel=1e-3)
+
+
+def test_ppo_update_adapts_learning_rate_every_minibatch():
+    torch.manual_seed(2)
+    agent = ps.Agent(4, 2, (8,), "tanh", 0.7)
+    batch = _ppo_batch(agent, seed=2)
+    cfg = dict(minibatches=4, epochs=2, clip_param=0.2, desired_kl=0.01, value_loss_coef=1.0, entropy_coef=0.0,
+               max_grad_norm=1.0)
+    opt = torch.optim.Adam(agent.parameters(), lr=1e-4)
+    lr, _ = ps.ppo_update(agent, opt, batch, cfg, 1e-4, torch.Generator())
+    # the first minibatch has KL = 0 exactly (policy = rollout policy): no change; after that the KL is tiny, so
+    # every later minibatch multiplies the rate by 1.5 (7 of the 8 minibatches)
+    assert lr == pytest.approx(1e-4 * 1.5 ** 7)
+    assert all(g["lr"] == lr for g in opt.param_groups)
+
+
 # --- environment ---
 @pytest.mark.parametrize("task,actuated", [("acrobot", "elbow"), ("pendubot", "shoulder"), ("cartpole", "slider"),
                                            ("double_cartpole", "slider")])
@@ -203,7 +291,11 @@ def test_observation_modes(task):
 
 def test_initial_states_hang_down_and_bank_is_fixed():
     task = ps.TASKS["acrobot"]
+    np.random.seed(1)
+    torch.manual_seed(1)
     q1, v1, _ = ps.eval_bank(task, 128)
+    np.random.seed(2)  # the bank depends on no global seed (training seeds)
+    torch.manual_seed(2)
     q2, _, _ = ps.eval_bank(task, 128)
     np.testing.assert_array_equal(q1, q2)
     assert q1.shape == (128, 2) and np.all(np.abs(q1[:, 0] - np.pi) <= 0.2) and np.all(np.abs(v1) <= 0.2)
@@ -232,15 +324,35 @@ def test_cart_is_held_by_rail_limit_not_terminated():
     assert env.state[0, 1] < 2.45  # the joint limit (2.4 m, soft) stops the cart
 
 
-def test_divergence_resets_env_and_is_counted():
+@pytest.mark.parametrize("bad", [np.nan, 1e12])
+def test_divergence_resets_env_and_is_counted(bad):
     env = ps.StabilizeVecEnv(ps.TASKS["acrobot"], 3, sim_threads=1)
     env.reset(seed=0)
-    env.state[1, 3] = np.nan  # a non-finite velocity makes MuJoCo warn and stop that rollout
+    env.state[1, 3] = bad  # a non-finite or huge velocity makes MuJoCo warn and stop that rollout
+    pre_step_obs = env._observe()[1].copy()
     obs, reward, term, trunc, info = env.step(np.zeros((3, 1)))
     assert info["diverged"].tolist() == [False, True, False]
-    assert trunc[1] and env.diverged_total == 1
+    assert trunc[1] and not trunc[0] and not trunc[2] and env.diverged_total == 1
     assert np.isfinite(obs).all() and np.isfinite(reward).all()
-    assert env.episode_step[1] == 0
+    assert env.episode_step[1] == 0 and abs(env.state[1, 1] - np.pi) <= 0.2 and abs(env.state[1, 2]) <= 0.2  # fresh start
+    if np.isfinite(bad):  # the diverged env ends on its last valid state (speed-clamped), not on a made-up one
+        pre_step_obs[-2:] = np.clip(pre_step_obs[-2:], -20.0, 20.0)
+        np.testing.assert_allclose(info["final_obs"][1], pre_step_obs, rtol=1e-6)
+
+
+def test_evaluation_counts_a_diverged_trajectory_as_outside():
+    task = ps.TASKS["acrobot"]
+    env = ps.StabilizeVecEnv(task, 2, sim_threads=1)
+    agent = ps.Agent(env.single_observation_space.shape[0], 1, (4,), "tanh", 0.7)
+    with torch.no_grad():
+        for p in agent.actor.parameters():
+            p.zero_()
+    upright = (np.zeros((2, 2)), np.zeros((2, 2)), np.zeros((2, 0)))
+    m = ps.evaluate(agent, env, upright, "cpu", None)  # zero torque from exact upright: stays inside
+    assert m["success_rate"] == 1.0 and m["dwell"] == pytest.approx(10.0) and m["diverged"] == 0
+    bad = (np.zeros((2, 2)), np.array([[0.0, 0.0], [np.nan, 0.0]]), np.zeros((2, 0)))
+    m = ps.evaluate(agent, env, bad, "cpu", None)
+    assert m["diverged"] == 1 and m["success_rate"] == 0.5 and m["dwell"] == pytest.approx(5.0)
 
 
 def test_env_matches_plain_mujoco_stepping():
@@ -344,6 +456,7 @@ def test_paper_preset_is_tables_5_and_6():
     assert (cfg["epochs"], cfg["minibatches"], cfg["gamma"], cfg["gae_lambda"], cfg["clip_param"]) == (5, 4, 0.99,
                                                                                                       0.95, 0.2)
     assert cfg["action_clip"] is None and cfg["value_loss_coef"] == 1.0 and cfg["max_grad_norm"] == 1.0
+    assert cfg["eval_bank_size"] == 128
     # every field can still be overridden
     assert ps.resolve_config(ps.Args(task="acrobot", preset="paper", num_envs=16))["num_envs"] == 16
 
