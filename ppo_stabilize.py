@@ -199,9 +199,11 @@ def planar_task(name, xml, n_links, cart, r0_offset, cpu_preset, init_noise=0.2,
                 speed_limit=np.array([cart_speed_limit] * cart + [hinge_speed_limit] * n_links))
 
 
-# CPU preset shared by all tasks, then per-task overrides (tuned on 2 cores; see README "CPU preset").
+# CPU preset shared by all tasks, then per-task overrides (tuned on 2 cores; see README "Presets"). ELU, not the
+# paper's LeakyReLU: with [64, 64] LeakyReLU nets, 2 of 3 cartpole seeds first learned to keep still while the critic
+# caught up with the return scale (results/tuning/).
 CPU_PRESET = dict(num_envs=128, num_steps=600, iterations=300, checkpoint_interval=10, hidden=(64, 64),
-                  activation="lrelu", learning_rate=1e-3, desired_kl=0.01, init_std=0.7, entropy_coef=0.005,
+                  activation="elu", learning_rate=1e-3, desired_kl=0.01, init_std=0.7, entropy_coef=0.005,
                   action_clip=None)
 # Tables 5-6, six-task shared column (the humanoid column comes with the humanoid task).
 PAPER_PRESET = dict(num_envs=4096, num_steps=600, iterations=2300, checkpoint_interval=150, hidden=(256, 256, 256),
@@ -213,7 +215,7 @@ TASKS: Dict[str, Task] = {
         # name, MJCF, links, cart, r0 offset (Table 1), CPU-preset overrides
         planar_task("acrobot", "acrobot.xml", 2, False, 1.0, dict(iterations=300)),
         planar_task("pendubot", "pendubot.xml", 2, False, 1.0, dict(iterations=400)),
-        planar_task("cartpole", "cartpole.xml", 1, True, 1.0, dict(iterations=250)),
+        planar_task("cartpole", "cartpole.xml", 1, True, 1.0, dict(iterations=200)),
         planar_task("double_cartpole", "double_cartpole.xml", 2, True, 2.0, dict(iterations=600)),
     ]
 }
