@@ -69,31 +69,31 @@ class Args:
 
     # --- scale (None = take the preset's value) ---
     num_envs: Optional[int] = None
-    """parallel environments"""
+    """parallel environments (None: the preset's value)"""
     num_steps: Optional[int] = None
-    """rollout steps per environment per PPO iteration"""
+    """rollout steps per environment per PPO iteration (None: the preset's value)"""
     iterations: Optional[int] = None
-    """PPO iterations"""
+    """PPO iterations (None: the preset's value)"""
     checkpoint_interval: Optional[int] = None
-    """checkpoint + evaluation every this many iterations (and at the last iteration)"""
+    """checkpoint + evaluation every this many iterations (and at the last iteration) (None: the preset's value)"""
     hidden: Optional[Tuple[int, ...]] = None
-    """hidden widths of the actor and of the critic, e.g. --hidden 64 64"""
+    """hidden widths of the actor and of the critic, e.g. --hidden 64 64 (None: the preset's value)"""
     activation: Optional[str] = None
-    """hidden activation: elu, lrelu, relu, tanh"""
+    """hidden activation: elu, lrelu, relu, tanh (None: the preset's value)"""
     eval_bank_size: Optional[int] = None
-    """number of fixed initial states in the evaluation bank (paper: 128)"""
+    """number of fixed initial states in the evaluation bank (None: the task's, 128 as the paper)"""
 
     # --- PPO (rsl_rl semantics, Tables 5-6; None = preset value) ---
     learning_rate: Optional[float] = None
-    """initial Adam learning rate (then adapted by the KL schedule)"""
+    """initial Adam learning rate (then adapted by the KL schedule) (None: the preset's value)"""
     desired_kl: Optional[float] = None
-    """target KL of the adaptive learning-rate schedule"""
+    """target KL of the adaptive learning-rate schedule (None: the preset's value)"""
     init_std: Optional[float] = None
-    """initial state-independent action std (learned)"""
+    """initial state-independent action std (learned) (None: the preset's value)"""
     entropy_coef: Optional[float] = None
-    """entropy bonus coefficient"""
+    """entropy bonus coefficient (None: the preset's value)"""
     action_clip: Optional[float] = None
-    """clip actions sent to the simulator to [-x, x] (runner action clipping); None = not set"""
+    """clip actions sent to the simulator to [-x, x] (runner action clipping; unset in both presets here)"""
     gamma: float = 0.99
     """discount"""
     gae_lambda: float = 0.95
