@@ -1,0 +1,103 @@
+"""Tests of toy_double_integrator.py: Appendix E's formulas against Monte Carlo, the plant, a short PPO run, the CLI."""
+import json
+import os
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+import torch
+
+ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+sys.path.insert(0, ROOT)
+import toy_double_integrator as toy  # noqa: E402
+
+
+def run_cli(*args):
+    return subprocess.run([sys.executable, os.path.join(ROOT, "toy_double_integrator.py"), *args],
+                          capture_output=True, text=True, timeout=300)
+
+
+def test_optimal_policy_reaches_origin_in_two_steps_and_return_matches_j_star():
+    gen = torch.Generator().manual_seed(0)
+    x = toy.sample_initial(gen, 200000, 2, 1.5, 0.7)
+    x0 = x.clone()
+    ret = torch.zeros(len(x))
+    gamma = 0.9
+    for t in range(6):
+        ret += gamma ** t * -(x[:, 0] ** 2)
+        x = toy.plant_step(x, toy.optimal_action(x[:, 0], x[:, 1]), 1e9)
+        if t >= 1:
+            assert x.abs().max() < 1e-5  # (q0, v0) -> (q0 + v0, -q0 - v0) -> (0, 0)
+    np.testing.assert_allclose(ret.numpy(), -(x0[:, 0] ** 2 + gamma * (x0[:, 0] + x0[:, 1]) ** 2).numpy(), rtol=1e-5,
+                               atol=1e-6)
+    assert ret.mean().item() == pytest.approx(toy.optimal_return(1.5, 0.7, gamma), rel=0.01)  # MC vs closed form
+
+
+def test_q_only_optimum_and_irreducible_error_by_monte_carlo():
+    rng = np.random.default_rng(0)
+    q = rng.uniform(-1, 1, 400000)
+    v = rng.uniform(-0.8, 0.8, 400000)
+    # independent v: E[v | q] = 0, Var(v | q) = nu^2 / 3
+    mu_star = toy.q_only_optimal_mean(q, 0.0)
+    np.testing.assert_allclose(mu_star, -q)
+    err = np.mean((mu_star - toy.optimal_action(q, v)) ** 2)
+    assert err == pytest.approx(toy.irreducible_error(0.8 ** 2 / 3), rel=0.01)
+    # mu_q* minimizes the local cost averaged over hidden v: shifting it by any c costs c^2 more
+    for c in (-0.3, 0.2):
+        assert np.mean((mu_star + c - toy.optimal_action(q, v)) ** 2) == pytest.approx(err + c ** 2, rel=0.01)
+
+
+def test_local_advantage_has_zero_mean_and_gradient_two_times_a_star_minus_mu():
+    gen = torch.Generator().manual_seed(1)
+    q, v, mu, sigma = 0.4, -0.7, 0.3, 0.6
+    a = mu + sigma * torch.randn(1_000_000, generator=gen, dtype=torch.float64)
+    adv = toy.local_advantage(a, mu, sigma, toy.optimal_action(q, v))
+    assert adv.mean().item() == pytest.approx(0.0, abs=0.01)  # A~ is an advantage: zero mean under pi
+    grad = toy.ppo_mean_gradient_mc(q, v, mu, sigma, 1_000_000, gen)
+    assert grad == pytest.approx(2 * (toy.optimal_action(q, v) - mu), abs=0.02)
+
+
+def test_chain_plant_and_state_bound():
+    x = torch.tensor([[1.0, 2.0, 3.0]])
+    nxt = toy.plant_step(x, torch.tensor([0.5]), 100.0)
+    assert nxt.tolist() == [[3.0, 5.0, 3.5]]
+    assert toy.plant_step(torch.tensor([[9.0, 9.0]]), torch.tensor([9.0]), 10.0).tolist() == [[10.0, 10.0]]
+
+
+def test_short_ppo_full_observation_beats_q_only():
+    args = toy.Args(num_envs=256, iterations=40, horizon=24, eval_horizon=40, threads=1)
+    torch.set_num_threads(1)
+    full = toy.train(args, 2, 2, 0)
+    qonly = toy.train(args, 2, 1, 0)
+    ef = toy.evaluate(args, toy.mean_policy(full), 2, 2)
+    eq = toy.evaluate(args, toy.mean_policy(qonly), 2, 1)
+    assert ef["final_abs_q"] < eq["final_abs_q"]
+    assert ef["discounted_return"] > eq["discounted_return"]
+
+
+def test_cli_smoke_pair_and_chain(tmp_path):
+    out = run_cli("--iterations", "2", "--num-envs", "64", "--eval-bank-size", "16", "--out-dir", str(tmp_path),
+                  "--threads", "1")
+    assert out.returncode == 0, out.stderr
+    res = json.loads((tmp_path / "double_integrator_s0.json").read_text())
+    assert {"full", "q_only", "optimal", "gradient_check", "J_star_analytic"} <= set(res)
+    assert (tmp_path / "double_integrator_s0.png").exists()
+    assert any(os.scandir(tmp_path / "tb"))
+    out = run_cli("--mode", "chain", "--order", "3", "--obs-order", "2", "--iterations", "2", "--num-envs", "64",
+                  "--eval-bank-size", "16", "--out-dir", str(tmp_path), "--threads", "1")
+    assert out.returncode == 0, out.stderr
+    assert json.loads((tmp_path / "chain_d3_k2_s0.json").read_text())["obs_order"] == 2
+
+
+@pytest.mark.parametrize("flags,needle", [
+    (["--mode", "chain", "--order", "0"], "order d must be >= 1"),
+    (["--mode", "chain", "--order", "2", "--obs-order", "3"], "--obs-order k must satisfy 1 <= k <= d = 2"),
+    (["--theta", "0"], "--theta must be > 0"),
+    (["--nu", "-1"], "--nu must be > 0"),
+    (["--mode", "grid"], "unknown --mode 'grid'"),
+])
+def test_bad_input(flags, needle, tmp_path):
+    out = run_cli(*flags, "--out-dir", str(tmp_path / "out"))
+    assert out.returncode == 2 and needle in out.stderr and len(out.stderr.strip().splitlines()) == 1, out.stderr
+    assert not (tmp_path / "out").exists()
