@@ -51,7 +51,7 @@ class Args:
     """discount"""
     gae_lambda: float = 0.95
     """GAE lambda"""
-    num_envs: int = 1024
+    num_envs: int = 512
     """parallel plants per PPO iteration (each runs one full episode)"""
     iterations: int = 150
     """PPO iterations per run"""
