@@ -1,0 +1,38 @@
+"""results/collect.py: summaries are filtered, copied, and aggregated with the population std."""
+import json
+import os
+import subprocess
+import sys
+
+import pytest
+
+ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+
+
+def fake_run(runs, name, task, seed, dwell, success, beta=0.0):
+    d = runs / name
+    d.mkdir(parents=True)
+    ev = dict(success_rate=success, dwell=dwell, occupancy=0.1, iteration=9)
+    (d / "summary.json").write_text(json.dumps(dict(task=task, beta=beta, velocity_cap=None, obs="full", preset="cpu",
+                                                    seed=seed, env_steps=1000, wall_s=60.0 * (seed + 1), final=ev,
+                                                    best=ev, machine="test")))
+    for f in ("eval.jsonl", "metrics.csv", "config.json"):
+        (d / f).write_text("{}\n")
+
+
+def test_collect_table(tmp_path):
+    runs = tmp_path / "runs"
+    fake_run(runs, "a", "cartpole", 0, 2.0, 1.0)
+    fake_run(runs, "b", "cartpole", 1, 4.0, 0.5)
+    fake_run(runs, "c", "cartpole", 2, 6.0, 0.0, beta=1.0)  # other beta: left out
+    out = tmp_path / "res"
+    r = subprocess.run([sys.executable, os.path.join(ROOT, "results", "collect.py"), "--runs-dir", str(runs),
+                        "--out", str(out)], capture_output=True, text=True)
+    assert r.returncode == 0, r.stderr
+    table = json.loads((out / "table.json").read_text())
+    row = table["cartpole"]
+    assert row["seeds"] == [0, 1]
+    assert row["final_dwell"] == pytest.approx([3.0, 1.0])  # mean, population std
+    assert row["final_success"] == pytest.approx([0.75, 0.25])
+    assert sorted(os.listdir(out)) == ["a", "b", "table.json", "table.md"]
+    assert "| cartpole | 0,1 |" in (out / "table.md").read_text()
