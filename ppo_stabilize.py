@@ -410,11 +410,18 @@ class Agent(nn.Module):
         return list(self.actor.parameters()) + [self.std]
 
     def distribution(self, obs) -> torch.distributions.Normal:
-        mean = self.actor(self.normalizer(obs))
+        return self._gaussian(self.actor(self.normalizer(obs)))
+
+    def _gaussian(self, mean) -> torch.distributions.Normal:
         return torch.distributions.Normal(mean, self.std.clamp_min(1e-6).expand_as(mean))
 
     def value(self, obs):
         return self.critic(self.normalizer(obs)).squeeze(-1)
+
+    def distribution_and_value(self, obs):
+        """Both heads from one normalization (the rollout hot path)."""
+        x = self.normalizer(obs)
+        return self._gaussian(self.actor(x)), self.critic(x).squeeze(-1)
 
     def act_deterministic(self, obs):
         return self.actor(self.normalizer(obs))
@@ -466,10 +473,9 @@ def ppo_update(agent: Agent, optimizer: torch.optim.Optimizer, batch: dict, cfg:
         for k in range(cfg["minibatches"]):
             idx = perm[k * mb_size:(k + 1) * mb_size]
             obs, actions = batch["obs"][idx], batch["actions"][idx]
-            dist = agent.distribution(obs)
+            dist, values = agent.distribution_and_value(obs)
             log_prob = dist.log_prob(actions).sum(-1)
             entropy = dist.entropy().sum(-1)
-            values = agent.value(obs)
             with torch.no_grad():  # KL(old || new), summed over action dims, mean over the minibatch (fact 24)
                 old = torch.distributions.Normal(batch["mu"][idx], batch["sigma"][idx])
                 kl_mean = torch.distributions.kl_divergence(old, dist).sum(-1).mean().item()
@@ -794,9 +800,8 @@ def train(args: Args, cfg: dict, run_dir: str, ckpt: Optional[dict]) -> dict:
         r0_acc, ev_acc, finished_returns, finished_r0 = 0.0, 0.0, [], []
         with torch.inference_mode():
             for t in range(T):
-                dist = agent.distribution(obs_t)
+                dist, value = agent.distribution_and_value(obs_t)
                 action = dist.sample()
-                value = agent.value(obs_t)
                 env_action = action if cfg["action_clip"] is None else action.clamp(-cfg["action_clip"],
                                                                                     cfg["action_clip"])
                 next_obs, reward, terminated, truncated, info = env.step(env_action.cpu().numpy())
