@@ -9,6 +9,9 @@ Prints, in control steps per second (one control step = the task's physics subst
   train      end-to-end PPO SPS of ppo_stabilize.py (rollout with the policy + GAE + update), a few iterations
 and the ratios env/raw_step, env/raw_long and train/env. A JSON line with every figure is printed last.
 """
+import contextlib
+import csv
+import io
 import json
 import os
 import platform
@@ -100,14 +103,11 @@ def main(args: Args):
         argv = ["--task", args.task, "--num-envs", str(N), "--iterations", str(args.train_iterations),
                 "--checkpoint-interval", str(10 ** 9), "--runs-dir", tmp, "--no-progress",
                 "--sim-threads", str(threads), "--torch-threads", str(threads), "--eval-bank-size", "1"]
-        cfg = ps.resolve_config(tyro.cli(ps.Args, args=argv))
-        args_obj = tyro.cli(ps.Args, args=argv)
-        run_dir, _, _ = ps.prepare_run(args_obj, cfg)
-        import io
-        import contextlib
+        train_args = tyro.cli(ps.Args, args=argv)
+        cfg = ps.resolve_config(train_args)
+        run_dir, _, _ = ps.prepare_run(train_args, cfg)
         with contextlib.redirect_stdout(io.StringIO()):
-            ps.train(args_obj, cfg, run_dir, None)
-        import csv
+            ps.train(train_args, cfg, run_dir, None)
         with open(os.path.join(run_dir, "metrics.csv")) as f:
             rows = list(csv.DictReader(f))
         train_sps = float(np.mean([float(r["sps"]) for r in rows[1:]]))
