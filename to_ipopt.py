@@ -1,0 +1,528 @@
+"""Direct trajectory optimization of the Acrobot and Pendubot swing-up with CasADi + IPOPT (Fig. 1, Appendix B).
+
+The paper's Section 4 ("Influence of velocity terms"): optimize 600-step open-loop trajectories with the quadratic
+reward R_beta^TO = 1 - 3 (theta1^2 + theta2a^2) - beta (theta1'^2 + theta2'^2), control weight M = 0 and explicit
+torque bounds, for a sweep of beta, and measure the stable dwell of each optimized trajectory (Table 4's predicate).
+Appendix B: without the velocity term the objective Hessian H_f is singular; the reduced Hessian Z^T H_f Z on the
+dynamics nullspace (and ker(H_f) ∩ ker(J)) tells whether that singularity survives the constraints.
+
+    python to_ipopt.py                                   # both plants, the default beta grid, 8 hanging starts each
+    python to_ipopt.py --tasks acrobot --betas 0 1 --bank-size 2 --out-dir results/to_ipopt_small
+
+Design (what the NLP is, exactly):
+- Plant: the same MJCF as ppo_stabilize.py (assets/acrobot.xml, assets/pendubot.xml). Masses, lengths, centres of
+  mass, inertias, damping, armature, gravity, torque bounds and the timestep are read through mujoco at run time;
+  the manipulator equations are then derived symbolically (Lagrangian) in CasADi.
+- Discretization: one control step (60 Hz) = the MJCF's semi-implicit Euler substeps (2 x 1/120 s), exactly as
+  MuJoCo steps it, so an NLP trajectory is a MuJoCo trajectory up to round-off and IPOPT's constraint tolerance.
+- Transcription: multiple shooting with one shooting interval per control step (states and torques are both
+  decision variables, every step's dynamics is an equality constraint), sparse SX expressions.
+- Objective: minimize -sum_{t=1..T} R_beta^TO(s_t) (rewards of the post-step states, as in RL); M = 0.
+- Bounds: |tau| <= gear * ctrlrange (MJCF), initial state fixed, and |joint speed| <= 20 rad/s: ppo_stabilize.py
+  clamps speeds there after every step, so here the clamp becomes a state bound and no optimized trajectory needs it.
+- Starts: a bank of hanging-down states drawn like ppo_stabilize.py's (theta1 = pi, every angle and speed
+  perturbed by U(-0.2, 0.2)) from a fixed seed, identical for every beta.
+- Initial guess: the start state held for the whole horizon with zero torque, for the first beta of the grid; every
+  later beta is warm-started from the previous beta's solution for the same start (--no-warm-start: always cold).
+- Dwell: Table 4 (|theta1|, |theta2a| < 0.15 rad wrapped, |theta1'|, |theta2'| < 0.5 rad/s), longest contiguous
+  run x dt (eq. 7), measured on the NLP's own trajectory and again by replaying its open-loop torques in MuJoCo.
+
+Outputs in --out-dir: config.json, records.jsonl (one line per solve, appended as it finishes, so an interrupted
+sweep resumes where it stopped), records.csv, summary.json (mean dwell per task and beta) and dwell_vs_beta.png.
+"""
+import json
+import math
+import os
+import sys
+import time
+from dataclasses import asdict, dataclass
+from typing import Dict, List, Optional, Tuple
+
+import casadi as ca
+import mujoco
+import numpy as np
+import tyro
+
+ASSETS = os.path.join(os.path.dirname(os.path.abspath(__file__)), "assets")
+
+
+@dataclass
+class Args:
+    tasks: Tuple[str, ...] = ("acrobot", "pendubot")
+    """plants to optimize (acrobot: elbow actuated; pendubot: shoulder actuated)"""
+    betas: Tuple[float, ...] = (0.0, 0.01, 0.1, 0.3, 1.0, 2.0, 5.0, 10.0, 30.0, 100.0)
+    """velocity weights beta of R_beta^TO (zero, small, moderate, dominant); solved in this order (warm starts)"""
+    bank_size: int = 8
+    """number of hanging-down initial states per task (the same bank for every beta)"""
+    bank_seed: int = 0
+    """seed of the initial-state bank"""
+    horizon: int = 600
+    """control steps per trajectory (600 at 60 Hz = 10 s, as in the paper)"""
+    max_iter: int = 1000
+    """IPOPT iteration limit per solve"""
+    tol: float = 1e-8
+    """IPOPT convergence tolerance (its 'tol'; constraint violation tolerance stays IPOPT's default 1e-4 scaled)"""
+    speed_bound: float = 20.0
+    """joint-speed bound in rad/s (ppo_stabilize.py's clamp, as a state constraint)"""
+    warm_start: bool = True
+    """initialize each beta from the previous beta's solution for the same start"""
+    hessian_analysis: bool = True
+    """Appendix B: reduced Hessian and ker(H_f) ∩ ker(J) at every solution (dense SVDs, ~seconds per solve)"""
+    out_dir: str = "results/to_ipopt"
+    """output folder; a rerun with the same config resumes, another config is refused"""
+    progress: bool = True
+    """show a progress bar over the solves"""
+
+
+CONTROL_HZ = 60.0  # Table 1: Acrobot / Pendubot control rate (as ppo_stabilize.py)
+SUCCESS_ANGLE, SUCCESS_SPEED = 0.15, 0.5  # Table 4: Acrobot / Pendubot predicate
+INIT_NOISE = 0.2  # hanging-down start perturbation, as ppo_stabilize.py's planar sampler
+TASK_XML = {"acrobot": "acrobot.xml", "pendubot": "pendubot.xml"}
+
+
+class ConfigError(ValueError):
+    """Bad command-line input: printed as one line, exit status 2."""
+
+
+# ----------------------------------------------------------------------------------------------------------------
+# Plant: parameters read from the MJCF through mujoco, manipulator equations derived in CasADi
+# ----------------------------------------------------------------------------------------------------------------
+@dataclass
+class Plant:
+    name: str
+    model: mujoco.MjModel
+    substeps: int  # MuJoCo timesteps per control step
+    h: float  # MuJoCo timestep
+    tau_max: np.ndarray  # torque bound per joint (0 for a passive joint)
+    gear: np.ndarray  # actuator gear per joint (ctrl = tau / gear), 0 for a passive joint
+    step: ca.Function  # (s, tau) -> s' over one control step
+
+
+def load_plant(task: str, model: Optional[mujoco.MjModel] = None) -> Plant:
+    """Read a planar two-link chain (two hinges about y, one motor) from its MJCF and build its discrete dynamics."""
+    if model is None:
+        model = mujoco.MjModel.from_xml_path(os.path.join(ASSETS, TASK_XML[task]))
+    m = model
+    if m.nq != 2 or m.nv != 2 or m.nu != 1 or m.nbody != 3:
+        raise ConfigError(f"{task}: expected a two-link chain with one motor, got nq={m.nq} nu={m.nu}")
+    if not (np.allclose(m.jnt_axis, [0, 1, 0]) and np.all(m.jnt_type == mujoco.mjtJoint.mjJNT_HINGE)):
+        raise ConfigError(f"{task}: both joints must be hinges about y")
+    if m.opt.integrator != mujoco.mjtIntegrator.mjINT_EULER:
+        raise ConfigError(f"{task}: the CasADi model reproduces MuJoCo's Euler integrator only")
+    if not np.allclose(m.jnt_pos, 0) or not np.allclose(m.body_iquat[1:], [1, 0, 0, 0]) or not np.allclose(m.body_quat[1:], [1, 0, 0, 0]):
+        raise ConfigError(f"{task}: link frames and inertia frames must be unrotated")
+    substeps = int(round(1.0 / (CONTROL_HZ * m.opt.timestep)))
+    gear = np.zeros(2)
+    tau_max = np.zeros(2)
+    joint = m.actuator_trnid[0, 0]
+    gear[joint] = m.actuator_gear[0, 0]
+    tau_max[joint] = gear[joint] * np.abs(m.actuator_ctrlrange[0]).max()
+
+    # Lagrangian of the chain in the x-z plane. A hinge about y by angle a maps (x, z) to
+    # (x cos a + z sin a, -x sin a + z cos a); qpos = 0 has both links pointing up (+z).
+    q, qd = ca.SX.sym("q", 2), ca.SX.sym("qd", 2)
+
+    def rotate(v, a):
+        return ca.vertcat(v[0] * ca.cos(a) + v[1] * ca.sin(a), -v[0] * ca.sin(a) + v[1] * ca.cos(a))
+
+    g = -m.opt.gravity[2]
+    origin, angle = ca.SX.zeros(2), 0
+    kinetic, potential = 0, 0
+    for b, j in ((1, 0), (2, 1)):  # body 1 = link1 (shoulder), body 2 = link2 (elbow)
+        angle = angle + q[j]
+        origin = origin + rotate(m.body_pos[b][[0, 2]], angle - q[j])  # joint position, in the parent's frame
+        com = origin + rotate(m.body_ipos[b][[0, 2]], angle)
+        com_velocity = ca.jtimes(com, q, qd)
+        omega = qd[0] if j == 0 else qd[0] + qd[1]
+        kinetic += 0.5 * m.body_mass[b] * ca.sumsqr(com_velocity) + 0.5 * m.body_inertia[b][1] * omega ** 2
+        potential += m.body_mass[b] * g * com[1]
+    lagrangian_grad_qd = ca.gradient(kinetic, qd)
+    mass_matrix = ca.jacobian(lagrangian_grad_qd, qd) + ca.diag(m.dof_armature)
+    bias = ca.jtimes(lagrangian_grad_qd, q, qd) - ca.gradient(kinetic, q) + ca.gradient(potential, q)
+
+    # One MuJoCo Euler substep: damping is integrated implicitly, (M + h D) qacc = tau - bias - D qd,
+    # then qd += h qacc and q += h qd (semi-implicit).
+    h = m.opt.timestep
+    tau = ca.SX.sym("tau", 2)
+    damping = ca.diag(m.dof_damping)
+    qacc = ca.solve(mass_matrix + h * damping, tau - bias - ca.mtimes(damping, qd))
+    qd_next = qd + h * qacc
+    substep = ca.Function("substep", [ca.vertcat(q, qd), tau], [ca.vertcat(q + h * qd_next, qd_next)])
+    s, a = ca.SX.sym("s", 4), ca.SX.sym("a", 2)
+    s_next = s
+    for _ in range(substeps):
+        s_next = substep(s_next, a)
+    step = ca.Function("step", [s, a], [s_next]).expand()
+    return Plant(task, model, substeps, h, tau_max, gear, step)
+
+
+def mujoco_replay(plant: Plant, s0: np.ndarray, torques: np.ndarray) -> np.ndarray:
+    """Open-loop replay of joint torques (T, 2) in MuJoCo from s0; returns the post-step states (T, 4)."""
+    d = mujoco.MjData(plant.model)
+    d.qpos[:], d.qvel[:] = s0[:2], s0[2:]
+    joint = plant.model.actuator_trnid[0, 0]
+    states = np.empty((len(torques), 4))
+    for t, tau in enumerate(torques):
+        d.ctrl[0] = tau[joint] / plant.gear[joint]
+        for _ in range(plant.substeps):
+            mujoco.mj_step(plant.model, d)
+        states[t, :2], states[t, 2:] = d.qpos, d.qvel
+        if not np.all(np.isfinite(states[t])):
+            states[t:] = np.nan
+            break
+    return states
+
+
+def hanging_bank(size: int, seed: int) -> np.ndarray:
+    """Initial states (theta1, theta2, theta1', theta2') near hanging down, as ppo_stabilize.py samples them."""
+    rng = np.random.default_rng(seed)
+    qpos = rng.uniform(-INIT_NOISE, INIT_NOISE, size=(size, 2))
+    qpos[:, 0] += np.pi
+    qvel = rng.uniform(-INIT_NOISE, INIT_NOISE, size=(size, 2))
+    return np.concatenate([qpos, qvel], axis=1)
+
+
+# ----------------------------------------------------------------------------------------------------------------
+# Reward, success predicate and dwell
+# ----------------------------------------------------------------------------------------------------------------
+def reward_to(s, beta):
+    """Section 4: R_beta^TO = 1 - 3 (theta1^2 + theta2a^2) - beta (theta1'^2 + theta2'^2), theta2a = theta1 + theta2.
+    s: states as columns (4, N), numpy or CasADi; returns (1, N). The angles are not wrapped: the quadratic reward
+    has its unique maximum at the upright state 0."""
+    theta1, theta2a = s[0, :], s[0, :] + s[1, :]
+    return 1 - 3 * (theta1 ** 2 + theta2a ** 2) - beta * (s[2, :] ** 2 + s[3, :] ** 2)
+
+
+def inside_success_set(states: np.ndarray) -> np.ndarray:
+    """Table 4 (Acrobot / Pendubot): |theta1|, |theta2a| < 0.15 rad (wrapped) and |theta1'|, |theta2'| < 0.5 rad/s.
+    states: (T, 4); NaN rows (a diverged replay) are outside."""
+    absolute = np.stack([states[:, 0], states[:, 0] + states[:, 1]], axis=1)
+    wrapped = np.abs((absolute + np.pi) % (2 * np.pi) - np.pi)
+    with np.errstate(invalid="ignore"):
+        return (wrapped < SUCCESS_ANGLE).all(axis=1) & (np.abs(states[:, 2:]) < SUCCESS_SPEED).all(axis=1)
+
+
+def stable_dwell(inside: np.ndarray, dt: float) -> float:
+    """eq. 7 for one trajectory: dt x the longest contiguous run of steps inside the success set."""
+    longest = run = 0
+    for flag in inside:
+        run = run + 1 if flag else 0
+        longest = max(longest, run)
+    return longest * dt
+
+
+# ----------------------------------------------------------------------------------------------------------------
+# The NLP: multiple shooting over the horizon
+# ----------------------------------------------------------------------------------------------------------------
+class SwingUpNLP:
+    """Decision vector w = [s_0, a_0, s_1, a_1, ..., s_T] (Appendix B's ordering), a_t = the actuated joint's torque.
+    Constraints g_t = step(s_t, a_t) - s_{t+1} = 0, t = 0..T-1; s_0 fixed by bounds."""
+
+    def __init__(self, plant: Plant, horizon: int, speed_bound: float, max_iter: int, tol: float):
+        self.plant, self.T = plant, horizon
+        self.actuated = int(np.flatnonzero(plant.tau_max)[0])
+        n = 4 * (horizon + 1) + horizon
+        w = ca.SX.sym("w", n)
+        self.state_index = np.array([[5 * t + k for k in range(4)] for t in range(horizon + 1)])  # (T+1, 4)
+        self.action_index = np.array([5 * t + 4 for t in range(horizon)])
+        blocks = ca.reshape(w[:5 * horizon], 5, horizon)  # column t = [s_t; a_t]
+        states = ca.horzcat(blocks[:4, :], w[5 * horizon:])
+        actions = blocks[4, :]
+        torque_rows = [ca.SX.zeros(1, horizon)] * 2
+        torque_rows[self.actuated] = actions
+        stepped = plant.step.map(horizon)(states[:, :-1], ca.vertcat(*torque_rows))
+        constraints = ca.vec(stepped - states[:, 1:])
+        self.beta = ca.SX.sym("beta")
+        objective = -ca.sum2(reward_to(states[:, 1:], self.beta))
+        nlp = {"x": w, "p": self.beta, "f": objective, "g": constraints}
+        self.solver = ca.nlpsol("swingup", "ipopt", nlp, {
+            "ipopt.max_iter": max_iter, "ipopt.tol": tol, "ipopt.print_level": 0, "ipopt.sb": "yes",
+            "print_time": False, "ipopt.hessian_approximation": "exact"})
+        self.n_w, self.n_g = n, constraints.shape[0]
+        self.lbx, self.ubx = -np.inf * np.ones(n), np.inf * np.ones(n)
+        self.lbx[self.state_index[:, 2:]], self.ubx[self.state_index[:, 2:]] = -speed_bound, speed_bound
+        self.lbx[self.action_index] = -plant.tau_max[self.actuated]
+        self.ubx[self.action_index] = plant.tau_max[self.actuated]
+        # Appendix B: objective Hessian H_f(beta) and dynamics Jacobian J(w)
+        self.hessian_f = ca.Function("H_f", [w, self.beta], [ca.hessian(objective, w)[0]])
+        self.jacobian_g = ca.Function("J", [w], [ca.jacobian(constraints, w)])
+        self.constraint_fn = ca.Function("g", [w], [constraints])
+
+    def initial_guess(self, s0: np.ndarray) -> np.ndarray:
+        w0 = np.zeros(self.n_w)
+        w0[self.state_index] = s0
+        return w0
+
+    def solve(self, s0: np.ndarray, beta: float, w0: np.ndarray) -> dict:
+        lbx, ubx = self.lbx.copy(), self.ubx.copy()
+        lbx[self.state_index[0]] = ubx[self.state_index[0]] = s0
+        w0 = np.clip(w0, lbx, ubx)
+        start = time.perf_counter()
+        result = self.solver(x0=w0, p=beta, lbx=lbx, ubx=ubx, lbg=0, ubg=0)
+        wall = time.perf_counter() - start
+        stats = self.solver.stats()
+        w = np.asarray(result["x"]).ravel()
+        regularization = np.asarray(stats["iterations"]["regularization_size"], dtype=float)
+        regularized = regularization[regularization > 0]
+        return dict(
+            w=w, status=stats["return_status"], success=bool(stats["success"]), iterations=int(stats["iter_count"]),
+            wall_s=wall, objective=float(result["f"]),
+            max_dynamics_violation=float(np.abs(np.asarray(self.constraint_fn(w))).max()),
+            regularized_iterations=int(regularized.size),
+            regularization_max=float(regularized.max()) if regularized.size else 0.0,
+            regularization_median=float(np.median(regularized)) if regularized.size else 0.0)
+
+    def trajectory(self, w: np.ndarray) -> Tuple[np.ndarray, np.ndarray]:
+        """(post-step states (T, 4), joint torques (T, 2)) of a decision vector."""
+        torques = np.zeros((self.T, 2))
+        torques[:, self.actuated] = w[self.action_index]
+        return w[self.state_index[1:]], torques
+
+    def free_columns(self) -> np.ndarray:
+        """Decision variables that are not fixed by bounds: everything but s_0."""
+        return np.setdiff1d(np.arange(self.n_w), self.state_index[0])
+
+
+def nullspace_basis(jacobian: np.ndarray, rtol: float = 1e-9) -> np.ndarray:
+    """Orthonormal basis Z (n, n - rank J) of ker(J). A complete QR of J^T when J has full row rank (the dynamics
+    Jacobian always has: each constraint holds a -I block on s_{t+1}); an SVD otherwise."""
+    m, n = jacobian.shape
+    if m < n:
+        q, r = np.linalg.qr(jacobian.T, mode="complete")
+        diagonal = np.abs(np.diag(r))
+        if diagonal.size and diagonal.min() > rtol * diagonal.max():
+            return q[:, m:]
+    _, sv, vt = np.linalg.svd(jacobian, full_matrices=True)
+    rank = int((sv > rtol * max(sv.max(initial=0.0), 1e-300)).sum())
+    return vt[rank:].T
+
+
+def nullspace_analysis(hessian: np.ndarray, jacobian: np.ndarray, rtol: float = 1e-9, smallest: int = 5) -> dict:
+    """Appendix B: with Z an orthonormal basis of ker(J), the spectrum of the reduced Hessian Z^T H Z and
+    dim(ker(H) ∩ ker(J)) = n - rank([H; J]). Ranks use singular values > rtol x the largest."""
+    basis = nullspace_basis(jacobian, rtol)
+    reduced = basis.T @ hessian @ basis
+    sv_reduced = np.linalg.svd(reduced, compute_uv=False) if basis.shape[1] else np.zeros(0)
+    # ker(H) ∩ ker(J) = {Z y : H Z y = 0}, so its dimension is dim ker(J) - rank(H Z)
+    sv_hz = np.linalg.svd(hessian @ basis, compute_uv=False) if basis.shape[1] else np.zeros(0)
+    rank_hz = int((sv_hz > rtol * max(np.abs(hessian).max(), 1e-300)).sum())
+    largest = sv_reduced.max() if sv_reduced.size else 0.0
+    return dict(
+        nullspace_dim=int(basis.shape[1]), kernel_intersection_dim=int(basis.shape[1] - rank_hz),
+        reduced_hessian_smallest_sv=[float(v) for v in np.sort(sv_reduced)[:smallest]],
+        reduced_hessian_largest_sv=float(largest),
+        reduced_hessian_condition=float(largest / sv_reduced.min()) if sv_reduced.size and sv_reduced.min() > 0
+        else math.inf)
+
+
+def analyze_solution(nlp: SwingUpNLP, w: np.ndarray, beta: float) -> dict:
+    """Appendix B at one solution, on the free variables (s_0 is fixed by bounds and leaves the problem)."""
+    free = nlp.free_columns()
+    hessian = np.asarray(ca.DM(nlp.hessian_f(w, beta)).full())[np.ix_(free, free)]
+    jacobian = np.asarray(ca.DM(nlp.jacobian_g(w)).full())[:, free]
+    return nullspace_analysis(hessian, jacobian)
+
+
+# ----------------------------------------------------------------------------------------------------------------
+# The sweep: every task x start x beta, records appended as they finish
+# ----------------------------------------------------------------------------------------------------------------
+def validate(args: Args):
+    unknown = [t for t in args.tasks if t not in TASK_XML]
+    if unknown or not args.tasks:
+        raise ConfigError(f"--tasks {' '.join(unknown) or '(empty)'}: allowed are {', '.join(TASK_XML)}")
+    bad = [b for b in args.betas if not (b >= 0 and math.isfinite(b))]
+    if bad or not args.betas:
+        raise ConfigError(f"--betas {' '.join(map(str, bad)) or '(empty)'}: every beta must be a finite number >= 0")
+    for name in ("bank_size", "horizon", "max_iter"):
+        if getattr(args, name) < 1:
+            raise ConfigError(f"--{name.replace('_', '-')} {getattr(args, name)}: must be >= 1")
+    if not args.tol > 0 or not args.speed_bound > 0:
+        raise ConfigError(f"--tol {args.tol} / --speed-bound {args.speed_bound}: both must be > 0")
+
+
+def sweep_config(args: Args) -> dict:
+    """Everything that determines the records (the output folder and progress bar do not)."""
+    cfg = asdict(args)
+    for runtime in ("out_dir", "progress"):
+        cfg.pop(runtime)
+    cfg["tasks"], cfg["betas"] = list(cfg["tasks"]), list(cfg["betas"])
+    return cfg
+
+
+def open_out_dir(args: Args) -> List[dict]:
+    """Create or reopen the output folder; returns the records already there (same config) or refuses."""
+    cfg = sweep_config(args)
+    config_path = os.path.join(args.out_dir, "config.json")
+    if os.path.exists(config_path):
+        with open(config_path) as f:
+            old = json.load(f)
+        if old != cfg:
+            changed = sorted(k for k in set(old) | set(cfg) if old.get(k) != cfg.get(k))
+            raise ConfigError(f"--out-dir {args.out_dir} holds a sweep with other settings ({', '.join(changed)}); "
+                              f"choose another --out-dir")
+        with open(os.path.join(args.out_dir, "records.jsonl")) as f:
+            return [json.loads(line) for line in f if line.strip()]
+    os.makedirs(args.out_dir, exist_ok=True)
+    with open(config_path + ".tmp", "w") as f:
+        json.dump(cfg, f, indent=2)
+    os.replace(config_path + ".tmp", config_path)
+    open(os.path.join(args.out_dir, "records.jsonl"), "a").close()
+    return []
+
+
+def solve_one(nlp: SwingUpNLP, s0: np.ndarray, beta: float, w0: np.ndarray, analyze: bool) -> Tuple[dict, np.ndarray]:
+    """One IPOPT solve and every measurement the issue asks for; returns (record, solution)."""
+    out = nlp.solve(s0, beta, w0)
+    w = out.pop("w")
+    dt = 1.0 / CONTROL_HZ
+    states, torques = nlp.trajectory(w)
+    replay = mujoco_replay(nlp.plant, s0, torques)
+    record = dict(out, beta=beta,
+                  dwell_nlp_s=stable_dwell(inside_success_set(states), dt),
+                  dwell_replay_s=stable_dwell(inside_success_set(replay), dt),
+                  success_nlp=bool(inside_success_set(states).any()),
+                  success_replay=bool(inside_success_set(replay).any()),
+                  replay_max_state_error=float(np.nanmax(np.abs(replay - states))) if np.isfinite(replay).all()
+                  else math.inf,
+                  final_state=[float(v) for v in states[-1]])
+    if analyze:
+        record.update(analyze_solution(nlp, w, beta))
+    return record, w
+
+
+def run_sweep(args: Args, records: List[dict], log=print) -> List[dict]:
+    done = {(r["task"], r["start"], r["beta"]) for r in records}
+    total = len(args.tasks) * args.bank_size * len(args.betas)
+    bar = None
+    if args.progress:
+        from tqdm import tqdm
+        bar = tqdm(total=total, initial=len(done), unit="solve", dynamic_ncols=True)
+    bank = hanging_bank(args.bank_size, args.bank_seed)
+    with open(os.path.join(args.out_dir, "records.jsonl"), "a") as out:
+        for task in args.tasks:
+            plant = load_plant(task)
+            nlp = None
+            for start, s0 in enumerate(bank):
+                w_prev = None
+                for beta in args.betas:
+                    if (task, start, beta) in done:
+                        continue  # resumed sweep: the warm start restarts cold after a gap
+                    nlp = nlp or SwingUpNLP(plant, args.horizon, args.speed_bound, args.max_iter, args.tol)
+                    w0 = w_prev if (args.warm_start and w_prev is not None) else nlp.initial_guess(s0)
+                    record, w = solve_one(nlp, s0, beta, w0, args.hessian_analysis)
+                    w_prev = w
+                    record = dict(task=task, start=start, initial_state=[float(v) for v in s0], **record)
+                    out.write(json.dumps(record) + "\n")
+                    out.flush()
+                    records.append(record)
+                    message = (f"{task} start {start} beta {beta:g}: {record['status']} in {record['iterations']} it "
+                               f"{record['wall_s']:.1f} s, dwell {record['dwell_nlp_s']:.2f} s "
+                               f"(replay {record['dwell_replay_s']:.2f} s)")
+                    if bar is not None:
+                        bar.set_postfix_str(f"{task} beta={beta:g} dwell={record['dwell_nlp_s']:.2f}s")
+                        bar.update(1)
+                        bar.write(message)
+                    else:
+                        log(message)
+    if bar is not None:
+        bar.close()
+    return records
+
+
+# ----------------------------------------------------------------------------------------------------------------
+# Report: CSV of every record, mean dwell per beta (Fig. 1)
+# ----------------------------------------------------------------------------------------------------------------
+CSV_FIELDS = ("task", "start", "beta", "status", "success", "iterations", "wall_s", "objective",
+              "max_dynamics_violation", "regularized_iterations", "regularization_max", "regularization_median",
+              "dwell_nlp_s", "dwell_replay_s", "success_nlp", "success_replay", "replay_max_state_error",
+              "nullspace_dim", "kernel_intersection_dim", "reduced_hessian_condition", "reduced_hessian_min_sv")
+
+
+def summarize(records: List[dict]) -> Dict[str, List[dict]]:
+    """Per task and beta: mean and population std of the dwell (NLP and replay) over the bank, and solver stats."""
+    summary: Dict[str, List[dict]] = {}
+    for task in sorted({r["task"] for r in records}):
+        rows = []
+        for beta in sorted({r["beta"] for r in records if r["task"] == task}):
+            group = [r for r in records if r["task"] == task and r["beta"] == beta]
+            nlp_dwell = np.array([r["dwell_nlp_s"] for r in group])
+            replay_dwell = np.array([r["dwell_replay_s"] for r in group])
+            row = dict(beta=beta, n=len(group), dwell_nlp_mean=float(nlp_dwell.mean()),
+                       dwell_nlp_std=float(nlp_dwell.std()), dwell_replay_mean=float(replay_dwell.mean()),
+                       dwell_replay_std=float(replay_dwell.std()),
+                       solved_fraction=float(np.mean([r["success"] for r in group])),
+                       mean_iterations=float(np.mean([r["iterations"] for r in group])),
+                       mean_wall_s=float(np.mean([r["wall_s"] for r in group])),
+                       mean_regularized_iterations=float(np.mean([r["regularized_iterations"] for r in group])),
+                       max_dynamics_violation=float(max(r["max_dynamics_violation"] for r in group)))
+            if "kernel_intersection_dim" in group[0]:
+                row["max_kernel_intersection_dim"] = int(max(r["kernel_intersection_dim"] for r in group))
+                row["median_reduced_hessian_condition"] = float(
+                    np.median([r["reduced_hessian_condition"] for r in group]))
+            rows.append(row)
+        summary[task] = rows
+    return summary
+
+
+def write_report(records: List[dict], out_dir: str) -> dict:
+    import csv
+    with open(os.path.join(out_dir, "records.csv"), "w", newline="") as f:
+        writer = csv.DictWriter(f, fieldnames=CSV_FIELDS, extrasaction="ignore")
+        writer.writeheader()
+        for r in records:
+            row = dict(r)
+            if r.get("reduced_hessian_smallest_sv"):
+                row["reduced_hessian_min_sv"] = r["reduced_hessian_smallest_sv"][0]
+            writer.writerow(row)
+    summary = summarize(records)
+    with open(os.path.join(out_dir, "summary.json"), "w") as f:
+        json.dump(summary, f, indent=2)
+    plot_dwell(summary, os.path.join(out_dir, "dwell_vs_beta.png"))
+    return summary
+
+
+def plot_dwell(summary: Dict[str, List[dict]], path: str):
+    """Fig. 1: mean stable dwell over the bank vs beta, one panel per plant (symlog x so that beta = 0 shows)."""
+    import matplotlib
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    fig, axes = plt.subplots(1, len(summary), figsize=(5 * len(summary), 3.6), squeeze=False)
+    for ax, (task, rows) in zip(axes[0], summary.items()):
+        beta = np.array([r["beta"] for r in rows])
+        for key, label, style in (("nlp", "NLP trajectory", "o-"), ("replay", "open-loop MuJoCo replay", "s--")):
+            mean = np.array([r[f"dwell_{key}_mean"] for r in rows])
+            std = np.array([r[f"dwell_{key}_std"] for r in rows])
+            ax.plot(beta, mean, style, label=label)
+            ax.fill_between(beta, mean - std, mean + std, alpha=0.15)
+        ax.set_xscale("symlog", linthresh=0.01)
+        ax.set_xlabel("velocity weight beta")
+        ax.set_ylabel("mean stable dwell (s)")
+        ax.set_title(f"{task.capitalize()} (IPOPT, n={rows[0]['n']} starts)")
+        ax.set_ylim(bottom=0)
+        ax.grid(alpha=0.3)
+        ax.legend(fontsize=8)
+    fig.tight_layout()
+    fig.savefig(path, dpi=120)
+    plt.close(fig)
+
+
+def main(argv=None) -> int:
+    args = tyro.cli(Args, args=argv, description=__doc__.split("\n\n")[0])
+    try:
+        validate(args)
+        records = open_out_dir(args)
+    except ConfigError as e:
+        print(f"error: {e}", file=sys.stderr)
+        return 2
+    start = time.perf_counter()
+    records = run_sweep(args, records)
+    summary = write_report(records, args.out_dir)
+    for task, rows in summary.items():
+        print(f"{task}: mean dwell per beta (NLP / replay, s): " + ", ".join(
+            f"{r['beta']:g}: {r['dwell_nlp_mean']:.2f}/{r['dwell_replay_mean']:.2f}" for r in rows))
+    print(f"wrote {args.out_dir} ({time.perf_counter() - start:.0f} s this sitting)")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
