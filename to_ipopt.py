@@ -253,12 +253,15 @@ class SwingUpNLP:
         w0[self.state_index] = s0
         return w0
 
-    def solve(self, s0: np.ndarray, beta: float, w0: np.ndarray) -> dict:
+    def bounds(self, s0: np.ndarray) -> dict:
         lbx, ubx = self.lbx.copy(), self.ubx.copy()
         lbx[self.state_index[0]] = ubx[self.state_index[0]] = s0
-        w0 = np.clip(w0, lbx, ubx)
+        return dict(lbx=lbx, ubx=ubx, lbg=0, ubg=0)
+
+    def solve(self, s0: np.ndarray, beta: float, w0: np.ndarray) -> dict:
+        bounds = self.bounds(s0)
         start = time.perf_counter()
-        result = self.solver(x0=w0, p=beta, lbx=lbx, ubx=ubx, lbg=0, ubg=0)
+        result = self.solver(x0=w0, p=beta, **bounds)
         wall = time.perf_counter() - start
         stats = self.solver.stats()
         w = np.asarray(result["x"]).ravel()
@@ -315,11 +318,19 @@ def nullspace_analysis(hessian: np.ndarray, jacobian: np.ndarray, rtol: float = 
         else math.inf)
 
 
+def dense(matrix: ca.DM) -> np.ndarray:
+    """A sparse CasADi matrix as a dense numpy array (from its triplets: much faster than DM.full() here)."""
+    rows, cols = matrix.sparsity().get_triplet()
+    out = np.zeros(matrix.shape)
+    out[rows, cols] = np.array(matrix.nonzeros())
+    return out
+
+
 def analyze_solution(nlp: SwingUpNLP, w: np.ndarray, beta: float) -> dict:
     """Appendix B at one solution, on the free variables (s_0 is fixed by bounds and leaves the problem)."""
     free = nlp.free_columns()
-    hessian = np.asarray(ca.DM(nlp.hessian_f(w, beta)).full())[np.ix_(free, free)]
-    jacobian = np.asarray(ca.DM(nlp.jacobian_g(w)).full())[:, free]
+    hessian = dense(nlp.hessian_f(w, beta))[np.ix_(free, free)]
+    jacobian = dense(nlp.jacobian_g(w))[:, free]
     return nullspace_analysis(hessian, jacobian)
 
 
@@ -333,6 +344,8 @@ def validate(args: Args):
     bad = [b for b in args.betas if not (b >= 0 and math.isfinite(b))]
     if bad or not args.betas:
         raise ConfigError(f"--betas {' '.join(map(str, bad)) or '(empty)'}: every beta must be a finite number >= 0")
+    if len(set(args.betas)) != len(args.betas):
+        raise ConfigError(f"--betas {' '.join(map(str, args.betas))}: each beta at most once")
     for name in ("bank_size", "horizon", "max_iter"):
         if getattr(args, name) < 1:
             raise ConfigError(f"--{name.replace('_', '-')} {getattr(args, name)}: must be >= 1")
@@ -403,12 +416,18 @@ def run_sweep(args: Args, records: List[dict], log=print) -> List[dict]:
             plant = load_plant(task)
             nlp = None
             for start, s0 in enumerate(bank):
+                todo = [beta for beta in args.betas if (task, start, beta) not in done]
+                if not todo:
+                    continue
+                nlp = nlp or SwingUpNLP(plant, args.horizon, args.speed_bound, args.max_iter, args.tol)
                 w_prev = None
                 for beta in args.betas:
-                    if (task, start, beta) in done:
-                        continue  # resumed sweep: the warm start restarts cold after a gap
-                    nlp = nlp or SwingUpNLP(plant, args.horizon, args.speed_bound, args.max_iter, args.tol)
                     w0 = w_prev if (args.warm_start and w_prev is not None) else nlp.initial_guess(s0)
+                    if beta not in todo:
+                        if args.warm_start and args.betas.index(beta) < max(map(args.betas.index, todo)):
+                            # resumed sweep: solve again (not recorded again) to rebuild the same warm start
+                            w_prev = np.asarray(nlp.solver(x0=w0, p=beta, **nlp.bounds(s0))["x"]).ravel()
+                        continue
                     record, w = solve_one(nlp, s0, beta, w0, args.hessian_analysis)
                     w_prev = w
                     record = dict(task=task, start=start, initial_state=[float(v) for v in s0], **record)

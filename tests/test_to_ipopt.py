@@ -135,3 +135,20 @@ def test_cli_smoke_resume_and_errors(tmp_path, capsys):
         assert to.main(argv_bad + ["--out-dir", bad]) == 2
         assert message in capsys.readouterr().err
         assert not os.path.exists(bad)
+
+
+def test_interrupted_sweep_resumes_to_the_same_records(tmp_path):
+    # warm starts chain the betas; a resumed sweep re-solves the recorded betas to rebuild the same warm start
+    argv = ["--tasks", "pendubot", "--betas", "0", "0.5", "2", "--bank-size", "1", "--horizon", "25",
+            "--no-progress", "--no-hessian-analysis"]
+    full, cut = str(tmp_path / "full"), str(tmp_path / "cut")
+    assert to.main(argv + ["--out-dir", full]) == 0 and to.main(argv + ["--out-dir", cut]) == 0
+    with open(os.path.join(cut, "records.jsonl")) as f:
+        lines = f.readlines()
+    with open(os.path.join(cut, "records.jsonl"), "w") as f:
+        f.writelines(lines[:1])  # as if stopped after the first beta
+    assert to.main(argv + ["--out-dir", cut]) == 0
+    def load(folder):
+        with open(os.path.join(folder, "records.jsonl")) as f:
+            return [(r["beta"], r["objective"], r["iterations"]) for r in map(json.loads, f)]
+    assert load(cut) == load(full)
