@@ -41,7 +41,10 @@ PRESETS = ("cpu", "paper")
 class Args:
     # --- experiment ---
     task: str = "cartpole"
-    """task name: acrobot, pendubot, cartpole, double_cartpole"""
+    """task name: acrobot, pendubot, cartpole, double_cartpole, quadcopter, franka"""
+    franka_target: Optional[str] = None
+    """Franka Reach reward variant (Fig. 6): 'full' (joint error e_q; the default) or 'partial' (hand orientation
+    error d_R instead); only with --task franka"""
     beta: float = 0.0
     """velocity-penalty weight beta in r_beta = r0 - beta * min(e_v, c) (Table 1); must be >= 0"""
     velocity_cap: Optional[float] = None
@@ -151,6 +154,8 @@ class Task:
     terminated: Optional[Callable[[PhysState], np.ndarray]]  # None: no termination (time-outs only)
     speed_limit: Optional[np.ndarray]  # per-dof |qvel| clamp after each control step (PhysX-style max joint velocity)
     cpu_preset: Dict[str, object]  # per-task overrides of CPU_PRESET
+    # named parts of the success predicate whose occupancies evaluation also reports (Fig. 6: P_pR, P_v)
+    success_parts: Optional[Callable[[PhysState], Dict[str, np.ndarray]]] = None
 
 
 def planar_task(name, xml, n_links, cart, r0_offset, cpu_preset, init_noise=0.2, cart_noise=0.5,
@@ -199,6 +204,156 @@ def planar_task(name, xml, n_links, cart, r0_offset, cpu_preset, init_noise=0.2,
                 speed_limit=np.array([cart_speed_limit] * cart + [hinge_speed_limit] * n_links))
 
 
+def quat_to_matrix(quat: np.ndarray) -> np.ndarray:
+    """Rotation matrices (N, 3, 3) of unit quaternions (N, 4) in MuJoCo's (w, x, y, z) order (body to world)."""
+    w, x, y, z = quat[:, 0], quat[:, 1], quat[:, 2], quat[:, 3]
+    return np.stack([
+        np.stack([1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)], axis=1),
+        np.stack([2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)], axis=1),
+        np.stack([2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)], axis=1)], axis=1)
+
+
+def matrix_to_quat(rot: np.ndarray) -> np.ndarray:
+    """Unit quaternions (N, 4), (w, x, y, z) with w >= 0, of rotation matrices (N, 3, 3)."""
+    quat = np.empty((len(rot), 4))
+    for i, r in enumerate(rot):  # only at resets; mujoco's converter is exact and handles every branch
+        mujoco.mju_mat2Quat(quat[i], r.ravel())
+    return quat * np.where(quat[:, :1] < 0, -1.0, 1.0)
+
+
+def geodesic_angle(rot_a: np.ndarray, rot_b: np.ndarray) -> np.ndarray:
+    """Rotation angle of rot_a^T rot_b in [0, pi]: the geodesic orientation distance d_R (Table 4)."""
+    cos = (np.einsum("nij,nij->n", rot_a, rot_b) - 1.0) / 2.0
+    return np.arccos(np.clip(cos, -1.0, 1.0))
+
+
+def quadcopter_task(cpu_preset) -> Task:
+    """Isaac-Quadcopter-Direct-v0 on MuJoCo (assets/quadcopter.xml): fly from (0, 0, 0.5) to a goal and hover there.
+    qpos = [p (3), quat (4)], qvel = [world linear velocity, body angular velocity]; goal = target position (3).
+    Its observation, as Isaac Lab's: body-frame linear and angular velocity, projected gravity, goal in the body
+    frame. The target orientation q* is the upright attitude nearest to q (same yaw): yaw is not observable at the
+    goal and Table 4's predicate only asks for tilt, so (q . q*)^2 = qw^2 + qz^2 and e_R = qx^2 + qy^2."""
+
+    def body_frame(s: PhysState):
+        rot = quat_to_matrix(s.qpos[:, 3:7])
+        v_body = np.einsum("nji,nj->ni", rot, s.qvel[:, :3])  # R^T v
+        return rot, v_body, s.qvel[:, 3:6]
+
+    def observe(s: PhysState, with_velocity: bool):
+        rot, v_body, omega = body_frame(s)
+        gravity_body = -rot[:, 2, :]  # R^T (0, 0, -1)
+        goal_body = np.einsum("nji,nj->ni", rot, s.goal - s.qpos[:, :3])
+        return np.concatenate(([v_body, omega] if with_velocity else []) + [gravity_body, goal_body], axis=1)
+
+    def reward_terms(s: PhysState):
+        # Table 1: r0 = 1 - 3 tanh(d_p / 0.8) - e_R, e_R = 1 - (q . q*)^2; e_v = ||v_body||^2
+        _, v_body, _ = body_frame(s)
+        d_p = np.linalg.norm(s.goal - s.qpos[:, :3], axis=1)
+        e_rot = np.square(s.qpos[:, 4]) + np.square(s.qpos[:, 5])
+        return 1.0 - 3.0 * np.tanh(d_p / 0.8) - e_rot, np.square(v_body).sum(axis=1)
+
+    def success(s: PhysState):
+        # Table 4: d_p < 0.10 m, ||v_body|| < 0.20 m/s, ||omega_body|| < 0.30 rad/s, tilt < 0.15 rad
+        rot, v_body, omega = body_frame(s)
+        tilt = np.arccos(np.clip(rot[:, 2, 2], -1.0, 1.0))
+        return ((np.linalg.norm(s.goal - s.qpos[:, :3], axis=1) < 0.10) & (np.linalg.norm(v_body, axis=1) < 0.20)
+                & (np.linalg.norm(omega, axis=1) < 0.30) & (tilt < 0.15))
+
+    def sample_initial(rng: np.random.Generator, n: int):
+        # Isaac Lab: start at rest at (0, 0, 0.5), level; goal xy ~ U(-2, 2) m, z ~ U(0.5, 1.5) m
+        qpos = np.tile([0.0, 0.0, 0.5, 1.0, 0.0, 0.0, 0.0], (n, 1))
+        goal = np.concatenate([rng.uniform(-2.0, 2.0, (n, 2)), rng.uniform(0.5, 1.5, (n, 1))], axis=1)
+        return qpos, np.zeros((n, 6)), goal
+
+    return Task(name="quadcopter", xml="quadcopter.xml", control_hz=50.0, episode_steps=600, eval_bank_size=128,
+                goal_dim=3, observe=observe, reward_terms=reward_terms, success=success,
+                sample_initial=sample_initial, terminated=None, cpu_preset=cpu_preset,
+                # PhysX-style velocity limits (10 m/s, 40 rad/s per component): the 0.01 N m moments give 400 rad/s^2,
+                # so random actions would otherwise spin the body up until the integrator fails
+                speed_limit=np.array([10.0] * 3 + [40.0] * 3))
+
+
+# Panda forward kinematics: modified DH (Craig), T_i = RotX(alpha_{i-1}) TransX(a_{i-1}) RotZ(theta_i) TransZ(d_i),
+# rows (a_{i-1}, d_i, alpha_{i-1}) for joints 1-7 (robots.md 4.1); then the flange (d = 0.107) and the hand, which
+# is yawed -45 degrees about the flange z (menagerie's panda_hand frame, Isaac Lab's end-effector body).
+PANDA_DH = np.array([[0.0, 0.333, 0.0], [0.0, 0.0, -np.pi / 2], [0.0, 0.316, np.pi / 2], [0.0825, 0.0, np.pi / 2],
+                     [-0.0825, 0.384, -np.pi / 2], [0.0, 0.0, np.pi / 2], [0.088, 0.0, np.pi / 2]])
+PANDA_FLANGE, PANDA_HAND_YAW = 0.107, -np.pi / 4
+PANDA_DEFAULT = np.array([0.0, -0.569, 0.0, -2.810, 0.0, 3.037, 0.741])  # Isaac Lab FRANKA_PANDA_CFG
+PANDA_LIMITS = np.array([[-2.8973, 2.8973], [-1.7628, 1.7628], [-2.8973, 2.8973], [-3.0718, -0.0698],
+                         [-2.8973, 2.8973], [-0.0175, 3.7525], [-2.8973, 2.8973]])
+PANDA_MAX_SPEED = np.array([2.175] * 4 + [2.61] * 3)  # rad/s, franka_ros (Isaac Lab 2.x velocity limits)
+
+
+def panda_hand_pose(q: np.ndarray) -> Tuple[np.ndarray, np.ndarray]:
+    """Hand position (N, 3) and rotation (N, 3, 3) in the base frame, for joint angles q (N, 7)."""
+    n = len(q)
+    rot, pos = np.tile(np.eye(3), (n, 1, 1)), np.zeros((n, 3))
+    for (a, d, alpha), theta in zip(PANDA_DH, q.T):
+        ca_, sa = np.cos(alpha), np.sin(alpha)
+        rot_x = np.array([[1, 0, 0], [0, ca_, -sa], [0, sa, ca_]])
+        ct, st, zero, one = np.cos(theta), np.sin(theta), np.zeros(n), np.ones(n)
+        rot_z = np.stack([np.stack([ct, -st, zero], 1), np.stack([st, ct, zero], 1), np.stack([zero, zero, one], 1)], 1)
+        pos = pos + rot @ np.array([a, 0.0, 0.0])  # TransX(a) after the previous frame
+        rot = rot @ rot_x @ rot_z
+        pos = pos + rot[:, :, 2] * d  # TransZ(d)
+    pos = pos + rot[:, :, 2] * PANDA_FLANGE
+    c, s_ = np.cos(PANDA_HAND_YAW), np.sin(PANDA_HAND_YAW)
+    return pos, rot @ np.array([[c, -s_, 0.0], [s_, c, 0.0], [0.0, 0.0, 1.0]])
+
+
+def franka_task(target: str, cpu_preset) -> Task:
+    """Isaac-Reach-Franka-v0 on MuJoCo (assets/franka.xml), as the paper's Full / Partial variants (Fig. 6).
+    A target posture q* is sampled in the joint limits; its hand pose by forward kinematics is the target pose, so
+    both variants share targets and observation [q, qdot, target position, target quaternion, q*]; they differ
+    only in r0: 'full' penalizes the joint error e_q, 'partial' the hand orientation error d_R.
+    goal = [q* (7), target position (3), target quaternion (4)]."""
+
+    def errors(s: PhysState):
+        pos, rot = panda_hand_pose(s.qpos)
+        d_p = np.linalg.norm(pos - s.goal[:, 7:10], axis=1)
+        d_rot = geodesic_angle(rot, quat_to_matrix(s.goal[:, 10:14]))
+        return d_p, d_rot
+
+    def observe(s: PhysState, with_velocity: bool):
+        return np.concatenate([s.qpos] + ([s.qvel] if with_velocity else []) + [s.goal[:, 7:14], s.goal[:, :7]], 1)
+
+    def reward_terms(s: PhysState):
+        # Table 1 / eqs. of Fig. 6: Full r0 = 1 - 3 tanh(d_p / 0.8) - 3 e_q, e_q = sqrt(mean_j (q_j - q*_j)^2);
+        # Partial r0 = 1 - 3 tanh(d_p / 0.8) - 3 d_R / pi; e_v = ||qdot||^2
+        d_p, d_rot = errors(s)
+        if target == "full":
+            config_error = np.sqrt(np.mean(np.square(s.qpos - s.goal[:, :7]), axis=1))
+        else:
+            config_error = d_rot / np.pi
+        return 1.0 - 3.0 * np.tanh(d_p / 0.8) - 3.0 * config_error, np.square(s.qvel).sum(axis=1)
+
+    def success_parts(s: PhysState):
+        # Table 4: C_p (d_p < 0.05 m), C_R (d_R < 0.20 rad), C_v (||qdot|| < 0.25 rad/s); Fig. 6: P_pR, P_v
+        d_p, d_rot = errors(s)
+        return {"P_pR": (d_p < 0.05) & (d_rot < 0.20), "P_v": np.linalg.norm(s.qvel, axis=1) < 0.25}
+
+    def success(s: PhysState):
+        parts = success_parts(s)
+        return parts["P_pR"] & parts["P_v"]
+
+    def sample_initial(rng: np.random.Generator, n: int):
+        # start: Isaac Lab's reset_joints_by_scale, q = q_default * U(0.5, 1.5) clamped to the limits, at rest.
+        # target posture: q_default + U(-0.5, 0.5) rad per joint, joint 7 (hand yaw) over its whole range (Isaac Lab
+        # samples the hand yaw in [-pi, pi]); all within the limits minus 0.05 rad.
+        qpos = np.clip(PANDA_DEFAULT * rng.uniform(0.5, 1.5, (n, 7)), PANDA_LIMITS[:, 0], PANDA_LIMITS[:, 1])
+        lo, hi = PANDA_LIMITS[:, 0] + 0.05, PANDA_LIMITS[:, 1] - 0.05
+        q_target = np.clip(PANDA_DEFAULT + rng.uniform(-0.5, 0.5, (n, 7)), lo, hi)
+        q_target[:, 6] = rng.uniform(lo[6], hi[6], n)
+        pos, rot = panda_hand_pose(q_target)
+        return qpos, np.zeros((n, 7)), np.concatenate([q_target, pos, matrix_to_quat(rot)], axis=1)
+
+    return Task(name="franka", xml="franka.xml", control_hz=30.0, episode_steps=600, eval_bank_size=128,
+                goal_dim=14, observe=observe, reward_terms=reward_terms, success=success,
+                sample_initial=sample_initial, terminated=None, speed_limit=PANDA_MAX_SPEED, cpu_preset=cpu_preset,
+                success_parts=success_parts)
+
+
 # CPU preset shared by all tasks, then per-task overrides (tuned on 2 cores; see README "Presets"). ELU, not the
 # paper's LeakyReLU: with [64, 64] LeakyReLU nets, 2 of 3 cartpole seeds first learned to keep still while the critic
 # caught up with the return scale (results/tuning/).
@@ -217,8 +372,17 @@ TASKS: Dict[str, Task] = {
         planar_task("pendubot", "pendubot.xml", 2, False, 1.0, dict(iterations=400)),
         planar_task("cartpole", "cartpole.xml", 1, True, 1.0, dict(iterations=200)),
         planar_task("double_cartpole", "double_cartpole.xml", 2, True, 2.0, dict(iterations=600)),
+        quadcopter_task(dict(iterations=300)),
+        franka_task("full", dict(iterations=300)),
     ]
 }
+# --franka-target: the two reward variants of Franka Reach (Fig. 6), same targets and observation
+FRANKA_TARGETS = {"full": TASKS["franka"], "partial": franka_task("partial", TASKS["franka"].cpu_preset)}
+
+
+def task_of(cfg: dict) -> Task:
+    """The task row of a resolved config (Franka's row depends on --franka-target)."""
+    return FRANKA_TARGETS[cfg["franka_target"]] if cfg["task"] == "franka" else TASKS[cfg["task"]]
 
 
 # ----------------------------------------------------------------------------------------------------------------
@@ -330,6 +494,8 @@ class StabilizeVecEnv(gym.vector.VectorEnv):
         obs = self._observe()
         done = terminated | truncated
         info = {"r0": r0, "e_v": e_v, "success": success, "diverged": diverged}
+        if task.success_parts is not None:
+            info["success_parts"] = task.success_parts(s)
         if done.any():
             idx = np.flatnonzero(done)
             info["final_obs"], info["_final_obs"] = obs.copy(), done
@@ -524,7 +690,7 @@ def success_metrics(inside: np.ndarray, dt: float) -> dict:
 @torch.no_grad()
 def evaluate(agent: Agent, env: StabilizeVecEnv, bank, device, action_clip: Optional[float]) -> dict:
     obs, _ = env.reset_to(*bank)
-    inside, r0_sum, ev_sum = [], 0.0, 0.0
+    inside, r0_sum, ev_sum, part_sums = [], 0.0, 0.0, {}
     diverged = np.zeros(env.num_envs, dtype=bool)  # a diverged trajectory is outside the set from then on
     for _ in range(env.task.episode_steps):
         action = agent.act_deterministic(torch.as_tensor(obs, device=device))
@@ -533,11 +699,14 @@ def evaluate(agent: Agent, env: StabilizeVecEnv, bank, device, action_clip: Opti
         obs, _, _, _, info = env.step(action.cpu().numpy())
         diverged |= info["diverged"]
         inside.append(info["success"] & ~diverged)
+        for name, part in info.get("success_parts", {}).items():  # Fig. 6: occupancies of parts of C
+            part_sums[name] = part_sums.get(name, 0.0) + float((part & ~diverged).mean())
         r0_sum += info["r0"].mean()
         ev_sum += info["e_v"].mean()
     metrics = success_metrics(np.stack(inside), env.dt)
     metrics.update(mean_r0=float(r0_sum / env.task.episode_steps), mean_e_v=float(ev_sum / env.task.episode_steps),
-                   diverged=int(diverged.sum()))
+                   diverged=int(diverged.sum()),
+                   **{name: total / env.task.episode_steps for name, total in part_sums.items()})
     return metrics
 
 
@@ -559,9 +728,17 @@ def resolve_config(args: Args) -> dict:
         raise ConfigError(f"unknown --obs {args.obs!r}; choose one of: {', '.join(OBS_MODES)}")
     if args.preset not in PRESETS:
         raise ConfigError(f"unknown --preset {args.preset!r}; choose one of: {', '.join(PRESETS)}")
+    if args.task != "franka" and args.franka_target is not None:
+        raise ConfigError(f"--franka-target {args.franka_target} is only for --task franka, not {args.task}")
+    if args.franka_target not in (None, *FRANKA_TARGETS):
+        raise ConfigError(f"unknown --franka-target {args.franka_target!r}; choose one of: {', '.join(FRANKA_TARGETS)}")
     task = TASKS[args.task]
     preset = dict(PAPER_PRESET) if args.preset == "paper" else {**CPU_PRESET, **task.cpu_preset}
     cfg = {k: v for k, v in dataclasses.asdict(args).items() if k not in RUNTIME_FIELDS}
+    if args.task == "franka":
+        cfg["franka_target"] = args.franka_target or "full"
+    else:
+        del cfg["franka_target"]  # absent, so the configs (and run names) of the other tasks are unchanged
     for key, value in preset.items():
         if cfg.get(key) is None:
             cfg[key] = value
@@ -598,7 +775,8 @@ def resolve_config(args: Args) -> dict:
 def default_run_name(cfg: dict) -> str:
     digest = hashlib.sha1(json.dumps(cfg, sort_keys=True).encode()).hexdigest()[:8]
     cap = "none" if cfg["velocity_cap"] is None else f"{cfg['velocity_cap']:g}"
-    return f"{cfg['task']}__beta{cfg['beta']:g}__cap{cap}__{cfg['obs']}__{cfg['preset']}__s{cfg['seed']}__{digest}"
+    task = cfg["task"] + (f"_{cfg['franka_target']}" if "franka_target" in cfg else "")
+    return f"{task}__beta{cfg['beta']:g}__cap{cap}__{cfg['obs']}__{cfg['preset']}__s{cfg['seed']}__{digest}"
 
 
 def atomic_torch_save(obj, path: str):
@@ -652,7 +830,7 @@ def load_checkpoint(path: str, cfg: dict) -> dict:
 
 
 def observation_dim(cfg: dict) -> int:
-    task = TASKS[cfg["task"]]
+    task = task_of(cfg)
     model = mujoco.MjModel.from_xml_path(os.path.join(ASSETS, task.xml))
     s = PhysState(np.zeros((1, model.nq)), np.zeros((1, model.nv)), np.zeros((1, model.nsensordata)),
                   np.zeros((1, task.goal_dim)))
@@ -736,7 +914,7 @@ def train(args: Args, cfg: dict, run_dir: str, ckpt: Optional[dict]) -> dict:
     threads = os.cpu_count() or 1
     torch.set_num_threads(args.torch_threads or threads)
     torch.manual_seed(cfg["seed"])
-    task = TASKS[cfg["task"]]
+    task = task_of(cfg)
     env = StabilizeVecEnv(task, cfg["num_envs"], cfg["obs"], cfg["beta"], cfg["velocity_cap"], seed=cfg["seed"],
                           sim_threads=args.sim_threads)
     bank = eval_bank(task, cfg["eval_bank_size"])
