@@ -231,8 +231,10 @@ def quadcopter_task(cpu_preset) -> Task:
     """Isaac-Quadcopter-Direct-v0 on MuJoCo (assets/quadcopter.xml): fly from (0, 0, 0.5) to a goal and hover there.
     qpos = [p (3), quat (4)], qvel = [world linear velocity, body angular velocity]; goal = target position (3).
     Its observation, as Isaac Lab's: body-frame linear and angular velocity, projected gravity, goal in the body
-    frame. The target orientation q* is the upright attitude nearest to q (same yaw): yaw is not observable at the
-    goal and Table 4's predicate only asks for tilt, so (q . q*)^2 = qw^2 + qz^2 and e_R = qx^2 + qy^2."""
+    frame. The target orientation q* is the start attitude (level, yaw 0), so e_R = 1 - qw^2 covers yaw too. (A first
+    version left yaw out of e_R: every seed-0 policy then hovered at the goal spinning about its axis at the 40 rad/s
+    clamp, a gyroscopically stiff hover that r0 did not see and Table 4's |omega| < 0.3 rejects; the Franka Partial
+    failure mode, continued motion in a coordinate the reward leaves out.)"""
 
     def body_frame(s: PhysState):
         rot = quat_to_matrix(s.qpos[:, 3:7])
@@ -249,7 +251,7 @@ def quadcopter_task(cpu_preset) -> Task:
         # Table 1: r0 = 1 - 3 tanh(d_p / 0.8) - e_R, e_R = 1 - (q . q*)^2; e_v = ||v_body||^2
         _, v_body, _ = body_frame(s)
         d_p = np.linalg.norm(s.goal - s.qpos[:, :3], axis=1)
-        e_rot = np.square(s.qpos[:, 4]) + np.square(s.qpos[:, 5])
+        e_rot = 1.0 - np.square(s.qpos[:, 3])  # q* = (1, 0, 0, 0): q . q* = qw
         return 1.0 - 3.0 * np.tanh(d_p / 0.8) - e_rot, np.square(v_body).sum(axis=1)
 
     def success(s: PhysState):

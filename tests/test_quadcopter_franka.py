@@ -61,12 +61,13 @@ def test_quadcopter_reward_and_observation_hand_values():
     level = [0, 0, 1, 1, 0, 0, 0]
     r0, e_v = QUAD.reward_terms(phys(level, np.zeros(6), [0, 0, 1]))
     assert r0[0] == pytest.approx(1.0) and e_v[0] == 0.0
-    # d_p = 0.8 m, tilted 0.4 rad about x: r0 = 1 - 3 tanh(1) - sin^2(0.2); yaw alone costs nothing (q* keeps yaw)
+    # d_p = 0.8 m, tilted 0.4 rad about x: e_R = 1 - cos^2(0.2), r0 = 1 - 3 tanh(1) - sin^2(0.2)
     tilted = [0, 0, 1, *axis_angle_quat([1, 0, 0], 0.4)]
     r0, _ = QUAD.reward_terms(phys(tilted, np.zeros(6), [0.8, 0, 1]))
     assert r0[0] == pytest.approx(1 - 3 * math.tanh(1.0) - math.sin(0.2) ** 2)
+    # yaw counts too (q* = the level, yaw-0 start attitude): 90 degrees of yaw, e_R = 1 - cos^2(pi / 4) = 0.5
     yawed = [0, 0, 1, *axis_angle_quat([0, 0, 1], math.pi / 2)]
-    assert QUAD.reward_terms(phys(yawed, np.zeros(6), [0, 0, 1]))[0][0] == pytest.approx(1.0)
+    assert QUAD.reward_terms(phys(yawed, np.zeros(6), [0, 0, 1]))[0][0] == pytest.approx(0.5)
     # yawed 90 degrees, flying along world x at 1 m/s: body velocity (0, -1, 0); goal 1 m along world x is body -y
     s = phys(yawed, [1, 0, 0, 0.1, 0.2, 0.3], [1, 0, 1])
     assert QUAD.reward_terms(s)[1][0] == pytest.approx(1.0)
