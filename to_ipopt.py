@@ -457,8 +457,12 @@ CSV_FIELDS = ("task", "start", "beta", "status", "success", "iterations", "wall_
               "nullspace_dim", "kernel_intersection_dim", "reduced_hessian_condition", "reduced_hessian_min_sv")
 
 
+FEASIBLE = 1e-6  # max |dynamics residual| for an NLP trajectory to count as a trajectory of the plant
+
+
 def summarize(records: List[dict]) -> Dict[str, List[dict]]:
-    """Per task and beta: mean and population std of the dwell (NLP and replay) over the bank, and solver stats."""
+    """Per task and beta: mean and population std of the dwell (NLP and replay) over the bank, and solver stats
+    (solved = IPOPT's success; feasible = dynamics residual <= FEASIBLE, whatever IPOPT's status)."""
     summary: Dict[str, List[dict]] = {}
     for task in sorted({r["task"] for r in records}):
         rows = []
@@ -472,7 +476,9 @@ def summarize(records: List[dict]) -> Dict[str, List[dict]]:
                        solved_fraction=float(np.mean([r["success"] for r in group])),
                        mean_iterations=float(np.mean([r["iterations"] for r in group])),
                        mean_wall_s=float(np.mean([r["wall_s"] for r in group])),
+                       feasible_fraction=float(np.mean([r["max_dynamics_violation"] <= FEASIBLE for r in group])),
                        mean_regularized_iterations=float(np.mean([r["regularized_iterations"] for r in group])),
+                       median_regularization=float(np.median([r["regularization_median"] for r in group])),
                        max_dynamics_violation=float(max(r["max_dynamics_violation"] for r in group)))
             if "kernel_intersection_dim" in group[0]:
                 row["max_kernel_intersection_dim"] = int(max(r["kernel_intersection_dim"] for r in group))
