@@ -909,6 +909,60 @@ METRIC_FIELDS = ["iteration", "env_steps", "wall_s", "sps", "mean_return", "mean
                  "action_std", "diverged_total"]
 
 
+def rollout_storage(T: int, N: int, obs_dim: int, act_dim: int, device) -> Dict[str, torch.Tensor]:
+    buf = {k: torch.zeros((T, N, d), device=device) for k, d in
+           (("obs", obs_dim), ("actions", act_dim), ("mu", act_dim), ("sigma", act_dim))}
+    buf.update({k: torch.zeros((T, N), device=device) for k in ("rewards", "dones", "values", "log_prob")})
+    return buf
+
+
+def collect_rollout(agent: Agent, env: StabilizeVecEnv, obs_t: torch.Tensor, buf: Dict[str, torch.Tensor],
+                    episode_sums: np.ndarray, cfg: dict, device):
+    """One PPO rollout: num_steps stochastic steps of every env into buf (the normalizer is updated on post-step
+    observations), then GAE returns and whole-batch normalized advantages. episode_sums (2, N) holds each env's
+    running return and r0 sum and is updated in place. Returns (next obs, flat batch for ppo_update, rollout stats
+    with the unnormalized advantages and episode boundaries, for logging and for probe_critic.py)."""
+    T, N = buf["rewards"].shape
+    episode_return, episode_r0 = episode_sums  # views
+    r0_sum, ev_sum, finished_returns, finished_r0 = 0.0, 0.0, [], []
+    with torch.inference_mode():
+        for t in range(T):
+            dist, value = agent.distribution_and_value(obs_t)
+            action = dist.sample()
+            env_action = action if cfg["action_clip"] is None else action.clamp(-cfg["action_clip"],
+                                                                                cfg["action_clip"])
+            next_obs, reward, terminated, truncated, info = env.step(env_action.cpu().numpy())
+            next_obs_t = torch.as_tensor(next_obs, device=device)
+            agent.normalizer.update(next_obs_t)  # post-step observation, rollout only (fact 12)
+            reward_t = torch.as_tensor(reward, device=device)
+            truncated_t = torch.as_tensor(truncated, device=device, dtype=torch.float32)
+            buf["obs"][t], buf["actions"][t], buf["values"][t] = obs_t, action, value
+            buf["log_prob"][t] = dist.log_prob(action).sum(-1)
+            buf["mu"][t], buf["sigma"][t] = dist.mean, dist.stddev
+            buf["rewards"][t] = bootstrap_time_outs(reward_t, value, truncated_t, cfg["gamma"])
+            buf["dones"][t] = torch.as_tensor(terminated | truncated, device=device, dtype=torch.float32)
+            episode_return += reward
+            episode_r0 += info["r0"]
+            r0_sum += info["r0"].mean()
+            ev_sum += info["e_v"].mean()
+            done = terminated | truncated
+            if done.any():
+                finished_returns.extend(episode_return[done].tolist())
+                finished_r0.extend(episode_r0[done].tolist())
+                episode_return[done] = 0.0
+                episode_r0[done] = 0.0
+            obs_t = next_obs_t
+        last_values = agent.value(obs_t)
+    returns, advantages = compute_gae(buf["rewards"], buf["values"], buf["dones"], last_values, cfg["gamma"],
+                                      cfg["gae_lambda"])
+    normalized = (advantages - advantages.mean()) / (advantages.std() + 1e-8)  # whole batch (fact 16)
+    batch = {k: v.reshape(T * N, *v.shape[2:]) for k, v in buf.items()}
+    batch["returns"], batch["advantages"] = returns.reshape(-1), normalized.reshape(-1)
+    stats = dict(r0_sum=r0_sum, e_v_sum=ev_sum, finished_returns=finished_returns, finished_r0=finished_r0,
+                 returns=returns, advantages=advantages, dones=buf["dones"].clone())
+    return obs_t, batch, stats
+
+
 def train(args: Args, cfg: dict, run_dir: str, ckpt: Optional[dict]) -> dict:
     from torch.utils.tensorboard import SummaryWriter
 
@@ -963,10 +1017,7 @@ def train(args: Args, cfg: dict, run_dir: str, ckpt: Optional[dict]) -> dict:
         metrics_csv.writeheader()
 
     T, N = cfg["num_steps"], cfg["num_envs"]
-    buf = {k: torch.zeros((T, N, d), device=device) for k, d in
-           (("obs", obs_dim), ("actions", act_dim), ("mu", act_dim), ("sigma", act_dim))}
-    buf.update({k: torch.zeros((T, N), device=device) for k in ("rewards", "dones", "values", "log_prob")})
-    episode_return, episode_r0 = episode_sums  # views: updated in place, saved with checkpoints
+    buf = rollout_storage(T, N, obs_dim, act_dim, device)
     last_eval = None
     bar = None
     if args.progress:
@@ -977,40 +1028,9 @@ def train(args: Args, cfg: dict, run_dir: str, ckpt: Optional[dict]) -> dict:
     it = start_it - 1
     for it in range(start_it, cfg["iterations"]):
         it_start = time.time()
-        r0_acc, ev_acc, finished_returns, finished_r0 = 0.0, 0.0, [], []
-        with torch.inference_mode():
-            for t in range(T):
-                dist, value = agent.distribution_and_value(obs_t)
-                action = dist.sample()
-                env_action = action if cfg["action_clip"] is None else action.clamp(-cfg["action_clip"],
-                                                                                    cfg["action_clip"])
-                next_obs, reward, terminated, truncated, info = env.step(env_action.cpu().numpy())
-                next_obs_t = torch.as_tensor(next_obs, device=device)
-                agent.normalizer.update(next_obs_t)  # post-step observation, rollout only (fact 12)
-                reward_t = torch.as_tensor(reward, device=device)
-                truncated_t = torch.as_tensor(truncated, device=device, dtype=torch.float32)
-                buf["obs"][t], buf["actions"][t], buf["values"][t] = obs_t, action, value
-                buf["log_prob"][t] = dist.log_prob(action).sum(-1)
-                buf["mu"][t], buf["sigma"][t] = dist.mean, dist.stddev
-                buf["rewards"][t] = bootstrap_time_outs(reward_t, value, truncated_t, cfg["gamma"])
-                buf["dones"][t] = torch.as_tensor(terminated | truncated, device=device, dtype=torch.float32)
-                episode_return += reward
-                episode_r0 += info["r0"]
-                r0_acc += info["r0"].mean()
-                ev_acc += info["e_v"].mean()
-                done = terminated | truncated
-                if done.any():
-                    finished_returns.extend(episode_return[done].tolist())
-                    finished_r0.extend(episode_r0[done].tolist())
-                    episode_return[done] = 0.0
-                    episode_r0[done] = 0.0
-                obs_t = next_obs_t
-            last_values = agent.value(obs_t)
-        returns, advantages = compute_gae(buf["rewards"], buf["values"], buf["dones"], last_values, cfg["gamma"],
-                                          cfg["gae_lambda"])
-        advantages = (advantages - advantages.mean()) / (advantages.std() + 1e-8)  # whole batch (fact 16)
-        batch = {k: v.reshape(T * N, *v.shape[2:]) for k, v in buf.items()}
-        batch["returns"], batch["advantages"] = returns.reshape(-1), advantages.reshape(-1)
+        obs_t, batch, rollout = collect_rollout(agent, env, obs_t, buf, episode_sums, cfg, device)
+        r0_acc, ev_acc = rollout["r0_sum"], rollout["e_v_sum"]
+        finished_returns, finished_r0 = rollout["finished_returns"], rollout["finished_r0"]
         lr, stats = ppo_update(agent, optimizer, batch, cfg, lr, generator)
         env_steps += T * N
 
@@ -1072,7 +1092,7 @@ def train(args: Args, cfg: dict, run_dir: str, ckpt: Optional[dict]) -> dict:
     eval_env.close()
     if last_eval is None:  # nothing ran (resumed at the end): use the last checkpoint's evaluation
         last_eval = ckpt["eval"] if ckpt is not None else None
-    summary = dict(task=cfg["task"], beta=cfg["beta"], velocity_cap=cfg["velocity_cap"], obs=cfg["obs"],
+    summary = dict(task=cfg["task"], franka_target=cfg.get("franka_target"), beta=cfg["beta"], velocity_cap=cfg["velocity_cap"], obs=cfg["obs"],
                    preset=cfg["preset"], seed=cfg["seed"], iterations=cfg["iterations"], env_steps=env_steps,
                    wall_s=wall_offset + time.time() - start_time, final=last_eval, best=best,
                    diverged_total=env.diverged_total, run_dir=run_dir, machine=machine_description(),
