@@ -959,7 +959,7 @@ def collect_rollout(agent: Agent, env: StabilizeVecEnv, obs_t: torch.Tensor, buf
     batch = {k: v.reshape(T * N, *v.shape[2:]) for k, v in buf.items()}
     batch["returns"], batch["advantages"] = returns.reshape(-1), normalized.reshape(-1)
     stats = dict(r0_sum=r0_sum, e_v_sum=ev_sum, finished_returns=finished_returns, finished_r0=finished_r0,
-                 returns=returns, advantages=advantages, dones=buf["dones"].clone())
+                 returns=returns, advantages=advantages, dones=buf["dones"].clone(), last_values=last_values)
     return obs_t, batch, stats
 
 
