@@ -230,11 +230,13 @@ def geodesic_angle(rot_a: np.ndarray, rot_b: np.ndarray) -> np.ndarray:
 def quadcopter_task(cpu_preset) -> Task:
     """Isaac-Quadcopter-Direct-v0 on MuJoCo (assets/quadcopter.xml): fly from (0, 0, 0.5) to a goal and hover there.
     qpos = [p (3), quat (4)], qvel = [world linear velocity, body angular velocity]; goal = target position (3).
-    Its observation, as Isaac Lab's: body-frame linear and angular velocity, projected gravity, goal in the body
-    frame. The target orientation q* is the start attitude (level, yaw 0), so e_R = 1 - qw^2 covers yaw too. (A first
-    version left yaw out of e_R: every seed-0 policy then hovered at the goal spinning about its axis at the 40 rad/s
-    clamp, a gyroscopically stiff hover that r0 did not see and Table 4's |omega| < 0.3 rejects; the Franka Partial
-    failure mode, continued motion in a coordinate the reward leaves out.)"""
+    Its observation: Isaac Lab's (body-frame linear and angular velocity, projected gravity, goal in the body frame)
+    plus the body x axis in the world frame. The target orientation q* is the start attitude (level, yaw 0), so
+    e_R = 1 - qw^2 covers yaw too, and the heading makes that yaw observable at the goal, where the goal vector
+    vanishes (without it, seed 0 hovered at the goals with its yaw drifting anywhere). A first version left yaw out
+    of e_R: its seed-0 policy hovered at the goal spinning about its axis at the 40 rad/s clamp, a gyroscopically stiff
+    hover that r0 did not see and Table 4's |omega| < 0.3 rejects (the Franka Partial failure mode: continued motion
+    in a coordinate the reward leaves out)."""
 
     def body_frame(s: PhysState):
         rot = quat_to_matrix(s.qpos[:, 3:7])
@@ -244,8 +246,9 @@ def quadcopter_task(cpu_preset) -> Task:
     def observe(s: PhysState, with_velocity: bool):
         rot, v_body, omega = body_frame(s)
         gravity_body = -rot[:, 2, :]  # R^T (0, 0, -1)
+        heading = rot[:, :, 0]  # body x axis in the world frame: the yaw that e_R penalizes (not in Isaac Lab's obs)
         goal_body = np.einsum("nji,nj->ni", rot, s.goal - s.qpos[:, :3])
-        return np.concatenate(([v_body, omega] if with_velocity else []) + [gravity_body, goal_body], axis=1)
+        return np.concatenate(([v_body, omega] if with_velocity else []) + [gravity_body, heading, goal_body], axis=1)
 
     def reward_terms(s: PhysState):
         # Table 1: r0 = 1 - 3 tanh(d_p / 0.8) - e_R, e_R = 1 - (q . q*)^2; e_v = ||v_body||^2
@@ -374,7 +377,9 @@ TASKS: Dict[str, Task] = {
         planar_task("pendubot", "pendubot.xml", 2, False, 1.0, dict(iterations=400)),
         planar_task("cartpole", "cartpole.xml", 1, True, 1.0, dict(iterations=200)),
         planar_task("double_cartpole", "double_cartpole.xml", 2, True, 2.0, dict(iterations=600)),
-        quadcopter_task(dict(iterations=300)),
+        # quadcopter: Isaac Lab's entropy 0 (its runner config): with 0.005, seed 0's std was still 0.47 after 300
+        # iterations (moment noise of ~200 rad/s^2) and its deterministic hover kept |omega| near 1.8 rad/s
+        quadcopter_task(dict(iterations=400, entropy_coef=0.0)),
         franka_task("full", dict(iterations=300)),
     ]
 }

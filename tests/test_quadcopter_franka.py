@@ -71,8 +71,8 @@ def test_quadcopter_reward_and_observation_hand_values():
     # yawed 90 degrees, flying along world x at 1 m/s: body velocity (0, -1, 0); goal 1 m along world x is body -y
     s = phys(yawed, [1, 0, 0, 0.1, 0.2, 0.3], [1, 0, 1])
     assert QUAD.reward_terms(s)[1][0] == pytest.approx(1.0)
-    obs = QUAD.observe(s, True)[0]
-    np.testing.assert_allclose(obs, [0, -1, 0, 0.1, 0.2, 0.3, 0, 0, -1, 0, -1, 0], atol=1e-12)
+    obs = QUAD.observe(s, True)[0]  # v_body, omega, projected gravity, heading (body x in world), goal in body
+    np.testing.assert_allclose(obs, [0, -1, 0, 0.1, 0.2, 0.3, 0, 0, -1, 0, 1, 0, 0, -1, 0], atol=1e-12)
     np.testing.assert_allclose(QUAD.observe(s, False)[0], obs[6:])
 
 
