@@ -1,0 +1,330 @@
+"""Tests of sweep.py: grid expansion (counts, names, seeds), bad input, the moving average and population std against
+hand values, records, skip-finished and retry with a stand-in run that fails once, Ctrl-C, the report, and a two-run
+grid end to end at tiny scale locally and on a local Ray instance started here."""
+import json
+import math
+import os
+import signal
+import socket
+import subprocess
+import sys
+import time
+
+import numpy as np
+import pytest
+
+ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+sys.path.insert(0, ROOT)
+import ppo_stabilize as ps  # noqa: E402
+import sweep  # noqa: E402
+
+TINY = ["--iterations", "1", "--num-envs", "4", "--num-steps", "8", "--eval-bank-size", "4"]
+# A stand-in for ppo_stabilize.py (sweep.py --script): the real script, except that seed 1 crashes once (mode
+# "once"), always ("always"), or sleeps until interrupted after writing its pid ("sleep"); "plain": none of these.
+# The mode is read from a file beside the script (a Ray worker does not see the driver's environment).
+STAND_IN = r'''
+import os, sys, time
+sys.path.insert(0, {root!r})
+import tyro
+import ppo_stabilize as ps
+args = tyro.cli(ps.Args, args=sys.argv[1:])
+name = ps.default_run_name(ps.resolve_config(args))
+mode = open(os.path.join(os.path.dirname(os.path.abspath(__file__)), "mode")).read()
+marker = os.path.join(args.runs_dir, name + ".crashed")
+if args.seed == 1 and mode == "sleep":
+    with open(os.path.join(args.runs_dir, "sleeper.pid"), "w") as f:
+        f.write(str(os.getpid()))
+    time.sleep(300)
+if args.seed == 1 and (mode == "always" or (mode == "once" and not os.path.exists(marker))):
+    open(marker, "a").close()
+    print("stand-in: crashing on purpose", file=sys.stderr)
+    sys.exit(3)
+sys.exit(ps.main(sys.argv[1:]))
+'''
+
+
+def dirs(tmp_path):
+    return ["--runs-dir", str(tmp_path / "runs"), "--results-dir", str(tmp_path / "results")]
+
+
+def stand_in(tmp_path, mode: str) -> str:
+    path = tmp_path / "stand_in.py"
+    path.write_text(STAND_IN.format(root=ROOT))
+    (tmp_path / "mode").write_text(mode)
+    return str(path)
+
+
+def free_port() -> int:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+# --- grid expansion ---
+def test_beta_grid_counts_names_and_seed_major_order(tmp_path):
+    points = sweep.expand_grid("beta", sweep.Beta())
+    tasks = list(ps.TASKS)
+    assert sweep.BETAS == (0.0, 0.01, 0.1, 1.0, 10.0)
+    assert len(points) == len(tasks) * 5 * 5 and len({p.name for p in points}) == len(points)
+    assert [p.seed for p in points[::len(tasks) * 5]] == [0, 1, 2, 3, 42]  # seed-major: whole figures per seed
+    assert {(p.task, p.beta, p.seed) for p in points} == {(t, b, s) for t in tasks for b in sweep.BETAS
+                                                          for s in (0, 1, 2, 3, 42)}
+    for p in points:
+        assert p.cfg == ps.resolve_config(ps.Args(task=p.task, beta=p.beta, seed=p.seed))
+        assert p.name == ps.default_run_name(p.cfg) and p.cfg["obs"] == "full" and p.cfg["velocity_cap"] is None
+    # the README's plain command `ppo_stabilize.py --task cartpole --seed 0` is this grid's (cartpole, 0, 0) point:
+    # the runs made before sweep.py (runs/, results/planar_beta0/) count as finished
+    p = next(p for p in points if (p.task, p.beta, p.seed) == ("cartpole", 0.0, 0))
+    assert p.name == "cartpole__beta0__capnone__full__cpu__s0__f7f8c551"
+    assert sweep.finished_files(p, sweep.Beta(runs_dir=str(tmp_path), results_dir=str(tmp_path)))[0] is None
+
+
+def test_grid_flags_and_other_grids(tmp_path, capsys):
+    args = sweep.Beta(tasks=("pendubot",), betas=(0.0, 1.0), seeds=(3, 42), scale="paper", iterations=7,
+                      num_envs=16)
+    points = sweep.expand_grid("beta", args)
+    assert [(p.seed, p.beta) for p in points] == [(3, 0.0), (3, 1.0), (42, 0.0), (42, 1.0)]
+    assert all(p.cfg["preset"] == "paper" and p.cfg["iterations"] == 7 and p.cfg["num_envs"] == 16 and
+               p.cfg["hidden"] == [256, 256, 256] and "__paper__" in p.name for p in points)
+    # runtime flags do not enter the config: the same run on any machine, thread count or device
+    assert "--sim-threads" not in points[0].argv and "--threads-per-run" not in points[0].argv
+
+    nv = sweep.expand_grid("no-velocity", sweep.NoVelocity(seeds=(0, 1, 2)))
+    assert len(nv) == len(ps.TASKS) * 2 * 3 and {p.beta for p in nv} == {0.0}
+    assert {(p.variant, p.cfg["obs"]) for p in nv} == {("full", "full"), ("no-velocity", "no-velocity")}
+    beta0 = {p.name for p in sweep.expand_grid("beta", sweep.Beta(betas=(0.0,), seeds=(0, 1, 2)))}
+    assert {p.name for p in nv if p.variant == "full"} == beta0  # shared runs: trained once
+
+    capsys.readouterr()
+    cap = sweep.expand_grid("cap", sweep.Cap())
+    cap_tasks = [t for t in ("pendubot", "franka") if t in ps.TASKS]
+    if "franka" not in ps.TASKS:
+        assert "left out franka" in capsys.readouterr().out
+    # beta = 0 capped is the raw run (r0 - 0 * min(e_v, c) = r0): 5 raw + 4 capped betas per task and seed
+    assert len(cap) == len(cap_tasks) * 5 * (5 + 4)
+    assert all(p.cfg["velocity_cap"] == (4.0 if p.variant == "capped" else None) for p in cap)
+    assert not [p for p in cap if p.variant == "capped" and p.beta == 0.0]
+
+
+def test_completeness_grid_includes_1e_3_or_fails_clearly(capsys):
+    assert 1e-3 in sweep.GRIDS["completeness"].betas and 0.0 in sweep.GRIDS["completeness"].betas
+    fields = {f.name for f in __import__("dataclasses").fields(ps.Args)}
+    if "franka" in ps.TASKS and "franka_target" in fields:
+        points = sweep.expand_grid("completeness", sweep.Completeness())
+        assert {p.cfg["franka_target"] for p in points} == {"full", "partial"}
+        assert len(points) == 2 * 5 * 5
+    else:
+        assert sweep.main(["completeness", "--dry-run"]) == 2
+        err = capsys.readouterr().err.strip()
+        assert len(err.splitlines()) == 1 and ("franka" in err or "--franka-target" in err)
+
+
+@pytest.mark.parametrize("argv,needle", [
+    (["beta", "--tasks", "cartpole", "nope"], "unknown task 'nope'; available in ppo_stabilize.TASKS: acrobot"),
+    (["beta", "--backend", "slurm"], "unknown --backend 'slurm'"),
+    (["beta", "--scale", "huge"], "unknown --scale 'huge'"),
+    (["beta", "--seeds", "1", "1"], "distinct seeds"),
+    (["beta", "--betas", "-1"], "--beta must be a finite number >= 0"),
+    (["beta", "--address", "127.0.0.1:6379"], "--address is only used with --backend ray"),
+    (["beta", "--threads-per-run", "0"], "--threads-per-run must be >= 1"),
+    (["beta", "--script", "missing.py"], "--script missing.py: no such file"),
+    (["report", "nope"], "unknown experiment 'nope'; choose one of: beta, no-velocity, cap, completeness"),
+    (["report", "beta", "--smooth", "50"], "--smooth must be an odd number"),
+])
+def test_bad_input_one_line_error_nothing_written(argv, needle, tmp_path, capsys):
+    extra = ["--results-dir", str(tmp_path / "results")] if argv[0] == "report" else dirs(tmp_path)
+    assert sweep.main(argv + extra) == 2
+    err = capsys.readouterr().err.strip()
+    assert len(err.splitlines()) == 1 and needle in err, err
+    assert not os.listdir(tmp_path)
+
+
+def test_unknown_experiment_subcommand_is_refused(capsys):
+    with pytest.raises(SystemExit) as exc:
+        sweep.main(["figure9"])
+    assert exc.value.code == 2
+
+
+def test_unreachable_ray_address_fails_before_any_run(tmp_path, capsys):
+    pytest.importorskip("ray")
+    argv = ["beta", "--tasks", "cartpole", "--betas", "0", "--seeds", "0", "--backend", "ray", "--address",
+            f"127.0.0.1:{free_port()}", "--no-progress", *dirs(tmp_path)]
+    assert sweep.main(argv) == 2
+    err = capsys.readouterr().err.strip()
+    assert len(err.splitlines()) == 1 and "no Ray cluster reachable" in err, err
+    assert not os.listdir(tmp_path)
+
+
+# --- App. C smoothing and the population std of the figures, against hand values ---
+def test_moving_average_hand_values():
+    np.testing.assert_allclose(sweep.moving_average([1, 2, 3, 4, 5], 3), [1.5, 2, 3, 4, 4.5])
+    np.testing.assert_allclose(sweep.moving_average([1, 2, 3, 4, 5], 5), [2, 2.5, 3, 3.5, 4])  # windows cut at ends
+    np.testing.assert_allclose(sweep.moving_average([1, 2, 3], 1), [1, 2, 3])
+    np.testing.assert_allclose(sweep.moving_average([1, np.nan, 3, np.nan], 3), [1, 2, 3, 3])  # NaNs left out
+    assert np.isnan(sweep.moving_average([np.nan, np.nan], 3)).all()
+    x = np.arange(100.0)
+    y = sweep.moving_average(x, 51)  # the paper's window
+    np.testing.assert_allclose(y[25:75], x[25:75])  # a centred window leaves a ramp unchanged inside
+    assert y[0] == pytest.approx(12.5) and y[99] == pytest.approx(np.mean(x[74:]))
+
+
+def test_population_std_hand_values():
+    assert sweep.mean_std([2, 4, 4, 4, 5, 5, 7, 9]) == (5.0, 2.0)  # ddof = 0
+    m, s = sweep.mean_std([1, 2, 3, 4])
+    assert m == 2.5 and s == pytest.approx(math.sqrt(1.25))
+    assert sweep.mean_std([3.0]) == (3.0, 0.0)
+    mean, std, count = sweep.seed_mean_std([np.array([1.0, 2.0, 3.0]), np.array([3.0, 4.0])])
+    np.testing.assert_allclose(mean, [2, 3, 3])
+    np.testing.assert_allclose(std, [1, 1, 0])
+    np.testing.assert_array_equal(count, [2, 2, 1])
+
+
+def test_curves_csv_joins_training_and_evaluation():
+    metrics = ("iteration,env_steps,wall_s,sps,mean_return,value_loss,mean_r0,mean_e_v,policy_loss\n"
+               "0,10,0.5,20,-12.3456789,4908.2066,-4.1,8.0,0.1\n1,20,1.0,20,nan,4407.277832,-4.0,9.0,0.2\n")
+    evals = '{"success_rate": 0.25, "dwell": 0.5, "iteration": 1, "env_steps": 20, "wall_s": 1.0}\n'
+    lines = sweep.curves_csv(metrics, evals).splitlines()
+    assert lines[0] == "iteration,env_steps,wall_s,mean_return,value_loss,mean_r0,mean_e_v," \
+                       "eval_success_rate,eval_dwell"
+    assert lines[1] == "0,10,0.5,-12.3457,4908.21,-4.1,8,,"
+    assert lines[2] == "1,20,1,nan,4407.28,-4,9,0.25,0.5"
+
+
+# --- end to end, local: a run made by hand is recorded, one crashes once and is retried, a rerun skips all ---
+def test_local_grid_records_retries_skips_and_reports(tmp_path, capsys):
+    runs = tmp_path / "runs"
+    # seed 2 was run by hand with the plain command (as the 12 runs of results/planar_beta0): finished already
+    plain = subprocess.run([sys.executable, os.path.join(ROOT, "ppo_stabilize.py"), "--task", "cartpole", "--seed",
+                            "2", *TINY, "--runs-dir", str(runs), "--sim-threads", "1", "--torch-threads", "1",
+                            "--no-progress"], capture_output=True, text=True, timeout=120)
+    assert plain.returncode == 0, plain.stderr
+    argv = ["beta", "--tasks", "cartpole", "--betas", "0", "--seeds", "0", "1", "2", *TINY, "--jobs", "1",
+            "--retries", "1", "--no-progress", "--script", stand_in(tmp_path, "once"), *dirs(tmp_path)]
+    assert sweep.main(argv) == 0
+    out = capsys.readouterr().out
+    assert "1 finished, 2 to run (1 finished in" in out and "failed: cartpole full beta=0 seed=1 (attempt 1/2" in out
+    points = sweep.expand_grid("beta", sweep.Beta(tasks=("cartpole",), betas=(0.0,), seeds=(0, 1, 2), iterations=1,
+                                                  num_envs=4, num_steps=8, eval_bank_size=4))
+    results = tmp_path / "results" / "beta"
+    for p in points:
+        rec = results / p.name
+        assert json.loads((rec / "config.json").read_text()) == p.cfg
+        summary = json.loads((rec / "summary.json").read_text())
+        assert summary == json.loads((runs / p.name / "summary.json").read_text())
+        header = (rec / "curves.csv").read_text().splitlines()[0].split(",")
+        for column in ("iteration", "mean_return", "value_loss", "mean_r0", "mean_e_v", "eval_dwell",
+                       "eval_success_rate"):
+            assert column in header
+    assert not (runs / f"{points[2].name}.log").exists()  # seed 2: recorded, not run again
+    failures = [json.loads(line) for line in (results / "failures.jsonl").read_text().splitlines()]
+    assert len(failures) == 1 and failures[0]["seed"] == 1 and failures[0]["returncode"] == 3
+    assert "crashing on purpose" in failures[0]["error"]
+    assert (runs / f"{points[1].name}.log").read_text().count("=== sweep attempt") == 2
+
+    # the same command again: everything finished, nothing runs (the stand-in would crash seed 1 now)
+    stand_in(tmp_path, "always")
+    assert sweep.main(argv) == 0
+    assert "3 finished, 0 to run" in capsys.readouterr().out
+    assert (runs / f"{points[1].name}.log").read_text().count("=== sweep attempt") == 2
+
+    # report: Fig. 2 CSV/PNG, table, App. C curves
+    assert sweep.main(["report", "beta", "--results-dir", str(tmp_path / "results")]) == 0
+    rows = (results / "fig2_beta.csv").read_text().splitlines()
+    assert len(rows) == 2 and rows[1].startswith("cartpole,full,0,3,0 1 2,1,32,")
+    for name in ("fig2_beta.png", "table.md", "appc_curves.csv", "appc_return.png", "appc_value_loss.png"):
+        assert (results / name).stat().st_size > 0
+    dwell = [json.loads((results / p.name / "summary.json").read_text())["best"]["dwell"] for p in points]
+    row = dict(zip(rows[0].split(","), rows[1].split(",")))
+    assert float(row["best_dwell_mean"]) == pytest.approx(np.mean(dwell), rel=1e-5)
+    assert float(row["best_dwell_std"]) == pytest.approx(np.std(dwell), rel=1e-5, abs=1e-9)
+
+
+def test_retries_are_bounded_and_the_others_go_on(tmp_path, capsys):
+    argv = ["beta", "--tasks", "cartpole", "--betas", "0", "--seeds", "1", "0", *TINY, "--jobs", "1", "--retries",
+            "1", "--no-progress", "--script", stand_in(tmp_path, "always"), *dirs(tmp_path)]
+    assert sweep.main(argv) == 1
+    assert "1 failed 2 time(s)" in capsys.readouterr().out
+    results = tmp_path / "results" / "beta"
+    failures = [json.loads(line) for line in (results / "failures.jsonl").read_text().splitlines()]
+    assert [(f["seed"], f["attempt"]) for f in failures] == [(1, 1), (1, 2)]
+    recorded = [d for d in os.listdir(results) if os.path.isdir(results / d)]
+    assert len(recorded) == 1 and "__s0__" in recorded[0]  # seed 0 finished although seed 1 kept crashing
+
+
+def wait_for_sleeper_and_record(tmp_path, proc, seed_tag="__s0__"):
+    results, pid_file = tmp_path / "results" / "beta", tmp_path / "runs" / "sleeper.pid"
+    deadline = time.time() + 120
+    while time.time() < deadline and proc.poll() is None and not (
+            pid_file.exists() and results.exists() and
+            any(seed_tag in d and ".tmp" not in d for d in os.listdir(results))):
+        time.sleep(0.2)
+    assert pid_file.exists() and results.exists(), proc.communicate(timeout=30)[0]
+    return int(pid_file.read_text())
+
+
+def test_ctrl_c_keeps_finished_records_and_stops_running_runs(tmp_path):
+    argv = [sys.executable, os.path.join(ROOT, "sweep.py"), "beta", "--tasks", "cartpole", "--betas", "0",
+            "--seeds", "0", "1", *TINY, "--jobs", "2", "--no-progress", "--script", stand_in(tmp_path, "sleep"),
+            *dirs(tmp_path)]
+    proc = subprocess.Popen(argv, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+    results = tmp_path / "results" / "beta"
+    sleeper = wait_for_sleeper_and_record(tmp_path, proc)
+    proc.send_signal(signal.SIGINT)
+    out = proc.communicate(timeout=60)[0]
+    assert proc.returncode == 130, out
+    assert "run the same command again" in out
+    with pytest.raises(ProcessLookupError):
+        os.kill(sleeper, 0)  # the interrupted run was stopped, not left running
+    assert [d for d in os.listdir(results) if "__s0__" in d]  # the finished run's record is kept
+    assert not (results / "failures.jsonl").exists()  # an interruption is not a failure
+
+
+# --- end to end on Ray: a local instance started here; the two-run grid is interrupted, then completed ---
+def test_ray_backend_two_run_grid(tmp_path):
+    pytest.importorskip("ray")
+    port = free_port()
+    ray_cli = os.path.join(os.path.dirname(sys.executable), "ray")
+    # a throw-away instance on localhost: no token authentication (else a token left in ~/.ray decides)
+    env = dict(os.environ, RAY_AUTH_MODE="disabled")
+    head = subprocess.Popen([ray_cli, "start", "--head", f"--port={port}", "--num-cpus=1",
+                             "--include-dashboard=false", "--disable-usage-stats", "--block"],
+                            stdout=open(tmp_path / "ray_head.log", "w"), stderr=subprocess.STDOUT,
+                            start_new_session=True, env=env)
+    try:
+        deadline = time.time() + 60
+        while True:
+            try:
+                socket.create_connection(("127.0.0.1", port), timeout=1).close()
+                break
+            except OSError:
+                assert time.time() < deadline and head.poll() is None, (tmp_path / "ray_head.log").read_text()
+                time.sleep(0.2)
+        argv = [sys.executable, os.path.join(ROOT, "sweep.py"), "beta", "--tasks", "cartpole", "--betas", "0",
+                "--seeds", "0", "1", *TINY, "--backend", "ray", "--address", f"127.0.0.1:{port}", "--no-progress",
+                "--script", stand_in(tmp_path, "sleep"), *dirs(tmp_path)]
+        # first sitting: seed 0 finishes (one CPU: the tasks run one after the other), seed 1 hangs; Ctrl-C
+        proc = subprocess.Popen(argv, env=env, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+        sleeper = wait_for_sleeper_and_record(tmp_path, proc)
+        proc.send_signal(signal.SIGINT)
+        out = proc.communicate(timeout=90)[0]
+        assert proc.returncode == 130 and "backend: ray at 127.0.0.1" in out, out
+        with pytest.raises(ProcessLookupError):
+            os.kill(sleeper, 0)  # ray.cancel reached the task, and the task stopped its run
+        # second sitting: seed 0 is skipped, seed 1 runs
+        stand_in(tmp_path, "plain")
+        run = subprocess.run(argv, capture_output=True, text=True, timeout=240, env=env)
+        assert run.returncode == 0, run.stdout + run.stderr
+        assert "1 finished, 1 to run" in run.stdout
+    finally:
+        head.send_signal(signal.SIGTERM)  # `ray start --block` stops the processes it started
+        try:
+            head.wait(timeout=60)
+        except subprocess.TimeoutExpired:
+            os.killpg(head.pid, signal.SIGKILL)
+    results = tmp_path / "results" / "beta"
+    names = sorted(d for d in os.listdir(results) if os.path.isdir(results / d))
+    assert len(names) == 2 and "__s0__" in names[0] and "__s1__" in names[1]
+    for name in names:
+        assert json.loads((results / name / "summary.json").read_text())["iterations"] == 1
+        assert (results / name / "curves.csv").exists() and (tmp_path / "runs" / f"{name}.log").exists()
+    assert not (results / "failures.jsonl").exists()
