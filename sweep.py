@@ -801,10 +801,10 @@ for key in (("no-velocity", "full", 0.0), ("cap", "raw", 0.0), ("cap", "capped",
 PAPER_TEXT[("completeness", "Full", 0.0)] = {"franka": PAPER_TEXT[("beta", "full", 0.0)]["franka"]}  # Table 1 reward
 PAPER_TEXT[("completeness", "Partial", 1e-3)] = {"franka": (None, 15.13)}
 # Fig. 6 text: Partial at beta = 0 has P_v = 0.088 +- 0.030 (Full 0.759 +- 0.016); beta = 1e-3 repairs Partial to
-# 15.13 +- 1.31 s dwell and P_v = 0.775 +- 0.071. Table 3 (seed 42 only): pendubot dwell 6.87 s (beta 0), 0.018 s
+# 15.13 +- 1.31 s dwell and P_v = 0.775 +- 0.071. Table 2 (seed 42 only): pendubot dwell 6.87 s (beta 0), 0.018 s
 # (beta 1 raw), 5.72 s (beta 1 capped); franka 14.58, 0.008, 9.46 s.
 PAPER_NOTES = {
-    "cap": "paper, Table 3 (seed 42 only, best dwell): pendubot 6.87 s at beta 0, 0.018 s at beta 1 raw, 5.72 s at "
+    "cap": "paper, Table 2 (seed 42 only, best dwell): pendubot 6.87 s at beta 0, 0.018 s at beta 1 raw, 5.72 s at "
            "beta 1 capped; franka 14.58, 0.008, 9.46 s",
     "completeness": "paper, Fig. 6 text: Partial at beta 0 P_v = 0.088 +- 0.030 vs Full 0.759 +- 0.016; beta 1e-3 "
                     "repairs Partial to 15.13 +- 1.31 s dwell, P_v = 0.775 +- 0.071",
