@@ -151,7 +151,7 @@ class SweepError(ValueError):
 #
 # The beta grid spans zero, small, moderate and dominant penalties. On the planar tasks r0 lies in [-11, 1] (double
 # cart [-10, 2]) per step, and e_v is about 10-100 during a swing-up (bounded by the joint-speed clamp at 500-900,
-# README), so beta = 0.01 is a small correction, 0.1 comparable to r0, 1 and 10 dominant (Table 3: pendubot and
+# README), so beta = 0.01 is a small correction, 0.1 comparable to r0, 1 and 10 dominant (Table 2: pendubot and
 # franka already fail at beta = 1 raw). One grid for every task, so the figures share an x axis. Fig. 6's grid adds
 # the paper's 1e-3, which repairs Franka Partial, and stops at 1.
 # At beta = 0 the capped reward is the raw one (r0 - 0 * min(e_v, c) = r0), so `cap` trains beta = 0 once (raw) and
