@@ -957,7 +957,7 @@ def markdown_table(experiment: str, rows: List[dict]) -> str:
 
 def band(ax, x, mean, std, **style):
     mean, std = np.asarray(mean, float), np.asarray(std, float)
-    line, = ax.plot(x, mean, **style)
+    line, = ax.plot(x, mean, marker="o", markersize=4, **style)  # markers: a one-beta grid is still visible
     ax.fill_between(x, mean - std, mean + std, color=line.get_color(), alpha=0.2, linewidth=0)
     return line
 
