@@ -377,8 +377,9 @@ TASKS: Dict[str, Task] = {
         planar_task("pendubot", "pendubot.xml", 2, False, 1.0, dict(iterations=400)),
         planar_task("cartpole", "cartpole.xml", 1, True, 1.0, dict(iterations=200)),
         planar_task("double_cartpole", "double_cartpole.xml", 2, True, 2.0, dict(iterations=600)),
-        # quadcopter: Isaac Lab's entropy 0 (its runner config): with 0.005, seed 0's std was still 0.47 after 300
-        # iterations (moment noise of ~200 rad/s^2) and its deterministic hover kept |omega| near 1.8 rad/s
+        # quadcopter: Isaac Lab's entropy 0 (its runner config): with 0.005 (and no heading in the observation), seed
+        # 0's std was still 0.47 after 300 iterations (moment noise ~200 rad/s^2) and its hover kept |omega| ~ 1.8 rad/s;
+        # the two changes were made together (README, Presets)
         quadcopter_task(dict(iterations=400, entropy_coef=0.0)),
         franka_task("full", dict(iterations=300)),
     ]
