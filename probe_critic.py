@@ -7,6 +7,7 @@ critic's regression problem, and the learned V over a 2-D slice of the state spa
 
     python probe_critic.py --table2                      # Table 2 + Fig. 5 from the seed-42 runs found in runs/
     python probe_critic.py --runs runs/A runs/B          # probe (and draw) any ppo_stabilize.py run folders
+    python probe_critic.py --experiment cap --table2     # Table 2 among the runs of sweep.py's cap grid
 
 It imports ppo_stabilize.py's environment, agent, rollout and update (as CleanRL's evaluation scripts import
 their training script), so a probe is exactly one more training iteration: with the run's own number of envs, the
@@ -36,6 +37,11 @@ import ppo_stabilize as ps
 class Args:
     runs: Tuple[str, ...] = ()
     """run folders of ppo_stabilize.py to probe (each needs config.json and checkpoints/model_<it>.pt)"""
+    experiment: Optional[str] = None
+    """a sweep.py experiment (beta, no-velocity, cap, completeness): probe the runs it recorded under
+    --results-dir/<experiment>/ whose run folders are in --runs-dir (with --table2: look for Table 2's runs there)"""
+    results_dir: str = "results"
+    """where sweep.py's records are (--experiment)"""
     table2: bool = False
     """select Table 2's runs from --runs-dir: Pendubot and Franka (Full) at beta 0 raw, beta 1 raw, beta 1 capped"""
     runs_dir: str = "runs"
@@ -103,14 +109,26 @@ def best_dwell(run_dir: str, summary: dict) -> float:
     return max(dwells) if dwells else math.nan
 
 
+def candidate_runs(args: Args) -> List[str]:
+    """Run folders in --runs-dir with a config.json; with --experiment only those the sweep recorded."""
+    runs = sorted(os.path.dirname(p) for p in glob.glob(os.path.join(args.runs_dir, "*", "config.json")))
+    if args.experiment is None:
+        return runs
+    records = os.path.join(args.results_dir, args.experiment)
+    if not os.path.isdir(records):
+        raise ProbeError(f"--experiment {args.experiment}: no records in {records} (run sweep.py {args.experiment})")
+    recorded = {os.path.basename(os.path.dirname(p)) for p in glob.glob(os.path.join(records, "*", "summary.json"))}
+    return [r for r in runs if os.path.basename(r) in recorded]
+
+
 def table2_runs(args: Args) -> Tuple[List[Tuple[str, str]], List[str]]:
     """Table 2's six (task, beta, reward) cells matched to run folders by config; returns (found, missing)."""
     cells = [(task, beta, cap) for task in ("pendubot", "franka") for beta, cap in ((0.0, None), (1.0, None),
                                                                                     (1.0, args.cap))]
     configs = {}
-    for path in sorted(glob.glob(os.path.join(args.runs_dir, "*", "config.json"))):
-        with open(path) as f:
-            configs[os.path.dirname(path)] = json.load(f)
+    for run_dir in candidate_runs(args):
+        with open(os.path.join(run_dir, "config.json")) as f:
+            configs[run_dir] = json.load(f)
     found, missing = [], []
     for task, beta, cap in cells:
         label = f"{task} beta={beta:g} {'raw' if cap is None else f'capped c={cap:g}'}"
@@ -296,8 +314,8 @@ def main(argv=None) -> int:
         if args.checkpoints < 1 or args.grid < 2 or (args.num_envs is not None and args.num_envs < 1):
             raise ProbeError(f"--checkpoints {args.checkpoints} and --num-envs {args.num_envs} must be >= 1, "
                              f"--grid {args.grid} >= 2")
-        if args.table2 == bool(args.runs):
-            raise ProbeError("give either --runs FOLDER... or --table2")
+        if bool(args.runs) + (args.table2 or args.experiment is not None) != 1:
+            raise ProbeError("give either --runs FOLDER... or --table2 and/or --experiment NAME")
         if args.table2:
             found, missing = table2_runs(args)
             if missing and not (args.allow_missing and found):
@@ -305,6 +323,10 @@ def main(argv=None) -> int:
             for label in missing:
                 print(f"missing (left out): {label}")
             selected = [run_dir for _, run_dir in found]
+        elif args.experiment is not None:
+            selected = candidate_runs(args)
+            if not selected:
+                raise ProbeError(f"--experiment {args.experiment}: none of its recorded runs is in {args.runs_dir}")
         else:
             selected = list(args.runs)
         runs = [(run_dir, *load_run(run_dir)) for run_dir in selected]  # all inputs are checked before any probe

@@ -131,3 +131,20 @@ def test_checkpoint_of_another_task_is_refused(tiny_runs, tmp_path):
     blind = dict(cfg, obs="no-velocity")
     with pytest.raises(pc.ProbeError, match="observation size 6"):
         pc.probe_checkpoint(paths[0], blind)
+
+
+def test_cli_experiment_selects_the_sweeps_recorded_runs(tiny_runs, tmp_path, capsys):
+    results = tmp_path / "results"
+    name = os.path.basename(run_folder(tiny_runs, 1.0, 4.0))
+    os.makedirs(results / "cap" / name)
+    with open(results / "cap" / name / "summary.json", "w") as f:
+        f.write("{}")
+    out = str(tmp_path / "probe")
+    argv = ["--experiment", "cap", "--results-dir", str(results), "--runs-dir", tiny_runs, "--checkpoints", "1",
+            "--grid", "4", "--out-dir", out]
+    assert pc.main(argv) == 0
+    with open(os.path.join(out, "table2.csv")) as f:
+        assert [r["run"] for r in csv.DictReader(f)] == ["pendubot beta=1 capped c=4"]
+    capsys.readouterr()
+    assert pc.main(["--experiment", "beta", "--results-dir", str(results), "--runs-dir", tiny_runs]) == 2
+    assert "no records" in capsys.readouterr().err
