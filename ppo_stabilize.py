@@ -154,7 +154,8 @@ class Task:
     terminated: Optional[Callable[[PhysState], np.ndarray]]  # None: no termination (time-outs only)
     speed_limit: Optional[np.ndarray]  # per-dof |qvel| clamp after each control step (PhysX-style max joint velocity)
     cpu_preset: Dict[str, object]  # per-task overrides of CPU_PRESET
-    # named parts of the success predicate whose occupancies evaluation also reports (Fig. 6: P_pR, P_v)
+    # named parts of the success predicate whose occupancies evaluation also reports (Fig. 6: P_pR, P_v); when set,
+    # the env takes C as their conjunction, which `success` must equal
     success_parts: Optional[Callable[[PhysState], Dict[str, np.ndarray]]] = None
 
 
@@ -494,7 +495,9 @@ class StabilizeVecEnv(gym.vector.VectorEnv):
         reward = r0 - self.beta * e_v_used  # Table 1 / eq. 3: r_beta,c = r0 - beta * min(e_v, c)
         if diverged.any():  # only a non-finite state given to step() can leave non-finite values here
             reward, r0, e_v = (np.nan_to_num(x, nan=0.0, posinf=0.0, neginf=0.0) for x in (reward, r0, e_v))
-        success = task.success(s)
+        parts = task.success_parts(s) if task.success_parts is not None else None
+        # a task with parts has C = the conjunction of its parts (Table 4), so the pose is evaluated once per step
+        success = np.logical_and.reduce(list(parts.values())) if parts is not None else task.success(s)
         terminated = task.terminated(s) if task.terminated is not None else np.zeros(self.num_envs, dtype=bool)
         self.episode_step += 1
         truncated = (self.episode_step >= task.episode_steps) | diverged
@@ -502,8 +505,8 @@ class StabilizeVecEnv(gym.vector.VectorEnv):
         obs = self._observe()
         done = terminated | truncated
         info = {"r0": r0, "e_v": e_v, "success": success, "diverged": diverged}
-        if task.success_parts is not None:
-            info["success_parts"] = task.success_parts(s)
+        if parts is not None:
+            info["success_parts"] = parts
         if done.any():
             idx = np.flatnonzero(done)
             info["final_obs"], info["_final_obs"] = obs.copy(), done

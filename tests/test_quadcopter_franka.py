@@ -216,3 +216,12 @@ def test_cli_refuses_franka_target_for_another_task(tmp_path):
     out = run_cli("--task", "quadcopter", "--franka-target", "full", "--runs-dir", str(tmp_path / "r"), *TINY)
     assert out.returncode == 2 and "only for --task franka" in out.stderr.strip().splitlines()[-1]
     assert not os.path.exists(tmp_path / "r")
+
+
+def test_franka_env_success_is_the_conjunction_of_its_parts():
+    env = ps.StabilizeVecEnv(FRANKA, 8, sim_threads=1)
+    env.reset(seed=0)
+    rng = np.random.default_rng(0)
+    for _ in range(20):
+        _, _, _, _, info = env.step(rng.normal(0, 0.3, (8, 7)))
+        np.testing.assert_array_equal(info["success"], FRANKA.success(env._phys()))
