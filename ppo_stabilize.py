@@ -41,7 +41,7 @@ PRESETS = ("cpu", "paper")
 class Args:
     # --- experiment ---
     task: str = "cartpole"
-    """task name: acrobot, pendubot, cartpole, double_cartpole, quadcopter, franka"""
+    """task name: acrobot, pendubot, cartpole, double_cartpole, quadcopter, franka, humanoid"""
     franka_target: Optional[str] = None
     """Franka Reach reward variant (Fig. 6): 'full' (joint error e_q; the default) or 'partial' (hand orientation
     error d_R instead); only with --task franka"""
@@ -96,7 +96,8 @@ class Args:
     entropy_coef: Optional[float] = None
     """entropy bonus coefficient (None: the preset's value)"""
     action_clip: Optional[float] = None
-    """clip actions sent to the simulator to [-x, x] (runner action clipping; unset in both presets here)"""
+    """clip actions sent to the simulator to [-x, x] (Table 5 runner action clipping: 1.0 for the humanoid, unset
+    for the other tasks) (None: the preset's value)"""
     gamma: float = 0.99
     """discount"""
     gae_lambda: float = 0.95
@@ -127,6 +128,7 @@ class PhysState(NamedTuple):
     qvel: np.ndarray  # (N, nv)
     sensor: np.ndarray  # (N, nsensordata)
     goal: np.ndarray  # (N, goal_dim), zero columns for tasks without targets
+    ctrl: Optional[np.ndarray] = None  # (N, nu) control applied in the step just taken, clipped to ctrlrange
 
 
 def e_c(theta: np.ndarray) -> np.ndarray:
@@ -157,6 +159,10 @@ class Task:
     # named parts of the success predicate whose occupancies evaluation also reports (Fig. 6: P_pR, P_v); when set,
     # the env takes C as their conjunction, which `success` must equal
     success_parts: Optional[Callable[[PhysState], Dict[str, np.ndarray]]] = None
+    # reward of a terminating step per unit of 1 / (1 - gamma): the step's reward is replaced by
+    # fall_reward_rate / (1 - gamma), the value of paying fall_reward_rate for ever (see humanoid_task)
+    fall_reward_rate: float = 0.0
+    paper_preset: Dict[str, object] = dataclasses.field(default_factory=dict)  # per-task overrides of PAPER_PRESET
 
 
 def planar_task(name, xml, n_links, cart, r0_offset, cpu_preset, init_noise=0.2, cart_noise=0.5,
@@ -360,13 +366,140 @@ def franka_task(target: str, cpu_preset) -> Task:
                 success_parts=success_parts)
 
 
+def pseudo_huber(x: np.ndarray) -> np.ndarray:
+    """sqrt(1 + x^2) - 1: quadratic near 0, linear far away."""
+    return np.sqrt(1.0 + np.square(x)) - 1.0
+
+
+def logistic(x: np.ndarray) -> np.ndarray:
+    return 0.5 * (1.0 + np.tanh(0.5 * x))  # sigma(x) = 1 / (1 + e^-x), overflow-free
+
+
+HUMANOID_FALL_HEIGHT = 0.8  # m, torso height below which the humanoid has fallen (Isaac Lab's termination_height)
+HUMANOID_ALIVE = 2.0  # Isaac Lab's alive_reward_scale
+HUMANOID_OMEGA_SCALE, HUMANOID_QVEL_SCALE = 0.25, 0.1  # s_omega, s_q: Isaac Lab's observation scales (Table 1, e_v)
+
+
+def humanoid_task(cpu_preset, paper_preset) -> Task:
+    """Walk to a target on the floor and stand there (assets/humanoid.xml: 21 actuated joints, Isaac Lab's gears).
+    qpos = [torso position (3), torso quaternion (4), 21 joints], qvel = [world linear velocity, body angular
+    velocity, 21 joint speeds]; goal = target xy (2). Start: standing still at the origin facing +x with the joints at
+    0 (Isaac Lab's deterministic reset); target 0.75-1.5 m away, bearing within +-60 deg of the facing direction.
+
+    Reward (Table 1): r0 = r_default,ZO - alpha(d) tanh(d / s_p) + 2 sigma((0.35 - d) / 0.04) - 3 b(d) e_stand, with
+      r_default,ZO = Isaac Lab's direct-humanoid reward with every velocity-dependent term removed (progress, which
+        is a potential difference, i.e. the speed towards the target, and the electricity cost a * qdot):
+        alive 2 + up 0.1 [up_proj > 0.93] + (1 - b(d)) heading 0.5 min(1, heading_proj / 0.8) - 0.01 sum a^2 -
+        #joints at their upper limit (scaled position > 0.98, one-sided as Isaac Lab's). The heading term fades out
+        in the braking zone (our choice): at the target the direction to it is undefined, and facing it would pay
+        for turning on the spot while Table 4 asks |omega| < 0.75;
+      alpha(d) = 2 - b(d) (2 while walking, easing to 1 inside the braking zone, where e_stand takes over), s_p = 1 m;
+      b(d) = 1[d <= 0.55] clip((0.55 - d) / 0.20, 0, 1) (the paper's braking gate);
+      e_stand = mean of pseudo-Huber terms of the torso tilt / 0.3 rad, (torso height - calibrated standing height)
+        / 0.15 m, mean |q_j| / 0.3 rad and max |q_j| / 0.8 rad (joint errors from the standing posture q = 0), each
+        clipped to +-3 so that e_stand <= 2.16. The standing height is calibrated from the model: the torso height
+        at which the box feet of the q = 0 posture rest on the floor.
+      e_v = ||v_root||^2 + ||0.25 omega_root||^2 + sum_j (0.1 qdot_j)^2 (s_omega, s_q: Isaac Lab's observation scales).
+    Falls: torso below 0.8 m terminates (Isaac Lab's rule); the step's reward is replaced by -2 / (1 - gamma), the
+    value of losing the alive bonus for ever a second time (Isaac Lab: -1). So a fall is never cheaper than any
+    continuation whose reward stays >= -2 per step (-200 vs >= -200 at gamma 0.99); a bound over every state would
+    need -28 / (1 - gamma), dominated by the 21-joint limit count, and would make fall targets 14x the return scale.
+    Observation (57-D; no-velocity drops the 27 velocities): torso height, torso-frame linear velocity, 0.25 x body
+    angular velocity, projected gravity, target xy in the torso's heading frame and its distance, up_proj,
+    heading_proj, joint positions scaled to [-1, 1] over their ranges, 0.1 x joint velocities. Isaac Lab's previous
+    actions are left out: the actor stays memoryless (the paper's Assumption 1) and no-velocity gets no velocity
+    proxy."""
+    model = mujoco.MjModel.from_xml_path(os.path.join(ASSETS, "humanoid.xml"))
+    joint_lo, joint_hi = model.jnt_range[1:, 0].copy(), model.jnt_range[1:, 1].copy()
+    data = mujoco.MjData(model)
+    mujoco.mj_forward(model, data)
+    feet = [mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_GEOM, n) for n in ("right_foot", "left_foot")]
+    foot_bottom = min(data.geom_xpos[g][2] - model.geom_size[g][2] for g in feet)  # boxes level at q = 0
+    stand_height = float(data.qpos[2] - foot_bottom)  # calibrated standing torso height (1.253 m)
+
+    def frames(s: PhysState):
+        rot = quat_to_matrix(s.qpos[:, 3:7])
+        forward = rot[:, :2, 0]  # torso x axis, horizontal part
+        forward = forward / np.maximum(np.linalg.norm(forward, axis=1, keepdims=True), 1e-9)
+        to_target = s.goal - s.qpos[:, :2]
+        d_xy = np.linalg.norm(to_target, axis=1)
+        return rot, forward, to_target, d_xy
+
+    def braking_gate(d_xy):
+        # paper: b(d) = 1[d <= 0.55] clip((0.55 - d) / 0.20, 0, 1)
+        return (d_xy <= 0.55) * np.clip((0.55 - d_xy) / 0.20, 0.0, 1.0)
+
+    def stand_error(s: PhysState, rot):
+        # paper: e_stand, a zeroth-order pseudo-Huber combination of root orientation, calibrated root height,
+        # joint-mean error and joint-max error
+        joints = np.abs(s.qpos[:, 7:])
+        x = np.stack([np.arccos(np.clip(rot[:, 2, 2], -1.0, 1.0)) / 0.3, (s.qpos[:, 2] - stand_height) / 0.15,
+                      joints.mean(axis=1) / 0.3, joints.max(axis=1) / 0.8], axis=1)
+        return pseudo_huber(np.clip(x, -3.0, 3.0)).mean(axis=1)
+
+    def observe(s: PhysState, with_velocity: bool):
+        rot, forward, to_target, d_xy = frames(s)
+        target_heading_frame = np.stack([forward[:, 0] * to_target[:, 0] + forward[:, 1] * to_target[:, 1],
+                                         forward[:, 0] * to_target[:, 1] - forward[:, 1] * to_target[:, 0]], 1)
+        heading_proj = (forward * to_target).sum(axis=1) / np.maximum(d_xy, 1e-9)
+        joint_scaled = 2.0 * (s.qpos[:, 7:] - joint_lo) / (joint_hi - joint_lo) - 1.0
+        parts = [s.qpos[:, 2:3]]
+        if with_velocity:
+            v_body = np.einsum("nji,nj->ni", rot, s.qvel[:, :3])
+            parts += [v_body, HUMANOID_OMEGA_SCALE * s.qvel[:, 3:6]]
+        parts += [-rot[:, 2, :], target_heading_frame, d_xy[:, None], rot[:, 2:3, 2], heading_proj[:, None],
+                  joint_scaled]
+        if with_velocity:
+            parts.append(HUMANOID_QVEL_SCALE * s.qvel[:, 6:])
+        return np.concatenate(parts, axis=1)
+
+    def reward_terms(s: PhysState):
+        # Table 1: r0 = r_default,ZO - alpha(d) tanh(d / s_p) + 2 sigma((0.35 - d) / 0.04) - 3 b(d) e_stand;
+        # e_v = ||v_root||^2 + ||s_omega omega_root||^2 + sum ||s_q qdot||^2
+        rot, forward, to_target, d_xy = frames(s)
+        up_proj = rot[:, 2, 2]
+        heading_proj = (forward * to_target).sum(axis=1) / np.maximum(d_xy, 1e-9)
+        ctrl = s.ctrl if s.ctrl is not None else np.zeros((len(s.qpos), len(joint_lo)))
+        joint_scaled = 2.0 * (s.qpos[:, 7:] - joint_lo) / (joint_hi - joint_lo) - 1.0
+        gate = braking_gate(d_xy)
+        heading = 0.5 * np.minimum(1.0, heading_proj / 0.8)
+        r_default_zo = (HUMANOID_ALIVE + 0.1 * (up_proj > 0.93) + (1.0 - gate) * heading
+                        - 0.01 * np.square(ctrl).sum(axis=1) - (joint_scaled > 0.98).sum(axis=1))
+        r0 = (r_default_zo - (2.0 - gate) * np.tanh(d_xy / 1.0) + 2.0 * logistic((0.35 - d_xy) / 0.04)
+              - 3.0 * gate * stand_error(s, rot))
+        e_v = (np.square(s.qvel[:, :3]).sum(axis=1) + np.square(HUMANOID_OMEGA_SCALE * s.qvel[:, 3:6]).sum(axis=1)
+               + np.square(HUMANOID_QVEL_SCALE * s.qvel[:, 6:]).sum(axis=1))
+        return r0, e_v
+
+    def success(s: PhysState):
+        # Table 4: d_xy < 0.35 m, ||v_root|| < 0.35 m/s, ||omega_root|| < 0.75 rad/s
+        d_xy = np.linalg.norm(s.goal - s.qpos[:, :2], axis=1)
+        return ((d_xy < 0.35) & (np.linalg.norm(s.qvel[:, :3], axis=1) < 0.35)
+                & (np.linalg.norm(s.qvel[:, 3:6], axis=1) < 0.75))
+
+    def fallen(s: PhysState):
+        return s.qpos[:, 2] < HUMANOID_FALL_HEIGHT
+
+    def sample_initial(rng: np.random.Generator, n: int):
+        qpos = np.zeros((n, model.nq))
+        qpos[:, 2], qpos[:, 3] = stand_height, 1.0
+        distance, bearing = rng.uniform(0.75, 1.5, n), rng.uniform(-np.pi / 3, np.pi / 3, n)
+        goal = np.stack([distance * np.cos(bearing), distance * np.sin(bearing)], axis=1)
+        return qpos, np.zeros((n, model.nv)), goal
+
+    return Task(name="humanoid", xml="humanoid.xml", control_hz=60.0, episode_steps=600, eval_bank_size=640,
+                goal_dim=2, observe=observe, reward_terms=reward_terms, success=success,
+                sample_initial=sample_initial, terminated=fallen, speed_limit=None, cpu_preset=cpu_preset,
+                fall_reward_rate=-HUMANOID_ALIVE, paper_preset=paper_preset)
+
+
 # CPU preset shared by all tasks, then per-task overrides (tuned on 2 cores; see README "Presets"). ELU, not the
 # paper's LeakyReLU: with [64, 64] LeakyReLU nets, 2 of 3 cartpole seeds first learned to keep still while the critic
 # caught up with the return scale (results/tuning/).
 CPU_PRESET = dict(num_envs=128, num_steps=600, iterations=300, checkpoint_interval=10, hidden=(64, 64),
                   activation="elu", learning_rate=1e-3, desired_kl=0.01, init_std=0.7, entropy_coef=0.005,
                   action_clip=None)
-# Tables 5-6, six-task shared column (the humanoid column comes with the humanoid task).
+# Tables 5-6, six-task shared column (the humanoid column is the humanoid row's paper_preset).
 PAPER_PRESET = dict(num_envs=4096, num_steps=600, iterations=2300, checkpoint_interval=150, hidden=(256, 256, 256),
                     activation="lrelu", learning_rate=1e-3, desired_kl=0.01, init_std=0.7, entropy_coef=0.005,
                     action_clip=None)
@@ -383,6 +516,11 @@ TASKS: Dict[str, Task] = {
         # the two changes were made together (README, Presets)
         quadcopter_task(dict(iterations=400, entropy_coef=0.0)),
         franka_task("full", dict(iterations=300)),
+        # humanoid: Tables 5-6's humanoid column for the paper preset; CPU preset below (README, Presets)
+        humanoid_task(dict(iterations=200, checkpoint_interval=20, hidden=(128, 128), entropy_coef=0.0,
+                           action_clip=1.0),
+                      dict(iterations=1500, hidden=(400, 200, 100), activation="elu", learning_rate=1e-4,
+                           desired_kl=0.008, init_std=1.0, entropy_coef=0.0, action_clip=1.0)),
     ]
 }
 # --franka-target: the two reward variants of Franka Reach (Fig. 6), same targets and observation
@@ -402,8 +540,10 @@ class StabilizeVecEnv(gym.vector.VectorEnv):
     metadata = {"autoreset_mode": gym.vector.AutoresetMode.SAME_STEP}
 
     def __init__(self, task: Task, num_envs: int, obs_mode: str = "full", beta: float = 0.0,
-                 velocity_cap: Optional[float] = None, seed: int = 0, sim_threads: Optional[int] = None):
+                 velocity_cap: Optional[float] = None, seed: int = 0, sim_threads: Optional[int] = None,
+                 gamma: float = 0.99):
         self.task, self.num_envs, self.beta, self.velocity_cap = task, num_envs, beta, velocity_cap
+        self.fall_reward = task.fall_reward_rate / (1.0 - gamma) if gamma < 1.0 else 0.0
         self.with_velocity = obs_mode == "full"
         self.model = mujoco.MjModel.from_xml_path(os.path.join(ASSETS, task.xml))
         m = self.model
@@ -422,6 +562,8 @@ class StabilizeVecEnv(gym.vector.VectorEnv):
         self.episode_step = np.zeros(num_envs, dtype=np.int64)
         self.diverged_total = 0
         self._ctrl = np.zeros((num_envs, self.substeps, m.nu))
+        self._ctrl_lo, self._ctrl_hi = m.actuator_ctrlrange[:, 0], m.actuator_ctrlrange[:, 1]
+        self.applied_ctrl = np.zeros((num_envs, m.nu))  # the clipped control of the last step (action costs)
         self._out = np.zeros((num_envs, self.substeps, self.nstate))
         self._sens_out = np.zeros((num_envs, self.substeps, m.nsensordata))
         self.rng = np.random.default_rng(seed)
@@ -434,7 +576,8 @@ class StabilizeVecEnv(gym.vector.VectorEnv):
     # --- state views ---
     def _phys(self) -> PhysState:
         nq, nv = self.model.nq, self.model.nv
-        return PhysState(self.state[:, 1:1 + nq], self.state[:, 1 + nq:1 + nq + nv], self.sensor, self.goal)
+        return PhysState(self.state[:, 1:1 + nq], self.state[:, 1 + nq:1 + nq + nv], self.sensor, self.goal,
+                         self.applied_ctrl)
 
     def _observe(self) -> np.ndarray:
         return self.task.observe(self._phys(), self.with_velocity).astype(np.float32)
@@ -475,7 +618,9 @@ class StabilizeVecEnv(gym.vector.VectorEnv):
 
     def step(self, actions):
         task, m = self.task, self.model
-        self._ctrl[:] = np.asarray(actions, dtype=np.float64).reshape(self.num_envs, 1, m.nu)
+        np.clip(np.asarray(actions, dtype=np.float64).reshape(self.num_envs, m.nu), self._ctrl_lo, self._ctrl_hi,
+                out=self.applied_ctrl)  # what MuJoCo applies (every actuator is ctrllimited)
+        self._ctrl[:] = self.applied_ctrl[:, None, :]
         self._pool.rollout(self._models, self._datas, self.state, self._ctrl, control_spec=mujoco.mjtState.mjSTATE_CTRL,
                            skip_checks=True, nstep=self.substeps, state=self._out, sensordata=self._sens_out)
         new_state, new_sensor = self._out[:, -1], self._sens_out[:, -1]
@@ -502,6 +647,8 @@ class StabilizeVecEnv(gym.vector.VectorEnv):
         self.episode_step += 1
         truncated = (self.episode_step >= task.episode_steps) | diverged
         terminated &= ~diverged
+        if terminated.any():  # a fall: the step pays fall_reward_rate / (1 - gamma) (Task.fall_reward_rate)
+            reward = np.where(terminated, self.fall_reward, reward)
         obs = self._observe()
         done = terminated | truncated
         info = {"r0": r0, "e_v": e_v, "success": success, "diverged": diverged}
@@ -702,22 +849,28 @@ def success_metrics(inside: np.ndarray, dt: float) -> dict:
 def evaluate(agent: Agent, env: StabilizeVecEnv, bank, device, action_clip: Optional[float]) -> dict:
     obs, _ = env.reset_to(*bank)
     inside, r0_sum, ev_sum, part_sums = [], 0.0, 0.0, {}
-    diverged = np.zeros(env.num_envs, dtype=bool)  # a diverged trajectory is outside the set from then on
+    # a diverged or terminated (fallen) trajectory is outside the set from then on; the env's autoreset restarts it,
+    # which must not count
+    diverged, fell = np.zeros(env.num_envs, dtype=bool), np.zeros(env.num_envs, dtype=bool)
     for _ in range(env.task.episode_steps):
         action = agent.act_deterministic(torch.as_tensor(obs, device=device))
         if action_clip is not None:
             action = action.clamp(-action_clip, action_clip)
-        obs, _, _, _, info = env.step(action.cpu().numpy())
+        obs, _, terminated, _, info = env.step(action.cpu().numpy())
+        out_before = diverged | fell  # this step's C still counts for a trajectory that ends with it
         diverged |= info["diverged"]
-        inside.append(info["success"] & ~diverged)
+        fell |= terminated
+        inside.append(info["success"] & ~out_before & ~info["diverged"])
         for name, part in info.get("success_parts", {}).items():  # Fig. 6: occupancies of parts of C
-            part_sums[name] = part_sums.get(name, 0.0) + float((part & ~diverged).mean())
+            part_sums[name] = part_sums.get(name, 0.0) + float((part & ~out_before & ~info["diverged"]).mean())
         r0_sum += info["r0"].mean()
         ev_sum += info["e_v"].mean()
     metrics = success_metrics(np.stack(inside), env.dt)
     metrics.update(mean_r0=float(r0_sum / env.task.episode_steps), mean_e_v=float(ev_sum / env.task.episode_steps),
                    diverged=int(diverged.sum()),
                    **{name: total / env.task.episode_steps for name, total in part_sums.items()})
+    if env.task.terminated is not None:
+        metrics["fell"] = int(fell.sum())  # trajectories of the bank that fell (terminated) within the episode
     return metrics
 
 
@@ -744,7 +897,7 @@ def resolve_config(args: Args) -> dict:
     if args.franka_target not in (None, *FRANKA_TARGETS):
         raise ConfigError(f"unknown --franka-target {args.franka_target!r}; choose one of: {', '.join(FRANKA_TARGETS)}")
     task = TASKS[args.task]
-    preset = dict(PAPER_PRESET) if args.preset == "paper" else {**CPU_PRESET, **task.cpu_preset}
+    preset = {**PAPER_PRESET, **task.paper_preset} if args.preset == "paper" else {**CPU_PRESET, **task.cpu_preset}
     cfg = {k: v for k, v in dataclasses.asdict(args).items() if k not in RUNTIME_FIELDS}
     if args.task == "franka":
         cfg["franka_target"] = args.franka_target or "full"
@@ -981,10 +1134,10 @@ def train(args: Args, cfg: dict, run_dir: str, ckpt: Optional[dict]) -> dict:
     torch.manual_seed(cfg["seed"])
     task = task_of(cfg)
     env = StabilizeVecEnv(task, cfg["num_envs"], cfg["obs"], cfg["beta"], cfg["velocity_cap"], seed=cfg["seed"],
-                          sim_threads=args.sim_threads)
+                          sim_threads=args.sim_threads, gamma=cfg["gamma"])
     bank = eval_bank(task, cfg["eval_bank_size"])
     eval_env = StabilizeVecEnv(task, cfg["eval_bank_size"], cfg["obs"], cfg["beta"], cfg["velocity_cap"],
-                               sim_threads=args.sim_threads)
+                               sim_threads=args.sim_threads, gamma=cfg["gamma"])
     obs_dim, act_dim = env.single_observation_space.shape[0], env.single_action_space.shape[0]
     agent = Agent(obs_dim, act_dim, tuple(cfg["hidden"]), cfg["activation"], cfg["init_std"]).to(device)
     optimizer = torch.optim.Adam(agent.parameters(), lr=cfg["learning_rate"])

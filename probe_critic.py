@@ -171,7 +171,7 @@ def probe_checkpoint(ckpt_path: str, cfg: dict, num_envs: Optional[int] = None, 
     task = ps.task_of(cfg)
     n_envs = num_envs or cfg["num_envs"]
     env = ps.StabilizeVecEnv(task, n_envs, cfg["obs"], cfg["beta"], cfg["velocity_cap"], seed=cfg["seed"],
-                             sim_threads=sim_threads)
+                             sim_threads=sim_threads, gamma=cfg["gamma"])
     obs_dim, act_dim = env.single_observation_space.shape[0], env.single_action_space.shape[0]
     if ckpt["obs_dim"] != obs_dim:
         raise ProbeError(f"{ckpt_path}: observation size {ckpt['obs_dim']}, but the run's env ({cfg['task']}, "
