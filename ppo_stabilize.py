@@ -848,7 +848,7 @@ def success_metrics(inside: np.ndarray, dt: float) -> dict:
 @torch.no_grad()
 def evaluate(agent: Agent, env: StabilizeVecEnv, bank, device, action_clip: Optional[float]) -> dict:
     obs, _ = env.reset_to(*bank)
-    inside, r0_sum, ev_sum, part_sums = [], 0.0, 0.0, {}
+    inside, r0_sum, ev_sum, running_steps, part_sums = [], 0.0, 0.0, 0, {}
     # a diverged or terminated (fallen) trajectory is outside the set from then on; the env's autoreset restarts it,
     # which must not count
     diverged, fell = np.zeros(env.num_envs, dtype=bool), np.zeros(env.num_envs, dtype=bool)
@@ -863,10 +863,13 @@ def evaluate(agent: Agent, env: StabilizeVecEnv, bank, device, action_clip: Opti
         inside.append(info["success"] & ~out_before & ~info["diverged"])
         for name, part in info.get("success_parts", {}).items():  # Fig. 6: occupancies of parts of C
             part_sums[name] = part_sums.get(name, 0.0) + float((part & ~out_before & ~info["diverged"]).mean())
-        r0_sum += info["r0"].mean()
-        ev_sum += info["e_v"].mean()
+        running = ~out_before  # mean r0 and e_v over the trajectories still in their first episode
+        if running.any():
+            r0_sum += info["r0"][running].mean()
+            ev_sum += info["e_v"][running].mean()
+            running_steps += 1
     metrics = success_metrics(np.stack(inside), env.dt)
-    metrics.update(mean_r0=float(r0_sum / env.task.episode_steps), mean_e_v=float(ev_sum / env.task.episode_steps),
+    metrics.update(mean_r0=float(r0_sum / max(running_steps, 1)), mean_e_v=float(ev_sum / max(running_steps, 1)),
                    diverged=int(diverged.sum()),
                    **{name: total / env.task.episode_steps for name, total in part_sums.items()})
     if env.task.terminated is not None:
