@@ -233,3 +233,23 @@ def test_paper_preset_first_iteration_with_fewer_envs(tmp_path):
     with open(run_dir / "metrics.csv") as f:
         rows = f.read().strip().splitlines()
     assert len(rows) == 2  # header + iteration 0
+
+
+def test_noise_probe_smoke(tmp_path):
+    # results/humanoid/noise_probe.py: scale 0 must reproduce the run's own deterministic evaluation
+    runs = tmp_path / "runs"
+    out = run_cli("--task", "humanoid", "--num-envs", "4", "--num-steps", "8", "--iterations", "1",
+                  "--eval-bank-size", "4", "--hidden", "8", "--no-progress", "--sim-threads", "1", "--torch-threads",
+                  "1", "--runs-dir", str(runs))
+    assert out.returncode == 0, out.stderr
+    (run_dir,) = runs.iterdir()
+    probe = subprocess.run([sys.executable, os.path.join(ROOT, "results", "humanoid", "noise_probe.py"), "--run",
+                            str(run_dir), "--scales", "0", "1", "--out-dir", str(tmp_path)], capture_output=True,
+                           text=True, timeout=300)
+    assert probe.returncode == 0, probe.stderr
+    (record_file,) = tmp_path.glob("noise_probe_*.json")
+    records = json.loads(record_file.read_text())["records"]
+    final = json.loads((run_dir / "summary.json").read_text())["final"]
+    assert [r["scale"] for r in records] == [0.0, 1.0]
+    for key in ("success_rate", "dwell", "occupancy", "fell"):
+        assert records[0][key] == final[key]
