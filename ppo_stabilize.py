@@ -517,7 +517,7 @@ TASKS: Dict[str, Task] = {
         quadcopter_task(dict(iterations=400, entropy_coef=0.0)),
         franka_task("full", dict(iterations=300)),
         # humanoid: Tables 5-6's humanoid column for the paper preset; CPU preset below (README, Presets)
-        humanoid_task(dict(iterations=200, checkpoint_interval=20, hidden=(128, 128), entropy_coef=0.0,
+        humanoid_task(dict(iterations=500, checkpoint_interval=20, hidden=(128, 128), entropy_coef=0.0,
                            action_clip=1.0),
                       dict(iterations=1500, hidden=(400, 200, 100), activation="elu", learning_rate=1e-4,
                            desired_kl=0.008, init_std=1.0, entropy_coef=0.0, action_clip=1.0)),
