@@ -417,13 +417,17 @@ def humanoid_task(cpu_preset, paper_preset) -> Task:
     foot_bottom = min(data.geom_xpos[g][2] - model.geom_size[g][2] for g in feet)  # boxes level at q = 0
     stand_height = float(data.qpos[2] - foot_bottom)  # calibrated standing torso height (1.253 m)
 
-    def frames(s: PhysState):
+    def features(s: PhysState):
+        """Torso rotation, horizontal facing unit vector, vector and distance to the target, heading_proj (cosine
+        of the angle between facing and target direction) and joint positions scaled to [-1, 1] over their ranges."""
         rot = quat_to_matrix(s.qpos[:, 3:7])
         forward = rot[:, :2, 0]  # torso x axis, horizontal part
         forward = forward / np.maximum(np.linalg.norm(forward, axis=1, keepdims=True), 1e-9)
         to_target = s.goal - s.qpos[:, :2]
         d_xy = np.linalg.norm(to_target, axis=1)
-        return rot, forward, to_target, d_xy
+        heading_proj = (forward * to_target).sum(axis=1) / np.maximum(d_xy, 1e-9)
+        joint_scaled = 2.0 * (s.qpos[:, 7:] - joint_lo) / (joint_hi - joint_lo) - 1.0
+        return rot, forward, to_target, d_xy, heading_proj, joint_scaled
 
     def braking_gate(d_xy):
         # paper: b(d) = 1[d <= 0.55] clip((0.55 - d) / 0.20, 0, 1)
@@ -438,11 +442,9 @@ def humanoid_task(cpu_preset, paper_preset) -> Task:
         return pseudo_huber(np.clip(x, -3.0, 3.0)).mean(axis=1)
 
     def observe(s: PhysState, with_velocity: bool):
-        rot, forward, to_target, d_xy = frames(s)
+        rot, forward, to_target, d_xy, heading_proj, joint_scaled = features(s)
         target_heading_frame = np.stack([forward[:, 0] * to_target[:, 0] + forward[:, 1] * to_target[:, 1],
                                          forward[:, 0] * to_target[:, 1] - forward[:, 1] * to_target[:, 0]], 1)
-        heading_proj = (forward * to_target).sum(axis=1) / np.maximum(d_xy, 1e-9)
-        joint_scaled = 2.0 * (s.qpos[:, 7:] - joint_lo) / (joint_hi - joint_lo) - 1.0
         parts = [s.qpos[:, 2:3]]
         if with_velocity:
             v_body = np.einsum("nji,nj->ni", rot, s.qvel[:, :3])
@@ -456,11 +458,9 @@ def humanoid_task(cpu_preset, paper_preset) -> Task:
     def reward_terms(s: PhysState):
         # Table 1: r0 = r_default,ZO - alpha(d) tanh(d / s_p) + 2 sigma((0.35 - d) / 0.04) - 3 b(d) e_stand;
         # e_v = ||v_root||^2 + ||s_omega omega_root||^2 + sum ||s_q qdot||^2
-        rot, forward, to_target, d_xy = frames(s)
+        rot, _, _, d_xy, heading_proj, joint_scaled = features(s)
         up_proj = rot[:, 2, 2]
-        heading_proj = (forward * to_target).sum(axis=1) / np.maximum(d_xy, 1e-9)
         ctrl = s.ctrl if s.ctrl is not None else np.zeros((len(s.qpos), len(joint_lo)))
-        joint_scaled = 2.0 * (s.qpos[:, 7:] - joint_lo) / (joint_hi - joint_lo) - 1.0
         gate = braking_gate(d_xy)
         heading = 0.5 * np.minimum(1.0, heading_proj / 0.8)
         r_default_zo = (HUMANOID_ALIVE + 0.1 * (up_proj > 0.93) + (1.0 - gate) * heading
@@ -543,7 +543,7 @@ class StabilizeVecEnv(gym.vector.VectorEnv):
                  velocity_cap: Optional[float] = None, seed: int = 0, sim_threads: Optional[int] = None,
                  gamma: float = 0.99):
         self.task, self.num_envs, self.beta, self.velocity_cap = task, num_envs, beta, velocity_cap
-        self.fall_reward = task.fall_reward_rate / (1.0 - gamma) if gamma < 1.0 else 0.0
+        self.fall_reward = task.fall_reward_rate / (1.0 - gamma) if task.fall_reward_rate else 0.0
         self.with_velocity = obs_mode == "full"
         self.model = mujoco.MjModel.from_xml_path(os.path.join(ASSETS, task.xml))
         m = self.model
@@ -860,9 +860,10 @@ def evaluate(agent: Agent, env: StabilizeVecEnv, bank, device, action_clip: Opti
         out_before = diverged | fell  # this step's C still counts for a trajectory that ends with it
         diverged |= info["diverged"]
         fell |= terminated
-        inside.append(info["success"] & ~out_before & ~info["diverged"])
+        counted = ~out_before & ~info["diverged"]
+        inside.append(info["success"] & counted)
         for name, part in info.get("success_parts", {}).items():  # Fig. 6: occupancies of parts of C
-            part_sums[name] = part_sums.get(name, 0.0) + float((part & ~out_before & ~info["diverged"]).mean())
+            part_sums[name] = part_sums.get(name, 0.0) + float((part & counted).mean())
         running = ~out_before  # mean r0 and e_v over the trajectories still in their first episode
         if running.any():
             r0_sum += info["r0"][running].mean()
@@ -926,6 +927,9 @@ def resolve_config(args: Args) -> dict:
     for key in ("learning_rate", "init_std", "gamma", "clip_param", "max_grad_norm"):
         if not cfg[key] > 0:
             raise ConfigError(f"--{key.replace('_', '-')} must be > 0, got {cfg[key]}")
+    if task.fall_reward_rate and cfg["gamma"] == 1:
+        raise ConfigError(f"--gamma 1 is not allowed for {args.task}: its fall reward is "
+                          f"{task.fall_reward_rate:g} / (1 - gamma); choose gamma < 1")
     if not 0 < cfg["gamma"] <= 1 or not 0 <= cfg["gae_lambda"] <= 1:
         raise ConfigError(f"--gamma must be in (0, 1] and --gae-lambda in [0, 1], got {cfg['gamma']}, "
                           f"{cfg['gae_lambda']}")

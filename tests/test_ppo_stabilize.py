@@ -396,6 +396,7 @@ def test_cli_smoke_per_task(task, tmp_path):
     (["--preset", "gpu"], "unknown --preset 'gpu'"),
     (["--resume", "/nonexistent/run"], "no such checkpoint file or run folder"),
     (["--num-envs", "0"], "--num-envs must be >= 1"),
+    (["--task", "humanoid", "--gamma", "1"], "--gamma 1 is not allowed for humanoid"),
 ])
 def test_bad_input_one_line_error_and_no_run_folder(flags, needle, tmp_path):
     out = run_cli(*TINY, "--runs-dir", str(tmp_path / "runs"), *flags)
