@@ -130,6 +130,8 @@ class Report:
     """use only records with this many iterations (when records of several budgets exist for one point)"""
     scale: Optional[str] = None
     """use only records of this preset (cpu or paper)"""
+    seeds: Optional[Tuple[int, ...]] = None
+    """use only records of these seeds (e.g. 0 1 2, leaving out the seed-42 probe runs that share a folder)"""
 
 
 Cli = Union[
@@ -872,7 +874,8 @@ def load_records(experiment: str, args: Report) -> List[dict]:
         if cfg is None or summary is None or not os.path.exists(os.path.join(folder, name, "curves.csv")):
             continue
         if (args.iterations is not None and cfg["iterations"] != args.iterations) or \
-                (args.scale is not None and cfg["preset"] != args.scale):
+                (args.scale is not None and cfg["preset"] != args.scale) or \
+                (args.seeds is not None and cfg["seed"] not in args.seeds):
             continue
         variant = variant_of(experiment, cfg)
         if variant is None:

@@ -237,6 +237,12 @@ def test_local_grid_records_retries_skips_and_reports(tmp_path, capsys):
     row = dict(zip(rows[0].split(","), rows[1].split(",")))
     assert float(row["best_dwell_mean"]) == pytest.approx(np.mean(dwell), rel=1e-5)
     assert float(row["best_dwell_std"]) == pytest.approx(np.std(dwell), rel=1e-5, abs=1e-9)
+    # --seeds keeps only the seeds named: the mean is seed 0's and 2's alone
+    assert sweep.main(["report", "beta", "--seeds", "0", "2", "--results-dir", str(tmp_path / "results")]) == 0
+    rows = (results / "fig2_beta.csv").read_text().splitlines()
+    row = dict(zip(rows[0].split(","), rows[1].split(",")))
+    assert row["seeds"] == "0 2" and row["n_seeds"] == "2"
+    assert float(row["best_dwell_mean"]) == pytest.approx(np.mean([dwell[0], dwell[2]]), rel=1e-5)
 
 
 def test_retries_are_bounded_and_the_others_go_on(tmp_path, capsys):
