@@ -14,6 +14,7 @@
 # -> run folder and checkpoints -> main.
 import csv
 import dataclasses
+import fcntl
 import hashlib
 import json
 import math
@@ -1070,6 +1071,27 @@ def prepare_run(args: Args, cfg: dict):
     return run_dir, None, None
 
 
+def lock_run_folder(run_dir: str):
+    """One training process per run folder: a second one (the same command started again while the first still
+    runs) would resume from the same checkpoint, truncate the logs the first is appending to and interleave its own.
+    Takes an exclusive lock on <run_dir>/.lock, held until this process exits (the OS drops it on a crash)."""
+    os.makedirs(run_dir, exist_ok=True)
+    handle = open(os.path.join(run_dir, ".lock"), "a+")
+    try:
+        fcntl.flock(handle, fcntl.LOCK_EX | fcntl.LOCK_NB)
+    except OSError:
+        handle.seek(0)
+        pid = handle.read().strip() or "?"
+        handle.close()
+        raise ConfigError(f"run folder {run_dir} is in use by another training process (pid {pid}); wait for it "
+                          f"to finish or stop it") from None
+    handle.seek(0)
+    handle.truncate()
+    handle.write(f"{os.getpid()}\n")
+    handle.flush()
+    return handle
+
+
 # ----------------------------------------------------------------------------------------------------------------
 # Training
 # ----------------------------------------------------------------------------------------------------------------
@@ -1302,6 +1324,9 @@ def main(argv=None) -> int:
         if device.type not in ("cpu", "cuda"):
             raise ConfigError(f"--device {args.device}: only cpu and cuda are supported")
         run_dir, ckpt, finished = prepare_run(args, cfg)
+        if finished is None:
+            run_lock = lock_run_folder(run_dir)  # noqa: F841 (held until exit)
+            run_dir, ckpt, finished = prepare_run(args, cfg)  # again under the lock: the folder may have moved on
     except ConfigError as exc:
         print(f"error: {exc}", file=sys.stderr)
         return 2

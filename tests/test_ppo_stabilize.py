@@ -427,6 +427,26 @@ def test_resume_incompatible_checkpoint_and_run_name_clash(tmp_path):
     assert (tmp_path / "runs" / "a" / "summary.json").read_text() == before
 
 
+def test_a_run_folder_in_use_is_refused_and_left_alone(tmp_path):
+    import fcntl
+    runs = tmp_path / "runs"
+    assert run_cli("--task", "cartpole", "--runs-dir", str(runs), "--run-name", "a", *TINY).returncode == 0
+    (runs / "a" / "summary.json").unlink()  # as if interrupted after its last checkpoint
+    before = {name: (runs / "a" / name).read_bytes() for name in ("metrics.csv", "eval.jsonl")}
+    with open(runs / "a" / ".lock", "a+") as held:  # another trainer on this folder
+        fcntl.flock(held, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        held.seek(0)
+        held.truncate()
+        held.write("4242\n")
+        held.flush()
+        out = run_cli("--task", "cartpole", "--runs-dir", str(runs), "--run-name", "a", *TINY)
+    assert out.returncode == 2 and "is in use by another training process (pid 4242)" in out.stderr
+    assert {name: (runs / "a" / name).read_bytes() for name in before} == before  # its logs untouched
+    # once the other process is gone (the lock is released with it), the same command resumes the run
+    out = run_cli("--task", "cartpole", "--runs-dir", str(runs), "--run-name", "a", *TINY)
+    assert out.returncode == 0 and "resuming" in out.stdout and (runs / "a" / "summary.json").exists()
+
+
 def test_seed_reproducibility_and_resume_continues_exactly(tmp_path):
     runs = str(tmp_path / "runs")
     flags = ["--task", "pendubot", "--runs-dir", runs, *TINY]
