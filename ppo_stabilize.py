@@ -1326,7 +1326,8 @@ def main(argv=None) -> int:
         run_dir, ckpt, finished = prepare_run(args, cfg)
         if finished is None:
             run_lock = lock_run_folder(run_dir)  # noqa: F841 (held until exit)
-            run_dir, ckpt, finished = prepare_run(args, cfg)  # again under the lock: the folder may have moved on
+            if args.resume is None:  # decide again under the lock: the folder may have moved on meanwhile
+                run_dir, ckpt, finished = prepare_run(args, cfg)
     except ConfigError as exc:
         print(f"error: {exc}", file=sys.stderr)
         return 2

@@ -1,6 +1,7 @@
 """Tests of ppo_stabilize.py: formulas against hand values, metrics on synthetic trajectories, PPO pieces against
 plain-loop references, the environment, the CLI (smoke per task, bad input, resume, reproducibility)."""
 import copy
+import fcntl
 import json
 import math
 import os
@@ -428,7 +429,6 @@ def test_resume_incompatible_checkpoint_and_run_name_clash(tmp_path):
 
 
 def test_a_run_folder_in_use_is_refused_and_left_alone(tmp_path):
-    import fcntl
     runs = tmp_path / "runs"
     assert run_cli("--task", "cartpole", "--runs-dir", str(runs), "--run-name", "a", *TINY).returncode == 0
     (runs / "a" / "summary.json").unlink()  # as if interrupted after its last checkpoint
