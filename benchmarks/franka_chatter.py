@@ -17,6 +17,7 @@ import torch
 
 sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
 import ppo_stabilize as ps  # noqa: E402
+from probe_critic import load_agent  # noqa: E402  (the checkpoint -> Agent loader of the probes)
 
 
 def chatter_metrics(qvel: np.ndarray):
@@ -35,11 +36,8 @@ def chatter(ckpt_path: str) -> dict:
     task = ps.task_of(cfg)
     bank = ps.eval_bank(task, cfg["eval_bank_size"])
     env = ps.StabilizeVecEnv(task, len(bank[0]), cfg["obs"], cfg["beta"], cfg["velocity_cap"], seed=0, sim_threads=1)
-    agent = ps.Agent(ckpt["obs_dim"], ckpt["agent"]["std"].numel(), tuple(cfg["hidden"]), cfg["activation"],
-                     cfg["init_std"])
-    agent.load_state_dict(ckpt["agent"])
+    agent = load_agent(ckpt_path, cfg)
     obs, _ = env.reset_to(*bank)
-    nq = env.model.nq
     qvel, p_pr, p_v = [], [], []
     for _ in range(task.episode_steps - 1):  # no resets: Franka has no termination; the time-out is step 600
         action = agent.act_deterministic(torch.as_tensor(obs))
@@ -47,7 +45,7 @@ def chatter(ckpt_path: str) -> dict:
             action = action.clamp(-cfg["action_clip"], cfg["action_clip"])
         obs, _, _, truncated, info = env.step(action.numpy())
         assert not truncated.any(), "a trajectory was reset before the time-out"
-        qvel.append(env.state[:, 1 + nq:1 + 2 * nq].copy())
+        qvel.append(env._phys().qvel.copy())
         p_pr.append(info["success_parts"]["P_pR"])
         p_v.append(info["success_parts"]["P_v"])
     env.close()
