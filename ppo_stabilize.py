@@ -52,6 +52,12 @@ class Args:
     """cap c on the velocity error, e_v^(c) = min(e_v, c) (eq. 3 / generic_velocity_cap); None = uncapped"""
     obs: str = "full"
     """policy observation: 'full' (configuration + velocities) or 'no-velocity' (every velocity removed)"""
+    speed_limit: Optional[float] = None
+    """planar tasks only: clamp of the hinge speeds in rad/s after every control step (None: the task's 20; the
+    cart's 10 m/s stays); a physics sensitivity check, part of the run's config and name"""
+    cart_damping: Optional[float] = None
+    """cartpole and double_cartpole only: viscous damping of the cart's slider in N s/m (None: the MJCF's 0; Isaac
+    Lab's cartpole drive has 10); part of the run's config and name"""
     preset: str = "cpu"
     """'cpu': per-task settings tuned for 2 CPU cores; 'paper': exactly Tables 5-6 (4096 envs x 600 steps)"""
     seed: int = 0
@@ -164,6 +170,9 @@ class Task:
     # fall_reward_rate / (1 - gamma), the value of paying fall_reward_rate for ever (see humanoid_task)
     fall_reward_rate: float = 0.0
     paper_preset: Dict[str, object] = dataclasses.field(default_factory=dict)  # per-task overrides of PAPER_PRESET
+    hinge_dofs: Tuple[int, ...] = ()  # planar tasks: the dofs whose clamp --speed-limit sets
+    cart_dof: Optional[int] = None  # cart tasks: the slider's dof, damped by --cart-damping
+    cart_damping: float = 0.0  # viscous damping (N s/m) set on the slider's dof when the env loads the model
 
 
 def planar_task(name, xml, n_links, cart, r0_offset, cpu_preset, init_noise=0.2, cart_noise=0.5,
@@ -209,7 +218,8 @@ def planar_task(name, xml, n_links, cart, r0_offset, cpu_preset, init_noise=0.2,
     return Task(name=name, xml=xml, control_hz=60.0, episode_steps=600, eval_bank_size=128, goal_dim=0,
                 observe=observe, reward_terms=reward_terms, success=success, sample_initial=sample_initial,
                 terminated=None, cpu_preset=cpu_preset,
-                speed_limit=np.array([cart_speed_limit] * cart + [hinge_speed_limit] * n_links))
+                speed_limit=np.array([cart_speed_limit] * cart + [hinge_speed_limit] * n_links),
+                hinge_dofs=tuple(range(first_hinge, first_hinge + n_links)), cart_dof=0 if cart else None)
 
 
 def quat_to_matrix(quat: np.ndarray) -> np.ndarray:
@@ -529,8 +539,16 @@ FRANKA_TARGETS = {"full": TASKS["franka"], "partial": franka_task("partial", TAS
 
 
 def task_of(cfg: dict) -> Task:
-    """The task row of a resolved config (Franka's row depends on --franka-target)."""
-    return FRANKA_TARGETS[cfg["franka_target"]] if cfg["task"] == "franka" else TASKS[cfg["task"]]
+    """The task row of a resolved config (Franka's row depends on --franka-target; --speed-limit and
+    --cart-damping change a planar row's physics)."""
+    task = FRANKA_TARGETS[cfg["franka_target"]] if cfg["task"] == "franka" else TASKS[cfg["task"]]
+    if cfg.get("speed_limit") is not None:
+        limit = task.speed_limit.copy()
+        limit[list(task.hinge_dofs)] = cfg["speed_limit"]
+        task = dataclasses.replace(task, speed_limit=limit)
+    if cfg.get("cart_damping") is not None:
+        task = dataclasses.replace(task, cart_damping=cfg["cart_damping"])
+    return task
 
 
 # ----------------------------------------------------------------------------------------------------------------
@@ -548,6 +566,8 @@ class StabilizeVecEnv(gym.vector.VectorEnv):
         self.with_velocity = obs_mode == "full"
         self.model = mujoco.MjModel.from_xml_path(os.path.join(ASSETS, task.xml))
         m = self.model
+        if task.cart_dof is not None:
+            m.dof_damping[task.cart_dof] = task.cart_damping  # implicit in MuJoCo's Euler step, like a PhysX drive
         self.substeps = max(1, round(1.0 / (task.control_hz * m.opt.timestep)))
         self.dt = self.substeps * m.opt.timestep  # control period
         self.spec = mujoco.mjtState.mjSTATE_FULLPHYSICS
@@ -899,6 +919,18 @@ def resolve_config(args: Args) -> dict:
         raise ConfigError(f"unknown --preset {args.preset!r}; choose one of: {', '.join(PRESETS)}")
     if args.task != "franka" and args.franka_target is not None:
         raise ConfigError(f"--franka-target {args.franka_target} is only for --task franka, not {args.task}")
+    if args.speed_limit is not None:
+        if not TASKS[args.task].hinge_dofs:
+            raise ConfigError(f"--speed-limit is only for the planar tasks "
+                              f"({', '.join(t for t in TASKS if TASKS[t].hinge_dofs)}), not {args.task}")
+        if not args.speed_limit > 0:  # inf is allowed: no clamp
+            raise ConfigError(f"--speed-limit must be > 0 rad/s (or None for the task's), got {args.speed_limit}")
+    if args.cart_damping is not None:
+        if TASKS[args.task].cart_dof is None:
+            raise ConfigError(f"--cart-damping is only for the tasks with a cart "
+                              f"({', '.join(t for t in TASKS if TASKS[t].cart_dof is not None)}), not {args.task}")
+        if not (args.cart_damping >= 0 and math.isfinite(args.cart_damping)):
+            raise ConfigError(f"--cart-damping must be a finite number >= 0 N s/m, got {args.cart_damping}")
     if args.franka_target not in (None, *FRANKA_TARGETS):
         raise ConfigError(f"unknown --franka-target {args.franka_target!r}; choose one of: {', '.join(FRANKA_TARGETS)}")
     task = TASKS[args.task]
@@ -908,6 +940,9 @@ def resolve_config(args: Args) -> dict:
         cfg["franka_target"] = args.franka_target or "full"
     else:
         del cfg["franka_target"]  # absent, so the configs (and run names) of the other tasks are unchanged
+    for key in ("speed_limit", "cart_damping"):  # absent unless set: every earlier run keeps its config and name
+        if cfg[key] is None:
+            del cfg[key]
     for key, value in preset.items():
         if cfg.get(key) is None:
             cfg[key] = value
@@ -948,6 +983,8 @@ def default_run_name(cfg: dict) -> str:
     digest = hashlib.sha1(json.dumps(cfg, sort_keys=True).encode()).hexdigest()[:8]
     cap = "none" if cfg["velocity_cap"] is None else f"{cfg['velocity_cap']:g}"
     task = cfg["task"] + (f"_{cfg['franka_target']}" if "franka_target" in cfg else "")
+    task += f"_vmax{cfg['speed_limit']:g}" if "speed_limit" in cfg else ""
+    task += f"_damp{cfg['cart_damping']:g}" if "cart_damping" in cfg else ""
     return f"{task}__beta{cfg['beta']:g}__cap{cap}__{cfg['obs']}__{cfg['preset']}__s{cfg['seed']}__{digest}"
 
 
