@@ -6,8 +6,8 @@ torque bounds, for a sweep of beta, and measure the stable dwell of each optimiz
 Appendix B: without the velocity term the objective Hessian H_f is singular; the reduced Hessian Z^T H_f Z on the
 dynamics nullspace (and ker(H_f) ∩ ker(J)) tells whether that singularity survives the constraints.
 
-    python to_ipopt.py                                   # both plants, the default beta grid, 8 hanging starts each
-    python to_ipopt.py --tasks acrobot --betas 0 1 --bank-size 2 --out-dir results/to_ipopt_small
+    python to_ipopt.py --jobs 2                          # both plants x 10 betas x 8 starts x 4 guesses, 2 processes
+    python to_ipopt.py --tasks acrobot --betas 0 1 --bank-size 2 --inits hold swing --out-dir results/to_ipopt_small
 
 Design (what the NLP is, exactly):
 - Plant: the same MJCF as ppo_stabilize.py (assets/acrobot.xml, assets/pendubot.xml). Masses, lengths, centres of
@@ -22,13 +22,20 @@ Design (what the NLP is, exactly):
   clamps speeds there after every step, so here the clamp becomes a state bound and no optimized trajectory needs it.
 - Starts: a bank of hanging-down states drawn like ppo_stabilize.py's (theta1 = pi, every angle and speed
   perturbed by U(-0.2, 0.2)) from a fixed seed, identical for every beta.
-- Initial guess: the start state held for the whole horizon with zero torque, for the first beta of the grid; every
-  later beta is warm-started from the previous beta's solution for the same start (--no-warm-start: always cold).
+- Initial guesses: an optimizer's answer depends on its start, so every (plant, beta, start) is solved from each of
+  four guesses and each record says which ("init"): hold (the start held, zero torque), swing (angles ramped
+  linearly to upright over 3 s, then held; zero torque; the same for every beta), warm-up (the previous beta's
+  solution in ascending beta, from hold's at the smallest) and warm-down (descending, from hold's at the largest).
+  The report gives each guess and the best over guesses (lowest objective among the valid solves of a start).
+  A solve is valid when IPOPT converged and the dynamics hold to 1e-6; only valid solves enter a dwell mean, and
+  every mean says how many of the starts it covers.
 - Dwell: Table 4 (|theta1|, |theta2a| < 0.15 rad wrapped, |theta1'|, |theta2'| < 0.5 rad/s), longest contiguous
   run x dt (eq. 7), measured on the NLP's own trajectory and again by replaying its open-loop torques in MuJoCo.
 
 Outputs in --out-dir: config.json, records.jsonl (one line per solve, appended as it finishes, so an interrupted
-sweep resumes where it stopped), records.csv, summary.json (mean dwell per task and beta) and dwell_vs_beta.png.
+sweep resumes where it stopped), records.csv, summary.json and table.md (per task, beta and guess, and the best
+over guesses), dwell_vs_beta.png, and solutions/ (each solve's decision vector, so a resumed warm chain goes on from
+its last solution; not committed: without it a resumed chain is solved again from its head, to the same records).
 """
 import json
 import math
@@ -36,7 +43,7 @@ import os
 import sys
 import time
 from dataclasses import asdict, dataclass
-from typing import Dict, List, Optional, Tuple
+from typing import Dict, List, Literal, Optional, Tuple
 
 import casadi as ca
 import mujoco
@@ -46,14 +53,25 @@ import tyro
 ASSETS = os.path.join(os.path.dirname(os.path.abspath(__file__)), "assets")
 
 
+INITS = ("hold", "swing", "warm-up", "warm-down")
+Init = Literal["hold", "swing", "warm-up", "warm-down"]
+
+
 @dataclass
 class Args:
     tasks: Tuple[str, ...] = ("acrobot", "pendubot")
     """plants to optimize (acrobot: elbow actuated; pendubot: shoulder actuated)"""
     betas: Tuple[float, ...] = (0.0, 0.01, 0.1, 0.3, 1.0, 2.0, 5.0, 10.0, 30.0, 100.0)
-    """velocity weights beta of R_beta^TO (zero, small, moderate, dominant); solved in this order (warm starts)"""
+    """velocity weights beta of R_beta^TO (zero, small, moderate, dominant)"""
+    inits: Tuple[Init, ...] = INITS
+    """initial guesses, each solved for every (plant, beta, start): hold = the start state held with zero torque;
+    swing = the angles ramped linearly from the start to upright over --swing-seconds, then held, zero torque (the
+    same for every beta); warm-up = the previous beta's solution in ascending beta, from hold's solution at the
+    smallest beta; warm-down = the same chain in descending beta, from hold's solution at the largest"""
+    swing_seconds: float = 3.0
+    """the swing guess's ramp duration (s)"""
     bank_size: int = 8
-    """number of hanging-down initial states per task (the same bank for every beta)"""
+    """number of hanging-down initial states per task (the same bank for every beta and guess)"""
     bank_seed: int = 0
     """seed of the initial-state bank"""
     horizon: int = 600
@@ -64,10 +82,10 @@ class Args:
     """IPOPT convergence tolerance (its 'tol'; constraint violation tolerance stays IPOPT's default 1e-4 scaled)"""
     speed_bound: float = 20.0
     """joint-speed bound in rad/s (ppo_stabilize.py's clamp, as a state constraint)"""
-    warm_start: bool = True
-    """initialize each beta from the previous beta's solution for the same start"""
     hessian_analysis: bool = True
     """Appendix B: reduced Hessian and ker(H_f) ∩ ker(J) at every solution (dense SVDs, ~seconds per solve)"""
+    jobs: int = 1
+    """worker processes, each solving one (plant, start) at a time; records do not depend on it"""
     out_dir: str = "results/to_ipopt"
     """output folder; a rerun with the same config resumes, another config is refused"""
     progress: bool = True
@@ -249,8 +267,21 @@ class SwingUpNLP:
         self.constraint_fn = ca.Function("g", [w], [constraints])
 
     def initial_guess(self, s0: np.ndarray) -> np.ndarray:
+        """The hold guess: the start state held for the whole horizon, zero torque."""
         w0 = np.zeros(self.n_w)
         w0[self.state_index] = s0
+        return w0
+
+    def swing_guess(self, s0: np.ndarray, ramp_steps: int) -> np.ndarray:
+        """The swing guess: both joint angles ramped linearly from the start to upright (0) over ramp_steps control
+        steps at the constant speed of the ramp, then held upright at rest; zero torque. It does not depend on beta."""
+        ramp_steps = max(1, min(ramp_steps, self.T))
+        t = np.arange(self.T + 1)[:, None]
+        angles = s0[:2] * np.clip(1.0 - t / ramp_steps, 0.0, 1.0)
+        speeds = np.where((t >= 1) & (t <= ramp_steps), -s0[:2] * CONTROL_HZ / ramp_steps, 0.0)
+        w0 = np.zeros(self.n_w)
+        w0[self.state_index] = np.concatenate([angles, speeds], axis=1)
+        w0[self.state_index[0]] = s0
         return w0
 
     def bounds(self, s0: np.ndarray) -> dict:
@@ -346,19 +377,32 @@ def validate(args: Args):
         raise ConfigError(f"--betas {' '.join(map(str, bad)) or '(empty)'}: every beta must be a finite number >= 0")
     if len(set(args.betas)) != len(args.betas):
         raise ConfigError(f"--betas {' '.join(map(str, args.betas))}: each beta at most once")
-    for name in ("bank_size", "horizon", "max_iter"):
+    unknown = [i for i in args.inits if i not in INITS]
+    if unknown or not args.inits or len(set(args.inits)) != len(args.inits):
+        raise ConfigError(f"--inits {' '.join(args.inits) or '(empty)'}: each of {', '.join(INITS)} at most once")
+    for name in ("bank_size", "horizon", "max_iter", "jobs"):
         if getattr(args, name) < 1:
             raise ConfigError(f"--{name.replace('_', '-')} {getattr(args, name)}: must be >= 1")
-    if not args.tol > 0 or not args.speed_bound > 0:
-        raise ConfigError(f"--tol {args.tol} / --speed-bound {args.speed_bound}: both must be > 0")
+    if not args.tol > 0 or not args.speed_bound > 0 or not args.swing_seconds > 0:
+        raise ConfigError(f"--tol {args.tol} / --speed-bound {args.speed_bound} / --swing-seconds "
+                          f"{args.swing_seconds}: all must be > 0")
+    parent = os.path.dirname(os.path.abspath(args.out_dir))
+    while not os.path.exists(parent):
+        parent = os.path.dirname(parent)
+    if os.path.exists(args.out_dir) and not os.path.isdir(args.out_dir):
+        raise ConfigError(f"--out-dir {args.out_dir}: exists and is not a folder")
+    if not os.path.isdir(parent) or not os.access(parent if not os.path.isdir(args.out_dir) else args.out_dir,
+                                                  os.W_OK | os.X_OK):
+        raise ConfigError(f"--out-dir {args.out_dir}: cannot create or write a folder there ({parent} is not a "
+                          f"writable folder)")
 
 
 def sweep_config(args: Args) -> dict:
-    """Everything that determines the records (the output folder and progress bar do not)."""
+    """Everything that determines the records (the output folder, jobs and progress bar do not)."""
     cfg = asdict(args)
-    for runtime in ("out_dir", "progress"):
+    for runtime in ("out_dir", "progress", "jobs"):
         cfg.pop(runtime)
-    cfg["tasks"], cfg["betas"] = list(cfg["tasks"]), list(cfg["betas"])
+    cfg["tasks"], cfg["betas"], cfg["inits"] = list(cfg["tasks"]), list(cfg["betas"]), list(cfg["inits"])
     return cfg
 
 
@@ -373,14 +417,18 @@ def open_out_dir(args: Args) -> List[dict]:
             changed = sorted(k for k in set(old) | set(cfg) if old.get(k) != cfg.get(k))
             raise ConfigError(f"--out-dir {args.out_dir} holds a sweep with other settings ({', '.join(changed)}); "
                               f"choose another --out-dir")
-        with open(os.path.join(args.out_dir, "records.jsonl")) as f:
-            return [json.loads(line) for line in f if line.strip()]
+        return read_records(args.out_dir)
     os.makedirs(args.out_dir, exist_ok=True)
     with open(config_path + ".tmp", "w") as f:
         json.dump(cfg, f, indent=2)
     os.replace(config_path + ".tmp", config_path)
     open(os.path.join(args.out_dir, "records.jsonl"), "a").close()
     return []
+
+
+def read_records(out_dir: str) -> List[dict]:
+    with open(os.path.join(out_dir, "records.jsonl")) as f:
+        return [json.loads(line) for line in f if line.strip()]
 
 
 def solve_one(nlp: SwingUpNLP, s0: np.ndarray, beta: float, w0: np.ndarray, analyze: bool) -> Tuple[dict, np.ndarray]:
@@ -403,129 +451,302 @@ def solve_one(nlp: SwingUpNLP, s0: np.ndarray, beta: float, w0: np.ndarray, anal
     return record, w
 
 
+def chain(init: str, betas) -> List[float]:
+    """The order in which a guess visits the betas: a warm chain ascending or descending, the others ascending."""
+    return sorted(betas, reverse=(init == "warm-down"))
+
+
+class StartSolver:
+    """Every guess x beta for one (plant, start). Solutions are cached in <out-dir>/solutions/ (not committed) so a
+    resumed warm chain continues from its last solution; without the cache the chain is solved again from its head
+    (not recorded again; IPOPT is deterministic, so the records are the same)."""
+
+    def __init__(self, args: Args, task: str, start: int, s0: np.ndarray, done: Dict[tuple, dict], log=print):
+        self.args, self.task, self.start, self.s0, self.done, self.log = args, task, start, s0, done, log
+        self.nlp = nlp_for(args, task)
+        self.solutions: Dict[tuple, np.ndarray] = {}
+        self.cache = os.path.join(args.out_dir, "solutions")
+        self.records_path = os.path.join(args.out_dir, "records.jsonl")
+        self.new: List[dict] = []
+        self.unrecorded: Dict[tuple, dict] = {}  # solves made only to rebuild a warm start or a chain's head
+
+    def cache_path(self, init: str, beta: float) -> str:
+        return os.path.join(self.cache, f"{self.task}_start{self.start}_{init}_beta{beta!r}.npy")
+
+    def guess(self, init: str, beta: float) -> Tuple[np.ndarray, str]:
+        """(initial guess, where it came from) of one solve."""
+        if init == "hold":
+            return self.nlp.initial_guess(self.s0), "hold"
+        if init == "swing":
+            return self.nlp.swing_guess(self.s0, round(self.args.swing_seconds * CONTROL_HZ)), "swing"
+        order = chain(init, self.args.betas)
+        previous = order[order.index(beta) - 1]
+        return self.solution(init, previous), f"{init} beta={previous:g}"
+
+    def solution(self, init: str, beta: float) -> np.ndarray:
+        key = (init, beta)
+        if key not in self.solutions:
+            if os.path.exists(self.cache_path(init, beta)):
+                self.solutions[key] = np.load(self.cache_path(init, beta))
+            else:
+                self.solve(init, beta)
+        return self.solutions[key]
+
+    def is_head(self, init: str, beta: float) -> bool:
+        return init in ("warm-up", "warm-down") and chain(init, self.args.betas)[0] == beta
+
+    def solve(self, init: str, beta: float):
+        """Solve (init, beta), record it unless it is recorded already or its guess was not asked for, and keep
+        its solution."""
+        key = (init, beta)
+        if self.is_head(init, beta):  # a warm chain starts from hold's solve at its first beta: the same solve
+            self.solutions[key] = self.solution("hold", beta)
+            if key not in self.done:
+                base = self.done.get(("hold", beta)) or self.unrecorded.get(("hold", beta))
+                if base is None:  # hold's solution came from the cache but hold itself is not recorded
+                    self.solve("hold", beta)
+                    base = self.done.get(("hold", beta)) or self.unrecorded[("hold", beta)]
+                self.write(dict(base, init=init, guess_from="hold"))
+            return
+        w0, source = self.guess(init, beta)
+        record, w = solve_one(self.nlp, self.s0, beta, w0, self.args.hessian_analysis and key not in self.done)
+        self.solutions[key] = w
+        os.makedirs(self.cache, exist_ok=True)
+        tmp = self.cache_path(init, beta)[:-4] + f".tmp{os.getpid()}.npy"
+        np.save(tmp, w)
+        os.replace(tmp, self.cache_path(init, beta))
+        record = dict(task=self.task, start=self.start, init=init, guess_from=source,
+                      initial_state=[float(v) for v in self.s0], **record)
+        if key not in self.done and init in self.args.inits:
+            self.write(record)
+        else:
+            self.unrecorded[key] = record
+
+    def write(self, record: dict):
+        # one os.write of a whole line on an O_APPEND descriptor: parallel workers never interleave lines
+        fd = os.open(self.records_path, os.O_WRONLY | os.O_APPEND)
+        try:
+            os.write(fd, (json.dumps(record) + "\n").encode())
+        finally:
+            os.close(fd)
+        self.done[(record["init"], record["beta"])] = record
+        self.new.append(record)
+        self.log(f"{self.task} start {self.start} {record['init']} beta {record['beta']:g}: {record['status']} in "
+                 f"{record['iterations']} it {record['wall_s']:.1f} s, dwell {record['dwell_nlp_s']:.2f} s "
+                 f"(replay {record['dwell_replay_s']:.2f} s)")
+
+    def run(self) -> List[dict]:
+        for init in self.args.inits:
+            for beta in chain(init, self.args.betas):
+                if (init, beta) not in self.done:
+                    self.solve(init, beta)
+        return self.new
+
+
+_NLPS: Dict[tuple, SwingUpNLP] = {}
+
+
+def nlp_for(args: Args, task: str) -> SwingUpNLP:
+    """One NLP per (plant, settings) per process (building it takes seconds)."""
+    key = (task, args.horizon, args.speed_bound, args.max_iter, args.tol)
+    if key not in _NLPS:
+        _NLPS[key] = SwingUpNLP(load_plant(task), args.horizon, args.speed_bound, args.max_iter, args.tol)
+    return _NLPS[key]
+
+
+def solve_start(job) -> List[dict]:
+    args, task, start, s0, done = job
+    return StartSolver(args, task, start, s0, done, log=lambda m: print(m, flush=True)).run()
+
+
 def run_sweep(args: Args, records: List[dict], log=print) -> List[dict]:
-    done = {(r["task"], r["start"], r["beta"]) for r in records}
-    total = len(args.tasks) * args.bank_size * len(args.betas)
+    """Every (plant, start) is one job: its guesses and betas in a fixed order. --jobs > 1 runs jobs in worker
+    processes; each record is appended to records.jsonl as it finishes, so an interrupted sweep resumes."""
+    bank = hanging_bank(args.bank_size, args.bank_seed)
+    jobs = []
+    for task in args.tasks:
+        for start, s0 in enumerate(bank):
+            done = {(r["init"], r["beta"]): r for r in records if r["task"] == task and r["start"] == start}
+            if any((i, b) not in done for i in args.inits for b in args.betas):
+                jobs.append((args, task, start, s0, done))
+    total = len(args.tasks) * args.bank_size * len(args.betas) * len(args.inits)
     bar = None
     if args.progress:
         from tqdm import tqdm
-        bar = tqdm(total=total, initial=len(done), unit="solve", dynamic_ncols=True)
-    bank = hanging_bank(args.bank_size, args.bank_seed)
-    with open(os.path.join(args.out_dir, "records.jsonl"), "a") as out:
-        for task in args.tasks:
-            plant = load_plant(task)
-            nlp = None
-            for start, s0 in enumerate(bank):
-                todo = [beta for beta in args.betas if (task, start, beta) not in done]
-                if not todo:
-                    continue
-                nlp = nlp or SwingUpNLP(plant, args.horizon, args.speed_bound, args.max_iter, args.tol)
-                w_prev = None
-                for beta in args.betas:
-                    w0 = w_prev if (args.warm_start and w_prev is not None) else nlp.initial_guess(s0)
-                    if beta not in todo:
-                        if args.warm_start and args.betas.index(beta) < max(map(args.betas.index, todo)):
-                            # resumed sweep: solve again (not recorded again) to rebuild the same warm start
-                            w_prev = np.asarray(nlp.solver(x0=w0, p=beta, **nlp.bounds(s0))["x"]).ravel()
-                        continue
-                    record, w = solve_one(nlp, s0, beta, w0, args.hessian_analysis)
-                    w_prev = w
-                    record = dict(task=task, start=start, initial_state=[float(v) for v in s0], **record)
-                    out.write(json.dumps(record) + "\n")
-                    out.flush()
-                    records.append(record)
-                    message = (f"{task} start {start} beta {beta:g}: {record['status']} in {record['iterations']} it "
-                               f"{record['wall_s']:.1f} s, dwell {record['dwell_nlp_s']:.2f} s "
-                               f"(replay {record['dwell_replay_s']:.2f} s)")
-                    if bar is not None:
-                        bar.set_postfix_str(f"{task} beta={beta:g} dwell={record['dwell_nlp_s']:.2f}s")
-                        bar.update(1)
-                        bar.write(message)
-                    else:
-                        log(message)
+        bar = tqdm(total=total, initial=len(records), unit="solve", dynamic_ncols=True)
+    if args.jobs == 1:
+        for job in jobs:
+            new = StartSolver(*job, log=bar.write if bar is not None else log).run()
+            if bar is not None:
+                bar.update(len(new))
+    else:
+        import multiprocessing
+        with multiprocessing.get_context("spawn").Pool(args.jobs) as pool:
+            for new in pool.imap_unordered(solve_start, jobs):
+                if bar is not None:
+                    bar.update(len(new))
     if bar is not None:
         bar.close()
-    return records
+    return read_records(args.out_dir)
 
 
 # ----------------------------------------------------------------------------------------------------------------
-# Report: CSV of every record, mean dwell per beta (Fig. 1)
+# Report: CSV of every record; per plant, beta and guess (and the best over guesses): dwell, feasibility, cost
 # ----------------------------------------------------------------------------------------------------------------
-CSV_FIELDS = ("task", "start", "beta", "status", "success", "iterations", "wall_s", "objective",
-              "max_dynamics_violation", "regularized_iterations", "regularization_max", "regularization_median",
-              "dwell_nlp_s", "dwell_replay_s", "success_nlp", "success_replay", "replay_max_state_error",
-              "nullspace_dim", "kernel_intersection_dim", "reduced_hessian_condition", "reduced_hessian_min_sv")
+CSV_FIELDS = ("task", "start", "init", "beta", "guess_from", "status", "success", "valid", "iterations", "wall_s",
+              "objective", "max_dynamics_violation", "regularized_iterations", "regularization_max",
+              "regularization_median", "dwell_nlp_s", "dwell_replay_s", "success_nlp", "success_replay",
+              "replay_max_state_error", "nullspace_dim", "kernel_intersection_dim", "reduced_hessian_condition",
+              "reduced_hessian_min_sv")
 
 
 FEASIBLE = 1e-6  # max |dynamics residual| for an NLP trajectory to count as a trajectory of the plant
 
 
+def is_valid(record: dict) -> bool:
+    """A solve counts in a dwell mean only if IPOPT converged (not the iteration limit, not infeasible) and its
+    trajectory satisfies the dynamics to FEASIBLE."""
+    return bool(record["success"]) and record["max_dynamics_violation"] <= FEASIBLE
+
+
+def best_over_guesses(group: List[dict]) -> Optional[dict]:
+    """The valid solve with the lowest objective among one start's guesses (ties: the first in INITS order)."""
+    valid = [r for r in group if is_valid(r)]
+    return min(valid, key=lambda r: (r["objective"], INITS.index(r["init"]))) if valid else None
+
+
+def aggregate(group: List[dict], n_starts: int) -> dict:
+    """Means over the valid solves of one (plant, beta, guess); n and valid count mark what was left out."""
+    valid = [r for r in group if is_valid(r)]
+    row = dict(n=n_starts, n_valid=len(valid), valid_fraction=len(valid) / n_starts,
+               solved_fraction=float(np.mean([r["success"] for r in group])) if group else 0.0,
+               feasible_fraction=float(np.mean([r["max_dynamics_violation"] <= FEASIBLE for r in group]))
+               if group else 0.0)
+    for key in ("dwell_nlp", "dwell_replay"):
+        values = np.array([r[f"{key}_s"] for r in valid])
+        row[f"{key}_mean"] = float(values.mean()) if valid else None
+        row[f"{key}_std"] = float(values.std()) if valid else None  # population std over starts
+    row["mean_iterations"] = float(np.mean([r["iterations"] for r in group])) if group else None
+    row["mean_wall_s"] = float(np.mean([r["wall_s"] for r in group])) if group else None
+    conds = [r["reduced_hessian_condition"] for r in valid if "reduced_hessian_condition" in r]
+    row["median_reduced_hessian_condition"] = float(np.median(conds)) if conds else None
+    dims = [r["kernel_intersection_dim"] for r in valid if "kernel_intersection_dim" in r]
+    row["max_kernel_intersection_dim"] = int(max(dims)) if dims else None
+    return row
+
+
 def summarize(records: List[dict]) -> Dict[str, List[dict]]:
-    """Per task and beta: mean and population std of the dwell (NLP and replay) over the bank, and solver stats
-    (solved = IPOPT's success; feasible = dynamics residual <= FEASIBLE, whatever IPOPT's status)."""
+    """Per task and beta: one row per guess and a 'best' row (per start, the valid solve of lowest objective over
+    the guesses; 'chosen' counts which guess gave it)."""
     summary: Dict[str, List[dict]] = {}
     for task in sorted({r["task"] for r in records}):
+        ours = [r for r in records if r["task"] == task]
+        starts = sorted({r["start"] for r in ours})
+        inits = [i for i in INITS if any(r["init"] == i for r in ours)]
         rows = []
-        for beta in sorted({r["beta"] for r in records if r["task"] == task}):
-            group = [r for r in records if r["task"] == task and r["beta"] == beta]
-            nlp_dwell = np.array([r["dwell_nlp_s"] for r in group])
-            replay_dwell = np.array([r["dwell_replay_s"] for r in group])
-            row = dict(beta=beta, n=len(group), dwell_nlp_mean=float(nlp_dwell.mean()),
-                       dwell_nlp_std=float(nlp_dwell.std()), dwell_replay_mean=float(replay_dwell.mean()),
-                       dwell_replay_std=float(replay_dwell.std()),
-                       solved_fraction=float(np.mean([r["success"] for r in group])),
-                       mean_iterations=float(np.mean([r["iterations"] for r in group])),
-                       mean_wall_s=float(np.mean([r["wall_s"] for r in group])),
-                       feasible_fraction=float(np.mean([r["max_dynamics_violation"] <= FEASIBLE for r in group])),
-                       mean_regularized_iterations=float(np.mean([r["regularized_iterations"] for r in group])),
-                       median_regularization=float(np.median([r["regularization_median"] for r in group])),
-                       max_dynamics_violation=float(max(r["max_dynamics_violation"] for r in group)))
-            if "kernel_intersection_dim" in group[0]:
-                row["max_kernel_intersection_dim"] = int(max(r["kernel_intersection_dim"] for r in group))
-                row["median_reduced_hessian_condition"] = float(
-                    np.median([r["reduced_hessian_condition"] for r in group]))
+        for beta in sorted({r["beta"] for r in ours}):
+            at_beta = [r for r in ours if r["beta"] == beta]
+            for init in inits:
+                group = [r for r in at_beta if r["init"] == init]
+                rows.append(dict(beta=beta, init=init, **aggregate(group, len(starts))))
+            best = [best_over_guesses([r for r in at_beta if r["start"] == s]) for s in starts]
+            chosen = [b for b in best if b is not None]
+            row = dict(beta=beta, init="best", **aggregate(chosen, len(starts)))
+            row["chosen"] = {i: sum(b["init"] == i for b in chosen) for i in inits}
             rows.append(row)
         summary[task] = rows
     return summary
 
 
+def format_table(summary: Dict[str, List[dict]]) -> str:
+    """Markdown tables: dwell per guess and best-of, then iterations / solve time and cond(Z^T H_f Z) per guess."""
+    def dwell(row, key="dwell_nlp"):
+        if row[f"{key}_mean"] is None:
+            return f"— ({row['n_valid']}/{row['n']})"
+        return f"{row[f'{key}_mean']:.2f} ± {row[f'{key}_std']:.2f} ({row['n_valid']}/{row['n']})"
+    lines = []
+    for task, rows in summary.items():
+        inits = [r["init"] for r in rows if r["beta"] == rows[0]["beta"] and r["init"] != "best"]
+        by = {(r["beta"], r["init"]): r for r in rows}
+        betas = sorted({r["beta"] for r in rows})
+        lines += [f"### {task}: NLP dwell (s), mean ± std over the valid solves (valid / starts)", "",
+                  "| β | " + " | ".join(inits) + " | best of guesses | best: replay dwell | best: chosen guesses |",
+                  "|---" * (len(inits) + 4) + "|"]
+        for b in betas:
+            best = by[(b, "best")]
+            chosen = ", ".join(f"{i} {n}" for i, n in best["chosen"].items() if n)
+            lines.append(f"| {b:g} | " + " | ".join(dwell(by[(b, i)]) for i in inits) +
+                         f" | {dwell(best)} | {dwell(best, 'dwell_replay')} | {chosen or '—'} |")
+        lines += ["", f"### {task}: mean IPOPT iterations / mean solve time (s) / median cond(ZᵀH_fZ) of valid solves",
+                  "", "| β | " + " | ".join(inits) + " |", "|---" * (len(inits) + 1) + "|"]
+        for b in betas:
+            cells = []
+            for i in inits:
+                r = by[(b, i)]
+                cond = r["median_reduced_hessian_condition"]
+                cells.append(f"{r['mean_iterations']:.0f} / {r['mean_wall_s']:.1f} / "
+                             f"{'—' if cond is None else f'{cond:.1e}'}")
+            lines.append(f"| {b:g} | " + " | ".join(cells) + " |")
+        lines.append("")
+    return "\n".join(lines)
+
+
 def write_report(records: List[dict], out_dir: str) -> dict:
     import csv
+    order = {i: k for k, i in enumerate(INITS)}
+    records = sorted(records, key=lambda r: (r["task"], order[r["init"]], r["start"], r["beta"]))
     with open(os.path.join(out_dir, "records.csv"), "w", newline="") as f:
         writer = csv.DictWriter(f, fieldnames=CSV_FIELDS, extrasaction="ignore")
         writer.writeheader()
         for r in records:
-            row = dict(r)
+            row = dict(r, valid=is_valid(r))
             if r.get("reduced_hessian_smallest_sv"):
                 row["reduced_hessian_min_sv"] = r["reduced_hessian_smallest_sv"][0]
             writer.writerow(row)
     summary = summarize(records)
     with open(os.path.join(out_dir, "summary.json"), "w") as f:
         json.dump(summary, f, indent=2)
+    with open(os.path.join(out_dir, "table.md"), "w") as f:
+        f.write(format_table(summary))
     plot_dwell(summary, os.path.join(out_dir, "dwell_vs_beta.png"))
     return summary
 
 
 def plot_dwell(summary: Dict[str, List[dict]], path: str):
-    """Fig. 1: mean stable dwell over the bank vs beta, one panel per plant (symlog x so that beta = 0 shows)."""
+    """Fig. 1: per plant, the mean NLP dwell over the valid solves vs beta, one curve per guess and the best over
+    guesses (hollow markers: some solves of that point were not valid and are left out), and the mean IPOPT
+    iterations below (symlog x so that beta = 0 shows)."""
     import matplotlib
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
-    fig, axes = plt.subplots(1, len(summary), figsize=(5 * len(summary), 3.6), squeeze=False)
-    for ax, (task, rows) in zip(axes[0], summary.items()):
-        beta = np.array([r["beta"] for r in rows])
-        for key, label, style in (("nlp", "NLP trajectory", "o-"), ("replay", "open-loop MuJoCo replay", "s--")):
-            mean = np.array([r[f"dwell_{key}_mean"] for r in rows])
-            std = np.array([r[f"dwell_{key}_std"] for r in rows])
-            ax.plot(beta, mean, style, label=label)
-            ax.fill_between(beta, mean - std, mean + std, alpha=0.15)
-        ax.set_xscale("symlog", linthresh=0.01)
-        ax.set_xlabel("velocity weight beta")
-        ax.set_ylabel("mean stable dwell (s)")
-        ax.set_title(f"{task.capitalize()} (IPOPT, n={rows[0]['n']} starts)")
-        ax.set_ylim(bottom=0)
-        ax.grid(alpha=0.3)
-        ax.legend(fontsize=8)
+    fig, axes = plt.subplots(2, len(summary), figsize=(5.5 * len(summary), 6.4), squeeze=False, sharex="col")
+    styles = {"hold": ("C0", "o"), "swing": ("C1", "s"), "warm-up": ("C2", "^"), "warm-down": ("C3", "v"),
+              "best": ("k", "D")}
+    for col, (task, rows) in enumerate(summary.items()):
+        for init in [i for i in (*INITS, "best") if any(r["init"] == i for r in rows)]:
+            ours = [r for r in rows if r["init"] == init]
+            beta = np.array([r["beta"] for r in ours])
+            dwell = np.array([np.nan if r["dwell_nlp_mean"] is None else r["dwell_nlp_mean"] for r in ours])
+            complete = np.array([r["n_valid"] == r["n"] for r in ours])
+            color, marker = styles[init]
+            label = "best over guesses" if init == "best" else init
+            width = 2.2 if init == "best" else 1.2
+            axes[0, col].plot(beta, dwell, "-", color=color, lw=width, label=label, zorder=3 if init == "best" else 2)
+            axes[0, col].plot(beta[complete], dwell[complete], marker, color=color, ls="none")
+            axes[0, col].plot(beta[~complete], dwell[~complete], marker, color=color, ls="none", mfc="none")
+            if init != "best":
+                axes[1, col].plot(beta, [r["mean_iterations"] for r in ours], marker + "-", color=color, lw=1.2,
+                                  label=init)
+        axes[0, col].set_title(f"{task.capitalize()} (IPOPT, {rows[0]['n']} starts)")
+        axes[0, col].set_ylabel("mean NLP stable dwell (s)")
+        axes[0, col].set_ylim(bottom=0)
+        axes[1, col].set_ylabel("mean IPOPT iterations")
+        axes[1, col].set_yscale("log")
+        axes[1, col].set_xlabel("velocity weight beta")
+        for ax in axes[:, col]:
+            ax.set_xscale("symlog", linthresh=0.01)
+            ax.grid(alpha=0.3)
+        axes[0, col].legend(fontsize=7)
     fig.tight_layout()
     fig.savefig(path, dpi=120)
     plt.close(fig)
@@ -543,8 +764,10 @@ def main(argv=None) -> int:
     records = run_sweep(args, records)
     summary = write_report(records, args.out_dir)
     for task, rows in summary.items():
-        print(f"{task}: mean dwell per beta (NLP / replay, s): " + ", ".join(
-            f"{r['beta']:g}: {r['dwell_nlp_mean']:.2f}/{r['dwell_replay_mean']:.2f}" for r in rows))
+        best = [r for r in rows if r["init"] == "best"]
+        print(f"{task}: best-over-guesses mean NLP dwell per beta (s, valid/starts): " + ", ".join(
+            f"{r['beta']:g}: {'-' if r['dwell_nlp_mean'] is None else format(r['dwell_nlp_mean'], '.2f')}"
+            f" ({r['n_valid']}/{r['n']})" for r in best))
     print(f"wrote {args.out_dir} ({time.perf_counter() - start:.0f} s this sitting)")
     return 0
 

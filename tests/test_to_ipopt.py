@@ -1,6 +1,7 @@
 """to_ipopt.py: dynamics parity with MuJoCo, the NLP, the dwell metric, Appendix B's nullspace analysis, CLI."""
 import json
 import os
+import shutil
 
 import mujoco
 import numpy as np
@@ -118,37 +119,111 @@ def test_cli_smoke_resume_and_errors(tmp_path, capsys):
     argv = ["--tasks", "acrobot", "--betas", "0", "1", "--bank-size", "1", "--horizon", "20", "--out-dir", out,
             "--no-progress", "--no-hessian-analysis"]
     assert to.main(argv) == 0
-    for name in ("config.json", "records.jsonl", "records.csv", "summary.json", "dwell_vs_beta.png"):
+    for name in ("config.json", "records.jsonl", "records.csv", "summary.json", "table.md", "dwell_vs_beta.png"):
         assert os.path.exists(os.path.join(out, name))
     with open(os.path.join(out, "records.jsonl")) as f:
         records = [json.loads(line) for line in f]
-    assert [(r["task"], r["start"], r["beta"]) for r in records] == [("acrobot", 0, 0.0), ("acrobot", 0, 1.0)]
+    # every guess at every beta, in the protocol's order; warm-down visits the betas in descending order
+    assert [(r["init"], r["beta"]) for r in records] == [
+        ("hold", 0.0), ("hold", 1.0), ("swing", 0.0), ("swing", 1.0), ("warm-up", 0.0), ("warm-up", 1.0),
+        ("warm-down", 1.0), ("warm-down", 0.0)]
+    by = {(r["init"], r["beta"]): r for r in records}
+    # chain heads are hold's solves; the other chain members start from the previous beta's solution
+    assert by[("warm-up", 0.0)]["objective"] == by[("hold", 0.0)]["objective"]
+    assert by[("warm-down", 1.0)]["objective"] == by[("hold", 1.0)]["objective"]
+    assert by[("warm-up", 1.0)]["guess_from"] == "warm-up beta=0" and by[("warm-down", 0.0)]["guess_from"] == \
+        "warm-down beta=1"
+    with open(os.path.join(out, "records.csv")) as f:
+        assert len(f.readlines()) == 1 + 8
     assert to.main(argv) == 0  # same config: everything is already there, nothing is solved again
     with open(os.path.join(out, "records.jsonl")) as f:
-        assert len(f.readlines()) == 2
+        assert len(f.readlines()) == 8
     capsys.readouterr()
     assert to.main([a if a != "20" else "21" for a in argv]) == 2  # another config in the same folder is refused
     assert "other settings (horizon)" in capsys.readouterr().err
     bad = str(tmp_path / "bad")
-    for argv_bad, message in ((["--tasks", "cartpole"], "--tasks cartpole"), (["--betas", "-1"], "--betas -1.0"),
-                              (["--bank-size", "0"], "--bank-size 0")):
-        assert to.main(argv_bad + ["--out-dir", bad]) == 2
-        assert message in capsys.readouterr().err
-        assert not os.path.exists(bad)
+    a_file = tmp_path / "a_file"
+    a_file.write_text("x")
+    for argv_bad, message, folder in (
+            (["--tasks", "cartpole"], "--tasks cartpole", bad), (["--betas", "-1"], "--betas -1.0", bad),
+            (["--bank-size", "0"], "--bank-size 0", bad), (["--jobs", "0"], "--jobs 0", bad),
+            (["--inits", "hold", "hold"], "--inits hold hold", bad),
+            ([], f"--out-dir {a_file}: exists and is not a folder", str(a_file)),
+            ([], f"--out-dir {a_file}/sub: cannot create", str(a_file / "sub"))):
+        assert to.main(argv_bad + ["--out-dir", folder]) == 2
+        err = capsys.readouterr().err
+        assert message in err and len(err.strip().splitlines()) == 1
+        assert not os.path.exists(bad) and a_file.read_text() == "x"
+    with pytest.raises(SystemExit) as exit_info:  # an unknown guess is refused by the CLI parser itself
+        to.main(["--inits", "cold", "--out-dir", bad])
+    assert exit_info.value.code == 2 and not os.path.exists(bad)
+
+
+def test_swing_guess_ramps_to_upright_then_holds(short_nlp):
+    s0 = np.array([3.0, -0.1, 0.2, 0.05])
+    w = short_nlp.swing_guess(s0, ramp_steps=10)
+    states = w[short_nlp.state_index]
+    np.testing.assert_array_equal(states[0], s0)  # the start itself (fixed by bounds)
+    np.testing.assert_allclose(states[5, :2], [1.5, -0.05])  # halfway along the ramp
+    np.testing.assert_allclose(states[5, 2:], [-3.0 * 6, 0.1 * 6])  # ramp speed: -angle0 * 60 Hz / 10 steps
+    np.testing.assert_array_equal(states[10:, :2], 0.0)
+    np.testing.assert_array_equal(states[11:, 2:], 0.0)
+    np.testing.assert_array_equal(w[short_nlp.action_index], 0.0)
+    assert to.chain("warm-down", [0.0, 2.0, 0.5]) == [2.0, 0.5, 0.0]
+    assert to.chain("warm-up", [2.0, 0.0]) == to.chain("swing", [2.0, 0.0]) == [0.0, 2.0]
 
 
 def test_interrupted_sweep_resumes_to_the_same_records(tmp_path):
-    # warm starts chain the betas; a resumed sweep re-solves the recorded betas to rebuild the same warm start
+    # warm chains need the previous solution: cached in solutions/, or (in a fresh clone, without the cache)
+    # solved again from the chain's head; both give the records of the uninterrupted sweep
     argv = ["--tasks", "pendubot", "--betas", "0", "0.5", "2", "--bank-size", "1", "--horizon", "25",
             "--no-progress", "--no-hessian-analysis"]
-    full, cut = str(tmp_path / "full"), str(tmp_path / "cut")
-    assert to.main(argv + ["--out-dir", full]) == 0 and to.main(argv + ["--out-dir", cut]) == 0
-    with open(os.path.join(cut, "records.jsonl")) as f:
-        lines = f.readlines()
-    with open(os.path.join(cut, "records.jsonl"), "w") as f:
-        f.writelines(lines[:1])  # as if stopped after the first beta
-    assert to.main(argv + ["--out-dir", cut]) == 0
+    full, cut, fresh = str(tmp_path / "full"), str(tmp_path / "cut"), str(tmp_path / "fresh")
+    assert to.main(argv + ["--out-dir", full]) == 0 and to.main(argv + ["--jobs", "2", "--out-dir", cut]) == 0
     def load(folder):
         with open(os.path.join(folder, "records.jsonl")) as f:
-            return [(r["beta"], r["objective"], r["iterations"]) for r in map(json.loads, f)]
-    assert load(cut) == load(full)
+            return sorted((r["init"], r["beta"], r["objective"], r["iterations"], r["guess_from"])
+                          for r in map(json.loads, f))
+    assert load(cut) == load(full)  # two worker processes: the same records
+    shutil.copytree(cut, fresh)
+    for folder in (cut, fresh):
+        with open(os.path.join(folder, "records.jsonl")) as f:
+            lines = f.readlines()
+        with open(os.path.join(folder, "records.jsonl"), "w") as f:
+            f.writelines(lines[:7])  # as if stopped in the middle of the warm-up chain
+    shutil.rmtree(os.path.join(fresh, "solutions"))
+    for folder in (cut, fresh):
+        assert to.main(argv + ["--out-dir", folder]) == 0
+        assert load(folder) == load(full)
+
+
+def record(init, start, beta, objective, dwell, success=True, violation=0.0):
+    return dict(task="acrobot", start=start, init=init, beta=beta, objective=objective, dwell_nlp_s=dwell,
+                dwell_replay_s=dwell / 2, success=success, max_dynamics_violation=violation, iterations=10,
+                wall_s=1.0, reduced_hessian_condition=100.0, kernel_intersection_dim=0)
+
+
+def test_summary_counts_only_valid_solves_and_picks_the_best_guess_by_objective():
+    records = [
+        record("hold", 0, 0.0, objective=5.0, dwell=1.0),
+        record("swing", 0, 0.0, objective=3.0, dwell=4.0),                 # start 0: swing is best
+        record("hold", 1, 0.0, objective=2.0, dwell=9.0, success=False),   # iteration limit: never counted
+        record("swing", 1, 0.0, objective=4.0, dwell=2.0, violation=1e-3),  # infeasible: never counted
+        record("hold", 2, 0.0, objective=1.0, dwell=3.0),
+        record("swing", 2, 0.0, objective=1.0, dwell=5.0),                 # tie: the first in INITS order (hold)
+    ]
+    rows = {r["init"]: r for r in to.summarize(records)["acrobot"]}
+    assert rows["hold"]["n"] == 3 and rows["hold"]["n_valid"] == 2
+    assert rows["hold"]["dwell_nlp_mean"] == pytest.approx(2.0)  # (1 + 3) / 2: start 1 left out, and marked
+    assert rows["hold"]["solved_fraction"] == pytest.approx(2 / 3) and rows["swing"]["feasible_fraction"] == \
+        pytest.approx(2 / 3)
+    assert rows["swing"]["dwell_nlp_mean"] == pytest.approx(4.5) and rows["swing"]["dwell_nlp_std"] == \
+        pytest.approx(0.5)
+    best = rows["best"]
+    assert best["n"] == 3 and best["n_valid"] == 2  # start 1 has no valid solve at all
+    assert best["dwell_nlp_mean"] == pytest.approx((4.0 + 3.0) / 2) and best["chosen"] == {"hold": 1, "swing": 1}
+    assert best["dwell_replay_mean"] == pytest.approx(1.75)
+    # no valid solve: the mean is missing, not zero
+    rows = {r["init"]: r for r in to.summarize([record("hold", 0, 1.0, 1.0, 2.0, success=False)])["acrobot"]}
+    assert rows["hold"]["dwell_nlp_mean"] is None and rows["best"]["n_valid"] == 0
+    assert "— (0/1)" in to.format_table(to.summarize([record("hold", 0, 1.0, 1.0, 2.0, success=False)]))
