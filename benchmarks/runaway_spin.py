@@ -3,7 +3,11 @@
   python benchmarks/runaway_spin.py
 
 For each model, 10 s of a pumping controller at the task's 60 Hz / two-substep rate, with MuJoCo's Euler and RK4
-integrators, without and with the 20 rad/s (10 m/s cart) clamp of ppo_stabilize.py. Prints the largest joint speed.
+integrators, without a clamp, with the 20 rad/s (10 m/s cart) clamp of ppo_stabilize.py, and with the 200 rad/s
+hinge clamp of the sensitivity check `--speed-limit 200` (issue 18). Prints the largest joint speed.
+RK4 is the accurate integrator: its unclamped speeds are what torque-limited pumping can reach in 10 s; Euler's
+far larger ones (pendubot) are the integrator's energy gain. So 200 rad/s is above every RK4 speed here and still
+stops Euler's blow-up.
 """
 import os
 import sys
@@ -17,7 +21,7 @@ import ppo_stabilize as ps  # noqa: E402
 for name in ("acrobot", "pendubot", "cartpole", "double_cartpole"):
     task = ps.TASKS[name]
     for integrator in ("Euler", "RK4"):
-        for clamp in (False, True):
+        for clamp in ("off", "on", "200"):
             xml = open(os.path.join(ps.ASSETS, task.xml)).read().replace('integrator="Euler"',
                                                                          f'integrator="{integrator}"')
             m = mujoco.MjModel.from_xml_string(xml)
@@ -30,9 +34,12 @@ for name in ("acrobot", "pendubot", "cartpole", "double_cartpole"):
                 d.ctrl[0] = 1.0 if d.qvel[dof] >= 0 else -1.0
                 for _ in range(2):
                     mujoco.mj_step(m, d)
-                if clamp:
-                    np.clip(d.qvel, -task.speed_limit, task.speed_limit, out=d.qvel)
+                if clamp != "off":
+                    limit = task.speed_limit.copy()
+                    if clamp == "200":
+                        limit[list(task.hinge_dofs)] = 200.0
+                    np.clip(d.qvel, -limit, limit, out=d.qvel)
                 fastest = max(fastest, float(np.abs(d.qvel).max()))
             warnings = int(d.warning[mujoco.mjtWarning.mjWARN_BADQACC].number)
-            print(f"{name:16s} {integrator:5s} clamp={'on ' if clamp else 'off'} max |qvel| = {fastest:12.1f}"
+            print(f"{name:16s} {integrator:5s} clamp={clamp:3s} max |qvel| = {fastest:12.1f}"
                   f"  bad-acceleration warnings: {warnings}")
