@@ -2,8 +2,12 @@
 # The README's planar results: the four planar tasks at beta = 0, full observation, CPU preset, seeds 0 1 2.
 # Two runs at a time with one simulator thread and one torch thread each (2-core machine), then the table.
 #   bash results/run_planar_beta0.sh [tasks...]
+# Kept because results/planar_beta0/ is its output. sweep.py supersedes it: the same runs (same runs/<name>/ folders,
+# recorded into results/beta/) come from
+#   python sweep.py beta --betas 0 --seeds 0 1 2 --tasks cartpole pendubot double_cartpole acrobot
 set -euo pipefail
 cd "$(dirname "$0")/.."
+mkdir -p runs
 tasks=${*:-"cartpole pendubot double_cartpole acrobot"}
 export OMP_NUM_THREADS=1
 jobs=()
