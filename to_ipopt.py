@@ -40,7 +40,9 @@ its last solution; not committed: without it a resumed chain is solved again fro
 import json
 import math
 import os
+import shutil
 import sys
+import tempfile
 import time
 from dataclasses import asdict, dataclass
 from typing import Dict, List, Literal, Optional, Tuple
@@ -84,6 +86,8 @@ class Args:
     """joint-speed bound in rad/s (ppo_stabilize.py's clamp, as a state constraint)"""
     hessian_analysis: bool = True
     """Appendix B: reduced Hessian and ker(H_f) ∩ ker(J) at every solution (dense SVDs, ~seconds per solve)"""
+    jit: bool = True
+    """compile the NLP's functions with gcc (CasADi's jit; ~5x faster solves; --no-jit without a compiler)"""
     jobs: int = 1
     """worker processes, each solving one (plant, start) at a time; records do not depend on it"""
     out_dir: str = "results/to_ipopt"
@@ -236,26 +240,35 @@ class SwingUpNLP:
     """Decision vector w = [s_0, a_0, s_1, a_1, ..., s_T] (Appendix B's ordering), a_t = the actuated joint's torque.
     Constraints g_t = step(s_t, a_t) - s_{t+1} = 0, t = 0..T-1; s_0 fixed by bounds."""
 
-    def __init__(self, plant: Plant, horizon: int, speed_bound: float, max_iter: int, tol: float):
+    def __init__(self, plant: Plant, horizon: int, speed_bound: float, max_iter: int, tol: float,
+                 jit: bool = False):
         self.plant, self.T = plant, horizon
         self.actuated = int(np.flatnonzero(plant.tau_max)[0])
         n = 4 * (horizon + 1) + horizon
-        w = ca.SX.sym("w", n)
+        # MX graph over one mapped step function: derivatives are taken once per step function, not 600 times, and
+        # the generated C code (jit) stays small
+        w = ca.MX.sym("w", n)
         self.state_index = np.array([[5 * t + k for k in range(4)] for t in range(horizon + 1)])  # (T+1, 4)
         self.action_index = np.array([5 * t + 4 for t in range(horizon)])
         blocks = ca.reshape(w[:5 * horizon], 5, horizon)  # column t = [s_t; a_t]
         states = ca.horzcat(blocks[:4, :], w[5 * horizon:])
         actions = blocks[4, :]
-        torque_rows = [ca.SX.zeros(1, horizon)] * 2
+        torque_rows = [ca.MX.zeros(1, horizon)] * 2
         torque_rows[self.actuated] = actions
         stepped = plant.step.map(horizon)(states[:, :-1], ca.vertcat(*torque_rows))
         constraints = ca.vec(stepped - states[:, 1:])
-        self.beta = ca.SX.sym("beta")
+        self.beta = ca.MX.sym("beta")
         objective = -ca.sum2(reward_to(states[:, 1:], self.beta))
         nlp = {"x": w, "p": self.beta, "f": objective, "g": constraints}
-        self.solver = ca.nlpsol("swingup", "ipopt", nlp, {
-            "ipopt.max_iter": max_iter, "ipopt.tol": tol, "ipopt.print_level": 0, "ipopt.sb": "yes",
-            "print_time": False, "ipopt.hessian_approximation": "exact"})
+        options = {"ipopt.max_iter": max_iter, "ipopt.tol": tol, "ipopt.print_level": 0, "ipopt.sb": "yes",
+                   "print_time": False, "ipopt.hessian_approximation": "exact"}
+        if jit:  # compile the NLP's functions with the system C compiler (same functions, ~5x faster solves)
+            build = tempfile.mkdtemp(prefix="to_ipopt_jit_")
+            options.update(jit=True, compiler="shell",
+                           jit_options={"flags": ["-O2"], "verbose": False, "directory": build, "cleanup": False})
+        self.solver = ca.nlpsol("swingup", "ipopt", nlp, options)
+        if jit:
+            shutil.rmtree(build, ignore_errors=True)  # the compiled library is loaded already
         self.n_w, self.n_g = n, constraints.shape[0]
         self.lbx, self.ubx = -np.inf * np.ones(n), np.inf * np.ones(n)
         self.lbx[self.state_index[:, 2:]], self.ubx[self.state_index[:, 2:]] = -speed_bound, speed_bound
@@ -265,6 +278,7 @@ class SwingUpNLP:
         self.hessian_f = ca.Function("H_f", [w, self.beta], [ca.hessian(objective, w)[0]])
         self.jacobian_g = ca.Function("J", [w], [ca.jacobian(constraints, w)])
         self.constraint_fn = ca.Function("g", [w], [constraints])
+        self.objective_fn = ca.Function("f", [w, self.beta], [objective])
 
     def initial_guess(self, s0: np.ndarray) -> np.ndarray:
         """The hold guess: the start state held for the whole horizon, zero torque."""
@@ -318,27 +332,65 @@ class SwingUpNLP:
 
 
 def nullspace_basis(jacobian: np.ndarray, rtol: float = 1e-9) -> np.ndarray:
-    """Orthonormal basis Z (n, n - rank J) of ker(J). A complete QR of J^T when J has full row rank (the dynamics
-    Jacobian always has: each constraint holds a -I block on s_{t+1}); an SVD otherwise."""
+    """Orthonormal basis Z (n, n - rank J) of ker J: the trailing columns of Q in a QR of J^T when J has full row
+    rank (the dynamics Jacobian always has: each constraint holds a -I block on s_{t+1}); an SVD otherwise. The QR
+    is Householder's, restricted to the band of J^T (multiple shooting couples only neighbouring steps), so it costs
+    O(n * band^2) instead of a dense QR's O(n^3); it spans the same subspace as numpy's complete QR."""
     m, n = jacobian.shape
-    if m < n:
-        q, r = np.linalg.qr(jacobian.T, mode="complete")
-        diagonal = np.abs(np.diag(r))
-        if diagonal.size and diagonal.min() > rtol * diagonal.max():
-            return q[:, m:]
+    if 0 < m < n:
+        basis = banded_qr_nullspace(jacobian.T, rtol)
+        if basis is not None:
+            return basis
     _, sv, vt = np.linalg.svd(jacobian, full_matrices=True)
     rank = int((sv > rtol * max(sv.max(initial=0.0), 1e-300)).sum())
     return vt[rank:].T
+
+
+def banded_qr_nullspace(a: np.ndarray, rtol: float) -> Optional[np.ndarray]:
+    """Q[:, k:] of a Householder QR of a (n, k), n > k, working on each column's row window only; None when a has
+    an all-zero column or R has a diagonal entry <= rtol x its largest (rank deficient: the caller uses an SVD)."""
+    n, k = a.shape
+    nonzero = a != 0
+    if not nonzero.any(axis=0).all():
+        return None
+    # rows of column j that a reflection can reach: j .. last[j] (fill-in stays inside the cumulative profiles)
+    last = np.maximum.accumulate(n - 1 - np.argmax(nonzero[::-1], axis=0))
+    last_col = np.maximum.accumulate(np.where(nonzero.any(axis=1), k - 1 - np.argmax(nonzero[:, ::-1], axis=1), 0))
+    r = a.astype(float, copy=True)
+    reflectors, diagonal = [], np.empty(k)
+    for j in range(k):
+        hi, right = max(last[j], j) + 1, last_col[max(last[j], j)] + 1
+        x = r[j:hi, j]
+        norm = np.linalg.norm(x)
+        alpha = -norm if x[0] >= 0 else norm
+        v = x.copy()
+        v[0] -= alpha
+        vnorm2 = v @ v
+        diagonal[j] = abs(alpha)
+        if vnorm2 > 0:
+            r[j:hi, j:right] -= np.outer(v, (2.0 / vnorm2) * (v @ r[j:hi, j:right]))
+        reflectors.append((j, hi, v, vnorm2))
+    if diagonal.min() <= rtol * diagonal.max():
+        return None
+    basis = np.zeros((n, n - k))
+    basis[k:] = np.eye(n - k)
+    for j, hi, v, vnorm2 in reversed(reflectors):  # Q [0; I] = H_0 H_1 ... H_{k-1} [0; I]
+        if vnorm2 > 0:
+            basis[j:hi] -= np.outer(v, (2.0 / vnorm2) * (v @ basis[j:hi]))
+    return basis
 
 
 def nullspace_analysis(hessian: np.ndarray, jacobian: np.ndarray, rtol: float = 1e-9, smallest: int = 5) -> dict:
     """Appendix B: with Z an orthonormal basis of ker(J), the spectrum of the reduced Hessian Z^T H Z and
     dim(ker(H) ∩ ker(J)) = n - rank([H; J]). Ranks use singular values > rtol x the largest."""
     basis = nullspace_basis(jacobian, rtol)
-    reduced = basis.T @ hessian @ basis
+    rows, cols = np.nonzero(hessian)  # H_f is sparse (2x2 angle blocks, diagonal speeds): H Z from its entries
+    hessian_basis = np.zeros_like(basis)
+    np.add.at(hessian_basis, rows, hessian[rows, cols][:, None] * basis[cols])
+    reduced = basis.T @ hessian_basis
     sv_reduced = np.linalg.svd(reduced, compute_uv=False) if basis.shape[1] else np.zeros(0)
     # ker(H) ∩ ker(J) = {Z y : H Z y = 0}, so its dimension is dim ker(J) - rank(H Z)
-    sv_hz = np.linalg.svd(hessian @ basis, compute_uv=False) if basis.shape[1] else np.zeros(0)
+    sv_hz = np.linalg.svd(hessian_basis, compute_uv=False) if basis.shape[1] else np.zeros(0)
     rank_hz = int((sv_hz > rtol * max(np.abs(hessian).max(), 1e-300)).sum())
     largest = sv_reduced.max() if sv_reduced.size else 0.0
     return dict(
@@ -386,6 +438,8 @@ def validate(args: Args):
     if not args.tol > 0 or not args.speed_bound > 0 or not args.swing_seconds > 0:
         raise ConfigError(f"--tol {args.tol} / --speed-bound {args.speed_bound} / --swing-seconds "
                           f"{args.swing_seconds}: all must be > 0")
+    if args.jit and shutil.which("gcc") is None:
+        raise ConfigError("--jit needs the C compiler gcc on PATH; install it or pass --no-jit")
     parent = os.path.dirname(os.path.abspath(args.out_dir))
     while not os.path.exists(parent):
         parent = os.path.dirname(parent)
@@ -548,9 +602,9 @@ _NLPS: Dict[tuple, SwingUpNLP] = {}
 
 def nlp_for(args: Args, task: str) -> SwingUpNLP:
     """One NLP per (plant, settings) per process (building it takes seconds)."""
-    key = (task, args.horizon, args.speed_bound, args.max_iter, args.tol)
+    key = (task, args.horizon, args.speed_bound, args.max_iter, args.tol, args.jit)
     if key not in _NLPS:
-        _NLPS[key] = SwingUpNLP(load_plant(task), args.horizon, args.speed_bound, args.max_iter, args.tol)
+        _NLPS[key] = SwingUpNLP(load_plant(task), args.horizon, args.speed_bound, args.max_iter, args.tol, args.jit)
     return _NLPS[key]
 
 

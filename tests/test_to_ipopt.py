@@ -117,7 +117,7 @@ def test_short_solve_converges_and_satisfies_dynamics(short_nlp):
 def test_cli_smoke_resume_and_errors(tmp_path, capsys):
     out = str(tmp_path / "sweep")
     argv = ["--tasks", "acrobot", "--betas", "0", "1", "--bank-size", "1", "--horizon", "20", "--out-dir", out,
-            "--no-progress", "--no-hessian-analysis"]
+            "--no-progress", "--no-hessian-analysis", "--no-jit"]
     assert to.main(argv) == 0
     for name in ("config.json", "records.jsonl", "records.csv", "summary.json", "table.md", "dwell_vs_beta.png"):
         assert os.path.exists(os.path.join(out, name))
@@ -159,6 +159,30 @@ def test_cli_smoke_resume_and_errors(tmp_path, capsys):
     assert exit_info.value.code == 2 and not os.path.exists(bad)
 
 
+def test_jit_compiled_nlp_is_the_same_problem(short_nlp):
+    # the compiled functions are the same functions: equal objective and constraints at any w, and one solve from
+    # the same guess reaches the same optimum within IPOPT's tolerance
+    compiled = to.SwingUpNLP(short_nlp.plant, horizon=30, speed_bound=20.0, max_iter=300, tol=1e-8, jit=True)
+    w = np.random.default_rng(0).normal(size=short_nlp.n_w)
+    np.testing.assert_allclose(np.asarray(compiled.constraint_fn(w)), np.asarray(short_nlp.constraint_fn(w)),
+                               rtol=0, atol=1e-12)
+    assert float(compiled.objective_fn(w, 0.7)) == pytest.approx(float(short_nlp.objective_fn(w, 0.7)), rel=1e-14)
+    s0 = to.hanging_bank(1, 0)[0]
+    fast, _ = to.solve_one(compiled, s0, 1.0, compiled.initial_guess(s0), analyze=False)
+    slow, _ = to.solve_one(short_nlp, s0, 1.0, short_nlp.initial_guess(s0), analyze=False)
+    assert fast["success"] and fast["objective"] == pytest.approx(slow["objective"], rel=1e-8)
+
+
+def test_banded_nullspace_spans_the_same_subspace_as_a_dense_qr(short_nlp):
+    w = short_nlp.initial_guess(to.hanging_bank(1, 0)[0]) + np.random.default_rng(1).normal(size=short_nlp.n_w)
+    jacobian = to.dense(short_nlp.jacobian_g(w))[:, short_nlp.free_columns()]
+    basis = to.nullspace_basis(jacobian)
+    q, _ = np.linalg.qr(jacobian.T, mode="complete")
+    reference = q[:, jacobian.shape[0]:]
+    np.testing.assert_allclose(basis.T @ basis, np.eye(basis.shape[1]), atol=1e-12)
+    np.testing.assert_allclose(basis @ basis.T, reference @ reference.T, atol=1e-10)  # the same projector
+
+
 def test_swing_guess_ramps_to_upright_then_holds(short_nlp):
     s0 = np.array([3.0, -0.1, 0.2, 0.05])
     w = short_nlp.swing_guess(s0, ramp_steps=10)
@@ -177,7 +201,7 @@ def test_interrupted_sweep_resumes_to_the_same_records(tmp_path):
     # warm chains need the previous solution: cached in solutions/, or (in a fresh clone, without the cache)
     # solved again from the chain's head; both give the records of the uninterrupted sweep
     argv = ["--tasks", "pendubot", "--betas", "0", "0.5", "2", "--bank-size", "1", "--horizon", "25",
-            "--no-progress", "--no-hessian-analysis"]
+            "--no-progress", "--no-hessian-analysis", "--no-jit"]
     full, cut, fresh = str(tmp_path / "full"), str(tmp_path / "cut"), str(tmp_path / "fresh")
     assert to.main(argv + ["--out-dir", full]) == 0 and to.main(argv + ["--jobs", "2", "--out-dir", cut]) == 0
     def load(folder):
