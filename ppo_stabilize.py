@@ -866,6 +866,12 @@ def success_metrics(inside: np.ndarray, dt: float) -> dict:
             "occupancy": float(inside.mean())}
 
 
+def better_evaluation(new: dict, best: Optional[dict]) -> bool:
+    """Does evaluation `new` replace `best` as the run's best (summary "best", best.pt)? Highest dwell wins; equal
+    dwells go to the higher success rate; a full tie keeps the earlier evaluation (strict >)."""
+    return best is None or (new["dwell"], new["success_rate"]) > (best["dwell"], best["success_rate"])
+
+
 @torch.no_grad()
 def evaluate(agent: Agent, env: StabilizeVecEnv, bank, device, action_clip: Optional[float]) -> dict:
     obs, _ = env.reset_to(*bank)
@@ -953,9 +959,12 @@ def resolve_config(args: Args) -> dict:
                 "minibatches"):
         if not cfg[key] >= 1:
             raise ConfigError(f"--{key.replace('_', '-')} must be >= 1, got {cfg[key]}")
-    if cfg["num_envs"] * cfg["num_steps"] < cfg["minibatches"]:
-        raise ConfigError(f"num_envs * num_steps = {cfg['num_envs'] * cfg['num_steps']} is smaller than "
-                          f"--minibatches {cfg['minibatches']}")
+    batch = cfg["num_envs"] * cfg["num_steps"]
+    if batch < cfg["minibatches"]:
+        raise ConfigError(f"num_envs * num_steps = {batch} is smaller than --minibatches {cfg['minibatches']}")
+    if batch % cfg["minibatches"]:
+        raise ConfigError(f"num_envs * num_steps = {batch} is not divisible by --minibatches {cfg['minibatches']}; "
+                          f"rsl_rl's minibatch size batch // minibatches would silently drop the remainder")
     if not cfg["hidden"] or min(cfg["hidden"]) < 1:
         raise ConfigError(f"--hidden needs one or more positive widths, got {cfg['hidden']}")
     if cfg["activation"] not in ACTIVATIONS:
@@ -1001,6 +1010,23 @@ def atomic_write_json(obj, path: str):
     os.replace(tmp, path)
 
 
+def output_dir_problem(path: str) -> Optional[str]:
+    """Why `path` cannot be an output folder (None: it is a writable directory or can be created), so that a bad
+    folder flag fails with one line before anything is written. Also used by probe_critic.py and sweep.py."""
+    if os.path.lexists(path):
+        if not os.path.isdir(path):
+            return "it exists and is not a directory"
+        return None if os.access(path, os.W_OK | os.X_OK) else "it is not writable"
+    parent = os.path.dirname(os.path.abspath(path))
+    while not os.path.lexists(parent):  # the nearest existing ancestor decides whether the folder can be made
+        parent = os.path.dirname(parent)
+    if not os.path.isdir(parent):
+        return f"{parent} is not a directory, so the folder cannot be created"
+    if not os.access(parent, os.W_OK | os.X_OK):
+        return f"{parent} is not writable, so the folder cannot be created"
+    return None
+
+
 def latest_checkpoint(run_dir: str) -> Optional[str]:
     ckpt_dir = os.path.join(run_dir, "checkpoints")
     if not os.path.isdir(ckpt_dir):
@@ -1030,7 +1056,8 @@ def load_checkpoint(path: str, cfg: dict) -> dict:
     if ckpt["obs_dim"] != observation_dim(cfg):
         raise ConfigError(f"--resume {path}: checkpoint observation size {ckpt['obs_dim']} (obs={saved['obs']!r}) "
                           f"does not match {observation_dim(cfg)} (obs={cfg['obs']!r})")
-    differing = sorted(k for k in cfg if k != "iterations" and saved.get(k) != cfg[k])
+    # both configs' keys: a flag absent unless set (--speed-limit, --cart-damping) must match too
+    differing = sorted(k for k in set(saved) | set(cfg) if k != "iterations" and saved.get(k) != cfg.get(k))
     if differing:
         raise ConfigError(f"--resume {path}: config differs from the checkpoint's in {', '.join(differing)} "
                           f"(only --iterations may change when resuming)")
@@ -1052,6 +1079,8 @@ def truncate_log(path: str, last_iteration: int, key: str = "iteration"):
         return
     with open(path) as f:
         lines = f.readlines()
+    if lines and not lines[-1].endswith("\n"):  # a torn last write (disk full, power loss): produced again
+        lines = lines[:-1]
     if path.endswith(".csv"):
         header, rows = lines[:1], lines[1:]
         col = header[0].strip().split(",").index(key) if header else 0
@@ -1088,8 +1117,18 @@ def prepare_run(args: Args, cfg: dict):
     if args.resume is not None:
         ckpt = load_checkpoint(args.resume, cfg)
         run_dir = os.path.dirname(os.path.dirname(os.path.abspath(ckpt["path"])))
+        problem = output_dir_problem(run_dir)
+        if problem:
+            raise ConfigError(f"--resume {args.resume}: run folder {run_dir}: {problem}")
         return run_dir, ckpt, None
+    problem = output_dir_problem(args.runs_dir)
+    if problem:
+        raise ConfigError(f"--runs-dir {args.runs_dir}: {problem}; give a writable directory, or one that can be "
+                          f"created")
     run_dir = os.path.join(args.runs_dir, args.run_name or default_run_name(cfg))
+    problem = output_dir_problem(run_dir)
+    if problem:
+        raise ConfigError(f"run folder {run_dir}: {problem}; choose another --run-name or --runs-dir")
     config_path = os.path.join(run_dir, "config.json")
     if os.path.exists(config_path):
         with open(config_path) as f:
@@ -1293,8 +1332,7 @@ def train(args: Args, cfg: dict, run_dir: str, ckpt: Optional[dict]) -> dict:
                 writer.add_scalar(f"eval/{key}", last_eval[key], it)
             with open(os.path.join(run_dir, "eval.jsonl"), "a") as f:
                 f.write(json.dumps(last_eval) + "\n")
-            is_best = best is None or (last_eval["dwell"], last_eval["success_rate"]) > (best["dwell"],
-                                                                                         best["success_rate"])
+            is_best = better_evaluation(last_eval, best)
             if is_best:
                 best = dict(last_eval)
             state = dict(agent=agent.state_dict(), optimizer=optimizer.state_dict(), learning_rate=lr, iteration=it,

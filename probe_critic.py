@@ -316,6 +316,10 @@ def main(argv=None) -> int:
                              f"--grid {args.grid} >= 2")
         if bool(args.runs) + (args.table2 or args.experiment is not None) != 1:
             raise ProbeError("give either --runs FOLDER... or --table2 and/or --experiment NAME")
+        problem = ps.output_dir_problem(args.out_dir)
+        if problem:
+            raise ProbeError(f"--out-dir {args.out_dir}: {problem}; give a writable directory, or one that can be "
+                             f"created")
         if args.table2:
             found, missing = table2_runs(args)
             if missing and not (args.allow_missing and found):
@@ -330,6 +334,12 @@ def main(argv=None) -> int:
         else:
             selected = list(args.runs)
         runs = [(run_dir, *load_run(run_dir)) for run_dir in selected]  # all inputs are checked before any probe
+        for run_dir, cfg, _, _ in runs:  # a probe is one PPO update: its batch must split into the run's minibatches
+            n_envs = args.num_envs or cfg["num_envs"]
+            if n_envs * cfg["num_steps"] % cfg["minibatches"]:
+                raise ProbeError(f"--num-envs {args.num_envs}: {n_envs} envs x {cfg['num_steps']} steps = "
+                                 f"{n_envs * cfg['num_steps']} is not divisible by the {cfg['minibatches']} "
+                                 f"minibatches of {run_dir}; the remainder would be silently dropped")
     except ProbeError as e:
         print(f"error: {e}", file=sys.stderr)
         return 2

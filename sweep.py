@@ -257,6 +257,12 @@ def check_grid_args(args: GridArgs):
         raise SweepError(f"--retries and --gpus-per-run must be >= 0, got {args.retries}, {args.gpus_per_run}")
     if not os.path.isfile(os.path.join(ROOT, args.script)):
         raise SweepError(f"--script {args.script}: no such file")
+    # the driver writes the records; the runs folder is written here only by the local backend (Ray: on the nodes)
+    for name in ("results_dir",) + (("runs_dir",) if args.backend == "local" else ()):
+        problem = ppo_stabilize.output_dir_problem(os.path.join(ROOT, getattr(args, name)))
+        if problem:
+            raise SweepError(f"{flag(name)} {getattr(args, name)}: {problem}; give a writable directory, or one "
+                             f"that can be created")
     try:
         device = ppo_stabilize.torch.device(args.device)
     except RuntimeError:
@@ -1118,6 +1124,9 @@ def report(args: Report) -> int:
     if args.scale is not None and args.scale not in ppo_stabilize.PRESETS:
         raise SweepError(f"unknown --scale {args.scale!r}; choose one of: {', '.join(ppo_stabilize.PRESETS)}")
     records = load_records(experiment, args)
+    problem = ppo_stabilize.output_dir_problem(os.path.join(ROOT, args.results_dir, experiment))
+    if problem:  # the figures and tables are written beside the records
+        raise SweepError(f"--results-dir {args.results_dir}: {os.path.join(args.results_dir, experiment)}: {problem}")
     import matplotlib
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt

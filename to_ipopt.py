@@ -263,12 +263,17 @@ class SwingUpNLP:
         options = {"ipopt.max_iter": max_iter, "ipopt.tol": tol, "ipopt.print_level": 0, "ipopt.sb": "yes",
                    "print_time": False, "ipopt.hessian_approximation": "exact"}
         if jit:  # compile the NLP's functions with the system C compiler (same functions, ~5x faster solves)
-            build = tempfile.mkdtemp(prefix="to_ipopt_jit_")
-            options.update(jit=True, compiler="shell",
+            build, cwd = tempfile.mkdtemp(prefix="to_ipopt_jit_"), os.getcwd()
+            options.update(jit=True, compiler="shell", jit_cleanup=False,
                            jit_options={"flags": ["-O2"], "verbose": False, "directory": build, "cleanup": False})
-        self.solver = ca.nlpsol("swingup", "ipopt", nlp, options)
-        if jit:
-            shutil.rmtree(build, ignore_errors=True)  # the compiled library is loaded already
+            os.chdir(build)  # CasADi writes the generated C source into the working directory
+            try:
+                self.solver = ca.nlpsol("swingup", "ipopt", nlp, options)
+            finally:
+                os.chdir(cwd)
+                shutil.rmtree(build, ignore_errors=True)  # the compiled library is loaded already
+        else:
+            self.solver = ca.nlpsol("swingup", "ipopt", nlp, options)
         self.n_w, self.n_g = n, constraints.shape[0]
         self.lbx, self.ubx = -np.inf * np.ones(n), np.inf * np.ones(n)
         self.lbx[self.state_index[:, 2:]], self.ubx[self.state_index[:, 2:]] = -speed_bound, speed_bound

@@ -82,7 +82,24 @@ class Args:
 
 
 class ConfigError(ValueError):
-    pass
+    """Bad user input: reported as one line, exit status 2, nothing written."""
+
+
+def output_dir_problem(path: str) -> Optional[str]:
+    """Why `path` cannot be the output folder (None: a writable directory, or one that can be created); the same
+    check as ppo_stabilize.output_dir_problem (this script does not import ppo_stabilize)."""
+    if os.path.lexists(path):
+        if not os.path.isdir(path):
+            return "it exists and is not a directory"
+        return None if os.access(path, os.W_OK | os.X_OK) else "it is not writable"
+    parent = os.path.dirname(os.path.abspath(path))
+    while not os.path.lexists(parent):
+        parent = os.path.dirname(parent)
+    if not os.path.isdir(parent):
+        return f"{parent} is not a directory, so the folder cannot be created"
+    if not os.access(parent, os.W_OK | os.X_OK):
+        return f"{parent} is not writable, so the folder cannot be created"
+    return None
 
 
 def validate(args: Args) -> None:
@@ -106,6 +123,13 @@ def validate(args: Args) -> None:
         raise ConfigError(f"--gamma must be in (0, 1], got {args.gamma}")
     if args.mode == "pair" and args.order != 2:
         raise ConfigError(f"--mode pair is the double integrator (d = 2); got --order {args.order}; use --mode chain")
+    if args.num_envs * args.horizon % args.minibatches:
+        raise ConfigError(f"num_envs * horizon = {args.num_envs * args.horizon} is not divisible by --minibatches "
+                          f"{args.minibatches}; the remainder would be silently dropped from every epoch")
+    problem = output_dir_problem(args.out_dir)
+    if problem:
+        raise ConfigError(f"--out-dir {args.out_dir}: {problem}; give a writable directory, or one that can be "
+                          f"created")
 
 
 # ----------------------------------------------------------------------------------------------------------------
@@ -265,15 +289,29 @@ def rollout_mean_policy(policy, x0: torch.Tensor, k: int, steps: int, bound: flo
     return torch.stack(xs)
 
 
+def stabilized(xs: torch.Tensor, tolerance: float) -> torch.Tensor:
+    """Per trajectory of states xs [H + 1, N, d] (x_0 .. x_H): is every component of every x_t with t > H // 2 (the
+    second half, H - H // 2 states) strictly inside (-tolerance, tolerance)?"""
+    second_half = xs[(xs.shape[0] - 1) // 2 + 1:]
+    return (second_half.abs().max(dim=2).values < tolerance).all(dim=0)
+
+
+STABILIZING_SHARE = 0.9  # the chain table's rule: a seed stabilizes when >= 90 % of the bank is stabilized
+
+
+def stabilizes(stabilized_fraction: float) -> bool:
+    return stabilized_fraction >= STABILIZING_SHARE
+
+
 def evaluate(args: Args, policy, d: int, k: int) -> dict:
     x0 = sample_initial(torch.Generator().manual_seed(EVAL_SEED), args.eval_bank_size, d, args.theta, args.nu)
     xs = rollout_mean_policy(policy, x0, k, args.eval_horizon, args.state_bound)
     q = xs[:-1, :, 0]
     disc = (args.gamma ** torch.arange(args.eval_horizon, dtype=torch.float32)).unsqueeze(1)
     ret = (-(q ** 2) * disc).sum(0)
-    second_half = xs[args.eval_horizon // 2 + 1:]
-    stabilized = (second_half.abs().max(dim=2).values < args.tolerance).all(dim=0)
-    return dict(discounted_return=ret.mean().item(), stabilized_fraction=stabilized.float().mean().item(),
+    # float64 mean: k / n exact enough that the 90 % rule holds at k / n = 0.9 (float32 9 / 10 is 0.89999998)
+    return dict(discounted_return=ret.mean().item(),
+                stabilized_fraction=stabilized(xs, args.tolerance).double().mean().item(),
                 final_abs_q=xs[-1, :, 0].abs().mean().item(), final_state_norm=xs[-1].abs().max(1).values.mean().item())
 
 
@@ -383,8 +421,23 @@ def chain_run(args: Args, d: int, k: int, seed: int) -> dict:
     t0 = time.time()
     agent = train(args, d, k, seed, make_writer(args, f"chain_d{d}_k{k}_s{seed}"))
     ev = evaluate(args, mean_policy(agent), d, k)
-    ev.update(order=d, obs_order=k, seed=seed, wall_s=time.time() - t0, stabilizes=ev["stabilized_fraction"] >= 0.9)
+    ev.update(order=d, obs_order=k, seed=seed, wall_s=time.time() - t0,
+              stabilizes=stabilizes(ev["stabilized_fraction"]))
     return ev
+
+
+def chain_table_lines(rows, orders) -> list:
+    """The chain table (markdown) from chain_run rows: per (d, k) the seeds that stabilize (>= 90 % of the bank),
+    the stabilized fraction's mean and population std over seeds, the mean final |q|."""
+    lines = ["| d | k (observed orders) | seeds stabilizing (>= 90% of the bank) | stabilized fraction, mean ± std |"
+             " final abs q, mean |", "|---|---|---|---|---|"]
+    for d in orders:
+        for k in range(1, d + 1):
+            rs = [r for r in rows if r["order"] == d and r["obs_order"] == k]
+            fr = np.array([r["stabilized_fraction"] for r in rs])
+            lines.append(f"| {d} | {k}{' (full)' if k == d else ''} | {sum(r['stabilizes'] for r in rs)}/{len(rs)} | "
+                         f"{fr.mean():.3f} ± {fr.std():.3f} | {np.mean([r['final_abs_q'] for r in rs]):.3g} |")
+    return lines
 
 
 def table_mode(args: Args) -> dict:
@@ -396,14 +449,7 @@ def table_mode(args: Args) -> dict:
                 rows.append(r)
                 print(f"d={d} k={k} seed={seed}: stabilized {r['stabilized_fraction']:.3f}, final |q| "
                       f"{r['final_abs_q']:.3g} ({r['wall_s']:.0f} s)", flush=True)
-    lines = ["| d | k (observed orders) | seeds stabilizing (>= 90% of the bank) | stabilized fraction, mean ± std |"
-             " final abs q, mean |", "|---|---|---|---|---|"]
-    for d in args.orders:
-        for k in range(1, d + 1):
-            rs = [r for r in rows if r["order"] == d and r["obs_order"] == k]
-            fr = np.array([r["stabilized_fraction"] for r in rs])
-            lines.append(f"| {d} | {k}{' (full)' if k == d else ''} | {sum(r['stabilizes'] for r in rs)}/{len(rs)} | "
-                         f"{fr.mean():.3f} ± {fr.std():.3f} | {np.mean([r['final_abs_q'] for r in rs]):.3g} |")
+    lines = chain_table_lines(rows, args.orders)
     with open(os.path.join(args.out_dir, "chain_table.md"), "w") as f:
         f.write("\n".join(lines) + "\n")
     print("\n".join(lines))

@@ -6,10 +6,13 @@ import subprocess
 import sys
 
 import numpy as np
+import torch
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 sys.path.insert(0, os.path.join(ROOT, "benchmarks"))
+sys.path.insert(0, ROOT)
 import franka_chatter  # noqa: E402
+import ppo_stabilize as ps  # noqa: E402
 
 
 def test_chatter_metrics_on_synthetic_speeds():
@@ -38,5 +41,27 @@ def test_smoke_on_a_tiny_franka_checkpoint(tmp_path):
                           str(result)], capture_output=True, text=True, timeout=300)
     assert out.returncode == 0, out.stderr
     (record,) = json.loads(result.read_text())
-    assert record["target"] == "full" and record["iteration"] == 0 and len(record["sign_flip_fraction_per_joint"]) == 7
-    assert 0.0 <= record["P_pR_second_half"] <= 1.0 and 0.0 <= record["P_v_second_half"] <= 1.0
+    assert record["target"] == "full" and record["iteration"] == 0 and record["window_steps"] == "300-599"
+    # the same replay written here from the docstring: the deterministic policy on the bank, control steps 1..599
+    # (no time-out yet), second half = the states after steps 300..599, flips against the state one step before
+    state = torch.load(ckpt, weights_only=False)
+    cfg = state["config"]
+    task = ps.task_of(cfg)
+    env = ps.StabilizeVecEnv(task, 4, cfg["obs"], cfg["beta"], cfg["velocity_cap"], sim_threads=1)
+    agent = ps.Agent(28, 7, tuple(cfg["hidden"]), cfg["activation"], cfg["init_std"])
+    agent.load_state_dict(state["agent"])
+    obs, _ = env.reset_to(*ps.eval_bank(task, 4))
+    qvel, p_pr, p_v = [env._phys().qvel.copy()], [None], [None]  # index = control step
+    with torch.no_grad():
+        for _ in range(599):
+            obs, _, _, _, info = env.step(agent.act_deterministic(torch.as_tensor(obs)).numpy())
+            qvel.append(env._phys().qvel.copy())
+            p_pr.append(info["success_parts"]["P_pR"])
+            p_v.append(info["success_parts"]["P_v"])
+    window = range(300, 600)
+    flips = np.mean([np.sign(qvel[t]) * np.sign(qvel[t - 1]) < 0 for t in window], axis=(0, 1))
+    speed = np.mean([np.abs(qvel[t]) for t in window], axis=(0, 1))
+    assert record["sign_flip_fraction_per_joint"] == [round(float(x), 3) for x in flips]
+    assert record["mean_abs_qdot_per_joint"] == [round(float(x), 3) for x in speed]
+    assert record["P_pR_second_half"] == round(float(np.mean([p_pr[t] for t in window])), 3)
+    assert record["P_v_second_half"] == round(float(np.mean([p_v[t] for t in window])), 3)

@@ -14,7 +14,9 @@ import torch
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 sys.path.insert(0, ROOT)
+sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
 import ppo_stabilize as ps  # noqa: E402
+from test_ppo_stabilize import check_finished_run  # noqa: E402
 
 HUMANOID = ps.TASKS["humanoid"]
 MODEL = mujoco.MjModel.from_xml_path(os.path.join(ps.ASSETS, "humanoid.xml"))
@@ -183,17 +185,28 @@ def test_evaluation_counts_a_fallen_trajectory_outside_after_the_fall():
     bank = (standing(2), np.zeros((2, 27)), np.zeros((2, 2)))
     metrics = ps.evaluate(ZeroPolicy(), env, bank, "cpu", None)
     assert metrics["fell"] == 2 and metrics["success_rate"] == 1.0
-    # the same trajectory replayed by hand: dwell = the first run inside, ending before the fall
+    # the same trajectories replayed by hand up to and including each one's falling step (its C still counts);
+    # after that nothing counts: eq. 7 then gives dwell and occupancy exactly
     env.reset_to(*bank)
-    inside = []
+    inside, fallen = [[], []], [False, False]
     for _ in range(HUMANOID.episode_steps):
         _, _, terminated, _, info = env.step(np.zeros((2, 21)))
-        inside.append(info["success"][0])
-        if terminated[0]:
-            break
-    first_run = np.argmin(inside) if not all(inside) else len(inside)
-    assert 0 < metrics["dwell"] <= (first_run + 1) * env.dt + 1e-12
-    assert metrics["occupancy"] * HUMANOID.episode_steps <= len(inside)
+        for i in range(2):
+            if not fallen[i]:
+                inside[i].append(bool(info["success"][i]))
+                fallen[i] = bool(terminated[i])
+    assert all(fallen) and 0 < len(inside[0]) < HUMANOID.episode_steps
+
+    def longest_run(flags):
+        best = run = 0
+        for flag in flags:
+            run = run + 1 if flag else 0
+            best = max(best, run)
+        return best
+
+    assert longest_run(inside[0]) > 0
+    assert metrics["dwell"] == pytest.approx(env.dt * np.mean([longest_run(c) for c in inside]), abs=1e-12)
+    assert metrics["occupancy"] == pytest.approx(sum(map(sum, inside)) / (2 * HUMANOID.episode_steps), abs=1e-12)
     env.close()
 
 
@@ -209,10 +222,8 @@ def test_cli_smoke_cpu_preset(tmp_path):
                   "--sim-threads", "1", "--torch-threads", "1", "--runs-dir", str(tmp_path))
     assert out.returncode == 0, out.stderr
     (run_dir,) = tmp_path.iterdir()
-    summary = json.loads((run_dir / "summary.json").read_text())
-    assert summary["task"] == "humanoid" and summary["env_steps"] == 2 * 8 * 16
-    assert "fell" in summary["final"]
-    cfg = json.loads((run_dir / "config.json").read_text())
+    cfg, summary = check_finished_run(run_dir, iterations=2, steps_per_iteration=8 * 16)
+    assert summary["task"] == "humanoid" and "fell" in summary["final"]
     assert cfg["action_clip"] == 1.0 and cfg["eval_bank_size"] == 4
 
 

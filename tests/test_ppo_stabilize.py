@@ -1,12 +1,21 @@
 """Tests of ppo_stabilize.py: formulas against hand values, metrics on synthetic trajectories, PPO pieces against
-plain-loop references, the environment, the CLI (smoke per task, bad input, resume, reproducibility)."""
+plain-loop references, the environment (speed clamps, --speed-limit and --cart-damping physics, the randomized
+episode clock), the CLI (smoke per task, bad input, resume after a kill or from an older checkpoint, the best
+evaluation, reproducibility)."""
 import copy
+import csv
+import dataclasses
 import fcntl
+import glob
+import hashlib
 import json
 import math
 import os
+import shutil
+import signal
 import subprocess
 import sys
+import time
 
 import mujoco
 import numpy as np
@@ -25,6 +34,52 @@ TINY = ["--num-envs", "8", "--num-steps", "16", "--iterations", "2", "--checkpoi
 def run_cli(*args, cwd=None):
     return subprocess.run([sys.executable, os.path.join(ROOT, "ppo_stabilize.py"), *args], capture_output=True,
                           text=True, cwd=cwd, timeout=300)
+
+
+def check_finished_run(run_dir, iterations, steps_per_iteration, interval=1):
+    """What a finished run folder must hold, checked against each other: one metrics row per iteration with the
+    env-step count, an evaluation at every checkpoint, summary final = the last evaluation and best = the one
+    better_evaluation picks, eq. 7's metrics consistent with a bank of cfg's size, and the final checkpoint's policy
+    re-evaluated here reproducing the logged evaluation. Returns (config, summary)."""
+    run_dir = str(run_dir)
+    cfg = json.load(open(os.path.join(run_dir, "config.json")))
+    with open(os.path.join(run_dir, "metrics.csv")) as f:
+        reader = csv.DictReader(f)
+        rows = list(reader)
+    assert reader.fieldnames == ps.METRIC_FIELDS
+    assert [int(r["iteration"]) for r in rows] == list(range(iterations))
+    assert [int(r["env_steps"]) for r in rows] == [steps_per_iteration * (i + 1) for i in range(iterations)]
+    evals = [json.loads(line) for line in open(os.path.join(run_dir, "eval.jsonl"))]
+    checkpoints = [i for i in range(iterations) if i % interval == 0 or i == iterations - 1]
+    assert [e["iteration"] for e in evals] == checkpoints
+    assert [e["env_steps"] for e in evals] == [steps_per_iteration * (i + 1) for i in checkpoints]
+    assert sorted(os.listdir(os.path.join(run_dir, "checkpoints"))) == sorted(
+        ["best.pt"] + [f"model_{i}.pt" for i in checkpoints])
+    summary = json.load(open(os.path.join(run_dir, "summary.json")))
+    assert summary["iterations"] == iterations and summary["env_steps"] == steps_per_iteration * iterations
+    best = None
+    for e in evals:
+        best = e if ps.better_evaluation(e, best) else best
+    assert summary["final"] == evals[-1] and summary["best"] == best
+    task = ps.task_of(cfg)
+    n, dt = cfg["eval_bank_size"], 1.0 / task.control_hz
+    for e in evals:  # whole trajectories of an n-state bank: counts are integers; eq. 7's metrics bound each other
+        for value, unit in ((e["success_rate"], 1.0 / n), (e["dwell"], dt / n),
+                            (e["occupancy"], 1.0 / (n * task.episode_steps))):
+            assert value / unit == pytest.approx(round(value / unit), abs=1e-6)
+        assert (e["dwell"] > 0) == (e["success_rate"] > 0) and e["occupancy"] <= e["success_rate"]
+        assert e["dwell"] <= e["occupancy"] * task.episode_steps * dt + 1e-9
+    best_ckpt = torch.load(os.path.join(run_dir, "checkpoints", "best.pt"), weights_only=False)
+    assert best_ckpt["iteration"] == best["iteration"]
+    ckpt = torch.load(os.path.join(run_dir, "checkpoints", f"model_{iterations - 1}.pt"), weights_only=False)
+    env = ps.StabilizeVecEnv(task, n, cfg["obs"], cfg["beta"], cfg["velocity_cap"], sim_threads=1, gamma=cfg["gamma"])
+    agent = ps.Agent(env.single_observation_space.shape[0], env.single_action_space.shape[0], tuple(cfg["hidden"]),
+                     cfg["activation"], cfg["init_std"])
+    agent.load_state_dict(ckpt["agent"])
+    again = ps.evaluate(agent.eval(), env, ps.eval_bank(task, n), "cpu", cfg["action_clip"])
+    env.close()
+    assert again == {k: v for k, v in summary["final"].items() if k not in ("iteration", "env_steps", "wall_s")}
+    return cfg, summary
 
 
 def state(task, qpos, qvel):
@@ -383,10 +438,9 @@ def test_cli_smoke_per_task(task, tmp_path):
     files = set(os.listdir(tmp_path / run))
     assert {"config.json", "summary.json", "metrics.csv", "eval.jsonl", "checkpoints"} <= files
     assert any(f.startswith("events.out.tfevents") for f in files)
-    summary = json.loads((tmp_path / run / "summary.json").read_text())
-    assert summary["iterations"] == 2 and 0 <= summary["final"]["success_rate"] <= 1
-    assert sorted(os.listdir(tmp_path / run / "checkpoints")) == ["best.pt", "model_0.pt", "model_1.pt"]
-    assert len((tmp_path / run / "eval.jsonl").read_text().splitlines()) == 2
+    cfg, _ = check_finished_run(tmp_path / run, iterations=2, steps_per_iteration=8 * 16)
+    assert run == ps.default_run_name(cfg) and cfg == ps.resolve_config(ps.Args(
+        task=task, num_envs=8, num_steps=16, iterations=2, checkpoint_interval=1, eval_bank_size=4, hidden=(8,)))
 
 
 @pytest.mark.parametrize("flags,needle", [
@@ -398,6 +452,8 @@ def test_cli_smoke_per_task(task, tmp_path):
     (["--resume", "/nonexistent/run"], "no such checkpoint file or run folder"),
     (["--num-envs", "0"], "--num-envs must be >= 1"),
     (["--task", "humanoid", "--gamma", "1"], "--gamma 1 is not allowed for humanoid"),
+    (["--num-envs", "3", "--num-steps", "5"], "num_envs * num_steps = 15 is not divisible by --minibatches 4"),
+    (["--task", "pendubot", "--cart-damping", "1"], "--cart-damping is only for the tasks with a cart"),
 ])
 def test_bad_input_one_line_error_and_no_run_folder(flags, needle, tmp_path):
     out = run_cli(*TINY, "--runs-dir", str(tmp_path / "runs"), *flags)
@@ -500,3 +556,353 @@ def test_joint_speed_limit_clamps_runaway_spinning():
         env.step(np.sign(env.state[:, 3:4]) + (env.state[:, 3:4] == 0))
         assert np.all(np.abs(env.state[:, 3:]) <= 20.0)
     assert env.diverged_total == 0
+
+
+# --- --speed-limit and --cart-damping (physics sensitivity flags of the planar tasks) ---
+def stepped_by_hand(env, qpos, qvel, action):
+    """One control step of env's model with plain mj_step (no clamp): the reference for the clamp tests."""
+    m, d = env.model, mujoco.MjData(env.model)
+    d.qpos[:], d.qvel[:], d.ctrl[:] = qpos, qvel, action
+    for _ in range(env.substeps):
+        mujoco.mj_step(m, d)
+    return d.qvel.copy()
+
+
+@pytest.mark.parametrize("task,limit,qvel,clamped", [
+    ("cartpole", 5.0, [12.0, 15.0], [10.0, 5.0]),  # the cart keeps its 10 m/s, the hinge gets the new 5 rad/s
+    ("pendubot", 5.0, [15.0, -15.0], [5.0, -5.0]),
+    ("double_cartpole", 30.0, [0.0, 25.0, -25.0], None),  # above the default 20, below the new 30: not clamped
+    ("acrobot", math.inf, [25.0, 0.0], None),  # inf: no clamp
+])
+def test_speed_limit_sets_the_hinge_clamp_applied_in_step(task, limit, qvel, clamped):
+    cfg = ps.resolve_config(ps.Args(task=task, speed_limit=limit))
+    env = ps.StabilizeVecEnv(ps.task_of(cfg), 1, sim_threads=1)
+    qpos = np.zeros(env.model.nq)
+    qpos[env.task.hinge_dofs[0]] = np.pi  # hanging down
+    env.reset_to(qpos[None], np.array([qvel]), np.zeros((1, 0)))
+    env.step(np.zeros((1, 1)))
+    after = env.state[0, 1 + env.model.nq:]
+    free = stepped_by_hand(env, qpos, qvel, 0.0)
+    if clamped is None:
+        np.testing.assert_allclose(after, free, rtol=1e-12)
+        assert np.abs(free).max() > 20.0  # the default clamp would have acted
+    else:
+        assert np.abs(free - np.array(clamped)).min() > 0.5  # free motion is well past the clamp
+        np.testing.assert_array_equal(after, clamped)
+
+
+def test_default_speed_limit_stays_20_rad_s():
+    env = ps.StabilizeVecEnv(ps.task_of(ps.resolve_config(ps.Args(task="cartpole"))), 1, sim_threads=1)
+    env.reset_to(np.array([[0.0, np.pi]]), np.array([[0.0, 25.0]]), np.zeros((1, 0)))
+    env.step(np.zeros((1, 1)))
+    assert env.state[0, 4] == 20.0
+
+
+def hand_cartpole_step(x, theta, v, omega, damping, substeps=2, h=1 / 120):
+    """assets/cartpole.xml by hand (cart 1 kg; pole 0.5 kg, centre of mass 0.5 m up the pole, I_com 1/24 kg m^2;
+    theta about +y, 0 up): M(q) qdd + bias = F, stepped by MuJoCo's Euler with implicit joint damping,
+    (M + h diag(b, 0)) qdd = -b v - bias, then v += h qdd, q += h v. Zero force."""
+    mc, mp, lc, inertia, g = 1.0, 0.5, 0.5, 0.041666666666667, 9.81
+    for _ in range(substeps):
+        mass = np.array([[mc + mp, mp * lc * math.cos(theta)], [mp * lc * math.cos(theta), inertia + mp * lc ** 2]])
+        bias = np.array([-mp * lc * math.sin(theta) * omega ** 2, -mp * g * lc * math.sin(theta)])
+        qdd = np.linalg.solve(mass + h * np.diag([damping, 0.0]), np.array([-damping * v, 0.0]) - bias)
+        v, omega = v + h * qdd[0], omega + h * qdd[1]
+        x, theta = x + h * v, theta + h * omega
+    return np.array([x, theta, v, omega])
+
+
+def test_cart_damping_decelerates_the_cart_as_mujocos_implicit_damping():
+    start = (0.0, np.pi - 0.3, 2.0, 1.0)  # coasting at 2 m/s, the pole swinging: coupling and gravity both active
+    after = {}
+    for damping in (0.0, 10.0):
+        cfg = ps.resolve_config(ps.Args(task="cartpole", cart_damping=damping))
+        env = ps.StabilizeVecEnv(ps.task_of(cfg), 1, sim_threads=1)
+        env.reset_to(np.array([start[:2]]), np.array([start[2:]]), np.zeros((1, 0)))
+        env.step(np.zeros((1, 1)))
+        after[damping] = env.state[0, 1:].copy()
+        np.testing.assert_allclose(after[damping], hand_cartpole_step(*start, damping), rtol=1e-12, atol=1e-13)
+    assert after[0.0][2] - after[10.0][2] > 0.2  # 10 N s/m: ~0.26 m/s less after one control step
+    # the same as the damping written in the MJCF
+    with open(os.path.join(ps.ASSETS, "cartpole.xml")) as f:
+        xml = f.read()
+    assert xml.count('damping="0"') == 2
+    m = mujoco.MjModel.from_xml_string(xml.replace('range="-2.4 2.4" damping="0"', 'range="-2.4 2.4" damping="10"'))
+    d = mujoco.MjData(m)
+    d.qpos[:], d.qvel[:] = start[:2], start[2:]
+    for _ in range(2):
+        mujoco.mj_step(m, d)
+    np.testing.assert_allclose(np.concatenate([d.qpos, d.qvel]), after[10.0], rtol=1e-12, atol=1e-13)
+    # double cartpole: the slider only; default: no damping anywhere
+    env = ps.StabilizeVecEnv(ps.task_of(ps.resolve_config(ps.Args(task="double_cartpole", cart_damping=2.5))), 1,
+                             sim_threads=1)
+    assert env.model.dof_damping.tolist() == [2.5, 0.0, 0.0]
+    env = ps.StabilizeVecEnv(ps.task_of(ps.resolve_config(ps.Args(task="cartpole"))), 1, sim_threads=1)
+    assert env.model.dof_damping.tolist() == [0.0, 0.0]
+
+
+def test_physics_flags_enter_config_and_name_only_when_set():
+    default = ps.resolve_config(ps.Args(task="cartpole", seed=0))
+    assert "speed_limit" not in default and "cart_damping" not in default
+    assert ps.default_run_name(default) == "cartpole__beta0__capnone__full__cpu__s0__f7f8c551"  # results/ records
+    assert ps.task_of(default) is ps.TASKS["cartpole"]
+    cfg = ps.resolve_config(ps.Args(task="cartpole", speed_limit=5.0))
+    assert cfg == dict(default, speed_limit=5.0)
+    assert ps.default_run_name(cfg).startswith("cartpole_vmax5__beta0__capnone__full__cpu__s0__")
+    assert ps.task_of(cfg).speed_limit.tolist() == [10.0, 5.0] and ps.TASKS["cartpole"].speed_limit.tolist() == [
+        10.0, 20.0]  # the table's row is not modified
+    cfg = ps.resolve_config(ps.Args(task="cartpole", cart_damping=10.0))
+    assert cfg == dict(default, cart_damping=10.0) and ps.task_of(cfg).cart_damping == 10.0
+    assert ps.default_run_name(cfg).startswith("cartpole_damp10__beta0__")
+    both = ps.resolve_config(ps.Args(task="double_cartpole", speed_limit=200.0, cart_damping=2.5, seed=3))
+    assert ps.default_run_name(both).startswith("double_cartpole_vmax200_damp2.5__beta0__capnone__full__cpu__s3__")
+    assert ps.task_of(both).speed_limit.tolist() == [10.0, 200.0, 200.0]
+    # the physics sensitivity runs of the pendubot (runs/ of this project) keep their names
+    assert ps.default_run_name(ps.resolve_config(ps.Args(task="pendubot", seed=42, speed_limit=200.0))) == \
+        "pendubot_vmax200__beta0__capnone__full__cpu__s42__9477c161"
+
+
+def test_committed_records_resolve_to_their_own_config_and_name():
+    # every record under results/ is keyed by its run name: its config, given back to resolve_config as flags, must
+    # come out unchanged and hash to the same name (a new flag or default must leave them all alone)
+    fields = {f.name for f in dataclasses.fields(ps.Args)}
+    checked = 0
+    for path in sorted(glob.glob(os.path.join(ROOT, "results", "**", "config.json"), recursive=True)):
+        with open(path) as f:
+            cfg = json.load(f)
+        if not {"task", "beta", "preset"} <= set(cfg):  # not a ppo_stabilize config
+            continue
+        args = ps.Args(**{k: tuple(v) if k == "hidden" else v for k, v in cfg.items() if k in fields})
+        assert ps.resolve_config(args) == cfg, path
+        name = os.path.basename(os.path.dirname(path))
+        if len(name.split("__")) == 7:  # a default run name (not a --run-name)
+            assert ps.default_run_name(cfg) == name, path
+        checked += 1
+    assert checked >= 100
+
+
+@pytest.mark.parametrize("flags,needle", [
+    (["--task", "acrobot", "--cart-damping", "1"],
+     "--cart-damping is only for the tasks with a cart (cartpole, double_cartpole), not acrobot"),
+    (["--task", "quadcopter", "--speed-limit", "5"],
+     "--speed-limit is only for the planar tasks (acrobot, pendubot, cartpole, double_cartpole), not quadcopter"),
+    (["--speed-limit", "0"], "--speed-limit must be > 0 rad/s (or None for the task's), got 0.0"),
+    (["--speed-limit", "-3"], "--speed-limit must be > 0 rad/s (or None for the task's), got -3.0"),
+    (["--speed-limit", "nan"], "--speed-limit must be > 0 rad/s (or None for the task's), got nan"),
+    (["--cart-damping", "-1"], "--cart-damping must be a finite number >= 0 N s/m, got -1.0"),
+    (["--cart-damping", "inf"], "--cart-damping must be a finite number >= 0 N s/m, got inf"),
+    (["--cart-damping", "nan"], "--cart-damping must be a finite number >= 0 N s/m, got nan"),
+    # a batch that the minibatches do not divide (rsl_rl's batch // minibatches would drop the rest)
+    (["--num-envs", "3", "--num-steps", "5", "--minibatches", "4"],
+     "num_envs * num_steps = 15 is not divisible by --minibatches 4"),
+    (["--num-envs", "3", "--num-steps", "5", "--minibatches", "7"],
+     "num_envs * num_steps = 15 is not divisible by --minibatches 7"),
+    (["--num-envs", "3", "--num-steps", "5", "--minibatches", "16"],
+     "num_envs * num_steps = 15 is smaller than --minibatches 16"),
+])
+def test_new_bad_input_one_line_exit_2_nothing_written(flags, needle, tmp_path, capsys):
+    assert ps.main([*TINY, "--runs-dir", str(tmp_path / "runs"), *flags]) == 2
+    err = capsys.readouterr().err.strip()
+    assert len(err.splitlines()) == 1 and needle in err, err
+    assert not os.listdir(tmp_path)
+
+
+def test_unusable_runs_dir_is_refused_before_anything_is_written(tmp_path, capsys, monkeypatch):
+    blocker = tmp_path / "a_file"
+    blocker.write_text("not a folder")
+    for runs_dir, needle in ((blocker, f"--runs-dir {blocker}: it exists and is not a directory"),
+                             (blocker / "runs", f"--runs-dir {blocker / 'runs'}: {blocker} is not a directory")):
+        assert ps.main([*TINY, "--runs-dir", str(runs_dir)]) == 2
+        err = capsys.readouterr().err.strip()
+        assert len(err.splitlines()) == 1 and needle in err, err
+    # a run folder name taken by a file
+    runs = tmp_path / "runs"
+    runs.mkdir()
+    (runs / "taken").write_text("")
+    assert ps.main([*TINY, "--runs-dir", str(runs), "--run-name", "taken"]) == 2
+    assert f"run folder {runs / 'taken'}: it exists and is not a directory" in capsys.readouterr().err
+    # a directory this user may not write (root may write anywhere: os.access stands in for the permission bits)
+    real_access = os.access
+    monkeypatch.setattr(ps.os, "access", lambda p, mode: False if str(p) == str(runs) else real_access(p, mode))
+    assert ps.main([*TINY, "--runs-dir", str(runs)]) == 2
+    err = capsys.readouterr().err.strip()
+    assert len(err.splitlines()) == 1 and f"--runs-dir {runs}: it is not writable" in err, err
+    assert ps.main([*TINY, "--runs-dir", str(runs / "deeper" / "still")]) == 2
+    assert f"{runs} is not writable, so the folder cannot be created" in capsys.readouterr().err
+    assert sorted(os.listdir(tmp_path)) == ["a_file", "runs"] and os.listdir(runs) == ["taken"]
+    assert blocker.read_text() == "not a folder"
+
+
+# --- resume: after a hard kill, from an older checkpoint, with a changed config ---
+SIX = [*TINY, "--task", "cartpole", "--iterations", "6", "--checkpoint-interval", "2"]  # checkpoints 0, 2, 4, 5
+
+
+@pytest.fixture(scope="module")
+def six_iteration_run(tmp_path_factory):
+    """An uninterrupted 6-iteration cartpole run (the reference), made once for the resume tests."""
+    runs = tmp_path_factory.mktemp("six")
+    assert ps.main([*SIX, "--runs-dir", str(runs), "--run-name", "ref"]) == 0
+    return runs / "ref"
+
+
+def timing_free(run_dir):
+    """metrics.csv without its wall-clock columns, eval.jsonl and summary.json without wall_s."""
+    rows = (run_dir / "metrics.csv").read_text().splitlines()
+    drop = [ps.METRIC_FIELDS.index("wall_s"), ps.METRIC_FIELDS.index("sps")]
+    metrics = [[c for j, c in enumerate(r.split(",")) if j not in drop] for r in rows]
+    evals = [{k: v for k, v in json.loads(line).items() if k != "wall_s"}
+             for line in (run_dir / "eval.jsonl").read_text().splitlines()]
+    summary = json.loads((run_dir / "summary.json").read_text())
+    summary = {k: v for k, v in summary.items() if k not in ("wall_s", "run_dir")}
+    for key in ("final", "best"):
+        summary[key] = {k: v for k, v in summary[key].items() if k != "wall_s"}
+    return metrics, evals, summary
+
+
+def test_resume_after_a_hard_kill_continues_exactly(six_iteration_run, tmp_path):
+    runs = tmp_path / "runs"
+    killed = runs / "ref"
+    proc = subprocess.Popen([sys.executable, os.path.join(ROOT, "ppo_stabilize.py"), *SIX, "--runs-dir", str(runs),
+                             "--run-name", "ref"], stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    deadline = time.time() + 240
+    while not (killed / "checkpoints" / "model_2.pt").exists():  # the checkpoint of iteration 2 is on disk
+        assert proc.poll() is None and time.time() < deadline
+        time.sleep(0.005)
+    proc.send_signal(signal.SIGKILL)  # no handler runs: what the process wrote so far stays as it was
+    proc.wait(timeout=60)
+    assert proc.returncode == -signal.SIGKILL and not (killed / "summary.json").exists()
+    last = max(int(f[6:-3]) for f in os.listdir(killed / "checkpoints") if f.startswith("model_"))
+    assert last in (2, 4)
+    # whatever the kill left after that checkpoint, plus rows of iterations never checkpointed and a torn line
+    with open(killed / "metrics.csv", "a") as f:
+        f.write(",".join([str(last + 1)] + ["123"] * (len(ps.METRIC_FIELDS) - 1)) + "\n" + f"{last + 1},9")
+    with open(killed / "eval.jsonl", "a") as f:
+        f.write(json.dumps(dict(iteration=last + 1, dwell=99.0, success_rate=1.0)) + '\n{"iteration": ')
+    # the same command again continues from the last checkpoint
+    assert ps.main([*SIX, "--runs-dir", str(runs), "--run-name", "ref"]) == 0
+    assert timing_free(killed) == timing_free(six_iteration_run)
+    assert sorted(os.listdir(killed / "checkpoints")) == sorted(os.listdir(six_iteration_run / "checkpoints"))
+    for name in ("model_5.pt", "best.pt"):  # the same weights, optimizer and normalizer
+        a, b = (torch.load(d / "checkpoints" / name, weights_only=False) for d in (killed, six_iteration_run))
+        assert a["iteration"] == b["iteration"] and a["learning_rate"] == b["learning_rate"]
+        for key in b["agent"]:
+            assert torch.equal(a["agent"][key], b["agent"][key]), key
+
+
+def file_digests(folder):
+    return {os.path.relpath(p, folder): hashlib.sha256(open(p, "rb").read()).hexdigest()
+            for p in glob.glob(os.path.join(folder, "**"), recursive=True) if os.path.isfile(p)}
+
+
+def test_resume_from_an_older_checkpoint_sets_the_later_ones_aside(six_iteration_run, tmp_path, capsys):
+    run = tmp_path / "ref"
+    shutil.copytree(six_iteration_run, run)
+    before = file_digests(run)
+    assert ps.main([*SIX, "--runs-dir", str(tmp_path), "--resume", str(run / "checkpoints" / "model_2.pt")]) == 0
+    assert "checkpoints after iteration 2 moved to" in capsys.readouterr().out
+    (aside,) = glob.glob(str(run / "checkpoints" / "abandoned_after_2_*"))
+    assert sorted(os.listdir(aside)) == ["best.pt", "model_4.pt", "model_5.pt"]
+    for name in os.listdir(aside):  # moved, byte for byte; nothing deleted
+        assert file_digests(aside)[name] == before[os.path.join("checkpoints", name)]
+    # the branch continued from iteration 2 is the same deterministic run again, its best.pt its own best
+    assert timing_free(run) == timing_free(six_iteration_run)
+    assert sorted(f for f in os.listdir(run / "checkpoints") if f.endswith(".pt")) == sorted(
+        os.listdir(six_iteration_run / "checkpoints"))
+    best = json.loads((run / "summary.json").read_text())["best"]
+    assert torch.load(run / "checkpoints" / "best.pt", weights_only=False)["iteration"] == best["iteration"]
+
+
+def test_resume_with_another_config_is_refused_and_nothing_written(six_iteration_run, tmp_path, capsys,
+                                                                  monkeypatch):
+    run = tmp_path / "ref"
+    shutil.copytree(six_iteration_run, run)
+    (run / "summary.json").unlink()  # interrupted: the plain command would resume it
+    before = file_digests(run)
+    for flags, differs in ((["--beta", "1"], "beta"), (["--num-envs", "4"], "num_envs"),
+                           (["--speed-limit", "5"], "speed_limit"), (["--seed", "1", "--gamma", "0.9"], "gamma, seed")):
+        assert ps.main([*SIX, "--runs-dir", str(tmp_path), "--resume", str(run), *flags]) == 2
+        err = capsys.readouterr().err.strip()
+        assert len(err.splitlines()) == 1, err
+        assert f"config differs from the checkpoint's in {differs} (only --iterations may change" in err, err
+    # a run folder this user may not write (os.access stands in for the permission bits: tests run as root)
+    with monkeypatch.context() as patch:
+        real_access = os.access
+        patch.setattr(ps.os, "access", lambda p, mode: False if str(p) == str(run) else real_access(p, mode))
+        assert ps.main([*SIX, "--runs-dir", str(tmp_path), "--resume", str(run)]) == 2
+        err = capsys.readouterr().err.strip()
+        assert len(err.splitlines()) == 1 and f"--resume {run}: run folder {run}: it is not writable" in err, err
+    assert file_digests(run) == before and sorted(os.listdir(tmp_path)) == ["ref"]
+    # --iterations may change: 8 iterations continue the 6 (checkpoint 5 is the latest)
+    assert ps.main([*SIX, "--runs-dir", str(tmp_path), "--resume", str(run), "--iterations", "8"]) == 0
+    metrics, _, _ = timing_free(run)
+    assert [int(r[0]) for r in metrics[1:]] == list(range(8))
+    assert metrics[:7] == timing_free(six_iteration_run)[0]
+
+
+def test_resume_refuses_a_checkpoint_whose_config_has_a_flag_left_out(six_iteration_run, tmp_path):
+    # a --speed-limit run resumed without the flag would go on with the task's default physics
+    ckpt = torch.load(six_iteration_run / "checkpoints" / "model_2.pt", weights_only=False)
+    ckpt["config"] = dict(ckpt["config"], speed_limit=15.0)
+    torch.save(ckpt, tmp_path / "model_2.pt")
+    cfg = ps.resolve_config(ps.Args(task="cartpole", num_envs=8, num_steps=16, iterations=6, checkpoint_interval=2,
+                                    eval_bank_size=4, hidden=(8,)))
+    assert ckpt["config"] == dict(cfg, speed_limit=15.0)
+    with pytest.raises(ps.ConfigError, match=r"config differs from the checkpoint's in speed_limit \(only"):
+        ps.load_checkpoint(str(tmp_path / "model_2.pt"), cfg)
+    assert ps.load_checkpoint(str(tmp_path / "model_2.pt"), dict(cfg, speed_limit=15.0))["iteration"] == 2
+
+
+def test_truncate_log_keeps_rows_up_to_the_checkpoint_and_drops_a_torn_line(tmp_path):
+    csv_path, jsonl_path = tmp_path / "metrics.csv", tmp_path / "eval.jsonl"
+    csv_path.write_text("iteration,env_steps\n0,8\n1,16\n2,24\n3,3")  # torn: "3,3" has no newline
+    jsonl_path.write_text('{"iteration": 0}\n{"iteration": 2}\n{"iteration": 4}\n{"iter')
+    ps.truncate_log(str(csv_path), 2)
+    ps.truncate_log(str(jsonl_path), 2)
+    assert csv_path.read_text() == "iteration,env_steps\n0,8\n1,16\n2,24\n"
+    assert jsonl_path.read_text() == '{"iteration": 0}\n{"iteration": 2}\n'
+
+
+# --- the best evaluation ---
+def test_best_evaluation_is_the_highest_dwell_then_success_earliest_on_ties():
+    sequence = [(0, 0.0, 0.0), (10, 2.0, 0.5), (20, 2.0, 0.5),  # 20 ties 10 exactly: 10 stays
+                (30, 1.5, 1.0),  # a higher success rate does not beat a longer dwell
+                (40, 2.0, 0.75),  # same dwell, higher success: 40
+                (50, 3.0, 0.25), (60, 3.0, 0.25), (70, 2.9, 1.0)]
+    best, chosen = None, []
+    for iteration, dwell, success in sequence:
+        e = dict(iteration=iteration, dwell=dwell, success_rate=success, occupancy=0.0)
+        if ps.better_evaluation(e, best):
+            best = e
+        chosen.append(best["iteration"])
+    assert chosen == [0, 10, 10, 10, 40, 50, 50, 50]
+
+
+# --- the randomized episode clock (Isaac Lab's init_at_random_ep_len) ---
+def test_randomized_episode_clock_is_seeded_and_spreads_the_time_outs():
+    task = ps.TASKS["cartpole"]
+    T, N = task.episode_steps, 64
+
+    def clocked(seed):
+        env = ps.StabilizeVecEnv(task, N, seed=seed, sim_threads=1)
+        env.reset()
+        env.randomize_episode_clock()
+        return env
+
+    env = clocked(5)
+    clock = env.episode_step.copy()
+    assert clock.min() >= 0 and clock.max() < T and len(set(clock.tolist())) > 50  # ~61 distinct of 600
+    np.testing.assert_array_equal(clocked(5).episode_step, clock)
+    assert not np.array_equal(clocked(6).episode_step, clock)
+    rng = np.random.default_rng(5)  # the env's generator: the starts are drawn first, then the clock
+    task.sample_initial(rng, N)
+    np.testing.assert_array_equal(clock, rng.integers(0, T, size=N))
+    # env i times out after T - clock[i] steps, then runs whole episodes: within T steps exactly once each
+    first, count = np.full(N, -1), np.zeros(N, dtype=int)
+    for t in range(1, T + 1):
+        _, _, terminated, truncated, _ = env.step(np.zeros((N, 1)))
+        assert not terminated.any()
+        first[truncated & (first < 0)] = t
+        count += truncated
+    np.testing.assert_array_equal(first, T - clock)
+    assert (count == 1).all()
+    np.testing.assert_array_equal(env.episode_step, clock)

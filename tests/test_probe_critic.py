@@ -148,3 +148,27 @@ def test_cli_experiment_selects_the_sweeps_recorded_runs(tiny_runs, tmp_path, ca
     capsys.readouterr()
     assert pc.main(["--experiment", "beta", "--results-dir", str(results), "--runs-dir", tiny_runs]) == 2
     assert "no records" in capsys.readouterr().err
+
+
+def test_unusable_out_dir_and_an_indivisible_probe_batch_are_refused(tiny_runs, tmp_path, capsys):
+    run = run_folder(tiny_runs, 0.0, None)
+    blocker = tmp_path / "a_file"
+    blocker.write_text("")
+    for out, needle in ((blocker, f"--out-dir {blocker}: it exists and is not a directory"),
+                        (blocker / "probe", f"--out-dir {blocker / 'probe'}: {blocker} is not a directory")):
+        assert pc.main(["--runs", run, "--out-dir", str(out)]) == 2
+        err = capsys.readouterr().err.strip()
+        assert len(err.splitlines()) == 1 and needle in err, err
+    # a probe is one PPO update of the run's minibatches: 5 envs x 12 steps = 60 does not split into 8
+    fake = tmp_path / "fake_run"
+    (fake / "checkpoints").mkdir(parents=True)
+    (fake / "checkpoints" / "model_0.pt").write_bytes(b"")  # refused before any checkpoint is read
+    cfg = json.load(open(os.path.join(run, "config.json")))
+    with open(fake / "config.json", "w") as f:
+        json.dump(dict(cfg, minibatches=8), f)
+    out = tmp_path / "probe"
+    assert pc.main(["--runs", str(fake), "--num-envs", "5", "--out-dir", str(out)]) == 2
+    err = capsys.readouterr().err.strip()
+    assert len(err.splitlines()) == 1, err
+    assert "--num-envs 5: 5 envs x 12 steps = 60 is not divisible by the 8 minibatches of" in err, err
+    assert sorted(os.listdir(tmp_path)) == ["a_file", "fake_run"]

@@ -1,6 +1,6 @@
 """The Quadcopter and Franka Reach rows of ppo_stabilize.py: kinematics, rotations, rewards and predicates against
-hand values, the hover action, the --franka-target flag, and a CLI smoke test per task."""
-import json
+hand values, the env's Franka success on hand-built states, the per-dof speed clamps, the hover action, the
+--franka-target flag, and a CLI smoke test per task."""
 import math
 import os
 import subprocess
@@ -12,7 +12,9 @@ import pytest
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 sys.path.insert(0, ROOT)
+sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
 import ppo_stabilize as ps  # noqa: E402
+from test_ppo_stabilize import check_finished_run, stepped_by_hand  # noqa: E402
 
 TINY = ["--num-envs", "8", "--num-steps", "16", "--iterations", "2", "--checkpoint-interval", "1",
         "--eval-bank-size", "4", "--hidden", "8", "--no-progress", "--sim-threads", "1", "--torch-threads", "1"]
@@ -205,11 +207,16 @@ def test_cli_smoke(flags, tmp_path):
     out = run_cli(*flags, "--runs-dir", str(tmp_path), *TINY)
     assert out.returncode == 0, out.stderr
     (run,) = os.listdir(tmp_path)
-    with open(os.path.join(tmp_path, run, "summary.json")) as f:
-        summary = json.load(f)
-    assert 0.0 <= summary["final"]["success_rate"] <= 1.0
+    cfg, summary = check_finished_run(tmp_path / run, iterations=2, steps_per_iteration=8 * 16)
     if "franka" in flags:
-        assert {"P_pR", "P_v"} <= set(summary["final"])
+        assert cfg["franka_target"] == "partial" and run.startswith("franka_partial__")
+        n, T = cfg["eval_bank_size"], FRANKA.episode_steps
+        for e in (summary["final"], summary["best"]):  # C = P_pR and P_v: occupancy <= either part's
+            assert e["occupancy"] <= min(e["P_pR"], e["P_v"])
+            for part in ("P_pR", "P_v"):
+                assert e[part] * n * T == pytest.approx(round(e[part] * n * T), abs=1e-6)
+    else:
+        assert "franka_target" not in cfg and "P_pR" not in summary["final"]
 
 
 def test_cli_refuses_franka_target_for_another_task(tmp_path):
@@ -218,10 +225,60 @@ def test_cli_refuses_franka_target_for_another_task(tmp_path):
     assert not os.path.exists(tmp_path / "r")
 
 
-def test_franka_env_success_is_the_conjunction_of_its_parts():
+def rotation(axis, angle):
+    quat, mat = axis_angle_quat(axis, angle), np.zeros(9)
+    mujoco.mju_quat2Mat(mat, quat)
+    return mat.reshape(3, 3)
+
+
+def test_franka_env_success_on_hand_built_states():
+    # gravity off: at the default posture, at rest, holding it (action 0), the arm stays put; the targets are then
+    # placed at known distances d_p, angles d_R from the hand (MuJoCo's own site pose) and the speeds are MuJoCo's
     env = ps.StabilizeVecEnv(FRANKA, 8, sim_threads=1)
-    env.reset(seed=0)
-    rng = np.random.default_rng(0)
-    for _ in range(20):
-        _, _, _, _, info = env.step(rng.normal(0, 0.3, (8, 7)))
-        np.testing.assert_array_equal(info["success"], FRANKA.success(env._phys()))
+    env.model.opt.gravity[:] = 0.0
+    # (target offset (m), target rotation (rad), initial joint-1 speed)
+    cases = [(0.0, 0.0, 0.0), (0.049, 0.0, 0.0), (0.051, 0.0, 0.0), (0.0, 0.19, 0.0), (0.0, 0.21, 0.0),
+             (0.0, 0.0, 0.05), (0.0, 0.0, 0.5), (0.06, 0.0, 0.5)]
+    qpos = np.tile(ps.PANDA_DEFAULT, (8, 1))
+    qvel = np.zeros((8, 7))
+    qvel[:, 0] = [c[2] for c in cases]
+    goal, speed = np.zeros((8, 14)), np.zeros(8)
+    direction = np.array([0.6, 0.0, 0.8])  # a unit vector
+    for i, (offset, angle, _) in enumerate(cases):  # the post-step pose by plain MuJoCo stepping
+        d = mujoco.MjData(env.model)
+        d.qpos[:], d.qvel[:] = qpos[i], qvel[i]
+        for _ in range(env.substeps):
+            mujoco.mj_step(env.model, d)
+        mujoco.mj_kinematics(env.model, d)
+        quat = np.zeros(4)
+        mujoco.mju_mat2Quat(quat, (d.site_xmat[0].reshape(3, 3) @ rotation([1, 1, 0], angle)).ravel())
+        goal[i] = np.concatenate([ps.PANDA_DEFAULT, d.site_xpos[0] + offset * direction, quat])
+        speed[i] = np.linalg.norm(d.qvel)
+    assert speed[5] < 0.2 and speed[6] > 0.3 and speed[7] > 0.3 and speed[:5].max() < 1e-12
+    env.reset_to(qpos, qvel, goal)
+    _, _, _, _, info = env.step(np.zeros((8, 7)))
+    assert info["success_parts"]["P_pR"].tolist() == [True, True, False, True, False, True, True, False]
+    assert info["success_parts"]["P_v"].tolist() == [True] * 6 + [False, False]
+    assert info["success"].tolist() == [True, True, False, True, False, True, False, False]
+
+
+# --- the per-dof speed clamps applied after every control step (PhysX-style max joint velocity) ---
+@pytest.mark.parametrize("task,qpos,qvel,action,limit,clamped", [
+    # quadcopter: 10 m/s per linear component (world frame), 40 rad/s per body-rate component
+    (QUAD, [0, 0, 1, 1, 0, 0, 0], [15, -3, 12, 1, -50, 45], [2 / 1.9 - 1, 0, 0, 0], [10.0] * 3 + [40.0] * 3,
+     [True, False, True, False, True, True]),
+    # Franka: franka_ros joint speed limits 2.175 rad/s (joints 1-4), 2.61 rad/s (5-7)
+    (FRANKA, ps.PANDA_DEFAULT, [3, -3, 3, -3, 4, -4, 4], [0.3] * 7, [2.175] * 4 + [2.61] * 3,
+     [True, False, True, False, True, False, True]),
+])
+def test_speed_clamps_per_dof(task, qpos, qvel, action, limit, clamped):
+    np.testing.assert_array_equal(task.speed_limit, limit)
+    env = ps.StabilizeVecEnv(task, 1, sim_threads=1)
+    goal = np.zeros((1, task.goal_dim))
+    env.reset_to(np.array([qpos], float), np.array([qvel], float), goal)
+    env.step(np.array([action]))
+    after = env.state[0, 1 + env.model.nq:]
+    free = stepped_by_hand(env, qpos, qvel, action)  # the same step without the clamp
+    assert (np.abs(free) > limit).tolist() == clamped
+    np.testing.assert_array_equal(after[clamped], np.sign(free[clamped]) * np.array(limit)[clamped])
+    np.testing.assert_allclose(after[~np.array(clamped)], free[~np.array(clamped)], rtol=1e-12)

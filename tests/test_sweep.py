@@ -97,26 +97,23 @@ def test_grid_flags_and_other_grids(tmp_path, capsys):
 
     capsys.readouterr()
     cap = sweep.expand_grid("cap", sweep.Cap())
-    cap_tasks = [t for t in ("pendubot", "franka") if t in ps.TASKS]
-    if "franka" not in ps.TASKS:
-        assert "left out franka" in capsys.readouterr().out
+    assert "left out" not in capsys.readouterr().out  # both of Fig. 4's tasks exist
     # beta = 0 capped is the raw run (r0 - 0 * min(e_v, c) = r0): 5 raw + 4 capped betas per task and seed
-    assert len(cap) == len(cap_tasks) * 5 * (5 + 4)
+    assert {(p.task, p.variant, p.beta) for p in cap} == {
+        (t, v, b) for t in ("pendubot", "franka") for v in ("raw", "capped") for b in sweep.BETAS
+        if (v, b) != ("capped", 0.0)}
+    assert len(cap) == 2 * 5 * (5 + 4)
     assert all(p.cfg["velocity_cap"] == (4.0 if p.variant == "capped" else None) for p in cap)
-    assert not [p for p in cap if p.variant == "capped" and p.beta == 0.0]
 
 
-def test_completeness_grid_includes_1e_3_or_fails_clearly(capsys):
-    assert 1e-3 in sweep.GRIDS["completeness"].betas and 0.0 in sweep.GRIDS["completeness"].betas
-    fields = {f.name for f in __import__("dataclasses").fields(ps.Args)}
-    if "franka" in ps.TASKS and "franka_target" in fields:
-        points = sweep.expand_grid("completeness", sweep.Completeness())
-        assert {p.cfg["franka_target"] for p in points} == {"full", "partial"}
-        assert len(points) == 2 * 5 * 5
-    else:
-        assert sweep.main(["completeness", "--dry-run"]) == 2
-        err = capsys.readouterr().err.strip()
-        assert len(err.splitlines()) == 1 and ("franka" in err or "--franka-target" in err)
+def test_completeness_grid_is_franka_full_and_partial_with_1e_3():
+    points = sweep.expand_grid("completeness", sweep.Completeness())
+    assert sweep.COMPLETENESS_BETAS == (0.0, 1e-3, 0.01, 0.1, 1.0)
+    assert {(p.task, p.variant, p.cfg["franka_target"], p.beta, p.seed) for p in points} == {
+        ("franka", v, v.lower(), b, s) for v in ("Full", "Partial") for b in sweep.COMPLETENESS_BETAS
+        for s in (0, 1, 2, 3, 42)}
+    assert len(points) == 2 * 5 * 5
+    assert all(p.name.startswith(f"franka_{p.cfg['franka_target']}__beta") for p in points)
 
 
 @pytest.mark.parametrize("argv,needle", [
@@ -137,6 +134,36 @@ def test_bad_input_one_line_error_nothing_written(argv, needle, tmp_path, capsys
     err = capsys.readouterr().err.strip()
     assert len(err.splitlines()) == 1 and needle in err, err
     assert not os.listdir(tmp_path)
+
+
+def test_unusable_output_folders_and_batches_are_refused(tmp_path, capsys, monkeypatch):
+    blocker = tmp_path / "a_file"
+    blocker.write_text("")
+    grid = ["beta", "--tasks", "cartpole", "--betas", "0", "--seeds", "0", *TINY, "--no-progress"]
+    results, runs = str(tmp_path / "results"), str(tmp_path / "runs")
+    for argv, needle in (
+            ([*grid, "--results-dir", str(blocker), "--runs-dir", runs],
+             f"--results-dir {blocker}: it exists and is not a directory"),
+            ([*grid, "--results-dir", results, "--runs-dir", str(blocker / "runs")],
+             f"--runs-dir {blocker / 'runs'}: {blocker} is not a directory, so the folder cannot be created"),
+            (["beta", "--tasks", "cartpole", "--betas", "0", "--seeds", "0", "--num-envs", "3", "--num-steps", "5",
+              "--results-dir", results, "--runs-dir", runs],
+             "num_envs * num_steps = 15 is not divisible by --minibatches 4")):
+        assert sweep.main(argv) == 2
+        err = capsys.readouterr().err.strip()
+        assert len(err.splitlines()) == 1 and needle in err, err
+    # report: the figures go beside the records, which must be writable (os.access stands in: tests run as root)
+    record = tmp_path / "results" / "beta" / "x"
+    record.mkdir(parents=True)
+    real_access = os.access
+    monkeypatch.setattr(sweep.ppo_stabilize.os, "access",
+                        lambda p, mode: False if str(p).endswith(os.path.join("results", "beta")) else
+                        real_access(p, mode))
+    monkeypatch.setattr(sweep, "load_records", lambda experiment, args: [])
+    assert sweep.main(["report", "beta", "--results-dir", results]) == 2
+    err = capsys.readouterr().err.strip()
+    assert len(err.splitlines()) == 1 and f"--results-dir {results}:" in err and "it is not writable" in err, err
+    assert sorted(os.listdir(tmp_path)) == ["a_file", "results"] and os.listdir(record) == []
 
 
 def test_unknown_experiment_subcommand_is_refused(capsys):

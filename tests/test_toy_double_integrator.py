@@ -1,4 +1,5 @@
-"""Tests of toy_double_integrator.py: Appendix E's formulas against Monte Carlo, the plant, a short PPO run, the CLI."""
+"""Tests of toy_double_integrator.py: Appendix E's formulas against Monte Carlo, the plant, the "stabilized" definition
+and the chain table's 90 % rule on synthetic inputs, evaluation against a closed form, a short PPO run, the CLI."""
 import json
 import os
 import subprocess
@@ -101,3 +102,57 @@ def test_bad_input(flags, needle, tmp_path):
     out = run_cli(*flags, "--out-dir", str(tmp_path / "out"))
     assert out.returncode == 2 and needle in out.stderr and len(out.stderr.strip().splitlines()) == 1, out.stderr
     assert not (tmp_path / "out").exists()
+
+
+def test_stabilized_is_every_component_inside_the_tolerance_over_the_second_half():
+    H, tol = 8, 0.05  # states x_0 .. x_8; the second half is x_5 .. x_8
+    xs = torch.zeros(H + 1, 6, 2)
+    xs[:5, 0, 0] = 3.0  # far away up to x_4, then inside: stabilized
+    xs[5, 1, 0] = 0.06  # out at x_5, the first state of the second half
+    xs[8, 2, 1] = -0.051  # the velocity component counts too, at the last state
+    xs[6, 3, 0] = 0.05  # strict: on the tolerance is outside
+    xs[5:, 4] = 0.049  # inside throughout the second half
+    xs[:, 5] = 0.0  # at the origin
+    assert toy.stabilized(xs, tol).tolist() == [True, False, False, False, True, True]
+
+
+def test_evaluate_zero_policy_against_closed_form_and_the_90_percent_rule():
+    # a = 0: q_t = q0 + t v0, v_t = v0; stabilized iff max(|v0|, max_{t = 5..8} |q0 + t v0|) < tol. The tolerance
+    # is put between the 9th and 10th of these maxima over a 10-state bank: exactly 9 / 10 = 90 % are stabilized
+    args = toy.Args(eval_bank_size=10, eval_horizon=8, gamma=0.9)
+    x0 = toy.sample_initial(torch.Generator().manual_seed(toy.EVAL_SEED), 10, 2, args.theta, args.nu).double()
+    q0, v0 = x0[:, 0], x0[:, 1]
+    worst = torch.stack([(q0 + t * v0).abs() for t in range(5, 9)] + [v0.abs()]).max(dim=0).values
+    ranked = worst.sort().values
+    assert ranked[9] - ranked[8] > 1e-3  # a clear gap (float32 plant vs float64 closed form)
+    args.tolerance = float(ranked[8] + ranked[9]) / 2
+    ev = toy.evaluate(args, lambda obs: torch.zeros(obs.shape[0]), 2, 2)
+    assert ev["stabilized_fraction"] == 0.9 and toy.stabilizes(ev["stabilized_fraction"])
+    expected_return = -sum(args.gamma ** t * (q0 + t * v0) ** 2 for t in range(8)).mean().item()
+    assert ev["discounted_return"] == pytest.approx(expected_return, rel=1e-5)
+    assert ev["final_abs_q"] == pytest.approx((q0 + 8 * v0).abs().mean().item(), rel=1e-5)
+
+
+def test_chain_table_counts_seeds_at_90_percent_of_the_bank():
+    assert toy.stabilizes(0.9) and toy.stabilizes(1.0) and not toy.stabilizes(0.899)
+    fractions = {(2, 1): [0.9, 0.5, 0.95], (2, 2): [1.0, 1.0, 0.899]}
+    final_q = {(2, 1): [0.01, 0.2, 0.03], (2, 2): [0.001, 0.002, 0.003]}
+    rows = [dict(order=d, obs_order=k, seed=s, stabilized_fraction=f, stabilizes=toy.stabilizes(f),
+                 final_abs_q=final_q[d, k][s]) for (d, k), fs in fractions.items() for s, f in enumerate(fs)]
+    lines = toy.chain_table_lines(rows, (2,))
+    # (2, 1): mean 0.78333, population std sqrt(0.121667 / 3) = 0.20138; (2, 2): mean 0.96633, std 0.047612
+    assert lines[2:] == ["| 2 | 1 | 2/3 | 0.783 ± 0.201 | 0.08 |", "| 2 | 2 (full) | 2/3 | 0.966 ± 0.048 | 0.002 |"]
+
+
+def test_bad_output_folder_and_batch_one_line_exit_2(tmp_path, capsys):
+    blocker = tmp_path / "a_file"
+    blocker.write_text("")
+    for flags, needle in (
+            (["--out-dir", str(blocker)], f"--out-dir {blocker}: it exists and is not a directory"),
+            (["--out-dir", str(blocker / "out")], f"--out-dir {blocker / 'out'}: {blocker} is not a directory"),
+            (["--num-envs", "3", "--horizon", "5", "--out-dir", str(tmp_path / "out")],
+             "num_envs * horizon = 15 is not divisible by --minibatches 4")):
+        assert toy.main(flags) == 2
+        err = capsys.readouterr().err.strip()
+        assert len(err.splitlines()) == 1 and needle in err, err
+    assert os.listdir(tmp_path) == ["a_file"]
