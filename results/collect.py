@@ -35,8 +35,8 @@ class Args:
     """keep runs with these seeds (None: every seed)"""
     out: str = "results/planar_beta0"
     """results folder to write"""
-    beta: float = 0.0
-    """keep runs with this beta"""
+    beta: Optional[float] = 0.0
+    """keep runs with this beta (None: every beta, each its own row)"""
     obs: str = "full"
     """keep runs with this observation mode ('any': every mode, each its own row)"""
     preset: str = "cpu"
@@ -59,6 +59,8 @@ def condition(summary: dict, config: dict, args: Args) -> str:
         label += f"_vmax{config['speed_limit']:g}"
     if config.get("cart_damping") is not None:
         label += f"_damp{config['cart_damping']:g}"
+    if args.beta is None:
+        label += f" β={summary['beta']:g}"
     if args.obs == "any":
         label += f" ({summary['obs']})"
     if args.any_cap:
@@ -85,7 +87,7 @@ def main(args: Args):
                 with open(config_path) as f:
                     text = f.read()
                 config = json.loads(text) if text.strip() else {}
-            if ((s["beta"], s["preset"]) != (args.beta, args.preset) or args.obs not in ("any", s["obs"])
+            if (s["preset"] != args.preset or args.beta not in (None, s["beta"]) or args.obs not in ("any", s["obs"])
                     or not (args.any_cap or s["velocity_cap"] == args.velocity_cap)
                     or (args.seeds is not None and s["seed"] not in args.seeds)):
                 continue
@@ -106,7 +108,7 @@ def main(args: Args):
             row[f"{which}_success"] = mean_std([r[which]["success_rate"] for r in runs])
             row[f"{which}_dwell"] = mean_std([r[which]["dwell"] for r in runs])
         table[task] = row
-        paper = (PAPER_BETA0.get(runs[0]["task"], ("-", "-")) if runs[0]["obs"] == "full" and args.beta == 0
+        paper = (PAPER_BETA0.get(runs[0]["task"], ("-", "-")) if runs[0]["obs"] == "full" and runs[0]["beta"] == 0
                  else ("-", "-"))
         fmt = lambda ms, d=3: f"{ms[0]:.{d}f} ± {ms[1]:.{d}f}"  # noqa: E731
         lines.append(f"| {task} | {','.join(map(str, row['seeds']))} | {row['env_steps'] / 1e6:.1f}M | "

@@ -36,3 +36,23 @@ def test_collect_table(tmp_path):
     assert row["final_success"] == pytest.approx([0.75, 0.25])
     assert sorted(os.listdir(out)) == ["a", "b", "table.json", "table.md"]
     assert "| cartpole | 0,1 |" in (out / "table.md").read_text()
+
+
+def test_collect_filters_and_conditions(tmp_path):
+    runs, records = tmp_path / "runs", tmp_path / "records"
+    fake_run(runs, "cartpole_damp10__beta0__s0", "cartpole", 0, 1.0, 1.0)
+    fake_run(runs, "cartpole_damp10__beta0__s5", "cartpole", 5, 9.0, 1.0)  # seed not asked for: left out
+    fake_run(records, "cartpole__beta1__s0", "cartpole", 0, 3.0, 0.5, beta=1.0)
+    fake_run(records, "double_cartpole__beta0__s0", "double_cartpole", 0, 7.0, 1.0)  # prefix does not match
+    (runs / "cartpole_damp10__beta0__s0" / "config.json").write_text(json.dumps(dict(cart_damping=10.0)))
+    out = tmp_path / "res"
+    r = subprocess.run([sys.executable, os.path.join(ROOT, "results", "collect.py"), "--runs-dir", str(runs),
+                        str(records), "--name-prefix", "cartpole_", "--seeds", "0", "--beta", "None",
+                        "--out", str(out)], capture_output=True, text=True)
+    assert r.returncode == 0, r.stderr
+    table = json.loads((out / "table.json").read_text())
+    assert sorted(table) == sorted(["cartpole_damp10 β=0", "cartpole β=1"])
+    assert table["cartpole β=1"]["best_dwell"] == pytest.approx([3.0, 0.0])
+    r = subprocess.run([sys.executable, os.path.join(ROOT, "results", "collect.py"), "--runs-dir",
+                        str(tmp_path / "missing"), "--out", str(out)], capture_output=True, text=True)
+    assert r.returncode == 2 and "missing is not a folder" in r.stderr
