@@ -4,8 +4,10 @@
 #   speed limit   Table 2's Pendubot set (seed 42: beta 0 raw, beta 1 raw, beta 1 capped c = 4) with the hinge speed
 #                 clamp at 200 rad/s instead of 20 (benchmarks/runaway_spin.py: 200 is above every RK4 speed of
 #                 torque-limited pumping), then its one-iteration probes (Table 2 columns);
-#   cart damping  Cartpole at beta 0, full and no-velocity observation, seeds 0-2, with Isaac Lab's slider damping
-#                 10 N s/m, beside the undamped records of results/no-velocity/.
+#   cart damping  Cartpole at beta 0, full and no-velocity observation, with slider damping: Isaac Lab's 10 N s/m
+#                 (seed 0: with our 10 N force bound the cart's terminal speed is 1 m/s) and 1 N s/m, Isaac Lab's
+#                 damping-to-force ratio (10 N s/m against its 100 N action scale) at our bound (seeds 0-2), beside
+#                 the undamped records of results/no-velocity/.
 #   bash results/physics_checks.sh
 set -euo pipefail
 cd "$(dirname "$0")/.."
@@ -16,8 +18,9 @@ jobs=(
   "--task pendubot --seed 42 --beta 1 --speed-limit 200"
   "--task pendubot --seed 42 --beta 1 --velocity-cap 4 --speed-limit 200"
 )
+jobs+=("--task cartpole --seed 0 --cart-damping 10" "--task cartpole --seed 0 --cart-damping 10 --obs no-velocity")
 for seed in 0 1 2; do
-  jobs+=("--task cartpole --seed $seed --cart-damping 10" "--task cartpole --seed $seed --cart-damping 10 --obs no-velocity")
+  jobs+=("--task cartpole --seed $seed --cart-damping 1" "--task cartpole --seed $seed --cart-damping 1 --obs no-velocity")
 done
 printf '%s\n' "${jobs[@]}" | xargs -P 2 -I{} sh -c \
   'python ppo_stabilize.py {} --sim-threads 1 --torch-threads 1 --no-progress > "runs/logs/$(echo {} | tr " -" "__").txt" 2>&1'
@@ -26,5 +29,5 @@ python results/collect.py --runs-dir runs results/cap --name-prefix pendubot_vma
 python probe_critic.py --runs runs/pendubot_vmax200__beta0__capnone__full__cpu__s42__9477c161 \
   runs/pendubot_vmax200__beta1__capnone__full__cpu__s42__74db8d17 runs/pendubot_vmax200__beta1__cap4__full__cpu__s42__e2f8b8d7 \
   --out-dir results/physics/speed_limit/probe
-python results/collect.py --runs-dir runs results/no-velocity --name-prefix cartpole__ cartpole_damp10__ --seeds 0 1 2 \
-  --obs any --out results/physics/cart_damping
+python results/collect.py --runs-dir runs results/no-velocity --name-prefix cartpole__ cartpole_damp10__ \
+  cartpole_damp1__ --seeds 0 1 2 --obs any --out results/physics/cart_damping
