@@ -94,6 +94,9 @@ class Args:
     """output folder; a rerun with the same config resumes, another config is refused"""
     progress: bool = True
     """show a progress bar over the solves"""
+    report_only: bool = False
+    """solve nothing: rewrite records.csv, summary.json, table.md and the figure from the records already in
+    --out-dir (e.g. of a sweep stopped part-way, which the same command without this flag resumes)"""
 
 
 CONTROL_HZ = 60.0  # Table 1: Acrobot / Pendubot control rate (as ppo_stabilize.py)
@@ -459,7 +462,7 @@ def validate(args: Args):
 def sweep_config(args: Args) -> dict:
     """Everything that determines the records (the output folder, jobs and progress bar do not)."""
     cfg = asdict(args)
-    for runtime in ("out_dir", "progress", "jobs"):
+    for runtime in ("out_dir", "progress", "jobs", "report_only"):
         cfg.pop(runtime)
     cfg["tasks"], cfg["betas"], cfg["inits"] = list(cfg["tasks"]), list(cfg["betas"]), list(cfg["inits"])
     return cfg
@@ -677,7 +680,7 @@ def best_over_guesses(group: List[dict]) -> Optional[dict]:
 def aggregate(group: List[dict], n_starts: int) -> dict:
     """Means over the valid solves of one (plant, beta, guess); n and valid count mark what was left out."""
     valid = [r for r in group if is_valid(r)]
-    row = dict(n=n_starts, n_valid=len(valid), valid_fraction=len(valid) / n_starts,
+    row = dict(n=n_starts, n_solves=len(group), n_valid=len(valid), valid_fraction=len(valid) / n_starts,
                solved_fraction=float(np.mean([r["success"] for r in group])) if group else 0.0,
                feasible_fraction=float(np.mean([r["max_dynamics_violation"] <= FEASIBLE for r in group]))
                if group else 0.0)
@@ -711,6 +714,7 @@ def summarize(records: List[dict]) -> Dict[str, List[dict]]:
             best = [best_over_guesses([r for r in at_beta if r["start"] == s]) for s in starts]
             chosen = [b for b in best if b is not None]
             row = dict(beta=beta, init="best", **aggregate(chosen, len(starts)))
+            row["n_solves"] = len({r["start"] for r in at_beta})  # starts with at least one solve at this beta
             row["chosen"] = {i: sum(b["init"] == i for b in chosen) for i in inits}
             rows.append(row)
         summary[task] = rows
@@ -721,14 +725,15 @@ def format_table(summary: Dict[str, List[dict]]) -> str:
     """Markdown tables: dwell per guess and best-of, then iterations / solve time and cond(Z^T H_f Z) per guess."""
     def dwell(row, key="dwell_nlp"):
         if row[f"{key}_mean"] is None:
-            return f"— ({row['n_valid']}/{row['n']})"
-        return f"{row[f'{key}_mean']:.2f} ± {row[f'{key}_std']:.2f} ({row['n_valid']}/{row['n']})"
+            return f"— ({row['n_valid']}/{row['n_solves']})"
+        return f"{row[f'{key}_mean']:.2f} ± {row[f'{key}_std']:.2f} ({row['n_valid']}/{row['n_solves']})"
     lines = []
     for task, rows in summary.items():
         inits = [r["init"] for r in rows if r["beta"] == rows[0]["beta"] and r["init"] != "best"]
         by = {(r["beta"], r["init"]): r for r in rows}
         betas = sorted({r["beta"] for r in rows})
-        lines += [f"### {task}: NLP dwell (s), mean ± std over the valid solves (valid / starts)", "",
+        lines += [f"### {task}: NLP dwell (s), mean ± std over the valid solves (valid / solves; best of "
+                  f"guesses: starts with a valid solve / starts solved)", "",
                   "| β | " + " | ".join(inits) + " | best of guesses | best: replay dwell | best: chosen guesses |",
                   "|---" * (len(inits) + 4) + "|"]
         for b in betas:
@@ -743,6 +748,9 @@ def format_table(summary: Dict[str, List[dict]]) -> str:
             for i in inits:
                 r = by[(b, i)]
                 cond = r["median_reduced_hessian_condition"]
+                if r["mean_iterations"] is None:
+                    cells.append("—")
+                    continue
                 cells.append(f"{r['mean_iterations']:.0f} / {r['mean_wall_s']:.1f} / "
                              f"{'—' if cond is None else f'{cond:.1e}'}")
             lines.append(f"| {b:g} | " + " | ".join(cells) + " |")
@@ -794,7 +802,8 @@ def plot_dwell(summary: Dict[str, List[dict]], path: str):
             axes[0, col].plot(beta[complete], dwell[complete], marker, color=color, ls="none")
             axes[0, col].plot(beta[~complete], dwell[~complete], marker, color=color, ls="none", mfc="none")
             if init != "best":
-                axes[1, col].plot(beta, [r["mean_iterations"] for r in ours], marker + "-", color=color, lw=1.2,
+                axes[1, col].plot(beta, [np.nan if r["mean_iterations"] is None else r["mean_iterations"]
+                                         for r in ours], marker + "-", color=color, lw=1.2,
                                   label=init)
         axes[0, col].set_title(f"{task.capitalize()} (IPOPT, {rows[0]['n']} starts)")
         axes[0, col].set_ylabel("mean NLP stable dwell (s)")
@@ -804,6 +813,7 @@ def plot_dwell(summary: Dict[str, List[dict]], path: str):
         axes[1, col].set_xlabel("velocity weight beta")
         for ax in axes[:, col]:
             ax.set_xscale("symlog", linthresh=0.01)
+            ax.set_xlim(-0.002, 1.5 * max(r["beta"] for r in rows) + 0.01)  # no negative betas
             ax.grid(alpha=0.3)
         axes[0, col].legend(fontsize=7)
     fig.tight_layout()
@@ -820,7 +830,8 @@ def main(argv=None) -> int:
         print(f"error: {e}", file=sys.stderr)
         return 2
     start = time.perf_counter()
-    records = run_sweep(args, records)
+    if not args.report_only:
+        records = run_sweep(args, records)
     summary = write_report(records, args.out_dir)
     for task, rows in summary.items():
         best = [r for r in rows if r["init"] == "best"]

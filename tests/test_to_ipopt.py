@@ -138,6 +138,16 @@ def test_cli_smoke_resume_and_errors(tmp_path, capsys):
     assert to.main(argv) == 0  # same config: everything is already there, nothing is solved again
     with open(os.path.join(out, "records.jsonl")) as f:
         assert len(f.readlines()) == 8
+    with open(os.path.join(out, "records.jsonl")) as f:
+        lines = f.readlines()
+    with open(os.path.join(out, "records.jsonl"), "w") as f:
+        f.writelines(lines[:3])  # a sweep stopped part-way: --report-only tabulates what is there, solves nothing
+    assert to.main(argv + ["--report-only"]) == 0
+    with open(os.path.join(out, "records.jsonl")) as f:
+        assert len(f.readlines()) == 3
+    with open(os.path.join(out, "summary.json")) as f:
+        rows = {r["init"]: r for r in json.load(f)["acrobot"] if r["beta"] == 0.0}
+    assert sorted(rows) == ["best", "hold", "swing"] and rows["hold"]["n"] == 1
     capsys.readouterr()
     assert to.main([a if a != "20" else "21" for a in argv]) == 2  # another config in the same folder is refused
     assert "other settings (horizon)" in capsys.readouterr().err
