@@ -32,3 +32,17 @@ python probe_critic.py --runs runs/pendubot_vmax200__beta0__capnone__full__cpu__
   --out-dir results/physics/speed_limit/probe
 python results/collect.py --runs-dir runs results/no-velocity --name-prefix cartpole__ cartpole_damp10__ \
   cartpole_damp1__ --seeds 0 --obs any --out results/physics/cart_damping
+# how far each 200 rad/s run is from its 20 rad/s twin (results/cap/), per logged training column
+python - <<'PY' | tee results/physics/speed_limit/twins.txt
+import csv, glob
+cols = ["mean_return", "value_loss", "mean_r0", "mean_e_v", "kl", "action_std"]
+for new_run in sorted(glob.glob("results/physics/speed_limit/pendubot_vmax200__*")):
+    old_run = glob.glob(new_run.replace("pendubot_vmax200__", "pendubot__").rsplit("__", 1)[0] + "__*")[0]
+    new = list(csv.DictReader(open(f"{new_run}/metrics.csv")))
+    old = list(csv.DictReader(open(f"{old_run}/curves.csv")))  # curves.csv rounds to 6 significant digits
+    rel = [max(abs(float(a[c]) - float(b[c])) / max(abs(float(b[c])), 1e-9) for c in cols) for a, b in zip(new, old)]
+    first = next((int(a["iteration"]) for a, r in zip(new, rel) if r > 1e-4), None)
+    print(f"{new_run.split('/')[-1]} vs {old_run.split('/')[-1]}: {len(rel)} iterations, max relative difference "
+          f"{max(rel):.1e}, first iteration differing by > 1e-4: {first}; training e_v at iterations 5 / 50 / 399: "
+          + " / ".join(f"{float(new[i]['mean_e_v']):.2f} vs {float(old[i]['mean_e_v']):.2f}" for i in (5, 50, 399)))
+PY
