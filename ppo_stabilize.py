@@ -725,13 +725,14 @@ class EmpiricalNormalization(nn.Module):
 
     @torch.no_grad()
     def update(self, x):
+        # in-place add_ (what += does on a tensor) without nn.Module.__setattr__'s bookkeeping on every step
         n_b = x.shape[0]
-        self.count += n_b
+        self.count.add_(n_b)
         rate = n_b / self.count.item()
         batch_mean, batch_var = x.mean(0), x.var(0, unbiased=False)
         delta = batch_mean - self.mean
-        self.mean += rate * delta
-        self.var += rate * (batch_var - self.var + delta * (batch_mean - self.mean))
+        self.mean.add_(rate * delta)
+        self.var.add_(rate * (batch_var - self.var + delta * (batch_mean - self.mean)))
 
 
 def mlp(in_dim: int, hidden: Tuple[int, ...], out_dim: int, activation: str) -> nn.Sequential:
@@ -754,19 +755,22 @@ class Agent(nn.Module):
     def actor_parameters(self):
         return list(self.actor.parameters()) + [self.std]
 
-    def distribution(self, obs) -> torch.distributions.Normal:
-        return self._gaussian(self.actor(self.normalizer(obs)))
+    def action_std(self, mean):
+        return self.std.clamp_min(1e-6).expand_as(mean)  # one row per action mean, as Normal(mean, std) holds it
 
-    def _gaussian(self, mean) -> torch.distributions.Normal:
-        return torch.distributions.Normal(mean, self.std.clamp_min(1e-6).expand_as(mean))
+    def distribution(self, obs) -> torch.distributions.Normal:
+        mean = self.actor(self.normalizer(obs))
+        return torch.distributions.Normal(mean, self.action_std(mean))
 
     def value(self, obs):
         return self.critic(self.normalizer(obs)).squeeze(-1)
 
-    def distribution_and_value(self, obs):
-        """Both heads from one normalization (the rollout hot path)."""
+    def mean_std_value(self, obs):
+        """The policy Gaussian's mean and std and the value, from one normalization (the rollout and update hot
+        path: plain tensors, no distribution object per call)."""
         x = self.normalizer(obs)
-        return self._gaussian(self.actor(x)), self.critic(x).squeeze(-1)
+        mean = self.actor(x)
+        return mean, self.action_std(mean), self.critic(x).squeeze(-1)
 
     def act_deterministic(self, obs):
         return self.actor(self.normalizer(obs))
@@ -775,6 +779,27 @@ class Agent(nn.Module):
 # ----------------------------------------------------------------------------------------------------------------
 # PPO pieces (rsl_rl_ppo.md facts 13-26)
 # ----------------------------------------------------------------------------------------------------------------
+# Diagonal-Gaussian formulas, per action dimension: torch.distributions.Normal's log_prob and entropy and its
+# Normal-Normal KL, written out with the same operations in the same order (bit-identical values and gradients,
+# tests/test_ppo_stabilize.py), without building and validating distribution objects on every rollout step.
+LOG_SQRT_2PI = math.log(math.sqrt(2 * math.pi))
+
+
+def gaussian_log_prob(x, mean, std):
+    return -((x - mean) ** 2) / (2 * std ** 2) - std.log() - LOG_SQRT_2PI
+
+
+def gaussian_entropy(std):
+    return 0.5 + 0.5 * math.log(2 * math.pi) + torch.log(std)
+
+
+def gaussian_kl(mean_p, std_p, mean_q, std_q):
+    """KL(p || q)."""
+    var_ratio = (std_p / std_q).pow(2)
+    t1 = ((mean_p - mean_q) / std_q).pow(2)
+    return 0.5 * (var_ratio + t1 - 1 - var_ratio.log())
+
+
 def compute_gae(rewards, values, dones, last_values, gamma: float, lam: float):
     """GAE over [T, N] tensors; `rewards` already contain the time-out bootstrap gamma * V(s_t) (fact 14).
     Returns (returns, advantages). dones cut the recursion for terminations and time-outs alike (fact 15)."""
@@ -818,12 +843,11 @@ def ppo_update(agent: Agent, optimizer: torch.optim.Optimizer, batch: dict, cfg:
         for k in range(cfg["minibatches"]):
             idx = perm[k * mb_size:(k + 1) * mb_size]
             obs, actions = batch["obs"][idx], batch["actions"][idx]
-            dist, values = agent.distribution_and_value(obs)
-            log_prob = dist.log_prob(actions).sum(-1)
-            entropy = dist.entropy().sum(-1)
+            mean, std, values = agent.mean_std_value(obs)
+            log_prob = gaussian_log_prob(actions, mean, std).sum(-1)
+            entropy = gaussian_entropy(std).sum(-1)
             with torch.no_grad():  # KL(old || new), summed over action dims, mean over the minibatch (fact 24)
-                old = torch.distributions.Normal(batch["mu"][idx], batch["sigma"][idx])
-                kl_mean = torch.distributions.kl_divergence(old, dist).sum(-1).mean().item()
+                kl_mean = gaussian_kl(batch["mu"][idx], batch["sigma"][idx], mean, std).sum(-1).mean().item()
             if cfg["desired_kl"] is not None:
                 lr = adaptive_lr(lr, kl_mean, cfg["desired_kl"])
                 for g in optimizer.param_groups:
@@ -1192,22 +1216,20 @@ def collect_rollout(agent: Agent, env: StabilizeVecEnv, obs_t: torch.Tensor, buf
     T, N = buf["rewards"].shape
     episode_return, episode_r0 = episode_sums  # views
     r0_sum, ev_sum, finished_returns, finished_r0 = 0.0, 0.0, [], []
+    # the env's per-step outputs stay in numpy until the rollout ends: one conversion each instead of T small ones
+    rewards, terminated_all, truncated_all = (np.zeros((T, N), dtype) for dtype in (np.float32, bool, bool))
+    clip = cfg["action_clip"]
     with torch.inference_mode():
+        sigma = agent.action_std(buf["mu"][0])  # state-independent: one std for the whole rollout
         for t in range(T):
-            dist, value = agent.distribution_and_value(obs_t)
-            action = dist.sample()
-            env_action = action if cfg["action_clip"] is None else action.clamp(-cfg["action_clip"],
-                                                                                cfg["action_clip"])
+            mean, _, value = agent.mean_std_value(obs_t)
+            action = torch.normal(mean, sigma)  # = Normal(mean, sigma).sample(), the same draws
+            buf["obs"][t], buf["actions"][t], buf["mu"][t], buf["values"][t] = obs_t, action, mean, value
+            env_action = action if clip is None else action.clamp(-clip, clip)
             next_obs, reward, terminated, truncated, info = env.step(env_action.cpu().numpy())
-            next_obs_t = torch.as_tensor(next_obs, device=device)
-            agent.normalizer.update(next_obs_t)  # post-step observation, rollout only (fact 12)
-            reward_t = torch.as_tensor(reward, device=device)
-            truncated_t = torch.as_tensor(truncated, device=device, dtype=torch.float32)
-            buf["obs"][t], buf["actions"][t], buf["values"][t] = obs_t, action, value
-            buf["log_prob"][t] = dist.log_prob(action).sum(-1)
-            buf["mu"][t], buf["sigma"][t] = dist.mean, dist.stddev
-            buf["rewards"][t] = bootstrap_time_outs(reward_t, value, truncated_t, cfg["gamma"])
-            buf["dones"][t] = torch.as_tensor(terminated | truncated, device=device, dtype=torch.float32)
+            obs_t = torch.from_numpy(next_obs).to(device)
+            agent.normalizer.update(obs_t)  # post-step observation, rollout only (fact 12)
+            rewards[t], terminated_all[t], truncated_all[t] = reward, terminated, truncated
             episode_return += reward
             episode_r0 += info["r0"]
             r0_sum += info["r0"].mean()
@@ -1218,8 +1240,14 @@ def collect_rollout(agent: Agent, env: StabilizeVecEnv, obs_t: torch.Tensor, buf
                 finished_r0.extend(episode_r0[done].tolist())
                 episode_return[done] = 0.0
                 episode_r0[done] = 0.0
-            obs_t = next_obs_t
         last_values = agent.value(obs_t)
+        # whole-rollout tensors, elementwise the same operations as step by step
+        buf["sigma"][:] = sigma
+        buf["log_prob"][:] = gaussian_log_prob(buf["actions"], buf["mu"], sigma).sum(-1)
+        time_outs = torch.from_numpy(truncated_all).to(device, torch.float32)
+        buf["rewards"][:] = bootstrap_time_outs(torch.from_numpy(rewards).to(device), buf["values"], time_outs,
+                                                cfg["gamma"])
+        buf["dones"][:] = torch.from_numpy(terminated_all | truncated_all).to(device, torch.float32)
     returns, advantages = compute_gae(buf["rewards"], buf["values"], buf["dones"], last_values, cfg["gamma"],
                                       cfg["gae_lambda"])
     normalized = (advantages - advantages.mean()) / (advantages.std() + 1e-8)  # whole batch (fact 16)

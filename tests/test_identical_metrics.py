@@ -67,6 +67,57 @@ def test_same_numbers_as_before_the_speed_work(name, tmp_path):
     assert got["weights_sha256"] == expected["weights_sha256"]
 
 
+@pytest.mark.parametrize("act_dim", [1, 4, 7, 17, 21])
+@pytest.mark.parametrize("threads", [1, 2])
+def test_gaussian_formulas_match_torch_distributions_bitwise(act_dim, threads):
+    """ppo_stabilize's written-out Gaussian formulas against torch.distributions.Normal: values and gradients
+    bit-identical, and the rollout's one log_prob over all T steps equal to T per-step log_probs."""
+    import torch
+    sys.path.insert(0, ROOT)
+    import ppo_stabilize as ps
+    old_threads = torch.get_num_threads()
+    torch.set_num_threads(threads)
+    try:
+        gen = torch.Generator().manual_seed(act_dim)
+        T, N = 40, 128
+        raw_std = (0.3 + torch.rand(act_dim, generator=gen)).requires_grad_()
+        mean = torch.randn(N, act_dim, generator=gen).requires_grad_()
+        x = torch.randn(N, act_dim, generator=gen)
+        old_mu, old_sigma = torch.randn(N, act_dim, generator=gen), 0.2 + torch.rand(N, act_dim, generator=gen)
+
+        def losses(use_torch):
+            std = raw_std.clamp_min(1e-6).expand_as(mean)
+            if use_torch:
+                dist = torch.distributions.Normal(mean, std)
+                lp, ent = dist.log_prob(x).sum(-1), dist.entropy().sum(-1)
+                kl = torch.distributions.kl_divergence(torch.distributions.Normal(old_mu, old_sigma), dist).sum(-1)
+            else:
+                lp, ent = ps.gaussian_log_prob(x, mean, std).sum(-1), ps.gaussian_entropy(std).sum(-1)
+                kl = ps.gaussian_kl(old_mu, old_sigma, mean, std).sum(-1)
+            return lp, ent, kl
+
+        got, want = losses(False), losses(True)
+        for a, b in zip(got, want):
+            assert torch.equal(a, b)
+        grads = []
+        for parts in (got, want):
+            loss = (parts[0].exp() * 0.7).mean() - 0.01 * parts[1].mean() + parts[2].mean()
+            grads.append(torch.autograd.grad(loss, (raw_std, mean)))
+        for a, b in zip(*grads):
+            assert torch.equal(a, b)
+
+        # rollout: all steps at once = step by step
+        with torch.inference_mode():
+            sigma = raw_std.detach().clamp_min(1e-6).expand(N, act_dim)
+            mus, acts = torch.randn(T, N, act_dim, generator=gen), torch.randn(T, N, act_dim, generator=gen)
+            whole = ps.gaussian_log_prob(acts, mus, sigma).sum(-1)
+            steps = torch.stack([torch.distributions.Normal(mus[t], sigma).log_prob(acts[t]).sum(-1)
+                                 for t in range(T)])
+        assert torch.equal(whole, steps)
+    finally:
+        torch.set_num_threads(old_threads)
+
+
 if __name__ == "__main__":
     import tempfile
     if sys.argv[1:] != ["--write"]:
