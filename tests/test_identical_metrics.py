@@ -1,6 +1,6 @@
 """Speed changes must not change numbers (issue 19): tiny training runs, same seed and thread count, must log the same
 metrics.csv and eval.jsonl as the code before the speed work, column by column except the timing columns, and end
-with bit-identical network weights.
+with bit-identical network weights, with one thread and with two (--sim-threads = --torch-threads).
 
 The fixture tests/fixtures/identical_metrics.json was written by the ORIGINAL code (the branch point of speed-19,
 commit 64a6d99) with
@@ -31,14 +31,16 @@ RUNS = {
     "humanoid": ["--task", "humanoid", "--num-envs", "4", "--num-steps", "16", "--iterations", "2",
                  "--checkpoint-interval", "1", "--eval-bank-size", "4", "--beta", "0.5", "--velocity-cap", "2"],
 }
-COMMON = ["--sim-threads", "1", "--torch-threads", "1", "--no-progress", "--seed", "3"]
+THREADS = (1, 2)  # --sim-threads = --torch-threads
+COMMON = ["--no-progress", "--seed", "3"]
 
 
-def tiny_run(name, runs_dir):
+def tiny_run(name, threads, runs_dir):
     """Train RUNS[name] in a fresh process; returns its logs without timing columns and a hash of the final weights."""
-    run_dir = os.path.join(runs_dir, name)
+    run_dir = os.path.join(runs_dir, f"{name}_{threads}")
     proc = subprocess.run([sys.executable, os.path.join(ROOT, "ppo_stabilize.py"), *RUNS[name], *COMMON,
-                           "--runs-dir", runs_dir, "--run-name", name], capture_output=True, text=True, timeout=600)
+                           "--sim-threads", str(threads), "--torch-threads", str(threads), "--runs-dir", runs_dir,
+                           "--run-name", os.path.basename(run_dir)], capture_output=True, text=True, timeout=600)
     assert proc.returncode == 0, proc.stderr
     with open(os.path.join(run_dir, "metrics.csv")) as f:
         metrics = [{k: v for k, v in row.items() if k not in TIMING} for row in csv.DictReader(f)]
@@ -54,11 +56,12 @@ def tiny_run(name, runs_dir):
     return dict(metrics=metrics, eval=json.loads(json.dumps(evals)), weights_sha256=digest.hexdigest())
 
 
+@pytest.mark.parametrize("threads", THREADS)
 @pytest.mark.parametrize("name", list(RUNS))
-def test_same_numbers_as_before_the_speed_work(name, tmp_path):
+def test_same_numbers_as_before_the_speed_work(name, threads, tmp_path):
     with open(FIXTURE) as f:
-        expected = json.load(f)[name]
-    got = tiny_run(name, str(tmp_path))
+        expected = json.load(f)[f"{name}@{threads}"]
+    got = tiny_run(name, threads, str(tmp_path))
     assert len(got["metrics"]) == len(expected["metrics"])
     for row_got, row_expected in zip(got["metrics"], expected["metrics"]):
         for column, value in row_expected.items():  # csv strings: exact repr, so equal strings = equal floats
@@ -123,7 +126,7 @@ if __name__ == "__main__":
     if sys.argv[1:] != ["--write"]:
         sys.exit("usage: python tests/test_identical_metrics.py --write   (with the code the fixture must match)")
     with tempfile.TemporaryDirectory() as tmp:
-        fixture = {name: tiny_run(name, tmp) for name in RUNS}
+        fixture = {f"{name}@{threads}": tiny_run(name, threads, tmp) for name in RUNS for threads in THREADS}
     os.makedirs(os.path.dirname(FIXTURE), exist_ok=True)
     with open(FIXTURE, "w") as f:
         json.dump(fixture, f, indent=1, sort_keys=True)
