@@ -12,6 +12,7 @@
 # Layout, top to bottom: Args -> task table (Tables 1 and 4) -> batched MuJoCo environment (gymnasium VectorEnv)
 # -> agent (actor, critic, observation normalizer) -> PPO (GAE, losses, adaptive-KL schedule) -> evaluation (eq. 7)
 # -> run folder and checkpoints -> main.
+import contextlib
 import csv
 import dataclasses
 import fcntl
@@ -776,6 +777,25 @@ class Agent(nn.Module):
         return self.actor(self.normalizer(obs))
 
 
+SMALL_BATCH_ROWS = 512  # policy batches of up to this many rows run on one torch thread (torch_threads_for)
+
+
+@contextlib.contextmanager
+def torch_threads_for(rows: int):
+    """Per-step policy work on `rows` rows (rollout, evaluation): at a few hundred rows each op is microseconds of
+    work, and handing it to a second OpenMP thread costs more than it saves; on busy cores a descheduled worker stalls
+    the op for a scheduler tick (8 ms for a 128 x 64 x 64 linear on a loaded 2-core machine, 0.07 ms on one thread).
+    So up to SMALL_BATCH_ROWS rows the block runs on one torch thread. The numbers are the same on one thread or two
+    (tests/test_identical_metrics.py); the update's minibatches keep --torch-threads."""
+    threads = torch.get_num_threads()
+    if rows <= SMALL_BATCH_ROWS:
+        torch.set_num_threads(1)
+    try:
+        yield
+    finally:
+        torch.set_num_threads(threads)
+
+
 # ----------------------------------------------------------------------------------------------------------------
 # PPO pieces (rsl_rl_ppo.md facts 13-26)
 # ----------------------------------------------------------------------------------------------------------------
@@ -903,23 +923,24 @@ def evaluate(agent: Agent, env: StabilizeVecEnv, bank, device, action_clip: Opti
     # a diverged or terminated (fallen) trajectory is outside the set from then on; the env's autoreset restarts it,
     # which must not count
     diverged, fell = np.zeros(env.num_envs, dtype=bool), np.zeros(env.num_envs, dtype=bool)
-    for _ in range(env.task.episode_steps):
-        action = agent.act_deterministic(torch.as_tensor(obs, device=device))
-        if action_clip is not None:
-            action = action.clamp(-action_clip, action_clip)
-        obs, _, terminated, _, info = env.step(action.cpu().numpy())
-        out_before = diverged | fell  # this step's C still counts for a trajectory that ends with it
-        diverged |= info["diverged"]
-        fell |= terminated
-        counted = ~out_before & ~info["diverged"]
-        inside.append(info["success"] & counted)
-        for name, part in info.get("success_parts", {}).items():  # Fig. 6: occupancies of parts of C
-            part_sums[name] = part_sums.get(name, 0.0) + float((part & counted).mean())
-        running = ~out_before  # mean r0 and e_v over the trajectories still in their first episode
-        if running.any():
-            r0_sum += info["r0"][running].mean()
-            ev_sum += info["e_v"][running].mean()
-            running_steps += 1
+    with torch_threads_for(env.num_envs):  # a policy step on the bank's rows
+        for _ in range(env.task.episode_steps):
+            action = agent.act_deterministic(torch.as_tensor(obs, device=device))
+            if action_clip is not None:
+                action = action.clamp(-action_clip, action_clip)
+            obs, _, terminated, _, info = env.step(action.cpu().numpy())
+            out_before = diverged | fell  # this step's C still counts for a trajectory that ends with it
+            diverged |= info["diverged"]
+            fell |= terminated
+            counted = ~out_before & ~info["diverged"]
+            inside.append(info["success"] & counted)
+            for name, part in info.get("success_parts", {}).items():  # Fig. 6: occupancies of parts of C
+                part_sums[name] = part_sums.get(name, 0.0) + float((part & counted).mean())
+            running = ~out_before  # mean r0 and e_v over the trajectories still in their first episode
+            if running.any():
+                r0_sum += info["r0"][running].mean()
+                ev_sum += info["e_v"][running].mean()
+                running_steps += 1
     metrics = success_metrics(np.stack(inside), env.dt)
     metrics.update(mean_r0=float(r0_sum / max(running_steps, 1)), mean_e_v=float(ev_sum / max(running_steps, 1)),
                    diverged=int(diverged.sum()),
@@ -1219,7 +1240,7 @@ def collect_rollout(agent: Agent, env: StabilizeVecEnv, obs_t: torch.Tensor, buf
     # the env's per-step outputs stay in numpy until the rollout ends: one conversion each instead of T small ones
     rewards, terminated_all, truncated_all = (np.zeros((T, N), dtype) for dtype in (np.float32, bool, bool))
     clip = cfg["action_clip"]
-    with torch.inference_mode():
+    with torch.inference_mode(), torch_threads_for(N):
         sigma = agent.action_std(buf["mu"][0])  # state-independent: one std for the whole rollout
         for t in range(T):
             mean, _, value = agent.mean_std_value(obs_t)

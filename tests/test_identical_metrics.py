@@ -121,6 +121,39 @@ def test_gaussian_formulas_match_torch_distributions_bitwise(act_dim, threads):
         torch.set_num_threads(old_threads)
 
 
+@pytest.mark.parametrize("task", ["cartpole", "double_cartpole", "quadcopter", "franka", "humanoid"])
+def test_small_policy_batches_same_on_one_thread_or_two(task):
+    """torch_threads_for runs the rollout's and the evaluation's policy steps (up to SMALL_BATCH_ROWS rows) on one
+    torch thread whatever --torch-threads says; that is a speed change only if those steps give the same bits on one
+    thread as on two: checked for each task's CPU-preset network, at 128 rows and at the SMALL_BATCH_ROWS limit."""
+    import torch
+    sys.path.insert(0, ROOT)
+    import ppo_stabilize as ps
+    cfg = ps.resolve_config(ps.Args(task=task))
+    obs_dim = ps.observation_dim(cfg)
+    env = ps.StabilizeVecEnv(ps.TASKS[task], 1, sim_threads=1)
+    act_dim = env.single_action_space.shape[0]
+    env.close()
+    torch.manual_seed(0)
+    agent = ps.Agent(obs_dim, act_dim, tuple(cfg["hidden"]), cfg["activation"], cfg["init_std"])
+    old_threads = torch.get_num_threads()
+    try:
+        for rows in (128, ps.SMALL_BATCH_ROWS):
+            obs = torch.randn(rows, obs_dim) * 3 + 1
+            results = []
+            for threads in (1, 2):
+                torch.set_num_threads(threads)
+                normalizer = ps.EmpiricalNormalization(obs_dim)
+                with torch.inference_mode():
+                    normalizer.update(obs)
+                    normalizer.update(obs * 0.5)
+                    results.append((*agent.mean_std_value(obs), normalizer.mean.clone(), normalizer.var.clone()))
+            for a, b in zip(*results):
+                assert torch.equal(a, b), (task, rows)
+    finally:
+        torch.set_num_threads(old_threads)
+
+
 if __name__ == "__main__":
     import tempfile
     if sys.argv[1:] != ["--write"]:
