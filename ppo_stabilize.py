@@ -583,6 +583,7 @@ class StabilizeVecEnv(gym.vector.VectorEnv):
         self.sensor = np.zeros((num_envs, m.nsensordata))
         self.episode_step = np.zeros(num_envs, dtype=np.int64)
         self.diverged_total = 0
+        self.physics_s, self.physics_calls = 0.0, 0  # wall time inside the MuJoCo call (benchmarks/throughput.py)
         self._ctrl = np.zeros((num_envs, self.substeps, m.nu))
         self._ctrl_lo, self._ctrl_hi = m.actuator_ctrlrange[:, 0], m.actuator_ctrlrange[:, 1]
         self.applied_ctrl = np.zeros((num_envs, m.nu))  # the clipped control of the last step (action costs)
@@ -643,8 +644,11 @@ class StabilizeVecEnv(gym.vector.VectorEnv):
         np.clip(np.asarray(actions, dtype=np.float64).reshape(self.num_envs, m.nu), self._ctrl_lo, self._ctrl_hi,
                 out=self.applied_ctrl)  # what MuJoCo applies (every actuator is ctrllimited)
         self._ctrl[:] = self.applied_ctrl[:, None, :]
+        started = time.perf_counter()
         self._pool.rollout(self._models, self._datas, self.state, self._ctrl, control_spec=mujoco.mjtState.mjSTATE_CTRL,
                            skip_checks=True, nstep=self.substeps, state=self._out, sensordata=self._sens_out)
+        self.physics_s += time.perf_counter() - started
+        self.physics_calls += 1
         new_state, new_sensor = self._out[:, -1], self._sens_out[:, -1]
         # divergence: a MuJoCo warning stops that rollout (its time stops advancing) or the state is not finite.
         # The env keeps its last valid (pre-step) state, which gives this step's reward and final_obs, and is reset.
@@ -856,26 +860,29 @@ def ppo_update(agent: Agent, optimizer: torch.optim.Optimizer, batch: dict, cfg:
     n = batch["obs"].shape[0]
     mb_size = n // cfg["minibatches"]
     perm = torch.randperm(n, generator=generator).to(batch["obs"].device)
+    # the same perm every epoch: gather each minibatch once (fresh tensors, as a per-epoch gather makes them)
+    used = ("obs", "actions", "mu", "sigma", "advantages", "log_prob", "values", "returns")
+    minibatches = [{key: batch[key][perm[k * mb_size:(k + 1) * mb_size]] for key in used}
+                   for k in range(cfg["minibatches"])]
     stats = {"policy_loss": 0.0, "value_loss": 0.0, "entropy": 0.0, "kl": 0.0, "clip_fraction": 0.0}
     n_updates = 0
     eps = cfg["clip_param"]
     for _ in range(cfg["epochs"]):
-        for k in range(cfg["minibatches"]):
-            idx = perm[k * mb_size:(k + 1) * mb_size]
-            obs, actions = batch["obs"][idx], batch["actions"][idx]
+        for mb in minibatches:
+            obs, actions = mb["obs"], mb["actions"]
             mean, std, values = agent.mean_std_value(obs)
             log_prob = gaussian_log_prob(actions, mean, std).sum(-1)
             entropy = gaussian_entropy(std).sum(-1)
             with torch.no_grad():  # KL(old || new), summed over action dims, mean over the minibatch (fact 24)
-                kl_mean = gaussian_kl(batch["mu"][idx], batch["sigma"][idx], mean, std).sum(-1).mean().item()
+                kl_mean = gaussian_kl(mb["mu"], mb["sigma"], mean, std).sum(-1).mean().item()
             if cfg["desired_kl"] is not None:
                 lr = adaptive_lr(lr, kl_mean, cfg["desired_kl"])
                 for g in optimizer.param_groups:
                     g["lr"] = lr
-            adv = batch["advantages"][idx]
-            ratio = torch.exp(log_prob - batch["log_prob"][idx])
+            adv = mb["advantages"]
+            ratio = torch.exp(log_prob - mb["log_prob"])
             surrogate = torch.max(-adv * ratio, -adv * ratio.clamp(1 - eps, 1 + eps)).mean()  # fact 19
-            old_values, returns = batch["values"][idx], batch["returns"][idx]
+            old_values, returns = mb["values"], mb["returns"]
             v_clipped = old_values + (values - old_values).clamp(-eps, eps)
             value_loss = torch.max((values - returns).square(), (v_clipped - returns).square()).mean()  # fact 20
             loss = surrogate + cfg["value_loss_coef"] * value_loss - cfg["entropy_coef"] * entropy.mean()
@@ -1343,7 +1350,7 @@ def train(args: Args, cfg: dict, run_dir: str, ckpt: Optional[dict]) -> dict:
     start_time = time.time()
     it = start_it - 1
     for it in range(start_it, cfg["iterations"]):
-        it_start = time.time()
+        it_start, physics_before = time.time(), env.physics_s
         obs_t, batch, rollout = collect_rollout(agent, env, obs_t, buf, episode_sums, cfg, device)
         r0_acc, ev_acc = rollout["r0_sum"], rollout["e_v_sum"]
         finished_returns, finished_r0 = rollout["finished_returns"], rollout["finished_r0"]
@@ -1369,6 +1376,8 @@ def train(args: Args, cfg: dict, run_dir: str, ckpt: Optional[dict]) -> dict:
         writer.add_scalar("train/learning_rate", lr, it)
         writer.add_scalar("train/action_std", row["action_std"], it)
         writer.add_scalar("perf/sps", row["sps"], it)
+        physics_s = env.physics_s - physics_before  # this iteration's time inside the MuJoCo calls
+        writer.add_scalar("perf/physics_ms_per_step", 1e3 * physics_s / T, it)
         writer.add_scalar("perf/diverged_total", env.diverged_total, it)
 
         # --- checkpoint + evaluation: every checkpoint_interval iterations and at the last one ---
