@@ -805,7 +805,7 @@ def torch_threads_for(rows: int):
 # ----------------------------------------------------------------------------------------------------------------
 # Diagonal-Gaussian formulas, per action dimension: torch.distributions.Normal's log_prob and entropy and its
 # Normal-Normal KL, written out with the same operations in the same order (bit-identical values and gradients,
-# tests/test_ppo_stabilize.py), without building and validating distribution objects on every rollout step.
+# tests/test_identical_metrics.py), without building and validating distribution objects on every rollout step.
 LOG_SQRT_2PI = math.log(math.sqrt(2 * math.pi))
 
 
