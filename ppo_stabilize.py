@@ -12,6 +12,7 @@
 # Layout, top to bottom: Args -> task table (Tables 1 and 4) -> batched MuJoCo environment (gymnasium VectorEnv)
 # -> agent (actor, critic, observation normalizer) -> PPO (GAE, losses, adaptive-KL schedule) -> evaluation (eq. 7)
 # -> run folder and checkpoints -> main.
+import contextlib
 import csv
 import dataclasses
 import fcntl
@@ -582,6 +583,7 @@ class StabilizeVecEnv(gym.vector.VectorEnv):
         self.sensor = np.zeros((num_envs, m.nsensordata))
         self.episode_step = np.zeros(num_envs, dtype=np.int64)
         self.diverged_total = 0
+        self.physics_s, self.physics_calls = 0.0, 0  # wall time inside the MuJoCo call (benchmarks/throughput.py)
         self._ctrl = np.zeros((num_envs, self.substeps, m.nu))
         self._ctrl_lo, self._ctrl_hi = m.actuator_ctrlrange[:, 0], m.actuator_ctrlrange[:, 1]
         self.applied_ctrl = np.zeros((num_envs, m.nu))  # the clipped control of the last step (action costs)
@@ -642,8 +644,11 @@ class StabilizeVecEnv(gym.vector.VectorEnv):
         np.clip(np.asarray(actions, dtype=np.float64).reshape(self.num_envs, m.nu), self._ctrl_lo, self._ctrl_hi,
                 out=self.applied_ctrl)  # what MuJoCo applies (every actuator is ctrllimited)
         self._ctrl[:] = self.applied_ctrl[:, None, :]
+        started = time.perf_counter()
         self._pool.rollout(self._models, self._datas, self.state, self._ctrl, control_spec=mujoco.mjtState.mjSTATE_CTRL,
                            skip_checks=True, nstep=self.substeps, state=self._out, sensordata=self._sens_out)
+        self.physics_s += time.perf_counter() - started
+        self.physics_calls += 1
         new_state, new_sensor = self._out[:, -1], self._sens_out[:, -1]
         # divergence: a MuJoCo warning stops that rollout (its time stops advancing) or the state is not finite.
         # The env keeps its last valid (pre-step) state, which gives this step's reward and final_obs, and is reset.
@@ -725,13 +730,14 @@ class EmpiricalNormalization(nn.Module):
 
     @torch.no_grad()
     def update(self, x):
+        # in-place add_ (what += does on a tensor) without nn.Module.__setattr__'s bookkeeping on every step
         n_b = x.shape[0]
-        self.count += n_b
+        self.count.add_(n_b)
         rate = n_b / self.count.item()
         batch_mean, batch_var = x.mean(0), x.var(0, unbiased=False)
         delta = batch_mean - self.mean
-        self.mean += rate * delta
-        self.var += rate * (batch_var - self.var + delta * (batch_mean - self.mean))
+        self.mean.add_(rate * delta)
+        self.var.add_(rate * (batch_var - self.var + delta * (batch_mean - self.mean)))
 
 
 def mlp(in_dim: int, hidden: Tuple[int, ...], out_dim: int, activation: str) -> nn.Sequential:
@@ -754,27 +760,70 @@ class Agent(nn.Module):
     def actor_parameters(self):
         return list(self.actor.parameters()) + [self.std]
 
-    def distribution(self, obs) -> torch.distributions.Normal:
-        return self._gaussian(self.actor(self.normalizer(obs)))
+    def action_std(self, mean):
+        return self.std.clamp_min(1e-6).expand_as(mean)  # one row per action mean, as Normal(mean, std) holds it
 
-    def _gaussian(self, mean) -> torch.distributions.Normal:
-        return torch.distributions.Normal(mean, self.std.clamp_min(1e-6).expand_as(mean))
+    def distribution(self, obs) -> torch.distributions.Normal:
+        mean = self.actor(self.normalizer(obs))
+        return torch.distributions.Normal(mean, self.action_std(mean))
 
     def value(self, obs):
         return self.critic(self.normalizer(obs)).squeeze(-1)
 
-    def distribution_and_value(self, obs):
-        """Both heads from one normalization (the rollout hot path)."""
+    def mean_std_value(self, obs):
+        """The policy Gaussian's mean and std and the value, from one normalization (the rollout and update hot
+        path: plain tensors, no distribution object per call)."""
         x = self.normalizer(obs)
-        return self._gaussian(self.actor(x)), self.critic(x).squeeze(-1)
+        mean = self.actor(x)
+        return mean, self.action_std(mean), self.critic(x).squeeze(-1)
 
     def act_deterministic(self, obs):
         return self.actor(self.normalizer(obs))
 
 
+SMALL_BATCH_ROWS = 512  # policy batches of up to this many rows run on one torch thread (torch_threads_for)
+
+
+@contextlib.contextmanager
+def torch_threads_for(rows: int):
+    """Per-step policy work on `rows` rows (rollout, evaluation): at a few hundred rows each op is microseconds of
+    work, and handing it to a second OpenMP thread costs more than it saves; on busy cores a descheduled worker stalls
+    the op for a scheduler tick (8 ms for a 128 x 64 x 64 linear on a loaded 2-core machine, 0.07 ms on one thread).
+    So up to SMALL_BATCH_ROWS rows the block runs on one torch thread. The numbers are the same on one thread or two
+    (tests/test_identical_metrics.py); the update's minibatches keep --torch-threads."""
+    threads = torch.get_num_threads()
+    if rows <= SMALL_BATCH_ROWS:
+        torch.set_num_threads(1)
+    try:
+        yield
+    finally:
+        torch.set_num_threads(threads)
+
+
 # ----------------------------------------------------------------------------------------------------------------
 # PPO pieces (rsl_rl_ppo.md facts 13-26)
 # ----------------------------------------------------------------------------------------------------------------
+# Diagonal-Gaussian formulas, per action dimension: torch.distributions.Normal's log_prob and entropy and its
+# Normal-Normal KL, written out with the same operations in the same order (bit-identical values and gradients,
+# tests/test_identical_metrics.py), without building and validating distribution objects on every rollout step.
+LOG_SQRT_2PI = math.log(math.sqrt(2 * math.pi))
+
+
+def gaussian_log_prob(x, mean, std):
+    return -((x - mean) ** 2) / (2 * std ** 2) - std.log() - LOG_SQRT_2PI
+
+
+def gaussian_entropy(std):
+    return 0.5 + 0.5 * math.log(2 * math.pi) + torch.log(std)
+
+
+def gaussian_kl(mean_p, std_p, mean_q, std_q):
+    """KL(p || q)."""
+    var_ratio = (std_p / std_q).pow(2)
+    t1 = ((mean_p - mean_q) / std_q).pow(2)
+    return 0.5 * (var_ratio + t1 - 1 - var_ratio.log())
+
+
 def compute_gae(rewards, values, dones, last_values, gamma: float, lam: float):
     """GAE over [T, N] tensors; `rewards` already contain the time-out bootstrap gamma * V(s_t) (fact 14).
     Returns (returns, advantages). dones cut the recursion for terminations and time-outs alike (fact 15)."""
@@ -811,27 +860,29 @@ def ppo_update(agent: Agent, optimizer: torch.optim.Optimizer, batch: dict, cfg:
     n = batch["obs"].shape[0]
     mb_size = n // cfg["minibatches"]
     perm = torch.randperm(n, generator=generator).to(batch["obs"].device)
+    # the same perm every epoch: gather each minibatch once (fresh tensors, as a per-epoch gather makes them)
+    used = ("obs", "actions", "mu", "sigma", "advantages", "log_prob", "values", "returns")
+    minibatches = [{key: batch[key][perm[k * mb_size:(k + 1) * mb_size]] for key in used}
+                   for k in range(cfg["minibatches"])]
     stats = {"policy_loss": 0.0, "value_loss": 0.0, "entropy": 0.0, "kl": 0.0, "clip_fraction": 0.0}
     n_updates = 0
     eps = cfg["clip_param"]
     for _ in range(cfg["epochs"]):
-        for k in range(cfg["minibatches"]):
-            idx = perm[k * mb_size:(k + 1) * mb_size]
-            obs, actions = batch["obs"][idx], batch["actions"][idx]
-            dist, values = agent.distribution_and_value(obs)
-            log_prob = dist.log_prob(actions).sum(-1)
-            entropy = dist.entropy().sum(-1)
+        for mb in minibatches:
+            obs, actions = mb["obs"], mb["actions"]
+            mean, std, values = agent.mean_std_value(obs)
+            log_prob = gaussian_log_prob(actions, mean, std).sum(-1)
+            entropy = gaussian_entropy(std).sum(-1)
             with torch.no_grad():  # KL(old || new), summed over action dims, mean over the minibatch (fact 24)
-                old = torch.distributions.Normal(batch["mu"][idx], batch["sigma"][idx])
-                kl_mean = torch.distributions.kl_divergence(old, dist).sum(-1).mean().item()
+                kl_mean = gaussian_kl(mb["mu"], mb["sigma"], mean, std).sum(-1).mean().item()
             if cfg["desired_kl"] is not None:
                 lr = adaptive_lr(lr, kl_mean, cfg["desired_kl"])
                 for g in optimizer.param_groups:
                     g["lr"] = lr
-            adv = batch["advantages"][idx]
-            ratio = torch.exp(log_prob - batch["log_prob"][idx])
+            adv = mb["advantages"]
+            ratio = torch.exp(log_prob - mb["log_prob"])
             surrogate = torch.max(-adv * ratio, -adv * ratio.clamp(1 - eps, 1 + eps)).mean()  # fact 19
-            old_values, returns = batch["values"][idx], batch["returns"][idx]
+            old_values, returns = mb["values"], mb["returns"]
             v_clipped = old_values + (values - old_values).clamp(-eps, eps)
             value_loss = torch.max((values - returns).square(), (v_clipped - returns).square()).mean()  # fact 20
             loss = surrogate + cfg["value_loss_coef"] * value_loss - cfg["entropy_coef"] * entropy.mean()
@@ -879,23 +930,24 @@ def evaluate(agent: Agent, env: StabilizeVecEnv, bank, device, action_clip: Opti
     # a diverged or terminated (fallen) trajectory is outside the set from then on; the env's autoreset restarts it,
     # which must not count
     diverged, fell = np.zeros(env.num_envs, dtype=bool), np.zeros(env.num_envs, dtype=bool)
-    for _ in range(env.task.episode_steps):
-        action = agent.act_deterministic(torch.as_tensor(obs, device=device))
-        if action_clip is not None:
-            action = action.clamp(-action_clip, action_clip)
-        obs, _, terminated, _, info = env.step(action.cpu().numpy())
-        out_before = diverged | fell  # this step's C still counts for a trajectory that ends with it
-        diverged |= info["diverged"]
-        fell |= terminated
-        counted = ~out_before & ~info["diverged"]
-        inside.append(info["success"] & counted)
-        for name, part in info.get("success_parts", {}).items():  # Fig. 6: occupancies of parts of C
-            part_sums[name] = part_sums.get(name, 0.0) + float((part & counted).mean())
-        running = ~out_before  # mean r0 and e_v over the trajectories still in their first episode
-        if running.any():
-            r0_sum += info["r0"][running].mean()
-            ev_sum += info["e_v"][running].mean()
-            running_steps += 1
+    with torch_threads_for(env.num_envs):  # a policy step on the bank's rows
+        for _ in range(env.task.episode_steps):
+            action = agent.act_deterministic(torch.as_tensor(obs, device=device))
+            if action_clip is not None:
+                action = action.clamp(-action_clip, action_clip)
+            obs, _, terminated, _, info = env.step(action.cpu().numpy())
+            out_before = diverged | fell  # this step's C still counts for a trajectory that ends with it
+            diverged |= info["diverged"]
+            fell |= terminated
+            counted = ~out_before & ~info["diverged"]
+            inside.append(info["success"] & counted)
+            for name, part in info.get("success_parts", {}).items():  # Fig. 6: occupancies of parts of C
+                part_sums[name] = part_sums.get(name, 0.0) + float((part & counted).mean())
+            running = ~out_before  # mean r0 and e_v over the trajectories still in their first episode
+            if running.any():
+                r0_sum += info["r0"][running].mean()
+                ev_sum += info["e_v"][running].mean()
+                running_steps += 1
     metrics = success_metrics(np.stack(inside), env.dt)
     metrics.update(mean_r0=float(r0_sum / max(running_steps, 1)), mean_e_v=float(ev_sum / max(running_steps, 1)),
                    diverged=int(diverged.sum()),
@@ -1192,22 +1244,20 @@ def collect_rollout(agent: Agent, env: StabilizeVecEnv, obs_t: torch.Tensor, buf
     T, N = buf["rewards"].shape
     episode_return, episode_r0 = episode_sums  # views
     r0_sum, ev_sum, finished_returns, finished_r0 = 0.0, 0.0, [], []
-    with torch.inference_mode():
+    # the env's per-step outputs stay in numpy until the rollout ends: one conversion each instead of T small ones
+    rewards, terminated_all, truncated_all = (np.zeros((T, N), dtype) for dtype in (np.float32, bool, bool))
+    clip = cfg["action_clip"]
+    with torch.inference_mode(), torch_threads_for(N):
+        sigma = agent.action_std(buf["mu"][0])  # state-independent: one std for the whole rollout
         for t in range(T):
-            dist, value = agent.distribution_and_value(obs_t)
-            action = dist.sample()
-            env_action = action if cfg["action_clip"] is None else action.clamp(-cfg["action_clip"],
-                                                                                cfg["action_clip"])
+            mean, _, value = agent.mean_std_value(obs_t)
+            action = torch.normal(mean, sigma)  # = Normal(mean, sigma).sample(), the same draws
+            buf["obs"][t], buf["actions"][t], buf["mu"][t], buf["values"][t] = obs_t, action, mean, value
+            env_action = action if clip is None else action.clamp(-clip, clip)
             next_obs, reward, terminated, truncated, info = env.step(env_action.cpu().numpy())
-            next_obs_t = torch.as_tensor(next_obs, device=device)
-            agent.normalizer.update(next_obs_t)  # post-step observation, rollout only (fact 12)
-            reward_t = torch.as_tensor(reward, device=device)
-            truncated_t = torch.as_tensor(truncated, device=device, dtype=torch.float32)
-            buf["obs"][t], buf["actions"][t], buf["values"][t] = obs_t, action, value
-            buf["log_prob"][t] = dist.log_prob(action).sum(-1)
-            buf["mu"][t], buf["sigma"][t] = dist.mean, dist.stddev
-            buf["rewards"][t] = bootstrap_time_outs(reward_t, value, truncated_t, cfg["gamma"])
-            buf["dones"][t] = torch.as_tensor(terminated | truncated, device=device, dtype=torch.float32)
+            obs_t = torch.from_numpy(next_obs).to(device)
+            agent.normalizer.update(obs_t)  # post-step observation, rollout only (fact 12)
+            rewards[t], terminated_all[t], truncated_all[t] = reward, terminated, truncated
             episode_return += reward
             episode_r0 += info["r0"]
             r0_sum += info["r0"].mean()
@@ -1218,8 +1268,14 @@ def collect_rollout(agent: Agent, env: StabilizeVecEnv, obs_t: torch.Tensor, buf
                 finished_r0.extend(episode_r0[done].tolist())
                 episode_return[done] = 0.0
                 episode_r0[done] = 0.0
-            obs_t = next_obs_t
         last_values = agent.value(obs_t)
+        # whole-rollout tensors, elementwise the same operations as step by step
+        buf["sigma"][:] = sigma
+        buf["log_prob"][:] = gaussian_log_prob(buf["actions"], buf["mu"], sigma).sum(-1)
+        time_outs = torch.from_numpy(truncated_all).to(device, torch.float32)
+        buf["rewards"][:] = bootstrap_time_outs(torch.from_numpy(rewards).to(device), buf["values"], time_outs,
+                                                cfg["gamma"])
+        buf["dones"][:] = torch.from_numpy(terminated_all | truncated_all).to(device, torch.float32)
     returns, advantages = compute_gae(buf["rewards"], buf["values"], buf["dones"], last_values, cfg["gamma"],
                                       cfg["gae_lambda"])
     normalized = (advantages - advantages.mean()) / (advantages.std() + 1e-8)  # whole batch (fact 16)
@@ -1294,7 +1350,7 @@ def train(args: Args, cfg: dict, run_dir: str, ckpt: Optional[dict]) -> dict:
     start_time = time.time()
     it = start_it - 1
     for it in range(start_it, cfg["iterations"]):
-        it_start = time.time()
+        it_start, physics_before = time.time(), env.physics_s
         obs_t, batch, rollout = collect_rollout(agent, env, obs_t, buf, episode_sums, cfg, device)
         r0_acc, ev_acc = rollout["r0_sum"], rollout["e_v_sum"]
         finished_returns, finished_r0 = rollout["finished_returns"], rollout["finished_r0"]
@@ -1320,6 +1376,8 @@ def train(args: Args, cfg: dict, run_dir: str, ckpt: Optional[dict]) -> dict:
         writer.add_scalar("train/learning_rate", lr, it)
         writer.add_scalar("train/action_std", row["action_std"], it)
         writer.add_scalar("perf/sps", row["sps"], it)
+        physics_s = env.physics_s - physics_before  # this iteration's time inside the MuJoCo calls
+        writer.add_scalar("perf/physics_ms_per_step", 1e3 * physics_s / T, it)
         writer.add_scalar("perf/diverged_total", env.diverged_total, it)
 
         # --- checkpoint + evaluation: every checkpoint_interval iterations and at the last one ---

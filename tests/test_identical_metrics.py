@@ -1,0 +1,167 @@
+"""Speed changes must not change numbers (issue 19): tiny training runs, same seed and thread count, must log the same
+metrics.csv and eval.jsonl as the code before the speed work, column by column except the timing columns, and end
+with bit-identical network weights, with one thread and with two (--sim-threads = --torch-threads).
+
+The fixture tests/fixtures/identical_metrics.json was written by the ORIGINAL code (the branch point of speed-19,
+commit 64a6d99) with
+
+    python tests/test_identical_metrics.py --write
+
+Rewrite it only for a change that is meant to alter the numbers, never for a speed change.
+"""
+import csv
+import hashlib
+import json
+import os
+import subprocess
+import sys
+
+import pytest
+
+ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+FIXTURE = os.path.join(ROOT, "tests", "fixtures", "identical_metrics.json")
+TIMING = {"wall_s", "sps"}  # metrics.csv / eval.jsonl columns that measure time, not learning
+RUNS = {
+    # the issue's run: cartpole, default eval bank
+    "cartpole": ["--task", "cartpole", "--num-envs", "4", "--num-steps", "16", "--iterations", "3",
+                 "--checkpoint-interval", "1"],
+    # a goal task (quadcopter) and one with action clipping, terminations and the fall reward (humanoid)
+    "quadcopter": ["--task", "quadcopter", "--num-envs", "4", "--num-steps", "16", "--iterations", "2",
+                   "--checkpoint-interval", "1", "--eval-bank-size", "4"],
+    "humanoid": ["--task", "humanoid", "--num-envs", "4", "--num-steps", "16", "--iterations", "2",
+                 "--checkpoint-interval", "1", "--eval-bank-size", "4", "--beta", "0.5", "--velocity-cap", "2"],
+}
+THREADS = (1, 2)  # --sim-threads = --torch-threads
+COMMON = ["--no-progress", "--seed", "3"]
+
+
+def tiny_run(name, threads, runs_dir):
+    """Train RUNS[name] in a fresh process; returns its logs without timing columns and a hash of the final weights."""
+    run_dir = os.path.join(runs_dir, f"{name}_{threads}")
+    proc = subprocess.run([sys.executable, os.path.join(ROOT, "ppo_stabilize.py"), *RUNS[name], *COMMON,
+                           "--sim-threads", str(threads), "--torch-threads", str(threads), "--runs-dir", runs_dir,
+                           "--run-name", os.path.basename(run_dir)], capture_output=True, text=True, timeout=600)
+    assert proc.returncode == 0, proc.stderr
+    with open(os.path.join(run_dir, "metrics.csv")) as f:
+        metrics = [{k: v for k, v in row.items() if k not in TIMING} for row in csv.DictReader(f)]
+    with open(os.path.join(run_dir, "eval.jsonl")) as f:
+        evals = [{k: v for k, v in json.loads(line).items() if k not in TIMING} for line in f]
+    import torch
+    last = max(int(f[6:-3]) for f in os.listdir(os.path.join(run_dir, "checkpoints")) if f.startswith("model_"))
+    ckpt = torch.load(os.path.join(run_dir, "checkpoints", f"model_{last}.pt"), map_location="cpu",
+                      weights_only=False)
+    digest = hashlib.sha256()
+    for key, tensor in sorted(ckpt["agent"].items()):
+        digest.update(key.encode() + tensor.numpy().tobytes())
+    return dict(metrics=metrics, eval=json.loads(json.dumps(evals)), weights_sha256=digest.hexdigest())
+
+
+@pytest.mark.parametrize("threads", THREADS)
+@pytest.mark.parametrize("name", list(RUNS))
+def test_same_numbers_as_before_the_speed_work(name, threads, tmp_path):
+    with open(FIXTURE) as f:
+        expected = json.load(f)[f"{name}@{threads}"]
+    got = tiny_run(name, threads, str(tmp_path))
+    assert len(got["metrics"]) == len(expected["metrics"])
+    for row_got, row_expected in zip(got["metrics"], expected["metrics"]):
+        for column, value in row_expected.items():  # csv strings: exact repr, so equal strings = equal floats
+            assert row_got[column] == value, (name, row_expected["iteration"], column)
+    assert got["eval"] == expected["eval"]
+    assert got["weights_sha256"] == expected["weights_sha256"]
+
+
+@pytest.mark.parametrize("act_dim", [1, 4, 7, 17, 21])
+@pytest.mark.parametrize("threads", [1, 2])
+def test_gaussian_formulas_match_torch_distributions_bitwise(act_dim, threads):
+    """ppo_stabilize's written-out Gaussian formulas against torch.distributions.Normal: values and gradients
+    bit-identical, and the rollout's one log_prob over all T steps equal to T per-step log_probs."""
+    import torch
+    sys.path.insert(0, ROOT)
+    import ppo_stabilize as ps
+    old_threads = torch.get_num_threads()
+    torch.set_num_threads(threads)
+    try:
+        gen = torch.Generator().manual_seed(act_dim)
+        T, N = 40, 128
+        raw_std = (0.3 + torch.rand(act_dim, generator=gen)).requires_grad_()
+        mean = torch.randn(N, act_dim, generator=gen).requires_grad_()
+        x = torch.randn(N, act_dim, generator=gen)
+        old_mu, old_sigma = torch.randn(N, act_dim, generator=gen), 0.2 + torch.rand(N, act_dim, generator=gen)
+
+        def losses(use_torch):
+            std = raw_std.clamp_min(1e-6).expand_as(mean)
+            if use_torch:
+                dist = torch.distributions.Normal(mean, std)
+                lp, ent = dist.log_prob(x).sum(-1), dist.entropy().sum(-1)
+                kl = torch.distributions.kl_divergence(torch.distributions.Normal(old_mu, old_sigma), dist).sum(-1)
+            else:
+                lp, ent = ps.gaussian_log_prob(x, mean, std).sum(-1), ps.gaussian_entropy(std).sum(-1)
+                kl = ps.gaussian_kl(old_mu, old_sigma, mean, std).sum(-1)
+            return lp, ent, kl
+
+        got, want = losses(False), losses(True)
+        for a, b in zip(got, want):
+            assert torch.equal(a, b)
+        grads = []
+        for parts in (got, want):
+            loss = (parts[0].exp() * 0.7).mean() - 0.01 * parts[1].mean() + parts[2].mean()
+            grads.append(torch.autograd.grad(loss, (raw_std, mean)))
+        for a, b in zip(*grads):
+            assert torch.equal(a, b)
+
+        # rollout: all steps at once = step by step
+        with torch.inference_mode():
+            sigma = raw_std.detach().clamp_min(1e-6).expand(N, act_dim)
+            mus, acts = torch.randn(T, N, act_dim, generator=gen), torch.randn(T, N, act_dim, generator=gen)
+            whole = ps.gaussian_log_prob(acts, mus, sigma).sum(-1)
+            steps = torch.stack([torch.distributions.Normal(mus[t], sigma).log_prob(acts[t]).sum(-1)
+                                 for t in range(T)])
+        assert torch.equal(whole, steps)
+    finally:
+        torch.set_num_threads(old_threads)
+
+
+@pytest.mark.parametrize("task", ["cartpole", "double_cartpole", "quadcopter", "franka", "humanoid"])
+def test_small_policy_batches_same_on_one_thread_or_two(task):
+    """torch_threads_for runs the rollout's and the evaluation's policy steps (up to SMALL_BATCH_ROWS rows) on one
+    torch thread whatever --torch-threads says; that is a speed change only if those steps give the same bits on one
+    thread as on two: checked for each task's CPU-preset network, at 128 rows and at the SMALL_BATCH_ROWS limit."""
+    import torch
+    sys.path.insert(0, ROOT)
+    import ppo_stabilize as ps
+    cfg = ps.resolve_config(ps.Args(task=task))
+    obs_dim = ps.observation_dim(cfg)
+    env = ps.StabilizeVecEnv(ps.TASKS[task], 1, sim_threads=1)
+    act_dim = env.single_action_space.shape[0]
+    env.close()
+    torch.manual_seed(0)
+    agent = ps.Agent(obs_dim, act_dim, tuple(cfg["hidden"]), cfg["activation"], cfg["init_std"])
+    old_threads = torch.get_num_threads()
+    try:
+        for rows in (128, ps.SMALL_BATCH_ROWS):
+            obs = torch.randn(rows, obs_dim) * 3 + 1
+            results = []
+            for threads in (1, 2):
+                torch.set_num_threads(threads)
+                normalizer = ps.EmpiricalNormalization(obs_dim)
+                with torch.inference_mode():
+                    normalizer.update(obs)
+                    normalizer.update(obs * 0.5)
+                    results.append((*agent.mean_std_value(obs), normalizer.mean.clone(), normalizer.var.clone()))
+            for a, b in zip(*results):
+                assert torch.equal(a, b), (task, rows)
+    finally:
+        torch.set_num_threads(old_threads)
+
+
+if __name__ == "__main__":
+    import tempfile
+    if sys.argv[1:] != ["--write"]:
+        sys.exit("usage: python tests/test_identical_metrics.py --write   (with the code the fixture must match)")
+    with tempfile.TemporaryDirectory() as tmp:
+        fixture = {f"{name}@{threads}": tiny_run(name, threads, tmp) for name in RUNS for threads in THREADS}
+    os.makedirs(os.path.dirname(FIXTURE), exist_ok=True)
+    with open(FIXTURE, "w") as f:
+        json.dump(fixture, f, indent=1, sort_keys=True)
+        f.write("\n")
+    print(f"wrote {FIXTURE}")
