@@ -770,12 +770,16 @@ class Agent(nn.Module):
     def value(self, obs):
         return self.critic(self.normalizer(obs)).squeeze(-1)
 
-    def mean_std_value(self, obs):
-        """The policy Gaussian's mean and std and the value, from one normalization (the rollout and update hot
-        path: plain tensors, no distribution object per call)."""
+    def mean_and_value(self, obs):
+        """The policy mean and the value from one normalization (the rollout step: its std is fixed per rollout)."""
         x = self.normalizer(obs)
-        mean = self.actor(x)
-        return mean, self.action_std(mean), self.critic(x).squeeze(-1)
+        return self.actor(x), self.critic(x).squeeze(-1)
+
+    def mean_std_value(self, obs):
+        """The policy Gaussian's mean and std and the value (the update's hot path: plain tensors, no distribution
+        object per call)."""
+        mean, value = self.mean_and_value(obs)
+        return mean, self.action_std(mean), value
 
     def act_deterministic(self, obs):
         return self.actor(self.normalizer(obs))
@@ -1250,7 +1254,7 @@ def collect_rollout(agent: Agent, env: StabilizeVecEnv, obs_t: torch.Tensor, buf
     with torch.inference_mode(), torch_threads_for(N):
         sigma = agent.action_std(buf["mu"][0])  # state-independent: one std for the whole rollout
         for t in range(T):
-            mean, _, value = agent.mean_std_value(obs_t)
+            mean, value = agent.mean_and_value(obs_t)
             action = torch.normal(mean, sigma)  # = Normal(mean, sigma).sample(), the same draws
             buf["obs"][t], buf["actions"][t], buf["mu"][t], buf["values"][t] = obs_t, action, mean, value
             env_action = action if clip is None else action.clamp(-clip, clip)

@@ -45,7 +45,7 @@ import sys
 import tempfile
 import time
 from dataclasses import asdict, dataclass
-from typing import Dict, List, Literal, Optional, Tuple
+from typing import Dict, List, Literal, Optional, Tuple, get_args
 
 import casadi as ca
 import mujoco
@@ -55,8 +55,8 @@ import tyro
 ASSETS = os.path.join(os.path.dirname(os.path.abspath(__file__)), "assets")
 
 
-INITS = ("hold", "swing", "warm-up", "warm-down")
 Init = Literal["hold", "swing", "warm-up", "warm-down"]
+INITS = get_args(Init)  # the protocol's order: tables, ties of the best-of choice
 
 
 @dataclass
