@@ -792,7 +792,7 @@ SMALL_BATCH_ROWS = 512  # policy batches of up to this many rows run on one torc
 def torch_threads_for(rows: int):
     """Per-step policy work on `rows` rows (rollout, evaluation): at a few hundred rows each op is microseconds of
     work, and handing it to a second OpenMP thread costs more than it saves; on busy cores a descheduled worker stalls
-    the op for a scheduler tick (8 ms for a 128 x 64 x 64 linear on a loaded 2-core machine, 0.07 ms on one thread).
+    the op for a scheduler tick.
     So up to SMALL_BATCH_ROWS rows the block runs on one torch thread. The numbers are the same on one thread or two
     (tests/test_identical_metrics.py); the update's minibatches keep --torch-threads."""
     threads = torch.get_num_threads()
