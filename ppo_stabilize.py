@@ -17,13 +17,15 @@ import csv
 import dataclasses
 import fcntl
 import hashlib
+import io
 import json
 import math
 import os
+import re
 import sys
 import time
 from dataclasses import dataclass
-from typing import Callable, Dict, NamedTuple, Optional, Tuple
+from typing import Callable, Dict, Literal, NamedTuple, Optional, Tuple, get_args
 
 import gymnasium as gym
 import mujoco
@@ -35,23 +37,28 @@ from mujoco import rollout as mj_rollout
 
 ASSETS = os.path.join(os.path.dirname(os.path.abspath(__file__)), "assets")
 EVAL_BANK_SEED = 20270101  # one fixed seed: the evaluation bank is identical across runs, betas and training seeds
-OBS_MODES = ("full", "no-velocity")
-PRESETS = ("cpu", "paper")
+# the choices of the CLI, as types: --help lists them and tyro refuses anything else (TASKS etc. must match them)
+TaskName = Literal["acrobot", "pendubot", "cartpole", "double_cartpole", "quadcopter", "franka", "humanoid"]
+FrankaTarget = Literal["full", "partial"]
+ObsMode = Literal["full", "no-velocity"]
+Preset = Literal["cpu", "paper"]
+Activation = Literal["elu", "lrelu", "relu", "tanh"]
+OBS_MODES, PRESETS = get_args(ObsMode), get_args(Preset)
 
 
 @dataclass
 class Args:
     # --- experiment ---
-    task: str = "cartpole"
-    """task name: acrobot, pendubot, cartpole, double_cartpole, quadcopter, franka, humanoid"""
-    franka_target: Optional[str] = None
+    task: TaskName = "cartpole"
+    """task (the rows of TASKS: Tables 1 and 4)"""
+    franka_target: Optional[FrankaTarget] = None
     """Franka Reach reward variant (Fig. 6): 'full' (joint error e_q; the default) or 'partial' (hand orientation
     error d_R instead); only with --task franka"""
     beta: float = 0.0
     """velocity-penalty weight beta in r_beta = r0 - beta * min(e_v, c) (Table 1); must be >= 0"""
     velocity_cap: Optional[float] = None
     """cap c on the velocity error, e_v^(c) = min(e_v, c) (eq. 3 / generic_velocity_cap); None = uncapped"""
-    obs: str = "full"
+    obs: ObsMode = "full"
     """policy observation: 'full' (configuration + velocities) or 'no-velocity' (every velocity removed)"""
     speed_limit: Optional[float] = None
     """planar tasks only: clamp of the hinge speeds in rad/s after every control step (None: the task's 20; the
@@ -59,7 +66,7 @@ class Args:
     cart_damping: Optional[float] = None
     """cartpole and double_cartpole only: viscous damping of the cart's slider in N s/m (None: the MJCF's 0; Isaac
     Lab's cartpole drive has 10); part of the run's config and name"""
-    preset: str = "cpu"
+    preset: Preset = "cpu"
     """'cpu': per-task settings tuned for 2 CPU cores; 'paper': exactly Tables 5-6 (4096 envs x 600 steps)"""
     seed: int = 0
     """seed of torch, of the training environments' initial states and of the minibatch order"""
@@ -89,8 +96,8 @@ class Args:
     """checkpoint + evaluation every this many iterations (and at the last iteration) (None: the preset's value)"""
     hidden: Optional[Tuple[int, ...]] = None
     """hidden widths of the actor and of the critic, e.g. --hidden 64 64 (None: the preset's value)"""
-    activation: Optional[str] = None
-    """hidden activation: elu, lrelu, relu, tanh (None: the preset's value)"""
+    activation: Optional[Activation] = None
+    """hidden activation (None: the preset's value)"""
     eval_bank_size: Optional[int] = None
     """number of fixed initial states in the evaluation bank (None: the task's, 128 as the paper)"""
 
@@ -124,6 +131,29 @@ class Args:
 
 class ConfigError(ValueError):
     """Bad user input: reported as one line, exit status 2, nothing written."""
+
+
+def parse_cli(cls, argv=None, **kwargs):
+    """tyro.cli, except that a bad command line (an unknown choice, a malformed number) is reported as one line,
+    'error: <tyro's message>', with tyro's exit status 2, instead of tyro's framed box. Used by every script."""
+    captured = io.StringIO()
+    try:
+        with contextlib.redirect_stderr(captured):
+            return tyro.cli(cls, args=argv, **kwargs)
+    except SystemExit as exc:
+        text = captured.getvalue()
+        if exc.code:
+            message = []
+            for line in text.splitlines()[1:]:  # the first line is the frame's top, with the error's title
+                line = re.sub(r"^\s*[│|]\s?|\s*[│|]\s*$", "", line).strip()
+                if re.fullmatch(r"[─\-+╰╯ ]*", line):  # the separator before tyro's help hint, or the frame's bottom
+                    if message:
+                        break
+                    continue
+                message.append(line)
+            text = "error: " + " ".join(message or [text.strip()]) + "\n"
+        sys.stderr.write(text)
+        raise
 
 
 # ----------------------------------------------------------------------------------------------------------------
@@ -176,8 +206,18 @@ class Task:
     cart_damping: float = 0.0  # viscous damping (N s/m) set on the slider's dof when the env loads the model
 
 
-def planar_task(name, xml, n_links, cart, r0_offset, cpu_preset, init_noise=0.2, cart_noise=0.5,
-                hinge_speed_limit=20.0, cart_speed_limit=10.0) -> Task:
+def planar_task(
+    name,
+    xml,
+    n_links,
+    cart,
+    r0_offset,
+    cpu_preset,
+    init_noise=0.2,
+    cart_noise=0.5,
+    hinge_speed_limit=20.0,
+    cart_speed_limit=10.0,
+) -> Task:
     """The four planar swing-ups. qpos = [cart x]? + [theta1, theta2 (relative)]?; 0 is upright, pi hangs down.
     Joint speeds are clamped (20 rad/s, 10 m/s): with no damping, pumping would otherwise spin the links up without
     bound (hundreds of rad/s within an episode). The clamp is far outside the success set (0.5 rad/s), so it adds no
@@ -185,7 +225,7 @@ def planar_task(name, xml, n_links, cart, r0_offset, cpu_preset, init_noise=0.2,
     first_hinge = 1 if cart else 0
 
     def absolute_angles(qpos):  # theta1, theta2a = theta1 + theta2, ...
-        return np.cumsum(qpos[:, first_hinge:first_hinge + n_links], axis=1)
+        return np.cumsum(qpos[:, first_hinge : first_hinge + n_links], axis=1)
 
     def observe(s: PhysState, with_velocity: bool):
         hinge = s.qpos[:, first_hinge:]
@@ -216,20 +256,36 @@ def planar_task(name, xml, n_links, cart, r0_offset, cpu_preset, init_noise=0.2,
         qvel = rng.uniform(-init_noise, init_noise, size=(n, nq))
         return qpos, qvel, np.zeros((n, 0))
 
-    return Task(name=name, xml=xml, control_hz=60.0, episode_steps=600, eval_bank_size=128, goal_dim=0,
-                observe=observe, reward_terms=reward_terms, success=success, sample_initial=sample_initial,
-                terminated=None, cpu_preset=cpu_preset,
-                speed_limit=np.array([cart_speed_limit] * cart + [hinge_speed_limit] * n_links),
-                hinge_dofs=tuple(range(first_hinge, first_hinge + n_links)), cart_dof=0 if cart else None)
+    return Task(
+        name=name,
+        xml=xml,
+        control_hz=60.0,
+        episode_steps=600,
+        eval_bank_size=128,
+        goal_dim=0,
+        observe=observe,
+        reward_terms=reward_terms,
+        success=success,
+        sample_initial=sample_initial,
+        terminated=None,
+        cpu_preset=cpu_preset,
+        speed_limit=np.array([cart_speed_limit] * cart + [hinge_speed_limit] * n_links),
+        hinge_dofs=tuple(range(first_hinge, first_hinge + n_links)),
+        cart_dof=0 if cart else None,
+    )
 
 
 def quat_to_matrix(quat: np.ndarray) -> np.ndarray:
     """Rotation matrices (N, 3, 3) of unit quaternions (N, 4) in MuJoCo's (w, x, y, z) order (body to world)."""
     w, x, y, z = quat[:, 0], quat[:, 1], quat[:, 2], quat[:, 3]
-    return np.stack([
-        np.stack([1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)], axis=1),
-        np.stack([2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)], axis=1),
-        np.stack([2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)], axis=1)], axis=1)
+    return np.stack(
+        [
+            np.stack([1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)], axis=1),
+            np.stack([2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)], axis=1),
+            np.stack([2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)], axis=1),
+        ],
+        axis=1,
+    )
 
 
 def matrix_to_quat(rot: np.ndarray) -> np.ndarray:
@@ -280,8 +336,12 @@ def quadcopter_task(cpu_preset) -> Task:
         # Table 4: d_p < 0.10 m, ||v_body|| < 0.20 m/s, ||omega_body|| < 0.30 rad/s, tilt < 0.15 rad
         rot, v_body, omega = body_frame(s)
         tilt = np.arccos(np.clip(rot[:, 2, 2], -1.0, 1.0))
-        return ((np.linalg.norm(s.goal - s.qpos[:, :3], axis=1) < 0.10) & (np.linalg.norm(v_body, axis=1) < 0.20)
-                & (np.linalg.norm(omega, axis=1) < 0.30) & (tilt < 0.15))
+        return (
+            (np.linalg.norm(s.goal - s.qpos[:, :3], axis=1) < 0.10)
+            & (np.linalg.norm(v_body, axis=1) < 0.20)
+            & (np.linalg.norm(omega, axis=1) < 0.30)
+            & (tilt < 0.15)
+        )
 
     def sample_initial(rng: np.random.Generator, n: int):
         # Isaac Lab: start at rest at (0, 0, 0.5), level; goal xy ~ U(-2, 2) m, z ~ U(0.5, 1.5) m
@@ -289,23 +349,53 @@ def quadcopter_task(cpu_preset) -> Task:
         goal = np.concatenate([rng.uniform(-2.0, 2.0, (n, 2)), rng.uniform(0.5, 1.5, (n, 1))], axis=1)
         return qpos, np.zeros((n, 6)), goal
 
-    return Task(name="quadcopter", xml="quadcopter.xml", control_hz=50.0, episode_steps=600, eval_bank_size=128,
-                goal_dim=3, observe=observe, reward_terms=reward_terms, success=success,
-                sample_initial=sample_initial, terminated=None, cpu_preset=cpu_preset,
-                # PhysX-style velocity limits (10 m/s, 40 rad/s per component): the 0.01 N m moments give 400 rad/s^2,
-                # so random actions would otherwise spin the body up until the integrator fails
-                speed_limit=np.array([10.0] * 3 + [40.0] * 3))
+    return Task(
+        name="quadcopter",
+        xml="quadcopter.xml",
+        control_hz=50.0,
+        episode_steps=600,
+        eval_bank_size=128,
+        goal_dim=3,
+        observe=observe,
+        reward_terms=reward_terms,
+        success=success,
+        sample_initial=sample_initial,
+        terminated=None,
+        cpu_preset=cpu_preset,
+        # PhysX-style velocity limits (10 m/s, 40 rad/s per component): the 0.01 N m moments give 400 rad/s^2,
+        # so random actions would otherwise spin the body up until the integrator fails
+        speed_limit=np.array([10.0] * 3 + [40.0] * 3),
+    )
 
 
 # Panda forward kinematics: modified DH (Craig), T_i = RotX(alpha_{i-1}) TransX(a_{i-1}) RotZ(theta_i) TransZ(d_i),
-# rows (a_{i-1}, d_i, alpha_{i-1}) for joints 1-7 (robots.md 4.1); then the flange (d = 0.107) and the hand, which
-# is yawed -45 degrees about the flange z (menagerie's panda_hand frame, Isaac Lab's end-effector body).
-PANDA_DH = np.array([[0.0, 0.333, 0.0], [0.0, 0.0, -np.pi / 2], [0.0, 0.316, np.pi / 2], [0.0825, 0.0, np.pi / 2],
-                     [-0.0825, 0.384, -np.pi / 2], [0.0, 0.0, np.pi / 2], [0.088, 0.0, np.pi / 2]])
+# rows (a_{i-1}, d_i, alpha_{i-1}) for joints 1-7 (Franka's modified-DH table, docs/tasks.md); then the flange
+# (d = 0.107) and the hand, which is yawed -45 degrees about the flange z (menagerie's panda_hand frame, Isaac
+# Lab's end-effector body).
+PANDA_DH = np.array(
+    [
+        [0.0, 0.333, 0.0],
+        [0.0, 0.0, -np.pi / 2],
+        [0.0, 0.316, np.pi / 2],
+        [0.0825, 0.0, np.pi / 2],
+        [-0.0825, 0.384, -np.pi / 2],
+        [0.0, 0.0, np.pi / 2],
+        [0.088, 0.0, np.pi / 2],
+    ]
+)
 PANDA_FLANGE, PANDA_HAND_YAW = 0.107, -np.pi / 4
 PANDA_DEFAULT = np.array([0.0, -0.569, 0.0, -2.810, 0.0, 3.037, 0.741])  # Isaac Lab FRANKA_PANDA_CFG
-PANDA_LIMITS = np.array([[-2.8973, 2.8973], [-1.7628, 1.7628], [-2.8973, 2.8973], [-3.0718, -0.0698],
-                         [-2.8973, 2.8973], [-0.0175, 3.7525], [-2.8973, 2.8973]])
+PANDA_LIMITS = np.array(
+    [
+        [-2.8973, 2.8973],
+        [-1.7628, 1.7628],
+        [-2.8973, 2.8973],
+        [-3.0718, -0.0698],
+        [-2.8973, 2.8973],
+        [-0.0175, 3.7525],
+        [-2.8973, 2.8973],
+    ]
+)
 PANDA_MAX_SPEED = np.array([2.175] * 4 + [2.61] * 3)  # rad/s, franka_ros (Isaac Lab 2.x velocity limits)
 
 
@@ -372,10 +462,22 @@ def franka_task(target: str, cpu_preset) -> Task:
         pos, rot = panda_hand_pose(q_target)
         return qpos, np.zeros((n, 7)), np.concatenate([q_target, pos, matrix_to_quat(rot)], axis=1)
 
-    return Task(name="franka", xml="franka.xml", control_hz=30.0, episode_steps=600, eval_bank_size=128,
-                goal_dim=14, observe=observe, reward_terms=reward_terms, success=success,
-                sample_initial=sample_initial, terminated=None, speed_limit=PANDA_MAX_SPEED, cpu_preset=cpu_preset,
-                success_parts=success_parts)
+    return Task(
+        name="franka",
+        xml="franka.xml",
+        control_hz=30.0,
+        episode_steps=600,
+        eval_bank_size=128,
+        goal_dim=14,
+        observe=observe,
+        reward_terms=reward_terms,
+        success=success,
+        sample_initial=sample_initial,
+        terminated=None,
+        speed_limit=PANDA_MAX_SPEED,
+        cpu_preset=cpu_preset,
+        success_parts=success_parts,
+    )
 
 
 def pseudo_huber(x: np.ndarray) -> np.ndarray:
@@ -449,20 +551,38 @@ def humanoid_task(cpu_preset, paper_preset) -> Task:
         # paper: e_stand, a zeroth-order pseudo-Huber combination of root orientation, calibrated root height,
         # joint-mean error and joint-max error
         joints = np.abs(s.qpos[:, 7:])
-        x = np.stack([np.arccos(np.clip(rot[:, 2, 2], -1.0, 1.0)) / 0.3, (s.qpos[:, 2] - stand_height) / 0.15,
-                      joints.mean(axis=1) / 0.3, joints.max(axis=1) / 0.8], axis=1)
+        x = np.stack(
+            [
+                np.arccos(np.clip(rot[:, 2, 2], -1.0, 1.0)) / 0.3,
+                (s.qpos[:, 2] - stand_height) / 0.15,
+                joints.mean(axis=1) / 0.3,
+                joints.max(axis=1) / 0.8,
+            ],
+            axis=1,
+        )
         return pseudo_huber(np.clip(x, -3.0, 3.0)).mean(axis=1)
 
     def observe(s: PhysState, with_velocity: bool):
         rot, forward, to_target, d_xy, heading_proj, joint_scaled = features(s)
-        target_heading_frame = np.stack([forward[:, 0] * to_target[:, 0] + forward[:, 1] * to_target[:, 1],
-                                         forward[:, 0] * to_target[:, 1] - forward[:, 1] * to_target[:, 0]], 1)
+        target_heading_frame = np.stack(
+            [
+                forward[:, 0] * to_target[:, 0] + forward[:, 1] * to_target[:, 1],
+                forward[:, 0] * to_target[:, 1] - forward[:, 1] * to_target[:, 0],
+            ],
+            1,
+        )
         parts = [s.qpos[:, 2:3]]
         if with_velocity:
             v_body = np.einsum("nji,nj->ni", rot, s.qvel[:, :3])
             parts += [v_body, HUMANOID_OMEGA_SCALE * s.qvel[:, 3:6]]
-        parts += [-rot[:, 2, :], target_heading_frame, d_xy[:, None], rot[:, 2:3, 2], heading_proj[:, None],
-                  joint_scaled]
+        parts += [
+            -rot[:, 2, :],
+            target_heading_frame,
+            d_xy[:, None],
+            rot[:, 2:3, 2],
+            heading_proj[:, None],
+            joint_scaled,
+        ]
         if with_velocity:
             parts.append(HUMANOID_QVEL_SCALE * s.qvel[:, 6:])
         return np.concatenate(parts, axis=1)
@@ -475,19 +595,34 @@ def humanoid_task(cpu_preset, paper_preset) -> Task:
         ctrl = s.ctrl if s.ctrl is not None else np.zeros((len(s.qpos), len(joint_lo)))
         gate = braking_gate(d_xy)
         heading = 0.5 * np.minimum(1.0, heading_proj / 0.8)
-        r_default_zo = (HUMANOID_ALIVE + 0.1 * (up_proj > 0.93) + (1.0 - gate) * heading
-                        - 0.01 * np.square(ctrl).sum(axis=1) - (joint_scaled > 0.98).sum(axis=1))
-        r0 = (r_default_zo - (2.0 - gate) * np.tanh(d_xy / 1.0) + 2.0 * logistic((0.35 - d_xy) / 0.04)
-              - 3.0 * gate * stand_error(s, rot))
-        e_v = (np.square(s.qvel[:, :3]).sum(axis=1) + np.square(HUMANOID_OMEGA_SCALE * s.qvel[:, 3:6]).sum(axis=1)
-               + np.square(HUMANOID_QVEL_SCALE * s.qvel[:, 6:]).sum(axis=1))
+        r_default_zo = (
+            HUMANOID_ALIVE
+            + 0.1 * (up_proj > 0.93)
+            + (1.0 - gate) * heading
+            - 0.01 * np.square(ctrl).sum(axis=1)
+            - (joint_scaled > 0.98).sum(axis=1)
+        )
+        r0 = (
+            r_default_zo
+            - (2.0 - gate) * np.tanh(d_xy / 1.0)
+            + 2.0 * logistic((0.35 - d_xy) / 0.04)
+            - 3.0 * gate * stand_error(s, rot)
+        )
+        e_v = (
+            np.square(s.qvel[:, :3]).sum(axis=1)
+            + np.square(HUMANOID_OMEGA_SCALE * s.qvel[:, 3:6]).sum(axis=1)
+            + np.square(HUMANOID_QVEL_SCALE * s.qvel[:, 6:]).sum(axis=1)
+        )
         return r0, e_v
 
     def success(s: PhysState):
         # Table 4: d_xy < 0.35 m, ||v_root|| < 0.35 m/s, ||omega_root|| < 0.75 rad/s
         d_xy = np.linalg.norm(s.goal - s.qpos[:, :2], axis=1)
-        return ((d_xy < 0.35) & (np.linalg.norm(s.qvel[:, :3], axis=1) < 0.35)
-                & (np.linalg.norm(s.qvel[:, 3:6], axis=1) < 0.75))
+        return (
+            (d_xy < 0.35)
+            & (np.linalg.norm(s.qvel[:, :3], axis=1) < 0.35)
+            & (np.linalg.norm(s.qvel[:, 3:6], axis=1) < 0.75)
+        )
 
     def fallen(s: PhysState):
         return s.qpos[:, 2] < HUMANOID_FALL_HEIGHT
@@ -499,15 +634,29 @@ def humanoid_task(cpu_preset, paper_preset) -> Task:
         goal = np.stack([distance * np.cos(bearing), distance * np.sin(bearing)], axis=1)
         return qpos, np.zeros((n, model.nv)), goal
 
-    return Task(name="humanoid", xml="humanoid.xml", control_hz=60.0, episode_steps=600, eval_bank_size=640,
-                goal_dim=2, observe=observe, reward_terms=reward_terms, success=success,
-                sample_initial=sample_initial, terminated=fallen, speed_limit=None, cpu_preset=cpu_preset,
-                fall_reward_rate=-HUMANOID_ALIVE, paper_preset=paper_preset)
+    return Task(
+        name="humanoid",
+        xml="humanoid.xml",
+        control_hz=60.0,
+        episode_steps=600,
+        eval_bank_size=640,
+        goal_dim=2,
+        observe=observe,
+        reward_terms=reward_terms,
+        success=success,
+        sample_initial=sample_initial,
+        terminated=fallen,
+        speed_limit=None,
+        cpu_preset=cpu_preset,
+        fall_reward_rate=-HUMANOID_ALIVE,
+        paper_preset=paper_preset,
+    )
 
 
-# CPU preset shared by all tasks, then per-task overrides (tuned on 2 cores; see README "Presets"). ELU, not the
-# paper's LeakyReLU: with [64, 64] LeakyReLU nets, 2 of 3 cartpole seeds first learned to keep still while the critic
-# caught up with the return scale (results/tuning/).
+# fmt: off
+# The presets and the task table, laid out as Tables 5-6 and Tables 1 / 4 (one row per task).
+# CPU preset shared by all tasks, then per-task overrides: sized for 2 cores; how it differs from Tables 5-6 and which
+# seeds chose each value: docs/ppo_stabilize.md (Presets; Implementation details 1-3).
 CPU_PRESET = dict(num_envs=128, num_steps=600, iterations=300, checkpoint_interval=10, hidden=(64, 64),
                   activation="elu", learning_rate=1e-3, desired_kl=0.01, init_std=0.7, entropy_coef=0.005,
                   action_clip=None)
@@ -523,20 +672,20 @@ TASKS: Dict[str, Task] = {
         planar_task("pendubot", "pendubot.xml", 2, False, 1.0, dict(iterations=400)),
         planar_task("cartpole", "cartpole.xml", 1, True, 1.0, dict(iterations=200)),
         planar_task("double_cartpole", "double_cartpole.xml", 2, True, 2.0, dict(iterations=600)),
-        # quadcopter: Isaac Lab's entropy 0 (its runner config): with 0.005 (and no heading in the observation), seed
-        # 0's std was still 0.47 after 300 iterations (moment noise ~200 rad/s^2) and its hover kept |omega| ~ 1.8 rad/s;
-        # the two changes were made together (README, Presets)
+        # quadcopter: entropy 0, Isaac Lab's runner value (docs/ppo_stabilize.md, Implementation details 2)
         quadcopter_task(dict(iterations=400, entropy_coef=0.0)),
         franka_task("full", dict(iterations=300)),
-        # humanoid: Tables 5-6's humanoid column for the paper preset; CPU preset below (README, Presets)
+        # humanoid: CPU-preset overrides, then Tables 5-6's humanoid column as its paper preset
         humanoid_task(dict(iterations=500, checkpoint_interval=20, hidden=(128, 128), entropy_coef=0.0,
                            action_clip=1.0),
                       dict(iterations=1500, hidden=(400, 200, 100), activation="elu", learning_rate=1e-4,
                            desired_kl=0.008, init_std=1.0, entropy_coef=0.0, action_clip=1.0)),
     ]
 }
+# fmt: on
 # --franka-target: the two reward variants of Franka Reach (Fig. 6), same targets and observation
 FRANKA_TARGETS = {"full": TASKS["franka"], "partial": franka_task("partial", TASKS["franka"].cpu_preset)}
+assert tuple(TASKS) == get_args(TaskName) and tuple(FRANKA_TARGETS) == get_args(FrankaTarget)
 
 
 def task_of(cfg: dict) -> Task:
@@ -559,9 +708,17 @@ def task_of(cfg: dict) -> Task:
 class StabilizeVecEnv(gym.vector.VectorEnv):
     metadata = {"autoreset_mode": gym.vector.AutoresetMode.SAME_STEP}
 
-    def __init__(self, task: Task, num_envs: int, obs_mode: str = "full", beta: float = 0.0,
-                 velocity_cap: Optional[float] = None, seed: int = 0, sim_threads: Optional[int] = None,
-                 gamma: float = 0.99):
+    def __init__(
+        self,
+        task: Task,
+        num_envs: int,
+        obs_mode: str = "full",
+        beta: float = 0.0,
+        velocity_cap: Optional[float] = None,
+        seed: int = 0,
+        sim_threads: Optional[int] = None,
+        gamma: float = 0.99,
+    ):
         self.task, self.num_envs, self.beta, self.velocity_cap = task, num_envs, beta, velocity_cap
         self.fall_reward = task.fall_reward_rate / (1.0 - gamma) if task.fall_reward_rate else 0.0
         self.with_velocity = obs_mode == "full"
@@ -599,8 +756,9 @@ class StabilizeVecEnv(gym.vector.VectorEnv):
     # --- state views ---
     def _phys(self) -> PhysState:
         nq, nv = self.model.nq, self.model.nv
-        return PhysState(self.state[:, 1:1 + nq], self.state[:, 1 + nq:1 + nq + nv], self.sensor, self.goal,
-                         self.applied_ctrl)
+        return PhysState(
+            self.state[:, 1 : 1 + nq], self.state[:, 1 + nq : 1 + nq + nv], self.sensor, self.goal, self.applied_ctrl
+        )
 
     def _observe(self) -> np.ndarray:
         return self.task.observe(self._phys(), self.with_velocity).astype(np.float32)
@@ -608,8 +766,8 @@ class StabilizeVecEnv(gym.vector.VectorEnv):
     def _set_states(self, idx: np.ndarray, qpos: np.ndarray, qvel: np.ndarray, goal: np.ndarray):
         nq, nv = self.model.nq, self.model.nv
         self.state[idx] = 0.0  # time 0, act 0
-        self.state[idx, 1:1 + nq] = qpos
-        self.state[idx, 1 + nq:1 + nq + nv] = qvel
+        self.state[idx, 1 : 1 + nq] = qpos
+        self.state[idx, 1 + nq : 1 + nq + nv] = qvel
         self.goal[idx] = goal
         self.episode_step[idx] = 0
         if self.model.nsensordata:  # sensors of reset states (only on resets: a Python loop over reset envs)
@@ -641,24 +799,38 @@ class StabilizeVecEnv(gym.vector.VectorEnv):
 
     def step(self, actions):
         task, m = self.task, self.model
-        np.clip(np.asarray(actions, dtype=np.float64).reshape(self.num_envs, m.nu), self._ctrl_lo, self._ctrl_hi,
-                out=self.applied_ctrl)  # what MuJoCo applies (every actuator is ctrllimited)
+        np.clip(
+            np.asarray(actions, dtype=np.float64).reshape(self.num_envs, m.nu),
+            self._ctrl_lo,
+            self._ctrl_hi,
+            out=self.applied_ctrl,
+        )  # what MuJoCo applies (every actuator is ctrllimited)
         self._ctrl[:] = self.applied_ctrl[:, None, :]
         started = time.perf_counter()
-        self._pool.rollout(self._models, self._datas, self.state, self._ctrl, control_spec=mujoco.mjtState.mjSTATE_CTRL,
-                           skip_checks=True, nstep=self.substeps, state=self._out, sensordata=self._sens_out)
+        self._pool.rollout(
+            self._models,
+            self._datas,
+            self.state,
+            self._ctrl,
+            control_spec=mujoco.mjtState.mjSTATE_CTRL,
+            skip_checks=True,
+            nstep=self.substeps,
+            state=self._out,
+            sensordata=self._sens_out,
+        )
         self.physics_s += time.perf_counter() - started
         self.physics_calls += 1
         new_state, new_sensor = self._out[:, -1], self._sens_out[:, -1]
         # divergence: a MuJoCo warning stops that rollout (its time stops advancing) or the state is not finite.
         # The env keeps its last valid (pre-step) state, which gives this step's reward and final_obs, and is reset.
         diverged = ~np.isfinite(new_state).all(axis=1) | (
-            new_state[:, 0] < self.state[:, 0] + self.dt - 0.5 * m.opt.timestep)
+            new_state[:, 0] < self.state[:, 0] + self.dt - 0.5 * m.opt.timestep
+        )
         if diverged.any():
             new_state[diverged], new_sensor[diverged] = self.state[diverged], self.sensor[diverged]
         self.state[:], self.sensor[:] = new_state, new_sensor
         if task.speed_limit is not None:
-            qvel = self.state[:, 1 + m.nq:1 + m.nq + m.nv]
+            qvel = self.state[:, 1 + m.nq : 1 + m.nq + m.nv]
             np.clip(qvel, -task.speed_limit, task.speed_limit, out=qvel)
         s = self._phys()
         r0, e_v = task.reward_terms(s)
@@ -693,9 +865,14 @@ class StabilizeVecEnv(gym.vector.VectorEnv):
 
     # --- snapshots for exact resume ---
     def snapshot(self) -> dict:
-        return dict(state=self.state.copy(), goal=self.goal.copy(), sensor=self.sensor.copy(),
-                    episode_step=self.episode_step.copy(), rng=self.rng.bit_generator.state,
-                    diverged_total=self.diverged_total)
+        return dict(
+            state=self.state.copy(),
+            goal=self.goal.copy(),
+            sensor=self.sensor.copy(),
+            episode_step=self.episode_step.copy(),
+            rng=self.rng.bit_generator.state,
+            diverged_total=self.diverged_total,
+        )
 
     def restore(self, snap: dict):
         self.state[:], self.goal[:], self.sensor[:] = snap["state"], snap["goal"], snap["sensor"]
@@ -711,9 +888,10 @@ def eval_bank(task: Task, size: int):
 
 # ----------------------------------------------------------------------------------------------------------------
 # Agent: separate actor and critic MLPs, scalar state-independent std, empirical observation normalization
-# (rsl_rl: Table 5; rsl_rl_ppo.md facts 3-12).
+# (rsl_rl: Table 5; docs/rsl_rl_semantics.md sections 3-12).
 # ----------------------------------------------------------------------------------------------------------------
 ACTIVATIONS = {"elu": nn.ELU, "lrelu": nn.LeakyReLU, "relu": nn.ReLU, "tanh": nn.Tanh}
+assert tuple(ACTIVATIONS) == get_args(Activation)
 
 
 class EmpiricalNormalization(nn.Module):
@@ -805,7 +983,7 @@ def torch_threads_for(rows: int):
 
 
 # ----------------------------------------------------------------------------------------------------------------
-# PPO pieces (rsl_rl_ppo.md facts 13-26)
+# PPO pieces (docs/rsl_rl_semantics.md sections 13-26; "rsl_rl §N" below is its section N)
 # ----------------------------------------------------------------------------------------------------------------
 # Diagonal-Gaussian formulas, per action dimension: torch.distributions.Normal's log_prob and entropy and its
 # Normal-Normal KL, written out with the same operations in the same order (bit-identical values and gradients,
@@ -814,7 +992,7 @@ LOG_SQRT_2PI = math.log(math.sqrt(2 * math.pi))
 
 
 def gaussian_log_prob(x, mean, std):
-    return -((x - mean) ** 2) / (2 * std ** 2) - std.log() - LOG_SQRT_2PI
+    return -((x - mean) ** 2) / (2 * std**2) - std.log() - LOG_SQRT_2PI
 
 
 def gaussian_entropy(std):
@@ -829,8 +1007,8 @@ def gaussian_kl(mean_p, std_p, mean_q, std_q):
 
 
 def compute_gae(rewards, values, dones, last_values, gamma: float, lam: float):
-    """GAE over [T, N] tensors; `rewards` already contain the time-out bootstrap gamma * V(s_t) (fact 14).
-    Returns (returns, advantages). dones cut the recursion for terminations and time-outs alike (fact 15)."""
+    """GAE over [T, N] tensors; `rewards` already contain the time-out bootstrap gamma * V(s_t) (rsl_rl §14).
+    Returns (returns, advantages). dones cut the recursion for terminations and time-outs alike (rsl_rl §15)."""
     T = rewards.shape[0]
     advantages = torch.zeros_like(rewards)
     next_adv = torch.zeros_like(last_values)
@@ -845,12 +1023,12 @@ def compute_gae(rewards, values, dones, last_values, gamma: float, lam: float):
 
 
 def bootstrap_time_outs(rewards, values, time_outs, gamma: float):
-    """rsl_rl time-out bootstrapping (fact 14): r_t += gamma * V(s_t) on time-out steps, V of the pre-step obs."""
+    """rsl_rl time-out bootstrapping (rsl_rl §14): r_t += gamma * V(s_t) on time-out steps, V of the pre-step obs."""
     return rewards + gamma * values * time_outs
 
 
 def adaptive_lr(lr: float, kl_mean: float, desired_kl: float) -> float:
-    """rsl_rl's adaptive schedule (fact 25), applied every minibatch."""
+    """rsl_rl's adaptive schedule (rsl_rl §25), applied every minibatch."""
     if kl_mean > 2.0 * desired_kl:
         return max(1e-5, lr / 1.5)
     if 0.0 < kl_mean < desired_kl / 2.0:
@@ -858,16 +1036,18 @@ def adaptive_lr(lr: float, kl_mean: float, desired_kl: float) -> float:
     return lr
 
 
-def ppo_update(agent: Agent, optimizer: torch.optim.Optimizer, batch: dict, cfg: dict, lr: float,
-               generator: torch.Generator):
-    """5 epochs x 4 minibatches over one randperm reused every epoch (fact 17). Returns (lr, stats)."""
+def ppo_update(
+    agent: Agent, optimizer: torch.optim.Optimizer, batch: dict, cfg: dict, lr: float, generator: torch.Generator
+):
+    """5 epochs x 4 minibatches over one randperm reused every epoch (rsl_rl §17). Returns (lr, stats)."""
     n = batch["obs"].shape[0]
     mb_size = n // cfg["minibatches"]
     perm = torch.randperm(n, generator=generator).to(batch["obs"].device)
     # the same perm every epoch: gather each minibatch once (fresh tensors, as a per-epoch gather makes them)
     used = ("obs", "actions", "mu", "sigma", "advantages", "log_prob", "values", "returns")
-    minibatches = [{key: batch[key][perm[k * mb_size:(k + 1) * mb_size]] for key in used}
-                   for k in range(cfg["minibatches"])]
+    minibatches = [
+        {key: batch[key][perm[k * mb_size : (k + 1) * mb_size]] for key in used} for k in range(cfg["minibatches"])
+    ]
     stats = {"policy_loss": 0.0, "value_loss": 0.0, "entropy": 0.0, "kl": 0.0, "clip_fraction": 0.0}
     n_updates = 0
     eps = cfg["clip_param"]
@@ -877,7 +1057,7 @@ def ppo_update(agent: Agent, optimizer: torch.optim.Optimizer, batch: dict, cfg:
             mean, std, values = agent.mean_std_value(obs)
             log_prob = gaussian_log_prob(actions, mean, std).sum(-1)
             entropy = gaussian_entropy(std).sum(-1)
-            with torch.no_grad():  # KL(old || new), summed over action dims, mean over the minibatch (fact 24)
+            with torch.no_grad():  # KL(old || new), summed over action dims, mean over the minibatch (rsl_rl §24)
                 kl_mean = gaussian_kl(mb["mu"], mb["sigma"], mean, std).sum(-1).mean().item()
             if cfg["desired_kl"] is not None:
                 lr = adaptive_lr(lr, kl_mean, cfg["desired_kl"])
@@ -885,14 +1065,14 @@ def ppo_update(agent: Agent, optimizer: torch.optim.Optimizer, batch: dict, cfg:
                     g["lr"] = lr
             adv = mb["advantages"]
             ratio = torch.exp(log_prob - mb["log_prob"])
-            surrogate = torch.max(-adv * ratio, -adv * ratio.clamp(1 - eps, 1 + eps)).mean()  # fact 19
+            surrogate = torch.max(-adv * ratio, -adv * ratio.clamp(1 - eps, 1 + eps)).mean()  # rsl_rl §19
             old_values, returns = mb["values"], mb["returns"]
             v_clipped = old_values + (values - old_values).clamp(-eps, eps)
-            value_loss = torch.max((values - returns).square(), (v_clipped - returns).square()).mean()  # fact 20
+            value_loss = torch.max((values - returns).square(), (v_clipped - returns).square()).mean()  # rsl_rl §20
             loss = surrogate + cfg["value_loss_coef"] * value_loss - cfg["entropy_coef"] * entropy.mean()
             optimizer.zero_grad()
             loss.backward()
-            nn.utils.clip_grad_norm_(agent.actor_parameters(), cfg["max_grad_norm"])  # fact 22 (v4/v5)
+            nn.utils.clip_grad_norm_(agent.actor_parameters(), cfg["max_grad_norm"])  # rsl_rl §22 (v4/v5)
             nn.utils.clip_grad_norm_(agent.critic.parameters(), cfg["max_grad_norm"])
             optimizer.step()
             stats["policy_loss"] += surrogate.item()
@@ -917,8 +1097,11 @@ def success_metrics(inside: np.ndarray, dt: float) -> dict:
     for t in range(T):  # vectorized over trajectories
         run = np.where(inside[t], run + 1, 0)
         np.maximum(longest, run, out=longest)
-    return {"success_rate": float(inside.any(axis=0).mean()), "dwell": float(dt * longest.mean()),
-            "occupancy": float(inside.mean())}
+    return {
+        "success_rate": float(inside.any(axis=0).mean()),
+        "dwell": float(dt * longest.mean()),
+        "occupancy": float(inside.mean()),
+    }
 
 
 def better_evaluation(new: dict, best: Optional[dict]) -> bool:
@@ -953,9 +1136,12 @@ def evaluate(agent: Agent, env: StabilizeVecEnv, bank, device, action_clip: Opti
                 ev_sum += info["e_v"][running].mean()
                 running_steps += 1
     metrics = success_metrics(np.stack(inside), env.dt)
-    metrics.update(mean_r0=float(r0_sum / max(running_steps, 1)), mean_e_v=float(ev_sum / max(running_steps, 1)),
-                   diverged=int(diverged.sum()),
-                   **{name: total / env.task.episode_steps for name, total in part_sums.items()})
+    metrics.update(
+        mean_r0=float(r0_sum / max(running_steps, 1)),
+        mean_e_v=float(ev_sum / max(running_steps, 1)),
+        diverged=int(diverged.sum()),
+        **{name: total / env.task.episode_steps for name, total in part_sums.items()},
+    )
     if env.task.terminated is not None:
         metrics["fell"] = int(fell.sum())  # trajectories of the bank that fell (terminated) within the episode
     return metrics
@@ -983,14 +1169,18 @@ def resolve_config(args: Args) -> dict:
         raise ConfigError(f"--franka-target {args.franka_target} is only for --task franka, not {args.task}")
     if args.speed_limit is not None:
         if not TASKS[args.task].hinge_dofs:
-            raise ConfigError(f"--speed-limit is only for the planar tasks "
-                              f"({', '.join(t for t in TASKS if TASKS[t].hinge_dofs)}), not {args.task}")
+            raise ConfigError(
+                f"--speed-limit is only for the planar tasks "
+                f"({', '.join(t for t in TASKS if TASKS[t].hinge_dofs)}), not {args.task}"
+            )
         if not args.speed_limit > 0:  # inf is allowed: no clamp
             raise ConfigError(f"--speed-limit must be > 0 rad/s (or None for the task's), got {args.speed_limit}")
     if args.cart_damping is not None:
         if TASKS[args.task].cart_dof is None:
-            raise ConfigError(f"--cart-damping is only for the tasks with a cart "
-                              f"({', '.join(t for t in TASKS if TASKS[t].cart_dof is not None)}), not {args.task}")
+            raise ConfigError(
+                f"--cart-damping is only for the tasks with a cart "
+                f"({', '.join(t for t in TASKS if TASKS[t].cart_dof is not None)}), not {args.task}"
+            )
         if not (args.cart_damping >= 0 and math.isfinite(args.cart_damping)):
             raise ConfigError(f"--cart-damping must be a finite number >= 0 N s/m, got {args.cart_damping}")
     if args.franka_target not in (None, *FRANKA_TARGETS):
@@ -1011,16 +1201,25 @@ def resolve_config(args: Args) -> dict:
     if cfg["eval_bank_size"] is None:
         cfg["eval_bank_size"] = task.eval_bank_size
     cfg["hidden"] = list(cfg["hidden"])
-    for key in ("num_envs", "num_steps", "iterations", "checkpoint_interval", "eval_bank_size", "epochs",
-                "minibatches"):
+    for key in (
+        "num_envs",
+        "num_steps",
+        "iterations",
+        "checkpoint_interval",
+        "eval_bank_size",
+        "epochs",
+        "minibatches",
+    ):
         if not cfg[key] >= 1:
             raise ConfigError(f"--{key.replace('_', '-')} must be >= 1, got {cfg[key]}")
     batch = cfg["num_envs"] * cfg["num_steps"]
     if batch < cfg["minibatches"]:
         raise ConfigError(f"num_envs * num_steps = {batch} is smaller than --minibatches {cfg['minibatches']}")
     if batch % cfg["minibatches"]:
-        raise ConfigError(f"num_envs * num_steps = {batch} is not divisible by --minibatches {cfg['minibatches']}; "
-                          f"rsl_rl's minibatch size batch // minibatches would silently drop the remainder")
+        raise ConfigError(
+            f"num_envs * num_steps = {batch} is not divisible by --minibatches {cfg['minibatches']}; "
+            f"rsl_rl's minibatch size batch // minibatches would silently drop the remainder"
+        )
     if not cfg["hidden"] or min(cfg["hidden"]) < 1:
         raise ConfigError(f"--hidden needs one or more positive widths, got {cfg['hidden']}")
     if cfg["activation"] not in ACTIVATIONS:
@@ -1029,11 +1228,14 @@ def resolve_config(args: Args) -> dict:
         if not cfg[key] > 0:
             raise ConfigError(f"--{key.replace('_', '-')} must be > 0, got {cfg[key]}")
     if task.fall_reward_rate and cfg["gamma"] == 1:
-        raise ConfigError(f"--gamma 1 is not allowed for {args.task}: its fall reward is "
-                          f"{task.fall_reward_rate:g} / (1 - gamma); choose gamma < 1")
+        raise ConfigError(
+            f"--gamma 1 is not allowed for {args.task}: its fall reward is "
+            f"{task.fall_reward_rate:g} / (1 - gamma); choose gamma < 1"
+        )
     if not 0 < cfg["gamma"] <= 1 or not 0 <= cfg["gae_lambda"] <= 1:
-        raise ConfigError(f"--gamma must be in (0, 1] and --gae-lambda in [0, 1], got {cfg['gamma']}, "
-                          f"{cfg['gae_lambda']}")
+        raise ConfigError(
+            f"--gamma must be in (0, 1] and --gae-lambda in [0, 1], got {cfg['gamma']}, {cfg['gae_lambda']}"
+        )
     for key in ("entropy_coef", "value_loss_coef"):
         if not cfg[key] >= 0:
             raise ConfigError(f"--{key.replace('_', '-')} must be >= 0, got {cfg[key]}")
@@ -1110,13 +1312,17 @@ def load_checkpoint(path: str, cfg: dict) -> dict:
     if saved["task"] != cfg["task"]:
         raise ConfigError(f"--resume {path}: checkpoint is for task {saved['task']!r}, not {cfg['task']!r}")
     if ckpt["obs_dim"] != observation_dim(cfg):
-        raise ConfigError(f"--resume {path}: checkpoint observation size {ckpt['obs_dim']} (obs={saved['obs']!r}) "
-                          f"does not match {observation_dim(cfg)} (obs={cfg['obs']!r})")
+        raise ConfigError(
+            f"--resume {path}: checkpoint observation size {ckpt['obs_dim']} (obs={saved['obs']!r}) "
+            f"does not match {observation_dim(cfg)} (obs={cfg['obs']!r})"
+        )
     # both configs' keys: a flag absent unless set (--speed-limit, --cart-damping) must match too
     differing = sorted(k for k in set(saved) | set(cfg) if k != "iterations" and saved.get(k) != cfg.get(k))
     if differing:
-        raise ConfigError(f"--resume {path}: config differs from the checkpoint's in {', '.join(differing)} "
-                          f"(only --iterations may change when resuming)")
+        raise ConfigError(
+            f"--resume {path}: config differs from the checkpoint's in {', '.join(differing)} "
+            f"(only --iterations may change when resuming)"
+        )
     ckpt["path"] = path
     return ckpt
 
@@ -1124,8 +1330,9 @@ def load_checkpoint(path: str, cfg: dict) -> dict:
 def observation_dim(cfg: dict) -> int:
     task = task_of(cfg)
     model = mujoco.MjModel.from_xml_path(os.path.join(ASSETS, task.xml))
-    s = PhysState(np.zeros((1, model.nq)), np.zeros((1, model.nv)), np.zeros((1, model.nsensordata)),
-                  np.zeros((1, task.goal_dim)))
+    s = PhysState(
+        np.zeros((1, model.nq)), np.zeros((1, model.nv)), np.zeros((1, model.nsensordata)), np.zeros((1, task.goal_dim))
+    )
     return task.observe(s, cfg["obs"] == "full").shape[1]
 
 
@@ -1152,8 +1359,11 @@ def set_aside_later_checkpoints(run_dir: str, ckpt: dict):
     """Resuming from an older checkpoint: move the later ones (an abandoned branch) into a subfolder, never delete
     them, and make best.pt the best of the branch being continued."""
     ckpt_dir = os.path.join(run_dir, "checkpoints")
-    later = [f for f in os.listdir(ckpt_dir) if f.startswith("model_") and f.endswith(".pt")
-             and int(f[6:-3]) > ckpt["iteration"]]
+    later = [
+        f
+        for f in os.listdir(ckpt_dir)
+        if f.startswith("model_") and f.endswith(".pt") and int(f[6:-3]) > ckpt["iteration"]
+    ]
     if not later:
         return
     aside = os.path.join(ckpt_dir, f"abandoned_after_{ckpt['iteration']}_{int(time.time())}")
@@ -1162,8 +1372,9 @@ def set_aside_later_checkpoints(run_dir: str, ckpt: dict):
         os.replace(os.path.join(ckpt_dir, f), os.path.join(aside, f))
     best_file = os.path.join(ckpt_dir, f"model_{ckpt['best']['iteration']}.pt") if ckpt["best"] else None
     if best_file and os.path.exists(best_file):
-        atomic_torch_save(torch.load(best_file, map_location="cpu", weights_only=False),
-                          os.path.join(ckpt_dir, "best.pt"))
+        atomic_torch_save(
+            torch.load(best_file, map_location="cpu", weights_only=False), os.path.join(ckpt_dir, "best.pt")
+        )
     print(f"checkpoints after iteration {ckpt['iteration']} moved to {aside}")
 
 
@@ -1179,8 +1390,9 @@ def prepare_run(args: Args, cfg: dict):
         return run_dir, ckpt, None
     problem = output_dir_problem(args.runs_dir)
     if problem:
-        raise ConfigError(f"--runs-dir {args.runs_dir}: {problem}; give a writable directory, or one that can be "
-                          f"created")
+        raise ConfigError(
+            f"--runs-dir {args.runs_dir}: {problem}; give a writable directory, or one that can be created"
+        )
     run_dir = os.path.join(args.runs_dir, args.run_name or default_run_name(cfg))
     problem = output_dir_problem(run_dir)
     if problem:
@@ -1191,8 +1403,10 @@ def prepare_run(args: Args, cfg: dict):
             saved = json.load(f)
         if saved != cfg:
             differing = sorted(k for k in set(saved) | set(cfg) if saved.get(k) != cfg.get(k))
-            raise ConfigError(f"run folder {run_dir} already exists with another config (differs in "
-                              f"{', '.join(differing)}); choose another --run-name or use --resume")
+            raise ConfigError(
+                f"run folder {run_dir} already exists with another config (differs in "
+                f"{', '.join(differing)}); choose another --run-name or use --resume"
+            )
         summary_path = os.path.join(run_dir, "summary.json")
         if os.path.exists(summary_path):
             with open(summary_path) as f:
@@ -1215,8 +1429,9 @@ def lock_run_folder(run_dir: str):
         handle.seek(0)
         pid = handle.read().strip() or "?"
         handle.close()
-        raise ConfigError(f"run folder {run_dir} is in use by another training process (pid {pid}); wait for it "
-                          f"to finish or stop it") from None
+        raise ConfigError(
+            f"run folder {run_dir} is in use by another training process (pid {pid}); wait for it to finish or stop it"
+        ) from None
     handle.seek(0)
     handle.truncate()
     handle.write(f"{os.getpid()}\n")
@@ -1227,20 +1442,44 @@ def lock_run_folder(run_dir: str):
 # ----------------------------------------------------------------------------------------------------------------
 # Training
 # ----------------------------------------------------------------------------------------------------------------
-METRIC_FIELDS = ["iteration", "env_steps", "wall_s", "sps", "mean_return", "mean_episode_r0", "mean_r0",
-                 "mean_e_v", "policy_loss", "value_loss", "entropy", "kl", "clip_fraction", "learning_rate",
-                 "action_std", "diverged_total"]
+METRIC_FIELDS = [
+    "iteration",
+    "env_steps",
+    "wall_s",
+    "sps",
+    "mean_return",
+    "mean_episode_r0",
+    "mean_r0",
+    "mean_e_v",
+    "policy_loss",
+    "value_loss",
+    "entropy",
+    "kl",
+    "clip_fraction",
+    "learning_rate",
+    "action_std",
+    "diverged_total",
+]
 
 
 def rollout_storage(T: int, N: int, obs_dim: int, act_dim: int, device) -> Dict[str, torch.Tensor]:
-    buf = {k: torch.zeros((T, N, d), device=device) for k, d in
-           (("obs", obs_dim), ("actions", act_dim), ("mu", act_dim), ("sigma", act_dim))}
+    buf = {
+        k: torch.zeros((T, N, d), device=device)
+        for k, d in (("obs", obs_dim), ("actions", act_dim), ("mu", act_dim), ("sigma", act_dim))
+    }
     buf.update({k: torch.zeros((T, N), device=device) for k in ("rewards", "dones", "values", "log_prob")})
     return buf
 
 
-def collect_rollout(agent: Agent, env: StabilizeVecEnv, obs_t: torch.Tensor, buf: Dict[str, torch.Tensor],
-                    episode_sums: np.ndarray, cfg: dict, device):
+def collect_rollout(
+    agent: Agent,
+    env: StabilizeVecEnv,
+    obs_t: torch.Tensor,
+    buf: Dict[str, torch.Tensor],
+    episode_sums: np.ndarray,
+    cfg: dict,
+    device,
+):
     """One PPO rollout: num_steps stochastic steps of every env into buf (the normalizer is updated on post-step
     observations), then GAE returns and whole-batch normalized advantages. episode_sums (2, N) holds each env's
     running return and r0 sum and is updated in place. Returns (next obs, flat batch for ppo_update, rollout stats
@@ -1260,7 +1499,7 @@ def collect_rollout(agent: Agent, env: StabilizeVecEnv, obs_t: torch.Tensor, buf
             env_action = action if clip is None else action.clamp(-clip, clip)
             next_obs, reward, terminated, truncated, info = env.step(env_action.cpu().numpy())
             obs_t = torch.from_numpy(next_obs).to(device)
-            agent.normalizer.update(obs_t)  # post-step observation, rollout only (fact 12)
+            agent.normalizer.update(obs_t)  # post-step observation, rollout only (rsl_rl §12)
             rewards[t], terminated_all[t], truncated_all[t] = reward, terminated, truncated
             episode_return += reward
             episode_r0 += info["r0"]
@@ -1277,16 +1516,26 @@ def collect_rollout(agent: Agent, env: StabilizeVecEnv, obs_t: torch.Tensor, buf
         buf["sigma"][:] = sigma
         buf["log_prob"][:] = gaussian_log_prob(buf["actions"], buf["mu"], sigma).sum(-1)
         time_outs = torch.from_numpy(truncated_all).to(device, torch.float32)
-        buf["rewards"][:] = bootstrap_time_outs(torch.from_numpy(rewards).to(device), buf["values"], time_outs,
-                                                cfg["gamma"])
+        buf["rewards"][:] = bootstrap_time_outs(
+            torch.from_numpy(rewards).to(device), buf["values"], time_outs, cfg["gamma"]
+        )
         buf["dones"][:] = torch.from_numpy(terminated_all | truncated_all).to(device, torch.float32)
-    returns, advantages = compute_gae(buf["rewards"], buf["values"], buf["dones"], last_values, cfg["gamma"],
-                                      cfg["gae_lambda"])
-    normalized = (advantages - advantages.mean()) / (advantages.std() + 1e-8)  # whole batch (fact 16)
+    returns, advantages = compute_gae(
+        buf["rewards"], buf["values"], buf["dones"], last_values, cfg["gamma"], cfg["gae_lambda"]
+    )
+    normalized = (advantages - advantages.mean()) / (advantages.std() + 1e-8)  # whole batch (rsl_rl §16)
     batch = {k: v.reshape(T * N, *v.shape[2:]) for k, v in buf.items()}
     batch["returns"], batch["advantages"] = returns.reshape(-1), normalized.reshape(-1)
-    stats = dict(r0_sum=r0_sum, e_v_sum=ev_sum, finished_returns=finished_returns, finished_r0=finished_r0,
-                 returns=returns, advantages=advantages, dones=buf["dones"].clone(), last_values=last_values)
+    stats = dict(
+        r0_sum=r0_sum,
+        e_v_sum=ev_sum,
+        finished_returns=finished_returns,
+        finished_r0=finished_r0,
+        returns=returns,
+        advantages=advantages,
+        dones=buf["dones"].clone(),
+        last_values=last_values,
+    )
     return obs_t, batch, stats
 
 
@@ -1298,11 +1547,26 @@ def train(args: Args, cfg: dict, run_dir: str, ckpt: Optional[dict]) -> dict:
     torch.set_num_threads(args.torch_threads or threads)
     torch.manual_seed(cfg["seed"])
     task = task_of(cfg)
-    env = StabilizeVecEnv(task, cfg["num_envs"], cfg["obs"], cfg["beta"], cfg["velocity_cap"], seed=cfg["seed"],
-                          sim_threads=args.sim_threads, gamma=cfg["gamma"])
+    env = StabilizeVecEnv(
+        task,
+        cfg["num_envs"],
+        cfg["obs"],
+        cfg["beta"],
+        cfg["velocity_cap"],
+        seed=cfg["seed"],
+        sim_threads=args.sim_threads,
+        gamma=cfg["gamma"],
+    )
     bank = eval_bank(task, cfg["eval_bank_size"])
-    eval_env = StabilizeVecEnv(task, cfg["eval_bank_size"], cfg["obs"], cfg["beta"], cfg["velocity_cap"],
-                               sim_threads=args.sim_threads, gamma=cfg["gamma"])
+    eval_env = StabilizeVecEnv(
+        task,
+        cfg["eval_bank_size"],
+        cfg["obs"],
+        cfg["beta"],
+        cfg["velocity_cap"],
+        sim_threads=args.sim_threads,
+        gamma=cfg["gamma"],
+    )
     obs_dim, act_dim = env.single_observation_space.shape[0], env.single_action_space.shape[0]
     agent = Agent(obs_dim, act_dim, tuple(cfg["hidden"]), cfg["activation"], cfg["init_std"]).to(device)
     optimizer = torch.optim.Adam(agent.parameters(), lr=cfg["learning_rate"])
@@ -1349,6 +1613,7 @@ def train(args: Args, cfg: dict, run_dir: str, ckpt: Optional[dict]) -> dict:
     bar = None
     if args.progress:
         from tqdm import tqdm
+
         bar = tqdm(total=cfg["iterations"], initial=start_it, desc=cfg["task"], dynamic_ncols=True)
     obs_t = torch.as_tensor(obs, device=device)
     start_time = time.time()
@@ -1364,12 +1629,20 @@ def train(args: Args, cfg: dict, run_dir: str, ckpt: Optional[dict]) -> dict:
         # --- logging: eq. appendix_mean_return over the episodes finished in this iteration ---
         returns_window = (returns_window + finished_returns)[-100:]
         now = time.time()
-        row = dict(iteration=it, env_steps=env_steps, wall_s=round(wall_offset + now - start_time, 2),
-                   sps=round(T * N / (now - it_start)),
-                   mean_return=float(np.mean(finished_returns)) if finished_returns else float("nan"),
-                   mean_episode_r0=float(np.mean(finished_r0)) if finished_r0 else float("nan"),
-                   mean_r0=r0_acc / T, mean_e_v=ev_acc / T, learning_rate=lr,
-                   action_std=agent.std.mean().item(), diverged_total=env.diverged_total, **stats)
+        row = dict(
+            iteration=it,
+            env_steps=env_steps,
+            wall_s=round(wall_offset + now - start_time, 2),
+            sps=round(T * N / (now - it_start)),
+            mean_return=float(np.mean(finished_returns)) if finished_returns else float("nan"),
+            mean_episode_r0=float(np.mean(finished_r0)) if finished_r0 else float("nan"),
+            mean_r0=r0_acc / T,
+            mean_e_v=ev_acc / T,
+            learning_rate=lr,
+            action_std=agent.std.mean().item(),
+            diverged_total=env.diverged_total,
+            **stats,
+        )
         metrics_csv.writerow({k: row[k] for k in METRIC_FIELDS})
         metrics_file.flush()
         for key in ("mean_return", "mean_episode_r0", "mean_r0", "mean_e_v"):
@@ -1397,11 +1670,24 @@ def train(args: Args, cfg: dict, run_dir: str, ckpt: Optional[dict]) -> dict:
             is_best = better_evaluation(last_eval, best)
             if is_best:
                 best = dict(last_eval)
-            state = dict(agent=agent.state_dict(), optimizer=optimizer.state_dict(), learning_rate=lr, iteration=it,
-                         config=cfg, obs_dim=obs_dim, best=best, wall_s=row["wall_s"], env_steps=env_steps,
-                         returns_window=returns_window, episode_sums=episode_sums.copy(), generator=generator.get_state(),
-                         torch_rng=torch.get_rng_state(), env=env.snapshot(), eval=last_eval,
-                         cuda_rng=torch.cuda.get_rng_state(device) if device.type == "cuda" else None)
+            state = dict(
+                agent=agent.state_dict(),
+                optimizer=optimizer.state_dict(),
+                learning_rate=lr,
+                iteration=it,
+                config=cfg,
+                obs_dim=obs_dim,
+                best=best,
+                wall_s=row["wall_s"],
+                env_steps=env_steps,
+                returns_window=returns_window,
+                episode_sums=episode_sums.copy(),
+                generator=generator.get_state(),
+                torch_rng=torch.get_rng_state(),
+                env=env.snapshot(),
+                eval=last_eval,
+                cuda_rng=torch.cuda.get_rng_state(device) if device.type == "cuda" else None,
+            )
             path = os.path.join(run_dir, "checkpoints", f"model_{it}.pt")
             atomic_torch_save(state, path)
             if is_best:
@@ -1420,34 +1706,54 @@ def train(args: Args, cfg: dict, run_dir: str, ckpt: Optional[dict]) -> dict:
     eval_env.close()
     if last_eval is None:  # nothing ran (resumed at the end): use the last checkpoint's evaluation
         last_eval = ckpt["eval"] if ckpt is not None else None
-    summary = dict(task=cfg["task"], franka_target=cfg.get("franka_target"), beta=cfg["beta"], velocity_cap=cfg["velocity_cap"], obs=cfg["obs"],
-                   preset=cfg["preset"], seed=cfg["seed"], iterations=cfg["iterations"], env_steps=env_steps,
-                   wall_s=wall_offset + time.time() - start_time, final=last_eval, best=best,
-                   diverged_total=env.diverged_total, run_dir=run_dir, machine=machine_description(),
-                   device=str(device))
+    summary = dict(
+        task=cfg["task"],
+        franka_target=cfg.get("franka_target"),
+        beta=cfg["beta"],
+        velocity_cap=cfg["velocity_cap"],
+        obs=cfg["obs"],
+        preset=cfg["preset"],
+        seed=cfg["seed"],
+        iterations=cfg["iterations"],
+        env_steps=env_steps,
+        wall_s=wall_offset + time.time() - start_time,
+        final=last_eval,
+        best=best,
+        diverged_total=env.diverged_total,
+        run_dir=run_dir,
+        machine=machine_description(),
+        device=str(device),
+    )
     atomic_write_json(summary, os.path.join(run_dir, "summary.json"))
     return summary
 
 
 def machine_description() -> str:
     import platform
-    return f"{platform.machine()} {platform.processor() or ''} {os.cpu_count()} cores, torch {torch.__version__}, " \
-           f"mujoco {mujoco.__version__}".replace("  ", " ")
+
+    return (
+        f"{platform.machine()} {platform.processor() or ''} {os.cpu_count()} cores, torch {torch.__version__}, "
+        f"mujoco {mujoco.__version__}".replace("  ", " ")
+    )
 
 
 def print_summary(summary: dict):
     f, b = summary["final"], summary["best"]
-    print(f"{summary['task']} beta={summary['beta']:g} cap={summary['velocity_cap']} obs={summary['obs']} "
-          f"seed={summary['seed']}: {summary['env_steps']:,} env steps in {summary['wall_s']:.0f} s")
+    print(
+        f"{summary['task']} beta={summary['beta']:g} cap={summary['velocity_cap']} obs={summary['obs']} "
+        f"seed={summary['seed']}: {summary['env_steps']:,} env steps in {summary['wall_s']:.0f} s"
+    )
     for name, e in (("final", f), ("best", b)):
         if e is not None:
-            print(f"  {name:5s} (it {e['iteration']}): success rate {e['success_rate']:.3f}, dwell {e['dwell']:.2f} s, "
-                  f"occupancy {e['occupancy']:.3f}")
+            print(
+                f"  {name:5s} (it {e['iteration']}): success rate {e['success_rate']:.3f}, dwell {e['dwell']:.2f} s, "
+                f"occupancy {e['occupancy']:.3f}"
+            )
     print(f"  run folder: {summary['run_dir']}")
 
 
 def main(argv=None) -> int:
-    args = tyro.cli(Args, args=argv)
+    args = parse_cli(Args, argv)
     try:
         cfg = resolve_config(args)
         try:

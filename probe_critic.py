@@ -17,6 +17,7 @@ from the checkpoint), on a copy; checkpoint files are only read.
 Outputs in --out-dir: probes.csv (one row per probed checkpoint), table2.csv and table2.md (per run: best dwell and
 the probe columns averaged over its checkpoints), critic_surfaces.png (one panel per run).
 """
+
 import csv
 import glob
 import json
@@ -24,11 +25,10 @@ import math
 import os
 import sys
 from dataclasses import dataclass
-from typing import Dict, List, Optional, Tuple
+from typing import List, Optional, Tuple
 
 import numpy as np
 import torch
-import tyro
 
 import ppo_stabilize as ps
 
@@ -87,7 +87,7 @@ def load_run(run_dir: str) -> Tuple[dict, List[str], dict]:
     with open(config_path) as f:
         cfg = json.load(f)
     paths = glob.glob(os.path.join(run_dir, "checkpoints", "model_*.pt"))
-    paths = sorted(paths, key=lambda p: int(os.path.basename(p)[len("model_"):-len(".pt")]))
+    paths = sorted(paths, key=lambda p: int(os.path.basename(p)[len("model_") : -len(".pt")]))
     if not paths:
         raise ProbeError(f"{run_dir}: no checkpoints/model_<it>.pt")
     summary = {}
@@ -123,8 +123,11 @@ def candidate_runs(args: Args) -> List[str]:
 
 def table2_runs(args: Args) -> Tuple[List[Tuple[str, str]], List[str]]:
     """Table 2's six (task, beta, reward) cells matched to run folders by config; returns (found, missing)."""
-    cells = [(task, beta, cap) for task in ("pendubot", "franka") for beta, cap in ((0.0, None), (1.0, None),
-                                                                                    (1.0, args.cap))]
+    cells = [
+        (task, beta, cap)
+        for task in ("pendubot", "franka")
+        for beta, cap in ((0.0, None), (1.0, None), (1.0, args.cap))
+    ]
     configs = {}
     for run_dir in candidate_runs(args):
         with open(os.path.join(run_dir, "config.json")) as f:
@@ -132,19 +135,29 @@ def table2_runs(args: Args) -> Tuple[List[Tuple[str, str]], List[str]]:
     found, missing = [], []
     for task, beta, cap in cells:
         label = f"{task} beta={beta:g} {'raw' if cap is None else f'capped c={cap:g}'}"
-        matches = [d for d, c in configs.items() if c["task"] == task and c["beta"] == beta
-                   and c["velocity_cap"] == cap and c["obs"] == "full" and c["seed"] == args.seed
-                   and c["preset"] == args.preset and c.get("franka_target", "full") == "full"
-                   and (args.iterations is None or c["iterations"] == args.iterations)]
+        matches = [
+            d
+            for d, c in configs.items()
+            if c["task"] == task
+            and c["beta"] == beta
+            and c["velocity_cap"] == cap
+            and c["obs"] == "full"
+            and c["seed"] == args.seed
+            and c["preset"] == args.preset
+            and c.get("franka_target", "full") == "full"
+            and (args.iterations is None or c["iterations"] == args.iterations)
+        ]
         if len(matches) > 1:
-            raise ProbeError(f"{label}: several runs match ({', '.join(map(os.path.basename, matches))}); "
-                             f"choose with --iterations")
+            raise ProbeError(
+                f"{label}: several runs match ({', '.join(map(os.path.basename, matches))}); choose with --iterations"
+            )
         if matches:
             found.append((label, matches[0]))
         else:
             cap_flag = "" if cap is None else f" --velocity-cap {cap:g}"
-            missing.append(f"{label} (python ppo_stabilize.py --task {task} --beta {beta:g}{cap_flag} "
-                           f"--seed {args.seed})")
+            missing.append(
+                f"{label} (python ppo_stabilize.py --task {task} --beta {beta:g}{cap_flag} --seed {args.seed})"
+            )
     return found, missing
 
 
@@ -163,19 +176,31 @@ def trajectory_minima(returns: np.ndarray, dones: np.ndarray) -> np.ndarray:
     return np.array(minima)
 
 
-def probe_checkpoint(ckpt_path: str, cfg: dict, num_envs: Optional[int] = None, sim_threads: int = 1) -> Tuple[dict, dict]:
+def probe_checkpoint(
+    ckpt_path: str, cfg: dict, num_envs: Optional[int] = None, sim_threads: int = 1
+) -> Tuple[dict, dict]:
     """Table 2's columns at one checkpoint. Returns (record, details with the rollout's tensors)."""
     ckpt = torch.load(ckpt_path, map_location="cpu", weights_only=False)
     if ckpt["config"]["task"] != cfg["task"] or ckpt["config"].get("franka_target") != cfg.get("franka_target"):
         raise ProbeError(f"{ckpt_path}: a checkpoint of task {ckpt['config']['task']}, but its run is {cfg['task']}")
     task = ps.task_of(cfg)
     n_envs = num_envs or cfg["num_envs"]
-    env = ps.StabilizeVecEnv(task, n_envs, cfg["obs"], cfg["beta"], cfg["velocity_cap"], seed=cfg["seed"],
-                             sim_threads=sim_threads, gamma=cfg["gamma"])
+    env = ps.StabilizeVecEnv(
+        task,
+        n_envs,
+        cfg["obs"],
+        cfg["beta"],
+        cfg["velocity_cap"],
+        seed=cfg["seed"],
+        sim_threads=sim_threads,
+        gamma=cfg["gamma"],
+    )
     obs_dim, act_dim = env.single_observation_space.shape[0], env.single_action_space.shape[0]
     if ckpt["obs_dim"] != obs_dim:
-        raise ProbeError(f"{ckpt_path}: observation size {ckpt['obs_dim']}, but the run's env ({cfg['task']}, "
-                         f"obs {cfg['obs']}) has {obs_dim}")
+        raise ProbeError(
+            f"{ckpt_path}: observation size {ckpt['obs_dim']}, but the run's env ({cfg['task']}, "
+            f"obs {cfg['obs']}) has {obs_dim}"
+        )
     agent = ps.Agent(obs_dim, act_dim, tuple(cfg["hidden"]), cfg["activation"], cfg["init_std"])
     agent.load_state_dict(ckpt["agent"])
     optimizer = torch.optim.Adam(agent.parameters(), lr=ckpt["learning_rate"])
@@ -199,14 +224,28 @@ def probe_checkpoint(ckpt_path: str, cfg: dict, num_envs: Optional[int] = None, 
     returns, advantages = rollout["returns"].numpy(), rollout["advantages"].numpy()
     minima = trajectory_minima(returns, rollout["dones"].numpy())
     record = dict(
-        iteration=int(ckpt["iteration"]), mean_return_target=float(returns.mean()),
-        mean_abs_min_return_target=float(np.abs(minima).mean()), value_loss=stats["value_loss"],
-        advantage_mean=float(advantages.mean()), advantage_std=float(advantages.std()),
-        advantage_min=float(advantages.min()), advantage_max=float(advantages.max()), kl=stats["kl"],
-        clip_fraction=stats["clip_fraction"], policy_loss=stats["policy_loss"], learning_rate_after=lr,
-        mean_r0=rollout["r0_sum"] / cfg["num_steps"], mean_e_v=rollout["e_v_sum"] / cfg["num_steps"])
-    return record, dict(buf=buf, returns=rollout["returns"], advantages=rollout["advantages"], batch=batch,
-                        last_values=rollout["last_values"])
+        iteration=int(ckpt["iteration"]),
+        mean_return_target=float(returns.mean()),
+        mean_abs_min_return_target=float(np.abs(minima).mean()),
+        value_loss=stats["value_loss"],
+        advantage_mean=float(advantages.mean()),
+        advantage_std=float(advantages.std()),
+        advantage_min=float(advantages.min()),
+        advantage_max=float(advantages.max()),
+        kl=stats["kl"],
+        clip_fraction=stats["clip_fraction"],
+        policy_loss=stats["policy_loss"],
+        learning_rate_after=lr,
+        mean_r0=rollout["r0_sum"] / cfg["num_steps"],
+        mean_e_v=rollout["e_v_sum"] / cfg["num_steps"],
+    )
+    return record, dict(
+        buf=buf,
+        returns=rollout["returns"],
+        advantages=rollout["advantages"],
+        batch=batch,
+        last_values=rollout["last_values"],
+    )
 
 
 # ----------------------------------------------------------------------------------------------------------------
@@ -234,8 +273,13 @@ def surface_slice(cfg: dict, grid: int):
         qpos[:, j], qpos[:, k] = xx.ravel(), yy.ravel()
         pos, rot = ps.panda_hand_pose(q_star[None])
         goal = np.tile(np.concatenate([q_star, pos[0], ps.matrix_to_quat(rot)[0]]), (xx.size, 1))
-        return (ps.PhysState(qpos, np.zeros_like(qpos), np.zeros((xx.size, 0)), goal), x, y,
-                ("joint 2 (rad)", "joint 4 (rad)"), (q_star[j], q_star[k]))
+        return (
+            ps.PhysState(qpos, np.zeros_like(qpos), np.zeros((xx.size, 0)), goal),
+            x,
+            y,
+            ("joint 2 (rad)", "joint 4 (rad)"),
+            (q_star[j], q_star[k]),
+        )
     raise ProbeError(f"no critic surface is defined for task {task.name}; defined: acrobot, pendubot, franka")
 
 
@@ -250,16 +294,19 @@ def critic_surface(agent, cfg: dict, grid: int):
 
 def load_agent(ckpt_path: str, cfg: dict) -> ps.Agent:
     ckpt = torch.load(ckpt_path, map_location="cpu", weights_only=False)
-    agent = ps.Agent(ckpt["obs_dim"], ckpt["agent"]["std"].numel(), tuple(cfg["hidden"]), cfg["activation"],
-                     cfg["init_std"])
+    agent = ps.Agent(
+        ckpt["obs_dim"], ckpt["agent"]["std"].numel(), tuple(cfg["hidden"]), cfg["activation"], cfg["init_std"]
+    )
     agent.load_state_dict(ckpt["agent"])
     return agent.eval()
 
 
 def plot_surfaces(panels: List[dict], path: str):
     import matplotlib
+
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
+
     fig, axes = plt.subplots(1, len(panels), figsize=(4.2 * len(panels), 3.6), squeeze=False)
     for ax, p in zip(axes[0], panels):
         mesh = ax.pcolormesh(p["x"], p["y"], p["values"], shading="auto", cmap="viridis")
@@ -276,8 +323,15 @@ def plot_surfaces(panels: List[dict], path: str):
 # ----------------------------------------------------------------------------------------------------------------
 # main: probe every run, average, write the table and the figure
 # ----------------------------------------------------------------------------------------------------------------
-PROBE_COLUMNS = ("mean_return_target", "mean_abs_min_return_target", "value_loss", "advantage_std", "kl",
-                 "clip_fraction", "mean_e_v")
+PROBE_COLUMNS = (
+    "mean_return_target",
+    "mean_abs_min_return_target",
+    "value_loss",
+    "advantage_std",
+    "kl",
+    "clip_fraction",
+    "mean_e_v",
+)
 
 
 def run_label(cfg: dict) -> str:
@@ -296,30 +350,37 @@ def write_outputs(rows: List[dict], probes: List[dict], out_dir: str):
         writer = csv.DictWriter(f, fieldnames=list(rows[0]))
         writer.writeheader()
         writer.writerows(rows)
-    lines = ["| run | seed | best dwell (s) | mean G_t | mean abs(min_t G_t) | value MSE | advantage std | KL | "
-             "checkpoints probed |", "|---|---|---|---|---|---|---|---|---|"]
+    lines = [
+        "| run | seed | best dwell (s) | mean G_t | mean abs(min_t G_t) | value MSE | advantage std | KL | "
+        "checkpoints probed |",
+        "|---|---|---|---|---|---|---|---|---|",
+    ]
     for r in rows:
-        lines.append(f"| {r['run']} | {r['seed']} | {r['best_dwell']:.3f} | {r['mean_return_target']:.4g} | "
-                     f"{r['mean_abs_min_return_target']:.4g} | {r['value_loss']:.4g} | {r['advantage_std']:.4g} | "
-                     f"{r['kl']:.3g} | {r['checkpoints']} |")
+        lines.append(
+            f"| {r['run']} | {r['seed']} | {r['best_dwell']:.3f} | {r['mean_return_target']:.4g} | "
+            f"{r['mean_abs_min_return_target']:.4g} | {r['value_loss']:.4g} | {r['advantage_std']:.4g} | "
+            f"{r['kl']:.3g} | {r['checkpoints']} |"
+        )
     with open(os.path.join(out_dir, "table2.md"), "w") as f:
         f.write("\n".join(lines) + "\n")
     return "\n".join(lines)
 
 
 def main(argv=None) -> int:
-    args = tyro.cli(Args, args=argv, description=__doc__.split("\n\n")[0])
+    args = ps.parse_cli(Args, argv, description=__doc__.split("\n\n")[0])
     torch.set_num_threads(args.torch_threads)
     try:
         if args.checkpoints < 1 or args.grid < 2 or (args.num_envs is not None and args.num_envs < 1):
-            raise ProbeError(f"--checkpoints {args.checkpoints} and --num-envs {args.num_envs} must be >= 1, "
-                             f"--grid {args.grid} >= 2")
+            raise ProbeError(
+                f"--checkpoints {args.checkpoints} and --num-envs {args.num_envs} must be >= 1, --grid {args.grid} >= 2"
+            )
         if bool(args.runs) + (args.table2 or args.experiment is not None) != 1:
             raise ProbeError("give either --runs FOLDER... or --table2 and/or --experiment NAME")
         problem = ps.output_dir_problem(args.out_dir)
         if problem:
-            raise ProbeError(f"--out-dir {args.out_dir}: {problem}; give a writable directory, or one that can be "
-                             f"created")
+            raise ProbeError(
+                f"--out-dir {args.out_dir}: {problem}; give a writable directory, or one that can be created"
+            )
         if args.table2:
             found, missing = table2_runs(args)
             if missing and not (args.allow_missing and found):
@@ -337,9 +398,11 @@ def main(argv=None) -> int:
         for run_dir, cfg, _, _ in runs:  # a probe is one PPO update: its batch must split into the run's minibatches
             n_envs = args.num_envs or cfg["num_envs"]
             if n_envs * cfg["num_steps"] % cfg["minibatches"]:
-                raise ProbeError(f"--num-envs {args.num_envs}: {n_envs} envs x {cfg['num_steps']} steps = "
-                                 f"{n_envs * cfg['num_steps']} is not divisible by the {cfg['minibatches']} "
-                                 f"minibatches of {run_dir}; the remainder would be silently dropped")
+                raise ProbeError(
+                    f"--num-envs {args.num_envs}: {n_envs} envs x {cfg['num_steps']} steps = "
+                    f"{n_envs * cfg['num_steps']} is not divisible by the {cfg['minibatches']} "
+                    f"minibatches of {run_dir}; the remainder would be silently dropped"
+                )
     except ProbeError as e:
         print(f"error: {e}", file=sys.stderr)
         return 2
@@ -348,7 +411,7 @@ def main(argv=None) -> int:
     for run_dir, cfg, paths, summary in runs:
         label = run_label(cfg)
         records = []
-        for path in paths[-args.checkpoints:]:
+        for path in paths[-args.checkpoints :]:
             try:
                 record, _ = probe_checkpoint(path, cfg, args.num_envs, args.sim_threads)
             except ProbeError as e:
@@ -356,11 +419,21 @@ def main(argv=None) -> int:
                 return 2
             records.append(record)
             probes.append(dict(run=label, run_dir=run_dir, **record))
-            print(f"{label} it {record['iteration']}: mean G {record['mean_return_target']:.4g}, "
-                  f"|min G| {record['mean_abs_min_return_target']:.4g}, value loss {record['value_loss']:.4g}")
-        row = dict(run=label, run_dir=run_dir, task=cfg["task"], beta=cfg["beta"], velocity_cap=cfg["velocity_cap"],
-                   seed=cfg["seed"], best_dwell=best_dwell(run_dir, summary), checkpoints=len(records),
-                   iterations=" ".join(str(r["iteration"]) for r in records))
+            print(
+                f"{label} it {record['iteration']}: mean G {record['mean_return_target']:.4g}, "
+                f"|min G| {record['mean_abs_min_return_target']:.4g}, value loss {record['value_loss']:.4g}"
+            )
+        row = dict(
+            run=label,
+            run_dir=run_dir,
+            task=cfg["task"],
+            beta=cfg["beta"],
+            velocity_cap=cfg["velocity_cap"],
+            seed=cfg["seed"],
+            best_dwell=best_dwell(run_dir, summary),
+            checkpoints=len(records),
+            iterations=" ".join(str(r["iteration"]) for r in records),
+        )
         row.update({k: float(np.mean([r[k] for r in records])) for k in PROBE_COLUMNS})
         rows.append(row)
         if args.surfaces:
@@ -369,9 +442,16 @@ def main(argv=None) -> int:
             except ProbeError as e:
                 print(f"no surface for {label}: {e}")
                 continue
-            panels.append(dict(values=values, x=x, y=y, labels=labels, target=target,
-                               title=f"{label}\nV at it {records[-1]['iteration']}, best dwell "
-                                     f"{row['best_dwell']:.2f} s"))
+            panels.append(
+                dict(
+                    values=values,
+                    x=x,
+                    y=y,
+                    labels=labels,
+                    target=target,
+                    title=f"{label}\nV at it {records[-1]['iteration']}, best dwell {row['best_dwell']:.2f} s",
+                )
+            )
     table = write_outputs(rows, probes, args.out_dir)
     if panels:
         plot_surfaces(panels, os.path.join(args.out_dir, "critic_surfaces.png"))

@@ -38,7 +38,7 @@ import threading
 import time
 from collections import deque
 from dataclasses import dataclass
-from typing import Annotated, Dict, List, Optional, Tuple, Union
+from typing import Annotated, Dict, List, Literal, Optional, Tuple, Union, get_args
 
 import numpy as np
 import tyro
@@ -46,19 +46,21 @@ import tyro
 import ppo_stabilize
 
 ROOT = os.path.dirname(os.path.abspath(__file__))
-BACKENDS = ("local", "ray")
+Backend = Literal["local", "ray"]
+ExperimentName = Literal["beta", "no-velocity", "cap", "completeness"]  # the grids of GRIDS
+BACKENDS = get_args(Backend)
 
 
 @dataclass
 class GridArgs:
-    tasks: Optional[Tuple[str, ...]] = None
-    """tasks to run (None: the experiment's tasks, see the grid table; every one must be in ppo_stabilize.TASKS)"""
+    tasks: Optional[Tuple[ppo_stabilize.TaskName, ...]] = None
+    """tasks to run (None: the experiment's tasks, see the grid table)"""
     betas: Optional[Tuple[float, ...]] = None
     """velocity-penalty weights beta (None: the experiment's grid, see the grid table)"""
     seeds: Tuple[int, ...] = (0, 1, 2, 3, 42)
     """training seeds (the paper's five)"""
-    scale: str = "cpu"
-    """ppo_stabilize.py preset of every run: 'cpu' (2-core budgets) or 'paper' (Tables 5-6, 4096 envs x 600 steps)"""
+    preset: ppo_stabilize.Preset = "cpu"
+    """ppo_stabilize.py --preset of every run: 'cpu' (2-core budgets) or 'paper' (Tables 5-6, 4096 envs x 600 steps)"""
     iterations: Optional[int] = None
     """override the preset's PPO iterations of every run (enters the run's config and name)"""
     num_envs: Optional[int] = None
@@ -69,7 +71,7 @@ class GridArgs:
     """override the preset's checkpoint + evaluation interval of every run (enters the run's config and name)"""
     eval_bank_size: Optional[int] = None
     """override the evaluation bank size of every run (enters the run's config and name; the paper uses 128)"""
-    backend: str = "local"
+    backend: Backend = "local"
     """'local': a process pool on this machine; 'ray': each run is a Ray task (see --address)"""
     address: Optional[str] = None
     """Ray cluster to join (--backend ray): host:port of the head, ray://host:port (Ray Client), or 'auto' (the
@@ -120,16 +122,17 @@ class Completeness(GridArgs):
 @dataclass
 class Report:
     """Aggregate the records of one experiment into CSV, markdown and PNG figures like the paper's."""
-    experiment: tyro.conf.Positional[str]
-    """beta, no-velocity, cap or completeness"""
+
+    experiment: tyro.conf.Positional[ExperimentName]
+    """the grid whose records to report"""
     results_dir: str = "results"
     """folder holding <experiment>/<run name>/ records; relative to this file's folder"""
     smooth: int = 51
     """App. C: centred moving-average window over iterations (odd; the paper's 51)"""
     iterations: Optional[int] = None
     """use only records with this many iterations (when records of several budgets exist for one point)"""
-    scale: Optional[str] = None
-    """use only records of this preset (cpu or paper)"""
+    preset: Optional[ppo_stabilize.Preset] = None
+    """use only records of this ppo_stabilize.py --preset"""
     seeds: Optional[Tuple[int, ...]] = None
     """use only records of these seeds (e.g. 0 1 2, leaving out the seed-42 probe runs that share a folder)"""
 
@@ -153,7 +156,7 @@ class SweepError(ValueError):
 #
 # The beta grid spans zero, small, moderate and dominant penalties. On the planar tasks r0 lies in [-11, 1] (double
 # cart [-10, 2]) per step, and e_v is about 10-100 during a swing-up (bounded by the joint-speed clamp at 500-900,
-# README), so beta = 0.01 is a small correction, 0.1 comparable to r0, 1 and 10 dominant (Table 2: pendubot and
+# docs/tasks.md), so beta = 0.01 is a small correction, 0.1 comparable to r0, 1 and 10 dominant (Table 2: pendubot and
 # franka already fail at beta = 1 raw). One grid for every task, so the figures share an x axis. Fig. 6's grid adds
 # the paper's 1e-3, which repairs Franka Partial, and stops at 1.
 # At beta = 0 the capped reward is the raw one (r0 - 0 * min(e_v, c) = r0), so `cap` trains beta = 0 once (raw) and
@@ -170,24 +173,35 @@ class Experiment:
     tasks: Optional[Tuple[str, ...]]  # None: every task in ppo_stabilize.TASKS
     betas: Tuple[float, ...]
     variants: Tuple[Tuple[str, Dict[str, object]], ...]  # (label, ppo_stabilize.Args fields); None = the default
-    optional_tasks: bool = False  # default tasks missing from TASKS are left out (with a note) instead of an error
     same_at_beta0: Tuple[str, ...] = ()  # variants whose beta = 0 point is the first variant's run
 
 
 GRIDS: Dict[str, Experiment] = {
     "beta": Experiment("Fig. 2", None, BETAS, (("full", {"obs": "full"}),)),
-    "no-velocity": Experiment("Fig. 3", None, (0.0,), (("full", {"obs": "full"}),
-                                                       ("no-velocity", {"obs": "no-velocity"}))),
-    "cap": Experiment("Fig. 4", ("pendubot", "franka"), BETAS,
-                      (("raw", {"obs": "full", "velocity_cap": None}),
-                       ("capped", {"obs": "full", "velocity_cap": VELOCITY_CAP})),
-                      optional_tasks=True, same_at_beta0=("capped",)),
-    "completeness": Experiment("Fig. 6", ("franka",), COMPLETENESS_BETAS,
-                               (("Full", {"obs": "full", "franka_target": "full"}),
-                                ("Partial", {"obs": "full", "franka_target": "partial"}))),
+    "no-velocity": Experiment(
+        "Fig. 3", None, (0.0,), (("full", {"obs": "full"}), ("no-velocity", {"obs": "no-velocity"}))
+    ),
+    "cap": Experiment(
+        "Fig. 4",
+        ("pendubot", "franka"),
+        BETAS,
+        (("raw", {"obs": "full", "velocity_cap": None}), ("capped", {"obs": "full", "velocity_cap": VELOCITY_CAP})),
+        same_at_beta0=("capped",),
+    ),
+    "completeness": Experiment(
+        "Fig. 6",
+        ("franka",),
+        COMPLETENESS_BETAS,
+        (("Full", {"obs": "full", "franka_target": "full"}), ("Partial", {"obs": "full", "franka_target": "partial"})),
+    ),
 }
-FIGURE_FILES = {"beta": "fig2_beta", "no-velocity": "fig3_no_velocity", "cap": "fig4_cap",
-                "completeness": "fig6_completeness"}
+assert tuple(GRIDS) == get_args(ExperimentName)
+FIGURE_FILES = {
+    "beta": "fig2_beta",
+    "no-velocity": "fig3_no_velocity",
+    "cap": "fig4_cap",
+    "completeness": "fig6_completeness",
+}
 EXPERIMENT_OF = {Beta: "beta", NoVelocity: "no-velocity", Cap: "cap", Completeness: "completeness"}
 
 
@@ -214,28 +228,16 @@ def flag(field: str) -> str:
 
 
 def grid_tasks(experiment: str, args: GridArgs) -> List[str]:
-    grid, available = GRIDS[experiment], list(ppo_stabilize.TASKS)
+    """--tasks (tyro has checked each against ppo_stabilize.TaskName) or the grid's, in order, each once."""
     if args.tasks is not None:
         tasks = list(dict.fromkeys(args.tasks))
-        for task in tasks:
-            if task not in available:
-                raise SweepError(f"{experiment}: unknown task {task!r}; available in ppo_stabilize.TASKS: "
-                                 f"{', '.join(available)}")
+        unknown = [t for t in tasks if t not in ppo_stabilize.TASKS]  # Args built in Python skip tyro's check
+        if unknown:
+            raise SweepError(
+                f"{experiment}: unknown task {unknown[0]!r}; choose one of: {', '.join(ppo_stabilize.TASKS)}"
+            )
         return tasks
-    if grid.tasks is None:
-        return available
-    missing = [t for t in grid.tasks if t not in available]
-    if missing and not grid.optional_tasks:
-        raise SweepError(f"{experiment}: task {', '.join(missing)} is not in ppo_stabilize.TASKS yet (available: "
-                         f"{', '.join(available)})")
-    tasks = [t for t in grid.tasks if t in available]
-    if not tasks:
-        raise SweepError(f"{experiment}: none of its tasks ({', '.join(grid.tasks)}) is in ppo_stabilize.TASKS "
-                         f"(available: {', '.join(available)})")
-    if missing:
-        print(f"{experiment}: left out {', '.join(missing)} (not in ppo_stabilize.TASKS yet); running "
-              f"{', '.join(tasks)}")
-    return tasks
+    return list(ppo_stabilize.TASKS if GRIDS[experiment].tasks is None else GRIDS[experiment].tasks)
 
 
 def check_grid_args(args: GridArgs):
@@ -243,8 +245,8 @@ def check_grid_args(args: GridArgs):
         raise SweepError(f"unknown --backend {args.backend!r}; choose one of: {', '.join(BACKENDS)}")
     if args.address is not None and args.backend != "ray":
         raise SweepError("--address is only used with --backend ray")
-    if args.scale not in ppo_stabilize.PRESETS:
-        raise SweepError(f"unknown --scale {args.scale!r}; choose one of: {', '.join(ppo_stabilize.PRESETS)}")
+    if args.preset not in ppo_stabilize.PRESETS:
+        raise SweepError(f"unknown --preset {args.preset!r}; choose one of: {', '.join(ppo_stabilize.PRESETS)}")
     if not args.seeds or len(set(args.seeds)) != len(args.seeds):
         raise SweepError(f"--seeds needs one or more distinct seeds, got {' '.join(map(str, args.seeds))}")
     if args.betas is not None and (not args.betas or len(set(args.betas)) != len(args.betas)):
@@ -261,8 +263,9 @@ def check_grid_args(args: GridArgs):
     for name in ("results_dir",) + (("runs_dir",) if args.backend == "local" else ()):
         problem = ppo_stabilize.output_dir_problem(os.path.join(ROOT, getattr(args, name)))
         if problem:
-            raise SweepError(f"{flag(name)} {getattr(args, name)}: {problem}; give a writable directory, or one "
-                             f"that can be created")
+            raise SweepError(
+                f"{flag(name)} {getattr(args, name)}: {problem}; give a writable directory, or one that can be created"
+            )
     try:
         device = ppo_stabilize.torch.device(args.device)
     except RuntimeError:
@@ -281,8 +284,9 @@ def expand_grid(experiment: str, args: GridArgs) -> List[Point]:
     for label, flags in grid.variants:
         for field in flags:
             if field not in fields:
-                raise SweepError(f"{experiment}: ppo_stabilize.py has no {flag(field)} flag yet (needed by the "
-                                 f"{label!r} condition)")
+                raise SweepError(
+                    f"{experiment}: ppo_stabilize.py has no {flag(field)} flag yet (needed by the {label!r} condition)"
+                )
     budget = []
     for field in ("iterations", "num_envs", "num_steps", "checkpoint_interval", "eval_bank_size"):
         if getattr(args, field) is not None:
@@ -295,7 +299,7 @@ def expand_grid(experiment: str, args: GridArgs) -> List[Point]:
                 for beta in betas:
                     if beta == 0.0 and label in grid.same_at_beta0:
                         continue  # the first variant's beta = 0 run is this point too
-                    argv = ["--task", task, "--beta", repr(beta), "--seed", str(seed), "--preset", args.scale]
+                    argv = ["--task", task, "--beta", repr(beta), "--seed", str(seed), "--preset", args.preset]
                     for field, value in flags.items():
                         if value is not None:
                             argv += [flag(field), str(value)]
@@ -304,15 +308,25 @@ def expand_grid(experiment: str, args: GridArgs) -> List[Point]:
                         cfg = ppo_stabilize.resolve_config(tyro.cli(ppo_stabilize.Args, args=argv))
                     except ppo_stabilize.ConfigError as exc:
                         raise SweepError(f"{experiment}: {task} {label} beta={beta:g} seed={seed}: {exc}") from None
-                    points.append(Point(experiment, task, label, beta, seed, argv, cfg,
-                                        ppo_stabilize.default_run_name(cfg)))
+                    points.append(
+                        Point(experiment, task, label, beta, seed, argv, cfg, ppo_stabilize.default_run_name(cfg))
+                    )
     return points
 
 
 def runtime_flags(args: GridArgs) -> List[str]:
     k = str(args.threads_per_run)
-    return ["--runs-dir", args.runs_dir, "--sim-threads", k, "--torch-threads", k, "--no-progress",
-            "--device", args.device]
+    return [
+        "--runs-dir",
+        args.runs_dir,
+        "--sim-threads",
+        k,
+        "--torch-threads",
+        k,
+        "--no-progress",
+        "--device",
+        args.device,
+    ]
 
 
 # ----------------------------------------------------------------------------------------------------------------
@@ -360,9 +374,11 @@ def stop_child(proc: subprocess.Popen, grace_s: float = 30.0):
 # Started as `python -c UNBLOCK_SIGINT script flags...`, which becomes `python script flags...` (same process, exec):
 # a Ray worker blocks SIGINT and a blocked signal stays blocked across exec, which would make the run deaf to the
 # stop request (stop_child).
-UNBLOCK_SIGINT = ("import os, signal, sys; signal.pthread_sigmask(signal.SIG_UNBLOCK, {signal.SIGINT}); "
-                  "signal.signal(signal.SIGINT, signal.SIG_DFL); "
-                  "os.execv(sys.executable, [sys.executable] + sys.argv[1:])")
+UNBLOCK_SIGINT = (
+    "import os, signal, sys; signal.pthread_sigmask(signal.SIG_UNBLOCK, {signal.SIGINT}); "
+    "signal.signal(signal.SIGINT, signal.SIG_DFL); "
+    "os.execv(sys.executable, [sys.executable] + sys.argv[1:])"
+)
 
 
 def execute_run(job: dict, guard=None) -> dict:
@@ -380,11 +396,20 @@ def execute_run(job: dict, guard=None) -> dict:
     if guard is not None and not guard.may_start():
         return dict(result, ok=False, interrupted=True, returncode=None, error="not started (interrupted)")
     with open(log_path, "a") as log:
-        log.write(f"=== sweep attempt {job['attempt']}, {time.strftime('%Y-%m-%d %H:%M:%S')} on "
-                  f"{result['host']}: {shlex.join(cmd)}\n")
+        log.write(
+            f"=== sweep attempt {job['attempt']}, {time.strftime('%Y-%m-%d %H:%M:%S')} on "
+            f"{result['host']}: {shlex.join(cmd)}\n"
+        )
         log.flush()
-        proc = subprocess.Popen([sys.executable, "-c", UNBLOCK_SIGINT, *cmd[1:]], cwd=job["workdir"], env=env,
-                                stdin=subprocess.DEVNULL, stdout=log, stderr=subprocess.STDOUT, start_new_session=True)
+        proc = subprocess.Popen(
+            [sys.executable, "-c", UNBLOCK_SIGINT, *cmd[1:]],
+            cwd=job["workdir"],
+            env=env,
+            stdin=subprocess.DEVNULL,
+            stdout=log,
+            stderr=subprocess.STDOUT,
+            start_new_session=True,
+        )
         if guard is not None and not guard.add(proc):
             stop_child(proc)
         try:
@@ -481,7 +506,7 @@ def resolve_ray_address(address: str) -> str:
         address = os.environ.get("RAY_ADDRESS") or (read_text(recorded).strip() if os.path.exists(recorded) else "")
         if not address:
             raise SweepError("--address auto: no Ray cluster was started on this machine (ray start --head)")
-    hostport = address[len("ray://"):] if address.startswith("ray://") else address
+    hostport = address[len("ray://") :] if address.startswith("ray://") else address
     host, _, port = hostport.rpartition(":")
     if not host or not port.isdigit():
         raise SweepError(f"--address {address!r}: expected host:port, ray://host:port or auto")
@@ -504,25 +529,34 @@ class RayBackend:
         except ImportError:
             raise SweepError("--backend ray needs the ray package (pip install -r requirements.txt)") from None
         import logging
+
         address = resolve_ray_address(args.address) if args.address is not None else None
         try:
             if address is None:  # "local": a new instance even when $RAY_ADDRESS is set
-                ray.init(address="local", num_cpus=cpu_count(), include_dashboard=False, log_to_driver=False,
-                         logging_level=logging.WARNING)
+                ray.init(
+                    address="local",
+                    num_cpus=cpu_count(),
+                    include_dashboard=False,
+                    log_to_driver=False,
+                    logging_level=logging.WARNING,
+                )
             else:
                 ray.init(address=address, log_to_driver=False, logging_level=logging.WARNING)
         except Exception as exc:
             first = (str(exc).strip().splitlines() or [""])[0]
-            raise SweepError(f"--address {args.address}: cannot join the Ray cluster ({type(exc).__name__}: "
-                             f"{first})") from None
+            raise SweepError(
+                f"--address {args.address}: cannot join the Ray cluster ({type(exc).__name__}: {first})"
+            ) from None
         if __name__ != "__main__":  # imported (tests, notebooks): ship this module's functions by value
             ray.cloudpickle.register_pickle_by_value(sys.modules[__name__])
         self.ray = ray
-        self.capacity = args.jobs or 10 ** 9
+        self.capacity = args.jobs or 10**9
         self.task = ray.remote(num_cpus=args.threads_per_run, num_gpus=args.gpus_per_run, max_retries=0)(execute_run)
         resources = ray.cluster_resources()
-        self.where = (f"ray at {address or 'a private local instance'}, {resources.get('CPU', 0):g} CPUs, "
-                      f"{resources.get('GPU', 0):g} GPUs")
+        self.where = (
+            f"ray at {address or 'a private local instance'}, {resources.get('CPU', 0):g} CPUs, "
+            f"{resources.get('GPU', 0):g} GPUs"
+        )
 
     def describe(self) -> str:
         return self.where
@@ -562,8 +596,19 @@ def make_backend(args: GridArgs):
 # curves.csv (per iteration: training metrics of metrics.csv joined with the evaluations of eval.jsonl as eval_*).
 # Written into a temporary folder and renamed, so a record is whole or absent.
 # ----------------------------------------------------------------------------------------------------------------
-CURVE_FIELDS = ("iteration", "env_steps", "wall_s", "mean_return", "value_loss", "mean_episode_r0", "mean_r0",
-                "mean_e_v", "kl", "action_std", "diverged_total")
+CURVE_FIELDS = (
+    "iteration",
+    "env_steps",
+    "wall_s",
+    "mean_return",
+    "value_loss",
+    "mean_episode_r0",
+    "mean_r0",
+    "mean_e_v",
+    "kl",
+    "action_std",
+    "diverged_total",
+)
 EVAL_SKIP = ("iteration", "env_steps", "wall_s")
 
 
@@ -634,14 +679,19 @@ def finished_files(point: Point, args: GridArgs) -> Tuple[Optional[str], Optiona
         return "recorded", None
     run_dir = os.path.join(ROOT, args.runs_dir, point.name)
     if read_json(os.path.join(run_dir, "config.json")) == point.cfg and os.path.exists(
-            os.path.join(run_dir, "summary.json")):
+        os.path.join(run_dir, "summary.json")
+    ):
         return "runs", read_run_files(run_dir)
     for other in GRIDS:
         path = record_dir(args.results_dir, other, point.name)
-        if other != point.experiment and read_json(os.path.join(path, "config.json")) == point.cfg and \
-                os.path.exists(os.path.join(path, "curves.csv")):
-            return "records", {n: read_text(os.path.join(path, n)) for n in ("summary.json", "config.json",
-                                                                               "curves.csv")}
+        if (
+            other != point.experiment
+            and read_json(os.path.join(path, "config.json")) == point.cfg
+            and os.path.exists(os.path.join(path, "curves.csv"))
+        ):
+            return "records", {
+                n: read_text(os.path.join(path, n)) for n in ("summary.json", "config.json", "curves.csv")
+            }
     return None, None
 
 
@@ -654,8 +704,11 @@ def write_record(point: Point, args: GridArgs, files: Dict[str, str]):
     shutil.rmtree(tmp, ignore_errors=True)
     os.makedirs(tmp)
     curves = files.get("curves.csv") or curves_csv(files.get("metrics.csv", ""), files.get("eval.jsonl", ""))
-    for name, text in (("summary.json", files["summary.json"]), ("config.json", files["config.json"]),
-                       ("curves.csv", curves)):
+    for name, text in (
+        ("summary.json", files["summary.json"]),
+        ("config.json", files["config.json"]),
+        ("curves.csv", curves),
+    ):
         with open(os.path.join(tmp, name), "w") as f:
             f.write(text)
     if os.path.exists(final):  # an incomplete record (e.g. written by hand): replace it
@@ -666,10 +719,19 @@ def write_record(point: Point, args: GridArgs, files: Dict[str, str]):
 def record_failure(point: Point, args: GridArgs, result: dict):
     """One line per failed attempt in results/<experiment>/failures.jsonl: which run, why, where its log is."""
     os.makedirs(os.path.join(ROOT, args.results_dir, point.experiment), exist_ok=True)
-    line = dict(time=time.strftime("%Y-%m-%d %H:%M:%S"), run=point.name, task=point.task, variant=point.variant,
-                beta=point.beta, seed=point.seed, attempt=result.get("attempt"), returncode=result.get("returncode"),
-                host=result.get("host"), log=shown(result["log"]) if result.get("log") else None,
-                error=result.get("error", ""))
+    line = dict(
+        time=time.strftime("%Y-%m-%d %H:%M:%S"),
+        run=point.name,
+        task=point.task,
+        variant=point.variant,
+        beta=point.beta,
+        seed=point.seed,
+        attempt=result.get("attempt"),
+        returncode=result.get("returncode"),
+        host=result.get("host"),
+        log=shown(result["log"]) if result.get("log") else None,
+        error=result.get("error", ""),
+    )
     with open(os.path.join(ROOT, args.results_dir, point.experiment, "failures.jsonl"), "a") as f:
         f.write(json.dumps(line) + "\n")
 
@@ -685,11 +747,17 @@ def run_grid(experiment: str, args: GridArgs) -> int:
     todo = [p for p in points if status[p.name][0] is None]
     from_earlier = [p for p in points if status[p.name][0] in ("runs", "records")]
     values = lambda xs: " ".join(f"{x:g}" if isinstance(x, float) else str(x) for x in dict.fromkeys(xs))  # noqa
-    print(f"{experiment} ({grid.figure}): {len(points)} runs (tasks {values(p.task for p in points)}; conditions "
-          f"{values(p.variant for p in points)}; beta {values(p.beta for p in points)}; seeds "
-          f"{values(p.seed for p in points)}): {len(points) - len(todo)} finished, {len(todo)} to run"
-          + (f" ({len(from_earlier)} finished in {args.runs_dir}/ or in another experiment's records: "
-             f"{'to record' if args.dry_run else 'recorded now'})" if from_earlier else ""))
+    print(
+        f"{experiment} ({grid.figure}): {len(points)} runs (tasks {values(p.task for p in points)}; conditions "
+        f"{values(p.variant for p in points)}; beta {values(p.beta for p in points)}; seeds "
+        f"{values(p.seed for p in points)}): {len(points) - len(todo)} finished, {len(todo)} to run"
+        + (
+            f" ({len(from_earlier)} finished in {args.runs_dir}/ or in another experiment's records: "
+            f"{'to record' if args.dry_run else 'recorded now'})"
+            if from_earlier
+            else ""
+        )
+    )
     if args.dry_run:
         for p in points:
             print(f"  {'to run  ' if status[p.name][0] is None else 'finished'} {p.label():45s} {p.name}")
@@ -702,17 +770,28 @@ def run_grid(experiment: str, args: GridArgs) -> int:
     if not todo:
         print(f"nothing to run; records in {os.path.join(args.results_dir, experiment)}/")
         return 0
-    print(f"backend: {backend.describe()}; {args.threads_per_run} thread(s) per run; logs: "
-          f"{os.path.join(args.runs_dir, '<run>.log')}")
-    jobs = {p.name: dict(name=p.name, script=args.script, argv=p.argv + runtime_flags(args), workdir=ROOT,
-                         runs_dir=args.runs_dir, threads=args.threads_per_run) for p in todo}
+    print(
+        f"backend: {backend.describe()}; {args.threads_per_run} thread(s) per run; logs: "
+        f"{os.path.join(args.runs_dir, '<run>.log')}"
+    )
+    jobs = {
+        p.name: dict(
+            name=p.name,
+            script=args.script,
+            argv=p.argv + runtime_flags(args),
+            workdir=ROOT,
+            runs_dir=args.runs_dir,
+            threads=args.threads_per_run,
+        )
+        for p in todo
+    }
     pending, in_flight, attempts = deque(todo), {}, {}
     done, failed = 0, []
     bar = None
     if args.progress:
         from tqdm import tqdm
-        bar = tqdm(total=len(points), initial=len(points) - len(todo), desc=experiment, unit="run",
-                   dynamic_ncols=True)
+
+        bar = tqdm(total=len(points), initial=len(points) - len(todo), desc=experiment, unit="run", dynamic_ncols=True)
 
     def say(text: str):
         (bar.write if bar is not None else print)(text)
@@ -730,9 +809,11 @@ def run_grid(experiment: str, args: GridArgs) -> int:
             return False
         record_failure(point, args, result)
         retry = attempts[point.name] <= args.retries
-        say(f"failed: {point.label()} (attempt {attempts[point.name]}/{args.retries + 1}, exit "
+        say(
+            f"failed: {point.label()} (attempt {attempts[point.name]}/{args.retries + 1}, exit "
             f"{result.get('returncode')}); {'retrying later' if retry else 'giving up'}; log: "
-            f"{result.get('log') or '-'}")
+            f"{result.get('log') or '-'}"
+        )
         if retry:
             pending.append(point)
         else:
@@ -741,8 +822,10 @@ def run_grid(experiment: str, args: GridArgs) -> int:
 
     def show():
         if bar is not None:
-            bar.set_postfix_str(f"done {len(points) - len(todo) + done}, failed {len(failed)}, remaining "
-                                f"{len(pending) + len(in_flight)} ({len(in_flight)} running)")
+            bar.set_postfix_str(
+                f"done {len(points) - len(todo) + done}, failed {len(failed)}, remaining "
+                f"{len(pending) + len(in_flight)} ({len(in_flight)} running)"
+            )
 
     def on_sigterm(signum, frame):  # SIGTERM / SIGHUP: stop as on Ctrl-C
         raise KeyboardInterrupt
@@ -777,9 +860,11 @@ def run_grid(experiment: str, args: GridArgs) -> int:
         if bar is not None:
             bar.close()
     where = os.path.join(args.results_dir, experiment)
-    print(f"{experiment}: {done} run(s) finished in this sitting"
-          + (f", {len(failed)} failed {args.retries + 1} time(s)" if failed else "")
-          + f"; {len(points) - len(todo) + done}/{len(points)} recorded in {where}/")
+    print(
+        f"{experiment}: {done} run(s) finished in this sitting"
+        + (f", {len(failed)} failed {args.retries + 1} time(s)" if failed else "")
+        + f"; {len(points) - len(todo) + done}/{len(points)} recorded in {where}/"
+    )
     for p in failed:
         print(f"  failed: {p.label()}: see {where}/failures.jsonl and {os.path.join(args.runs_dir, p.name)}.log")
     if interrupted:
@@ -797,12 +882,23 @@ def run_grid(experiment: str, args: GridArgs) -> int:
 # ----------------------------------------------------------------------------------------------------------------
 # Numbers the paper states in its text (success, dwell s), to print beside ours; None where the text gives none.
 PAPER_TEXT = {
-    ("beta", "full", 0.0): {"acrobot": (1.00, 8.13), "pendubot": (0.973, 7.00), "cartpole": (1.00, 7.81),
-                            "double_cartpole": (1.00, 8.88), "quadcopter": (0.894, 10.09),
-                            "franka": (0.870, 14.86), "humanoid": (0.997, 6.74)},
-    ("no-velocity", "no-velocity", 0.0): {"pendubot": (0.009, 2.34e-4), "quadcopter": (0.0, 0.0),
-                                          "double_cartpole": (0.995, 0.0166), "cartpole": (0.755, 0.63),
-                                          "franka": (None, 11.54), "humanoid": (None, 5.28)},
+    ("beta", "full", 0.0): {
+        "acrobot": (1.00, 8.13),
+        "pendubot": (0.973, 7.00),
+        "cartpole": (1.00, 7.81),
+        "double_cartpole": (1.00, 8.88),
+        "quadcopter": (0.894, 10.09),
+        "franka": (0.870, 14.86),
+        "humanoid": (0.997, 6.74),
+    },
+    ("no-velocity", "no-velocity", 0.0): {
+        "pendubot": (0.009, 2.34e-4),
+        "quadcopter": (0.0, 0.0),
+        "double_cartpole": (0.995, 0.0166),
+        "cartpole": (0.755, 0.63),
+        "franka": (None, 11.54),
+        "humanoid": (None, 5.28),
+    },
 }
 for key in (("no-velocity", "full", 0.0), ("cap", "raw", 0.0), ("cap", "capped", 0.0)):  # the same beta = 0 runs
     PAPER_TEXT[key] = PAPER_TEXT[("beta", "full", 0.0)]
@@ -813,9 +909,9 @@ PAPER_TEXT[("completeness", "Partial", 1e-3)] = {"franka": (None, 15.13)}
 # (beta 1 raw), 5.72 s (beta 1 capped); franka 14.58, 0.008, 9.46 s.
 PAPER_NOTES = {
     "cap": "paper, Table 2 (seed 42 only, best dwell): pendubot 6.87 s at beta 0, 0.018 s at beta 1 raw, 5.72 s at "
-           "beta 1 capped; franka 14.58, 0.008, 9.46 s",
+    "beta 1 capped; franka 14.58, 0.008, 9.46 s",
     "completeness": "paper, Fig. 6 text: Partial at beta 0 P_v = 0.088 +- 0.030 vs Full 0.759 +- 0.016; beta 1e-3 "
-                    "repairs Partial to 15.13 +- 1.31 s dwell, P_v = 0.775 +- 0.071",
+    "repairs Partial to 15.13 +- 1.31 s dwell, P_v = 0.775 +- 0.071",
 }
 # Fig. 6 occupancies, evaluation keys of the Franka task (its success_parts): P_pR = E_{i,t}[C_p C_R] and
 # P_v = E_{i,t}[C_v] (missing keys give empty cells and empty panels).
@@ -829,7 +925,7 @@ def moving_average(x, window: int = 51) -> np.ndarray:
     x = np.asarray(x, dtype=float)
     half, out = window // 2, np.full(len(x), np.nan)
     for i in range(len(x)):
-        w = x[max(0, i - half):i + half + 1]
+        w = x[max(0, i - half) : i + half + 1]
         w = w[np.isfinite(w)]
         if len(w):
             out[i] = w.mean()
@@ -850,12 +946,13 @@ def seed_mean_std(curves: List[np.ndarray]) -> Tuple[np.ndarray, np.ndarray, np.
     n = max(len(c) for c in curves)
     a = np.full((len(curves), n), np.nan)
     for i, c in enumerate(curves):
-        a[i, :len(c)] = c
+        a[i, : len(c)] = c
     count = np.isfinite(a).sum(axis=0)
     safe = np.where(np.isfinite(a), a, 0.0)
     mean = np.where(count > 0, safe.sum(axis=0) / np.maximum(count, 1), np.nan)
-    var = np.where(count > 0, (np.where(np.isfinite(a), (a - mean) ** 2, 0.0)).sum(axis=0) / np.maximum(count, 1),
-                   np.nan)
+    var = np.where(
+        count > 0, (np.where(np.isfinite(a), (a - mean) ** 2, 0.0)).sum(axis=0) / np.maximum(count, 1), np.nan
+    )
     return mean, np.sqrt(var), count
 
 
@@ -869,8 +966,9 @@ def variant_of(experiment: str, cfg: dict) -> Optional[str]:
 def load_records(experiment: str, args: Report) -> List[dict]:
     folder = os.path.join(ROOT, args.results_dir, experiment)
     if not os.path.isdir(folder):
-        raise SweepError(f"no records in {os.path.join(args.results_dir, experiment)}/; run "
-                         f"`python sweep.py {experiment}` first")
+        raise SweepError(
+            f"no records in {os.path.join(args.results_dir, experiment)}/; run `python sweep.py {experiment}` first"
+        )
     records, seen = [], {}
     for name in sorted(os.listdir(folder)):
         if ".tmp" in name:  # a record being written (or left by a killed driver)
@@ -879,27 +977,40 @@ def load_records(experiment: str, args: Report) -> List[dict]:
         summary = read_json(os.path.join(folder, name, "summary.json"))
         if cfg is None or summary is None or not os.path.exists(os.path.join(folder, name, "curves.csv")):
             continue
-        if (args.iterations is not None and cfg["iterations"] != args.iterations) or \
-                (args.scale is not None and cfg["preset"] != args.scale) or \
-                (args.seeds is not None and cfg["seed"] not in args.seeds):
+        if (
+            (args.iterations is not None and cfg["iterations"] != args.iterations)
+            or (args.preset is not None and cfg["preset"] != args.preset)
+            or (args.seeds is not None and cfg["seed"] not in args.seeds)
+        ):
             continue
         variant = variant_of(experiment, cfg)
         if variant is None:
             continue
-        rec = dict(name=name, cfg=cfg, summary=summary, variant=variant, task=cfg["task"], beta=cfg["beta"],
-                   seed=cfg["seed"], curves=os.path.join(folder, name, "curves.csv"))
+        rec = dict(
+            name=name,
+            cfg=cfg,
+            summary=summary,
+            variant=variant,
+            task=cfg["task"],
+            beta=cfg["beta"],
+            seed=cfg["seed"],
+            curves=os.path.join(folder, name, "curves.csv"),
+        )
         key = (rec["task"], variant, rec["beta"], rec["seed"])
         if key in seen:
-            raise SweepError(f"{experiment}: two records for {rec['task']} {variant} beta={rec['beta']:g} seed="
-                             f"{rec['seed']} ({seen[key]}, {name}); choose one budget with --iterations/--scale")
+            raise SweepError(
+                f"{experiment}: two records for {rec['task']} {variant} beta={rec['beta']:g} seed="
+                f"{rec['seed']} ({seen[key]}, {name}); choose one budget with --iterations/--preset"
+            )
         seen[key] = name
         records.append(rec)
         for other in GRIDS[experiment].same_at_beta0:  # beta = 0: the capped reward is the raw one
             if rec["beta"] == 0.0 and variant == GRIDS[experiment].variants[0][0]:
                 records.append(dict(rec, variant=other))
     if not records:
-        raise SweepError(f"no complete records in {os.path.join(args.results_dir, experiment)}/ (with the "
-                         f"filters given)")
+        raise SweepError(
+            f"no complete records in {os.path.join(args.results_dir, experiment)}/ (with the filters given)"
+        )
     return records
 
 
@@ -911,20 +1022,43 @@ def aggregate(experiment: str, records: List[dict]) -> List[dict]:
     rows = []
     for (task, variant, beta), rs in groups.items():
         rs = sorted(rs, key=lambda r: r["seed"])
-        row = dict(task=task, variant=variant, beta=beta, n_seeds=len(rs), seeds=" ".join(str(r["seed"]) for r in rs),
-                   iterations=" ".join(sorted({str(r["cfg"]["iterations"]) for r in rs})),
-                   env_steps=" ".join(sorted({str(r["summary"]["env_steps"]) for r in rs})),
-                   wall_min=mean_std([r["summary"]["wall_s"] / 60 for r in rs])[0])
+        row = dict(
+            task=task,
+            variant=variant,
+            beta=beta,
+            n_seeds=len(rs),
+            seeds=" ".join(str(r["seed"]) for r in rs),
+            iterations=" ".join(sorted({str(r["cfg"]["iterations"]) for r in rs})),
+            env_steps=" ".join(sorted({str(r["summary"]["env_steps"]) for r in rs})),
+            wall_min=mean_std([r["summary"]["wall_s"] / 60 for r in rs])[0],
+        )
         for which in ("best", "final"):
-            for key, short in (("dwell", "dwell"), ("success_rate", "success"),
-                               *((k, k) for k in (OCCUPANCY_KEYS if experiment == "completeness" else ()))):
+            for key, short in (
+                ("dwell", "dwell"),
+                ("success_rate", "success"),
+                *((k, k) for k in (OCCUPANCY_KEYS if experiment == "completeness" else ())),
+            ):
                 vals = [(r["summary"][which] or {}).get(key, float("nan")) for r in rs]
                 row[f"{which}_{short}_mean"], row[f"{which}_{short}_std"] = mean_std(vals)
+                row[f"{which}_{short}_per_seed"] = vals  # in the order of "seeds"
         rows.append(row)
     order, variants = list(ppo_stabilize.TASKS), [label for label, _ in GRIDS[experiment].variants]
-    rows.sort(key=lambda r: (order.index(r["task"]) if r["task"] in order else len(order), r["task"],
-                             variants.index(r["variant"]), r["beta"]))
+    rows.sort(
+        key=lambda r: (
+            order.index(r["task"]) if r["task"] in order else len(order),
+            r["task"],
+            variants.index(r["variant"]),
+            r["beta"],
+        )
+    )
     return rows
+
+
+def cell(value) -> str:
+    """A CSV cell: floats compact, per-seed lists space-separated in the row's seed order."""
+    if isinstance(value, list):
+        return " ".join(cell(v) for v in value)
+    return compact(value) if isinstance(value, float) else value
 
 
 def write_csv(path: str, rows: List[dict]):
@@ -932,7 +1066,7 @@ def write_csv(path: str, rows: List[dict]):
         w = csv.DictWriter(f, fieldnames=list(rows[0]))
         w.writeheader()
         for row in rows:
-            w.writerow({k: compact(v) if isinstance(v, float) else v for k, v in row.items()})
+            w.writerow({k: cell(v) for k, v in row.items()})
 
 
 def fmt(mean: float, std: float, digits: int = 2) -> str:
@@ -941,33 +1075,67 @@ def fmt(mean: float, std: float, digits: int = 2) -> str:
 
 def markdown_table(experiment: str, rows: List[dict]) -> str:
     occ = experiment == "completeness"
-    head = ["task", "condition", "β", "seeds", "iterations", "env steps / run", "min / run", "best dwell (s)",
-            "best success", "final dwell (s)", "final success"] + (["best P_pR", "best P_v"] if occ else []) + \
-           ["paper success, dwell (s)"]
+    head = (
+        [
+            "task",
+            "condition",
+            "β",
+            "seeds",
+            "iterations",
+            "env steps / run",
+            "min / run",
+            "best dwell (s)",
+            "best success",
+            "final dwell (s)",
+            "final success",
+        ]
+        + (["best P_pR", "best P_v"] if occ else [])
+        + ["paper success, dwell (s)"]
+    )
     lines = ["| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
     for r in rows:
         paper = PAPER_TEXT.get((experiment, r["variant"], r["beta"]), {}).get(r["task"])
         paper_cell = "-" if paper is None else ", ".join("-" if v is None else f"{v:g}" for v in paper)
-        steps = " ".join(f"{int(s) / 1e6:.1f}M" if int(s) >= 10 ** 5 else s for s in r["env_steps"].split())
-        cells = [r["task"], r["variant"], f"{r['beta']:g}", r["seeds"], r["iterations"], steps, f"{r['wall_min']:.1f}",
-                 fmt(r["best_dwell_mean"], r["best_dwell_std"]), fmt(r["best_success_mean"], r["best_success_std"], 3),
-                 fmt(r["final_dwell_mean"], r["final_dwell_std"]),
-                 fmt(r["final_success_mean"], r["final_success_std"], 3)]
+        steps = " ".join(f"{int(s) / 1e6:.1f}M" if int(s) >= 10**5 else s for s in r["env_steps"].split())
+        cells = [
+            r["task"],
+            r["variant"],
+            f"{r['beta']:g}",
+            r["seeds"],
+            r["iterations"],
+            steps,
+            f"{r['wall_min']:.1f}",
+            fmt(r["best_dwell_mean"], r["best_dwell_std"]),
+            fmt(r["best_success_mean"], r["best_success_std"], 3),
+            fmt(r["final_dwell_mean"], r["final_dwell_std"]),
+            fmt(r["final_success_mean"], r["final_success_std"], 3),
+        ]
         if occ:
             cells += [fmt(r[f"best_{k}_mean"], r[f"best_{k}_std"], 3) for k in OCCUPANCY_KEYS]
         lines.append("| " + " | ".join(cells + [paper_cell]) + " |")
     lines.append("")
-    lines.append("Mean ± population std over seeds; best = the evaluation with the highest dwell (the paper's "
-                 "figures), final = the last iteration's.")
+    lines.append(
+        "Mean ± population std over seeds; best = the evaluation with the highest dwell (the paper's "
+        "figures), final = the last iteration's."
+    )
     if experiment in PAPER_NOTES:
         lines.append(PAPER_NOTES[experiment] + ".")
     return "\n".join(lines) + "\n"
 
 
-def band(ax, x, mean, std, **style):
+def band(ax, x, mean, std, per_seed=None, bounds=(0.0, None), **style):
+    """Mean line with a +- std band cut to the metric's range `bounds` (dwell >= 0, rates in [0, 1]), and each
+    seed's value as a point beside it."""
     mean, std = np.asarray(mean, float), np.asarray(std, float)
-    line, = ax.plot(x, mean, marker="o", markersize=4, **style)  # markers: a one-beta grid is still visible
-    ax.fill_between(x, mean - std, mean + std, color=line.get_color(), alpha=0.2, linewidth=0)
+    (line,) = ax.plot(x, mean, marker="o", markersize=4, **style)  # markers: a one-beta grid is still visible
+    lo, hi = bounds
+    ax.fill_between(
+        x, np.clip(mean - std, lo, hi), np.clip(mean + std, lo, hi), color=line.get_color(), alpha=0.2, linewidth=0
+    )
+    if per_seed is not None:
+        for xi, values in zip(x, per_seed):
+            offsets = np.linspace(-0.12, 0.12, len(values)) if len(values) > 1 else np.zeros(1)
+            ax.scatter(xi + offsets, values, s=9, color=line.get_color(), alpha=0.6, linewidths=0, zorder=3)
     return line
 
 
@@ -993,12 +1161,28 @@ def plot_fig2(plt, rows, path):
     for ax, task in zip(axes.flat, tasks):
         rs = sorted((r for r in rows if r["task"] == task), key=lambda r: r["beta"])
         x = range(len(rs))
-        band(ax, x, [r["best_dwell_mean"] for r in rs], [r["best_dwell_std"] for r in rs], color="tab:blue",
-             label="dwell")
+        band(
+            ax,
+            x,
+            [r["best_dwell_mean"] for r in rs],
+            [r["best_dwell_std"] for r in rs],
+            [r["best_dwell_per_seed"] for r in rs],
+            color="tab:blue",
+            label="dwell",
+        )
         ax.set_ylabel("best dwell (s)", color="tab:blue")
         ax2 = ax.twinx()
-        band(ax2, x, [r["best_success_mean"] for r in rs], [r["best_success_std"] for r in rs], color="tab:green",
-             linestyle="--", label="success")
+        band(
+            ax2,
+            x,
+            [r["best_success_mean"] for r in rs],
+            [r["best_success_std"] for r in rs],
+            [r["best_success_per_seed"] for r in rs],
+            bounds=(0.0, 1.0),
+            color="tab:green",
+            linestyle="--",
+            label="success",
+        )
         ax2.set_ylim(-0.05, 1.05)
         ax2.set_ylabel("success rate", color="tab:green")
         beta_axis(ax, [r["beta"] for r in rs])
@@ -1017,9 +1201,31 @@ def plot_fig3(plt, rows, path):
     for ax, (metric, ylabel) in zip(axes[0], (("best_dwell", "best dwell (s)"), ("best_success", "success rate"))):
         for j, (variant, color) in enumerate((("full", "tab:blue"), ("no-velocity", "tab:orange"))):
             vals = [next((r for r in rows if r["task"] == t and r["variant"] == variant), None) for t in tasks]
-            ax.bar([i + (j - 0.5) * width for i in range(len(tasks))],
-                   [v[f"{metric}_mean"] if v else np.nan for v in vals], width,
-                   yerr=[v[f"{metric}_std"] if v else 0 for v in vals], capsize=3, color=color, label=variant)
+            xs = [i + (j - 0.5) * width for i in range(len(tasks))]
+            means = np.array([v[f"{metric}_mean"] if v else np.nan for v in vals])
+            stds = np.array([v[f"{metric}_std"] if v else 0.0 for v in vals])
+            hi = 1.0 if metric == "best_success" else np.inf  # error bars stay inside the metric's range
+            ax.bar(
+                xs,
+                means,
+                width,
+                yerr=[np.minimum(stds, np.nan_to_num(means)), np.minimum(stds, hi - np.nan_to_num(means))],
+                capsize=3,
+                color=color,
+                label=variant,
+            )
+            for xi, v in zip(xs, vals):  # each seed as a point
+                if v:
+                    seed_values = v[f"{metric}_per_seed"]
+                    ax.scatter(
+                        xi + np.linspace(-0.1, 0.1, len(seed_values)),
+                        seed_values,
+                        s=9,
+                        color="black",
+                        alpha=0.6,
+                        linewidths=0,
+                        zorder=3,
+                    )
         ax.set_xticks(range(len(tasks)), tasks)
         ax.set_ylabel(ylabel)
     axes[0][1].set_ylim(0, 1.05)
@@ -1035,16 +1241,25 @@ def plot_over_beta(plt, rows, path, metrics, variants):
     tasks = list(dict.fromkeys(r["task"] for r in rows))
     betas = sorted({r["beta"] for r in rows})
     layout = [[(tasks[0], m) for m in metrics]] if len(tasks) == 1 else [[(t, m) for t in tasks] for m in metrics]
-    fig, axes = plt.subplots(len(layout), len(layout[0]), figsize=(3.8 * len(layout[0]), 2.9 * len(layout)),
-                             squeeze=False)
+    fig, axes = plt.subplots(
+        len(layout), len(layout[0]), figsize=(3.8 * len(layout[0]), 2.9 * len(layout)), squeeze=False
+    )
     for i, line in enumerate(layout):
         for j, (task, (metric, ylabel)) in enumerate(line):
             ax = axes[i][j]
             for variant, style in variants:
                 rs = sorted((r for r in rows if r["task"] == task and r["variant"] == variant), key=lambda r: r["beta"])
                 if rs:
-                    band(ax, [betas.index(r["beta"]) for r in rs], [r[f"{metric}_mean"] for r in rs],
-                         [r[f"{metric}_std"] for r in rs], label=variant, **style)
+                    band(
+                        ax,
+                        [betas.index(r["beta"]) for r in rs],
+                        [r[f"{metric}_mean"] for r in rs],
+                        [r[f"{metric}_std"] for r in rs],
+                        [r[f"{metric}_per_seed"] for r in rs],
+                        bounds=(0.0, None if metric.endswith("dwell") else 1.0),
+                        label=variant,
+                        **style,
+                    )
             beta_axis(ax, betas)
             ax.set_ylabel(ylabel)
             ax.set_title(task if len(tasks) > 1 else ylabel)
@@ -1099,10 +1314,16 @@ def plot_training(plt, curves, column, ylabel, title, path, log_y=False):
             mean, std, _ = c[column]
             color = cmap(betas.index(c["beta"]) / max(1, len(betas) - 1) * 0.85)
             style = ["-", "--", ":", "-."][variants.index(c["variant"]) % 4]
-            line, = ax.plot(np.arange(len(mean)), mean, color=color, linestyle=style,
-                            label=f"{c['variant']} β={c['beta']:g}" if len(variants) > 1 else f"β={c['beta']:g}")
-            ax.fill_between(np.arange(len(mean)), np.maximum(mean - std, floor), mean + std, color=color, alpha=0.15,
-                            linewidth=0)
+            (line,) = ax.plot(
+                np.arange(len(mean)),
+                mean,
+                color=color,
+                linestyle=style,
+                label=f"{c['variant']} β={c['beta']:g}" if len(variants) > 1 else f"β={c['beta']:g}",
+            )
+            ax.fill_between(
+                np.arange(len(mean)), np.maximum(mean - std, floor), mean + std, color=color, alpha=0.15, linewidth=0
+            )
         if log_y:
             ax.set_yscale("log")
         ax.set_title(task)
@@ -1121,13 +1342,14 @@ def report(args: Report) -> int:
         raise SweepError(f"unknown experiment {experiment!r}; choose one of: {', '.join(GRIDS)}")
     if args.smooth < 1 or args.smooth % 2 == 0:
         raise SweepError(f"--smooth must be an odd number >= 1 (a centred window), got {args.smooth}")
-    if args.scale is not None and args.scale not in ppo_stabilize.PRESETS:
-        raise SweepError(f"unknown --scale {args.scale!r}; choose one of: {', '.join(ppo_stabilize.PRESETS)}")
+    if args.preset is not None and args.preset not in ppo_stabilize.PRESETS:
+        raise SweepError(f"unknown --preset {args.preset!r}; choose one of: {', '.join(ppo_stabilize.PRESETS)}")
     records = load_records(experiment, args)
     problem = ppo_stabilize.output_dir_problem(os.path.join(ROOT, args.results_dir, experiment))
     if problem:  # the figures and tables are written beside the records
         raise SweepError(f"--results-dir {args.results_dir}: {os.path.join(args.results_dir, experiment)}: {problem}")
     import matplotlib
+
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
@@ -1142,39 +1364,80 @@ def report(args: Report) -> int:
     elif experiment == "no-velocity":
         plot_fig3(plt, rows, base + ".png")
     elif experiment == "cap":
-        plot_over_beta(plt, rows, base + ".png", (("best_dwell", "best dwell (s)"), ("best_success", "success rate")),
-                       (("raw", dict(color="tab:red")), ("capped", dict(color="tab:blue", linestyle="--"))))
+        plot_over_beta(
+            plt,
+            rows,
+            base + ".png",
+            (("best_dwell", "best dwell (s)"), ("best_success", "success rate")),
+            (("raw", dict(color="tab:red")), ("capped", dict(color="tab:blue", linestyle="--"))),
+        )
     else:
-        plot_over_beta(plt, rows, base + ".png", (("best_dwell", "best dwell (s)"), ("best_success", "success rate"),
-                                                  *((f"best_{k}", k) for k in OCCUPANCY_KEYS)),
-                       (("Full", dict(color="tab:blue")), ("Partial", dict(color="tab:orange", linestyle="--"))))
+        plot_over_beta(
+            plt,
+            rows,
+            base + ".png",
+            (
+                ("best_dwell", "best dwell (s)"),
+                ("best_success", "success rate"),
+                *((f"best_{k}", k) for k in OCCUPANCY_KEYS),
+            ),
+            (("Full", dict(color="tab:blue")), ("Partial", dict(color="tab:orange", linestyle="--"))),
+        )
     curves = training_curves(records, args.smooth)
     curve_rows = []
     for c in curves:
         (rm, rsd, _), (vm, vsd, n) = c["mean_return"], c["value_loss"]
         for it in range(len(rm)):
-            curve_rows.append(dict(task=c["task"], variant=c["variant"], beta=c["beta"], iteration=it,
-                                   n_seeds=int(n[it]), return_mean=rm[it], return_std=rsd[it],
-                                   value_loss_mean=vm[it], value_loss_std=vsd[it]))
+            curve_rows.append(
+                dict(
+                    task=c["task"],
+                    variant=c["variant"],
+                    beta=c["beta"],
+                    iteration=it,
+                    n_seeds=int(n[it]),
+                    return_mean=rm[it],
+                    return_std=rsd[it],
+                    value_loss_mean=vm[it],
+                    value_loss_std=vsd[it],
+                )
+            )
     write_csv(os.path.join(out, "appc_curves.csv"), curve_rows)
     how = f"each seed smoothed by a centred {args.smooth}-iteration moving average, then mean ± std over seeds"
-    plot_training(plt, curves, "mean_return", "mean return", f"training return (eq. appendix_mean_return); {how}",
-                  os.path.join(out, "appc_return.png"))
-    plot_training(plt, curves, "value_loss", "value loss", f"value loss (eq. appendix_value_loss); {how}",
-                  os.path.join(out, "appc_value_loss.png"), log_y=True)
-    n_fail = sum(1 for _ in open(os.path.join(out, "failures.jsonl"))) if os.path.exists(
-        os.path.join(out, "failures.jsonl")) else 0
+    plot_training(
+        plt,
+        curves,
+        "mean_return",
+        "mean return",
+        f"training return (eq. appendix_mean_return); {how}",
+        os.path.join(out, "appc_return.png"),
+    )
+    plot_training(
+        plt,
+        curves,
+        "value_loss",
+        "value loss",
+        f"value loss (eq. appendix_value_loss); {how}",
+        os.path.join(out, "appc_value_loss.png"),
+        log_y=True,
+    )
+    n_fail = (
+        sum(1 for _ in open(os.path.join(out, "failures.jsonl")))
+        if os.path.exists(os.path.join(out, "failures.jsonl"))
+        else 0
+    )
     rel = shown(out)
-    print(f"{experiment}: {len(records)} records, {len(rows)} points -> {rel}/{FIGURE_FILES[experiment]}.csv/.png, "
-          f"{rel}/table.md, {rel}/appc_curves.csv, appc_return.png, appc_value_loss.png"
-          + (f" ({n_fail} failed attempts logged in failures.jsonl)" if n_fail else ""))
+    print(
+        f"{experiment}: {len(records)} records, {len(rows)} points -> {rel}/{FIGURE_FILES[experiment]}.csv/.png, "
+        f"{rel}/table.md, {rel}/appc_curves.csv, appc_return.png, appc_value_loss.png"
+        + (f" ({n_fail} failed attempts logged in failures.jsonl)" if n_fail else "")
+    )
     print(markdown_table(experiment, rows), end="")
     return 0
 
 
 # ----------------------------------------------------------------------------------------------------------------
 def main(argv=None) -> int:
-    args = tyro.cli(Cli, args=argv)
+    args = ppo_stabilize.parse_cli(Cli, argv)
     try:
         if isinstance(args, Report):
             return report(args)

@@ -37,6 +37,7 @@ sweep resumes where it stopped), records.csv, summary.json and table.md (per tas
 over guesses), dwell_vs_beta.png, and solutions/ (each solve's decision vector, so a resumed warm chain goes on from
 its last solution; not committed: without it a resumed chain is solved again from its head, to the same records).
 """
+
 import json
 import math
 import os
@@ -50,18 +51,20 @@ from typing import Dict, List, Literal, Optional, Tuple, get_args
 import casadi as ca
 import mujoco
 import numpy as np
-import tyro
+
+import ppo_stabilize
 
 ASSETS = os.path.join(os.path.dirname(os.path.abspath(__file__)), "assets")
 
 
+Plant = Literal["acrobot", "pendubot"]  # the keys of TASK_XML
 Init = Literal["hold", "swing", "warm-up", "warm-down"]
 INITS = get_args(Init)  # the protocol's order: tables, ties of the best-of choice
 
 
 @dataclass
 class Args:
-    tasks: Tuple[str, ...] = ("acrobot", "pendubot")
+    tasks: Tuple[Plant, ...] = get_args(Plant)
     """plants to optimize (acrobot: elbow actuated; pendubot: shoulder actuated)"""
     betas: Tuple[float, ...] = (0.0, 0.01, 0.1, 0.3, 1.0, 2.0, 5.0, 10.0, 30.0, 100.0)
     """velocity weights beta of R_beta^TO (zero, small, moderate, dominant)"""
@@ -87,7 +90,8 @@ class Args:
     hessian_analysis: bool = True
     """Appendix B: reduced Hessian and ker(H_f) ∩ ker(J) at every solution (dense SVDs, ~seconds per solve)"""
     jit: bool = True
-    """compile the NLP's functions with gcc (CasADi's jit; ~5x faster solves; --no-jit without a compiler)"""
+    """compile the NLP's functions with gcc (CasADi's jit; faster solves, same functions; --no-jit without a
+    compiler)"""
     jobs: int = 1
     """worker processes, each solving one (plant, start) at a time; records do not depend on it"""
     out_dir: str = "results/to_ipopt"
@@ -103,6 +107,7 @@ CONTROL_HZ = 60.0  # Table 1: Acrobot / Pendubot control rate (as ppo_stabilize.
 SUCCESS_ANGLE, SUCCESS_SPEED = 0.15, 0.5  # Table 4: Acrobot / Pendubot predicate
 INIT_NOISE = 0.2  # hanging-down start perturbation, as ppo_stabilize.py's planar sampler
 TASK_XML = {"acrobot": "acrobot.xml", "pendubot": "pendubot.xml"}
+assert tuple(TASK_XML) == get_args(Plant)
 
 
 class ConfigError(ValueError):
@@ -134,7 +139,11 @@ def load_plant(task: str, model: Optional[mujoco.MjModel] = None) -> Plant:
         raise ConfigError(f"{task}: both joints must be hinges about y")
     if m.opt.integrator != mujoco.mjtIntegrator.mjINT_EULER:
         raise ConfigError(f"{task}: the CasADi model reproduces MuJoCo's Euler integrator only")
-    if not np.allclose(m.jnt_pos, 0) or not np.allclose(m.body_iquat[1:], [1, 0, 0, 0]) or not np.allclose(m.body_quat[1:], [1, 0, 0, 0]):
+    if (
+        not np.allclose(m.jnt_pos, 0)
+        or not np.allclose(m.body_iquat[1:], [1, 0, 0, 0])
+        or not np.allclose(m.body_quat[1:], [1, 0, 0, 0])
+    ):
         raise ConfigError(f"{task}: link frames and inertia frames must be unrotated")
     substeps = int(round(1.0 / (CONTROL_HZ * m.opt.timestep)))
     gear = np.zeros(2)
@@ -159,7 +168,7 @@ def load_plant(task: str, model: Optional[mujoco.MjModel] = None) -> Plant:
         com = origin + rotate(m.body_ipos[b][[0, 2]], angle)
         com_velocity = ca.jtimes(com, q, qd)
         omega = qd[0] if j == 0 else qd[0] + qd[1]
-        kinetic += 0.5 * m.body_mass[b] * ca.sumsqr(com_velocity) + 0.5 * m.body_inertia[b][1] * omega ** 2
+        kinetic += 0.5 * m.body_mass[b] * ca.sumsqr(com_velocity) + 0.5 * m.body_inertia[b][1] * omega**2
         potential += m.body_mass[b] * g * com[1]
     lagrangian_grad_qd = ca.gradient(kinetic, qd)
     mass_matrix = ca.jacobian(lagrangian_grad_qd, qd) + ca.diag(m.dof_armature)
@@ -215,7 +224,7 @@ def reward_to(s, beta):
     s: states as columns (4, N), numpy or CasADi; returns (1, N). The angles are not wrapped: the quadratic reward
     has its unique maximum at the upright state 0."""
     theta1, theta2a = s[0, :], s[0, :] + s[1, :]
-    return 1 - 3 * (theta1 ** 2 + theta2a ** 2) - beta * (s[2, :] ** 2 + s[3, :] ** 2)
+    return 1 - 3 * (theta1**2 + theta2a**2) - beta * (s[2, :] ** 2 + s[3, :] ** 2)
 
 
 def inside_success_set(states: np.ndarray) -> np.ndarray:
@@ -243,8 +252,7 @@ class SwingUpNLP:
     """Decision vector w = [s_0, a_0, s_1, a_1, ..., s_T] (Appendix B's ordering), a_t = the actuated joint's torque.
     Constraints g_t = step(s_t, a_t) - s_{t+1} = 0, t = 0..T-1; s_0 fixed by bounds."""
 
-    def __init__(self, plant: Plant, horizon: int, speed_bound: float, max_iter: int, tol: float,
-                 jit: bool = False):
+    def __init__(self, plant: Plant, horizon: int, speed_bound: float, max_iter: int, tol: float, jit: bool = False):
         self.plant, self.T = plant, horizon
         self.actuated = int(np.flatnonzero(plant.tau_max)[0])
         n = 4 * (horizon + 1) + horizon
@@ -253,8 +261,8 @@ class SwingUpNLP:
         w = ca.MX.sym("w", n)
         self.state_index = np.array([[5 * t + k for k in range(4)] for t in range(horizon + 1)])  # (T+1, 4)
         self.action_index = np.array([5 * t + 4 for t in range(horizon)])
-        blocks = ca.reshape(w[:5 * horizon], 5, horizon)  # column t = [s_t; a_t]
-        states = ca.horzcat(blocks[:4, :], w[5 * horizon:])
+        blocks = ca.reshape(w[: 5 * horizon], 5, horizon)  # column t = [s_t; a_t]
+        states = ca.horzcat(blocks[:4, :], w[5 * horizon :])
         actions = blocks[4, :]
         torque_rows = [ca.MX.zeros(1, horizon)] * 2
         torque_rows[self.actuated] = actions
@@ -263,12 +271,22 @@ class SwingUpNLP:
         self.beta = ca.MX.sym("beta")
         objective = -ca.sum2(reward_to(states[:, 1:], self.beta))
         nlp = {"x": w, "p": self.beta, "f": objective, "g": constraints}
-        options = {"ipopt.max_iter": max_iter, "ipopt.tol": tol, "ipopt.print_level": 0, "ipopt.sb": "yes",
-                   "print_time": False, "ipopt.hessian_approximation": "exact"}
+        options = {
+            "ipopt.max_iter": max_iter,
+            "ipopt.tol": tol,
+            "ipopt.print_level": 0,
+            "ipopt.sb": "yes",
+            "print_time": False,
+            "ipopt.hessian_approximation": "exact",
+        }
         if jit:  # compile the NLP's functions with the system C compiler (same functions, ~5x faster solves)
             build, cwd = tempfile.mkdtemp(prefix="to_ipopt_jit_"), os.getcwd()
-            options.update(jit=True, compiler="shell", jit_cleanup=False,
-                           jit_options={"flags": ["-O2"], "verbose": False, "directory": build, "cleanup": False})
+            options.update(
+                jit=True,
+                compiler="shell",
+                jit_cleanup=False,
+                jit_options={"flags": ["-O2"], "verbose": False, "directory": build, "cleanup": False},
+            )
             os.chdir(build)  # CasADi writes the generated C source into the working directory
             try:
                 self.solver = ca.nlpsol("swingup", "ipopt", nlp, options)
@@ -321,12 +339,17 @@ class SwingUpNLP:
         regularization = np.asarray(stats["iterations"]["regularization_size"], dtype=float)
         regularized = regularization[regularization > 0]
         return dict(
-            w=w, status=stats["return_status"], success=bool(stats["success"]), iterations=int(stats["iter_count"]),
-            wall_s=wall, objective=float(result["f"]),
+            w=w,
+            status=stats["return_status"],
+            success=bool(stats["success"]),
+            iterations=int(stats["iter_count"]),
+            wall_s=wall,
+            objective=float(result["f"]),
             max_dynamics_violation=float(np.abs(np.asarray(self.constraint_fn(w))).max()),
             regularized_iterations=int(regularized.size),
             regularization_max=float(regularized.max()) if regularized.size else 0.0,
-            regularization_median=float(np.median(regularized)) if regularized.size else 0.0)
+            regularization_median=float(np.median(regularized)) if regularized.size else 0.0,
+        )
 
     def trajectory(self, w: np.ndarray) -> Tuple[np.ndarray, np.ndarray]:
         """(post-step states (T, 4), joint torques (T, 2)) of a decision vector."""
@@ -402,11 +425,14 @@ def nullspace_analysis(hessian: np.ndarray, jacobian: np.ndarray, rtol: float = 
     rank_hz = int((sv_hz > rtol * max(np.abs(hessian).max(), 1e-300)).sum())
     largest = sv_reduced.max() if sv_reduced.size else 0.0
     return dict(
-        nullspace_dim=int(basis.shape[1]), kernel_intersection_dim=int(basis.shape[1] - rank_hz),
+        nullspace_dim=int(basis.shape[1]),
+        kernel_intersection_dim=int(basis.shape[1] - rank_hz),
         reduced_hessian_smallest_sv=[float(v) for v in np.sort(sv_reduced)[:smallest]],
         reduced_hessian_largest_sv=float(largest),
-        reduced_hessian_condition=float(largest / sv_reduced.min()) if sv_reduced.size and sv_reduced.min() > 0
-        else math.inf)
+        reduced_hessian_condition=float(largest / sv_reduced.min())
+        if sv_reduced.size and sv_reduced.min() > 0
+        else math.inf,
+    )
 
 
 def dense(matrix: ca.DM) -> np.ndarray:
@@ -444,19 +470,15 @@ def validate(args: Args):
         if getattr(args, name) < 1:
             raise ConfigError(f"--{name.replace('_', '-')} {getattr(args, name)}: must be >= 1")
     if not args.tol > 0 or not args.speed_bound > 0 or not args.swing_seconds > 0:
-        raise ConfigError(f"--tol {args.tol} / --speed-bound {args.speed_bound} / --swing-seconds "
-                          f"{args.swing_seconds}: all must be > 0")
+        raise ConfigError(
+            f"--tol {args.tol} / --speed-bound {args.speed_bound} / --swing-seconds "
+            f"{args.swing_seconds}: all must be > 0"
+        )
     if args.jit and shutil.which("gcc") is None:
         raise ConfigError("--jit needs the C compiler gcc on PATH; install it or pass --no-jit")
-    parent = os.path.dirname(os.path.abspath(args.out_dir))
-    while not os.path.exists(parent):
-        parent = os.path.dirname(parent)
-    if os.path.exists(args.out_dir) and not os.path.isdir(args.out_dir):
-        raise ConfigError(f"--out-dir {args.out_dir}: exists and is not a folder")
-    if not os.path.isdir(parent) or not os.access(parent if not os.path.isdir(args.out_dir) else args.out_dir,
-                                                  os.W_OK | os.X_OK):
-        raise ConfigError(f"--out-dir {args.out_dir}: cannot create or write a folder there ({parent} is not a "
-                          f"writable folder)")
+    problem = ppo_stabilize.output_dir_problem(args.out_dir)
+    if problem:
+        raise ConfigError(f"--out-dir {args.out_dir}: {problem}")
 
 
 def sweep_config(args: Args) -> dict:
@@ -477,8 +499,10 @@ def open_out_dir(args: Args) -> List[dict]:
             old = json.load(f)
         if old != cfg:
             changed = sorted(k for k in set(old) | set(cfg) if old.get(k) != cfg.get(k))
-            raise ConfigError(f"--out-dir {args.out_dir} holds a sweep with other settings ({', '.join(changed)}); "
-                              f"choose another --out-dir")
+            raise ConfigError(
+                f"--out-dir {args.out_dir} holds a sweep with other settings ({', '.join(changed)}); "
+                f"choose another --out-dir"
+            )
         return read_records(args.out_dir)
     os.makedirs(args.out_dir, exist_ok=True)
     with open(config_path + ".tmp", "w") as f:
@@ -500,14 +524,16 @@ def solve_one(nlp: SwingUpNLP, s0: np.ndarray, beta: float, w0: np.ndarray, anal
     dt = 1.0 / CONTROL_HZ
     states, torques = nlp.trajectory(w)
     replay = mujoco_replay(nlp.plant, s0, torques)
-    record = dict(out, beta=beta,
-                  dwell_nlp_s=stable_dwell(inside_success_set(states), dt),
-                  dwell_replay_s=stable_dwell(inside_success_set(replay), dt),
-                  success_nlp=bool(inside_success_set(states).any()),
-                  success_replay=bool(inside_success_set(replay).any()),
-                  replay_max_state_error=float(np.nanmax(np.abs(replay - states))) if np.isfinite(replay).all()
-                  else math.inf,
-                  final_state=[float(v) for v in states[-1]])
+    record = dict(
+        out,
+        beta=beta,
+        dwell_nlp_s=stable_dwell(inside_success_set(states), dt),
+        dwell_replay_s=stable_dwell(inside_success_set(replay), dt),
+        success_nlp=bool(inside_success_set(states).any()),
+        success_replay=bool(inside_success_set(replay).any()),
+        replay_max_state_error=float(np.nanmax(np.abs(replay - states))) if np.isfinite(replay).all() else math.inf,
+        final_state=[float(v) for v in states[-1]],
+    )
     if analyze:
         record.update(analyze_solution(nlp, w, beta))
     return record, w
@@ -577,8 +603,14 @@ class StartSolver:
         tmp = self.cache_path(init, beta)[:-4] + f".tmp{os.getpid()}.npy"
         np.save(tmp, w)
         os.replace(tmp, self.cache_path(init, beta))
-        record = dict(task=self.task, start=self.start, init=init, guess_from=source,
-                      initial_state=[float(v) for v in self.s0], **record)
+        record = dict(
+            task=self.task,
+            start=self.start,
+            init=init,
+            guess_from=source,
+            initial_state=[float(v) for v in self.s0],
+            **record,
+        )
         if key not in self.done and init in self.args.inits:
             self.write(record)
         else:
@@ -593,9 +625,11 @@ class StartSolver:
             os.close(fd)
         self.done[(record["init"], record["beta"])] = record
         self.new.append(record)
-        self.log(f"{self.task} start {self.start} {record['init']} beta {record['beta']:g}: {record['status']} in "
-                 f"{record['iterations']} it {record['wall_s']:.1f} s, dwell {record['dwell_nlp_s']:.2f} s "
-                 f"(replay {record['dwell_replay_s']:.2f} s)")
+        self.log(
+            f"{self.task} start {self.start} {record['init']} beta {record['beta']:g}: {record['status']} in "
+            f"{record['iterations']} it {record['wall_s']:.1f} s, dwell {record['dwell_nlp_s']:.2f} s "
+            f"(replay {record['dwell_replay_s']:.2f} s)"
+        )
 
     def run(self) -> List[dict]:
         for init in self.args.inits:
@@ -635,6 +669,7 @@ def run_sweep(args: Args, records: List[dict], log=print) -> List[dict]:
     bar = None
     if args.progress:
         from tqdm import tqdm
+
         bar = tqdm(total=total, initial=len(records), unit="solve", dynamic_ncols=True)
     if args.jobs == 1:
         for job in jobs:
@@ -643,6 +678,7 @@ def run_sweep(args: Args, records: List[dict], log=print) -> List[dict]:
                 bar.update(len(new))
     else:
         import multiprocessing
+
         with multiprocessing.get_context("spawn").Pool(args.jobs) as pool:
             for new in pool.imap_unordered(solve_start, jobs):
                 if bar is not None:
@@ -655,11 +691,32 @@ def run_sweep(args: Args, records: List[dict], log=print) -> List[dict]:
 # ----------------------------------------------------------------------------------------------------------------
 # Report: CSV of every record; per plant, beta and guess (and the best over guesses): dwell, feasibility, cost
 # ----------------------------------------------------------------------------------------------------------------
-CSV_FIELDS = ("task", "start", "init", "beta", "guess_from", "status", "success", "valid", "iterations", "wall_s",
-              "objective", "max_dynamics_violation", "regularized_iterations", "regularization_max",
-              "regularization_median", "dwell_nlp_s", "dwell_replay_s", "success_nlp", "success_replay",
-              "replay_max_state_error", "nullspace_dim", "kernel_intersection_dim", "reduced_hessian_condition",
-              "reduced_hessian_min_sv")
+CSV_FIELDS = (
+    "task",
+    "start",
+    "init",
+    "beta",
+    "guess_from",
+    "status",
+    "success",
+    "valid",
+    "iterations",
+    "wall_s",
+    "objective",
+    "max_dynamics_violation",
+    "regularized_iterations",
+    "regularization_max",
+    "regularization_median",
+    "dwell_nlp_s",
+    "dwell_replay_s",
+    "success_nlp",
+    "success_replay",
+    "replay_max_state_error",
+    "nullspace_dim",
+    "kernel_intersection_dim",
+    "reduced_hessian_condition",
+    "reduced_hessian_min_sv",
+)
 
 
 FEASIBLE = 1e-6  # max |dynamics residual| for an NLP trajectory to count as a trajectory of the plant
@@ -680,10 +737,14 @@ def best_over_guesses(group: List[dict]) -> Optional[dict]:
 def aggregate(group: List[dict], n_starts: int) -> dict:
     """Means over the valid solves of one (plant, beta, guess); n and valid count mark what was left out."""
     valid = [r for r in group if is_valid(r)]
-    row = dict(n=n_starts, n_solves=len(group), n_valid=len(valid), valid_fraction=len(valid) / n_starts,
-               solved_fraction=float(np.mean([r["success"] for r in group])) if group else 0.0,
-               feasible_fraction=float(np.mean([r["max_dynamics_violation"] <= FEASIBLE for r in group]))
-               if group else 0.0)
+    row = dict(
+        n=n_starts,
+        n_solves=len(group),
+        n_valid=len(valid),
+        valid_fraction=len(valid) / n_starts,
+        solved_fraction=float(np.mean([r["success"] for r in group])) if group else 0.0,
+        feasible_fraction=float(np.mean([r["max_dynamics_violation"] <= FEASIBLE for r in group])) if group else 0.0,
+    )
     for key in ("dwell_nlp", "dwell_replay"):
         values = np.array([r[f"{key}_s"] for r in valid])
         row[f"{key}_mean"] = float(values.mean()) if valid else None
@@ -723,26 +784,39 @@ def summarize(records: List[dict]) -> Dict[str, List[dict]]:
 
 def format_table(summary: Dict[str, List[dict]]) -> str:
     """Markdown tables: dwell per guess and best-of, then iterations / solve time and cond(Z^T H_f Z) per guess."""
+
     def dwell(row, key="dwell_nlp"):
         if row[f"{key}_mean"] is None:
             return f"— ({row['n_valid']}/{row['n_solves']})"
         return f"{row[f'{key}_mean']:.2f} ± {row[f'{key}_std']:.2f} ({row['n_valid']}/{row['n_solves']})"
+
     lines = []
     for task, rows in summary.items():
         inits = [r["init"] for r in rows if r["beta"] == rows[0]["beta"] and r["init"] != "best"]
         by = {(r["beta"], r["init"]): r for r in rows}
         betas = sorted({r["beta"] for r in rows})
-        lines += [f"### {task}: NLP dwell (s), mean ± std over the valid solves (valid / solves; best of "
-                  f"guesses: starts with a valid solve / starts solved)", "",
-                  "| β | " + " | ".join(inits) + " | best of guesses | best: replay dwell | best: chosen guesses |",
-                  "|---" * (len(inits) + 4) + "|"]
+        lines += [
+            f"### {task}: NLP dwell (s), mean ± std over the valid solves (valid / solves; best of "
+            f"guesses: starts with a valid solve / starts solved)",
+            "",
+            "| β | " + " | ".join(inits) + " | best of guesses | best: replay dwell | best: chosen guesses |",
+            "|---" * (len(inits) + 4) + "|",
+        ]
         for b in betas:
             best = by[(b, "best")]
             chosen = ", ".join(f"{i} {n}" for i, n in best["chosen"].items() if n)
-            lines.append(f"| {b:g} | " + " | ".join(dwell(by[(b, i)]) for i in inits) +
-                         f" | {dwell(best)} | {dwell(best, 'dwell_replay')} | {chosen or '—'} |")
-        lines += ["", f"### {task}: mean IPOPT iterations / mean solve time (s) / median cond(ZᵀH_fZ) of valid solves",
-                  "", "| β | " + " | ".join(inits) + " |", "|---" * (len(inits) + 1) + "|"]
+            lines.append(
+                f"| {b:g} | "
+                + " | ".join(dwell(by[(b, i)]) for i in inits)
+                + f" | {dwell(best)} | {dwell(best, 'dwell_replay')} | {chosen or '—'} |"
+            )
+        lines += [
+            "",
+            f"### {task}: mean IPOPT iterations / mean solve time (s) / median cond(ZᵀH_fZ) of valid solves",
+            "",
+            "| β | " + " | ".join(inits) + " |",
+            "|---" * (len(inits) + 1) + "|",
+        ]
         for b in betas:
             cells = []
             for i in inits:
@@ -751,8 +825,9 @@ def format_table(summary: Dict[str, List[dict]]) -> str:
                 if r["mean_iterations"] is None:
                     cells.append("—")
                     continue
-                cells.append(f"{r['mean_iterations']:.0f} / {r['mean_wall_s']:.1f} / "
-                             f"{'—' if cond is None else f'{cond:.1e}'}")
+                cells.append(
+                    f"{r['mean_iterations']:.0f} / {r['mean_wall_s']:.1f} / {'—' if cond is None else f'{cond:.1e}'}"
+                )
             lines.append(f"| {b:g} | " + " | ".join(cells) + " |")
         lines.append("")
     return "\n".join(lines)
@@ -760,6 +835,7 @@ def format_table(summary: Dict[str, List[dict]]) -> str:
 
 def write_report(records: List[dict], out_dir: str) -> dict:
     import csv
+
     order = {i: k for k, i in enumerate(INITS)}
     records = sorted(records, key=lambda r: (r["task"], order[r["init"]], r["start"], r["beta"]))
     with open(os.path.join(out_dir, "records.csv"), "w", newline="") as f:
@@ -784,11 +860,18 @@ def plot_dwell(summary: Dict[str, List[dict]], path: str):
     guesses (hollow markers: some solves of that point were not valid and are left out), and the mean IPOPT
     iterations below (symlog x so that beta = 0 shows)."""
     import matplotlib
+
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
+
     fig, axes = plt.subplots(2, len(summary), figsize=(5.5 * len(summary), 6.4), squeeze=False, sharex="col")
-    styles = {"hold": ("C0", "o"), "swing": ("C1", "s"), "warm-up": ("C2", "^"), "warm-down": ("C3", "v"),
-              "best": ("k", "D")}
+    styles = {
+        "hold": ("C0", "o"),
+        "swing": ("C1", "s"),
+        "warm-up": ("C2", "^"),
+        "warm-down": ("C3", "v"),
+        "best": ("k", "D"),
+    }
     for col, (task, rows) in enumerate(summary.items()):
         for init in [i for i in (*INITS, "best") if any(r["init"] == i for r in rows)]:
             ours = [r for r in rows if r["init"] == init]
@@ -802,9 +885,14 @@ def plot_dwell(summary: Dict[str, List[dict]], path: str):
             axes[0, col].plot(beta[complete], dwell[complete], marker, color=color, ls="none")
             axes[0, col].plot(beta[~complete], dwell[~complete], marker, color=color, ls="none", mfc="none")
             if init != "best":
-                axes[1, col].plot(beta, [np.nan if r["mean_iterations"] is None else r["mean_iterations"]
-                                         for r in ours], marker + "-", color=color, lw=1.2,
-                                  label=init)
+                axes[1, col].plot(
+                    beta,
+                    [np.nan if r["mean_iterations"] is None else r["mean_iterations"] for r in ours],
+                    marker + "-",
+                    color=color,
+                    lw=1.2,
+                    label=init,
+                )
         axes[0, col].set_title(f"{task.capitalize()} (IPOPT, {rows[0]['n']} starts)")
         axes[0, col].set_ylabel("mean NLP stable dwell (s)")
         axes[0, col].set_ylim(bottom=0)
@@ -822,7 +910,7 @@ def plot_dwell(summary: Dict[str, List[dict]], path: str):
 
 
 def main(argv=None) -> int:
-    args = tyro.cli(Args, args=argv, description=__doc__.split("\n\n")[0])
+    args = ppo_stabilize.parse_cli(Args, argv, description=__doc__.split("\n\n")[0])
     try:
         validate(args)
         records = open_out_dir(args)
@@ -835,9 +923,14 @@ def main(argv=None) -> int:
     summary = write_report(records, args.out_dir)
     for task, rows in summary.items():
         best = [r for r in rows if r["init"] == "best"]
-        print(f"{task}: best-over-guesses mean NLP dwell per beta (s, valid/starts): " + ", ".join(
-            f"{r['beta']:g}: {'-' if r['dwell_nlp_mean'] is None else format(r['dwell_nlp_mean'], '.2f')}"
-            f" ({r['n_valid']}/{r['n']})" for r in best))
+        print(
+            f"{task}: best-over-guesses mean NLP dwell per beta (s, valid/starts): "
+            + ", ".join(
+                f"{r['beta']:g}: {'-' if r['dwell_nlp_mean'] is None else format(r['dwell_nlp_mean'], '.2f')}"
+                f" ({r['n_valid']}/{r['n']})"
+                for r in best
+            )
+        )
     print(f"wrote {args.out_dir} ({time.perf_counter() - start:.0f} s this sitting)")
     return 0
 

@@ -16,19 +16,20 @@ import os
 import sys
 import time
 from dataclasses import asdict, dataclass
-from typing import Optional, Tuple
+from typing import Literal, Optional, Tuple, get_args
 
 import numpy as np
 import torch
 import torch.nn as nn
-import tyro
 
-MODES = ("pair", "chain", "table")
+import ppo_stabilize
+
+Mode = Literal["pair", "chain", "table"]
 
 
 @dataclass
 class Args:
-    mode: str = "pair"
+    mode: Mode = "pair"
     """'pair': d = 2, full vs q-only observation with the Appendix E analysis and figure; 'chain': one run of
     --order/--obs-order; 'table': every k for each order in --orders, over --seeds"""
     order: int = 2
@@ -77,34 +78,17 @@ class Args:
     """orders d of the table mode"""
     out_dir: str = "results/toy"
     """where JSON, PNG and TensorBoard logs go"""
-    threads: Optional[int] = None
-    """torch threads (None: all cores)"""
+    torch_threads: Optional[int] = None
+    """torch intra-op threads (None: all cores)"""
 
 
 class ConfigError(ValueError):
     """Bad user input: reported as one line, exit status 2, nothing written."""
 
 
-def output_dir_problem(path: str) -> Optional[str]:
-    """Why `path` cannot be the output folder (None: a writable directory, or one that can be created); the same
-    check as ppo_stabilize.output_dir_problem (this script does not import ppo_stabilize)."""
-    if os.path.lexists(path):
-        if not os.path.isdir(path):
-            return "it exists and is not a directory"
-        return None if os.access(path, os.W_OK | os.X_OK) else "it is not writable"
-    parent = os.path.dirname(os.path.abspath(path))
-    while not os.path.lexists(parent):
-        parent = os.path.dirname(parent)
-    if not os.path.isdir(parent):
-        return f"{parent} is not a directory, so the folder cannot be created"
-    if not os.access(parent, os.W_OK | os.X_OK):
-        return f"{parent} is not writable, so the folder cannot be created"
-    return None
-
-
 def validate(args: Args) -> None:
-    if args.mode not in MODES:
-        raise ConfigError(f"unknown --mode {args.mode!r}; choose one of: {', '.join(MODES)}")
+    if args.mode not in get_args(Mode):  # tyro refuses other modes; this guards Args built in Python
+        raise ConfigError(f"unknown --mode {args.mode!r}; choose one of: {', '.join(get_args(Mode))}")
     orders = args.orders if args.mode == "table" else (args.order,)
     for d in orders:
         if d < 1:
@@ -124,12 +108,13 @@ def validate(args: Args) -> None:
     if args.mode == "pair" and args.order != 2:
         raise ConfigError(f"--mode pair is the double integrator (d = 2); got --order {args.order}; use --mode chain")
     if args.num_envs * args.horizon % args.minibatches:
-        raise ConfigError(f"num_envs * horizon = {args.num_envs * args.horizon} is not divisible by --minibatches "
-                          f"{args.minibatches}; the remainder would be silently dropped from every epoch")
-    problem = output_dir_problem(args.out_dir)
+        raise ConfigError(
+            f"num_envs * horizon = {args.num_envs * args.horizon} is not divisible by --minibatches "
+            f"{args.minibatches}; the remainder would be silently dropped from every epoch"
+        )
+    problem = ppo_stabilize.output_dir_problem(args.out_dir)
     if problem:
-        raise ConfigError(f"--out-dir {args.out_dir}: {problem}; give a writable directory, or one that can be "
-                          f"created")
+        raise ConfigError(f"--out-dir {args.out_dir}: {problem}; give a writable directory, or one that can be created")
 
 
 # ----------------------------------------------------------------------------------------------------------------
@@ -142,7 +127,7 @@ def optimal_action(q, v):
 
 def optimal_return(theta: float, nu: float, gamma: float) -> float:
     # J* = -E[q0^2 + gamma (q0 + v0)^2] with q0 ~ U[-theta, theta], v0 ~ U[-nu, nu] independent
-    return -(theta ** 2 / 3.0 + gamma * (theta ** 2 / 3.0 + nu ** 2 / 3.0))
+    return -(theta**2 / 3.0 + gamma * (theta**2 / 3.0 + nu**2 / 3.0))
 
 
 def q_only_optimal_mean(q, mean_v_given_q):
@@ -157,7 +142,7 @@ def irreducible_error(var_v_given_q):
 
 def local_advantage(a, mu, sigma, a_star):
     # eq. toy_local_qva: A~ = -(a - a*)^2 + (mu - a*)^2 + sigma^2
-    return -(a - a_star) ** 2 + (mu - a_star) ** 2 + sigma ** 2
+    return -((a - a_star) ** 2) + (mu - a_star) ** 2 + sigma**2
 
 
 def ppo_mean_gradient_mc(q: float, v: float, mu: float, sigma: float, n: int, generator: torch.Generator) -> float:
@@ -240,7 +225,7 @@ def train(args: Args, d: int, k: int, seed: int, writer=None) -> Agent:
                 act_buf.append(a)
                 logp_buf.append(dist.log_prob(a))
                 val_buf.append(agent.value(obs))
-                rew_buf.append(-x[:, 0] ** 2)  # R_t = -q_t^2
+                rew_buf.append(-(x[:, 0] ** 2))  # R_t = -q_t^2
                 x = plant_step(x, a, args.state_bound)
             last_value = agent.value(x[:, :k])  # the episode is a window of an infinite-horizon problem
         rewards, values = torch.stack(rew_buf), torch.stack(val_buf)
@@ -252,11 +237,12 @@ def train(args: Args, d: int, k: int, seed: int, writer=None) -> Agent:
         for _ in range(args.epochs):
             perm = torch.randperm(b_obs.shape[0], generator=gen)
             for j in range(args.minibatches):
-                idx = perm[j * mb:(j + 1) * mb]
+                idx = perm[j * mb : (j + 1) * mb]
                 dist = agent.dist(b_obs[idx])
                 ratio = torch.exp(dist.log_prob(b_act[idx]) - b_logp[idx])
-                surr = -torch.min(ratio * b_adv[idx], ratio.clamp(1 - args.clip_param, 1 + args.clip_param)
-                                  * b_adv[idx]).mean()
+                surr = -torch.min(
+                    ratio * b_adv[idx], ratio.clamp(1 - args.clip_param, 1 + args.clip_param) * b_adv[idx]
+                ).mean()
                 v_loss = (agent.value(b_obs[idx]) - b_ret[idx]).square().mean()
                 opt.zero_grad()
                 (surr + 0.5 * v_loss).backward()
@@ -292,7 +278,7 @@ def rollout_mean_policy(policy, x0: torch.Tensor, k: int, steps: int, bound: flo
 def stabilized(xs: torch.Tensor, tolerance: float) -> torch.Tensor:
     """Per trajectory of states xs [H + 1, N, d] (x_0 .. x_H): is every component of every x_t with t > H // 2 (the
     second half, H - H // 2 states) strictly inside (-tolerance, tolerance)?"""
-    second_half = xs[(xs.shape[0] - 1) // 2 + 1:]
+    second_half = xs[(xs.shape[0] - 1) // 2 + 1 :]
     return (second_half.abs().max(dim=2).values < tolerance).all(dim=0)
 
 
@@ -308,11 +294,14 @@ def evaluate(args: Args, policy, d: int, k: int) -> dict:
     xs = rollout_mean_policy(policy, x0, k, args.eval_horizon, args.state_bound)
     q = xs[:-1, :, 0]
     disc = (args.gamma ** torch.arange(args.eval_horizon, dtype=torch.float32)).unsqueeze(1)
-    ret = (-(q ** 2) * disc).sum(0)
+    ret = (-(q**2) * disc).sum(0)
     # float64 mean: k / n exact enough that the 90 % rule holds at k / n = 0.9 (float32 9 / 10 is 0.89999998)
-    return dict(discounted_return=ret.mean().item(),
-                stabilized_fraction=stabilized(xs, args.tolerance).double().mean().item(),
-                final_abs_q=xs[-1, :, 0].abs().mean().item(), final_state_norm=xs[-1].abs().max(1).values.mean().item())
+    return dict(
+        discounted_return=ret.mean().item(),
+        stabilized_fraction=stabilized(xs, args.tolerance).double().mean().item(),
+        final_abs_q=xs[-1, :, 0].abs().mean().item(),
+        final_state_norm=xs[-1].abs().max(1).values.mean().item(),
+    )
 
 
 def mean_policy(agent: Agent):
@@ -324,6 +313,7 @@ def mean_policy(agent: Agent):
 # ----------------------------------------------------------------------------------------------------------------
 def make_writer(args, name):
     from torch.utils.tensorboard import SummaryWriter
+
     return SummaryWriter(os.path.join(args.out_dir, "tb", name))
 
 
@@ -339,8 +329,9 @@ def pair_mode(args: Args) -> dict:
     res["q_only"] = evaluate(args, mean_policy(qonly), 2, 1)
 
     # learned mean action vs a* on a (q, v) grid
-    qg, vg = torch.meshgrid(torch.linspace(-args.theta, args.theta, 41), torch.linspace(-args.nu, args.nu, 41),
-                            indexing="ij")
+    qg, vg = torch.meshgrid(
+        torch.linspace(-args.theta, args.theta, 41), torch.linspace(-args.nu, args.nu, 41), indexing="ij"
+    )
     with torch.no_grad():
         mu_full = full.actor(torch.stack([qg, vg], -1).reshape(-1, 2)).reshape(41, 41)
         mu_q = qonly.actor(qg[:, :1]).squeeze(-1)  # [41]
@@ -360,10 +351,18 @@ def pair_mode(args: Args) -> dict:
         if m.sum() < 50:
             continue
         q_b, v_b, mu_b = xs[m, 0], xs[m, 1], mu_visited[m]
-        bins.append(dict(q=float((lo + hi) / 2), n=int(m.sum()), mean_v=v_b.mean().item(), var_v=v_b.var().item(),
-                         measured_sq_error=(mu_b - optimal_action(q_b, v_b)).square().mean().item(),
-                         predicted_4var=irreducible_error(v_b.var().item()),
-                         mu=mu_b.mean().item(), mu_q_star=q_only_optimal_mean(q_b.mean(), v_b.mean()).item()))
+        bins.append(
+            dict(
+                q=float((lo + hi) / 2),
+                n=int(m.sum()),
+                mean_v=v_b.mean().item(),
+                var_v=v_b.var().item(),
+                measured_sq_error=(mu_b - optimal_action(q_b, v_b)).square().mean().item(),
+                predicted_4var=irreducible_error(v_b.var().item()),
+                mu=mu_b.mean().item(),
+                mu_q_star=q_only_optimal_mean(q_b.mean(), v_b.mean()).item(),
+            )
+        )
     res["q_only"]["residual_bins"] = bins
     meas = np.array([b["measured_sq_error"] for b in bins])
     pred = np.array([b["predicted_4var"] for b in bins])
@@ -383,14 +382,15 @@ def pair_mode(args: Args) -> dict:
 
 def plot_pair(args, res, qg, vg, mu_full, mu_q, full, qonly):
     import matplotlib
+
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
+
     fig, ax = plt.subplots(1, 4, figsize=(19, 4.2))
     a_star = optimal_action(qg, vg)
     im = ax[0].contourf(qg.numpy(), vg.numpy(), (mu_full - a_star).numpy(), levels=21, cmap="RdBu_r")
     fig.colorbar(im, ax=ax[0])
-    ax[0].set(title=f"full obs: mu(q,v) - a*  (RMSE {res['full']['grid_rmse_vs_a_star']:.3f})", xlabel="q",
-              ylabel="v")
+    ax[0].set(title=f"full obs: mu(q,v) - a*  (RMSE {res['full']['grid_rmse_vs_a_star']:.3f})", xlabel="q", ylabel="v")
     q1 = qg[:, 0].numpy()
     for v in (-args.nu, 0.0, args.nu):
         ax[1].plot(q1, optimal_action(q1, v), "k:", lw=1)
@@ -401,8 +401,8 @@ def plot_pair(args, res, qg, vg, mu_full, mu_q, full, qonly):
     x0 = torch.tensor([[0.8, 0.5], [-0.6, 0.9], [0.3, -0.9]])
     t = np.arange(args.eval_horizon + 1)
     for i, c in enumerate(("C0", "C1", "C2")):
-        xf = rollout_mean_policy(mean_policy(full), x0[i:i + 1], 2, args.eval_horizon, args.state_bound)
-        xq = rollout_mean_policy(mean_policy(qonly), x0[i:i + 1], 1, args.eval_horizon, args.state_bound)
+        xf = rollout_mean_policy(mean_policy(full), x0[i : i + 1], 2, args.eval_horizon, args.state_bound)
+        xq = rollout_mean_policy(mean_policy(qonly), x0[i : i + 1], 1, args.eval_horizon, args.state_bound)
         ax[2].plot(t, xf[:, 0, 0].numpy(), c, lw=2, label="full" if i == 0 else None)
         ax[2].plot(t, xq[:, 0, 0].numpy(), c, ls="--", label="q-only" if i == 0 else None)
     ax[2].set(title="q_t from three initial states", xlabel="t", ylabel="q")
@@ -421,22 +421,28 @@ def chain_run(args: Args, d: int, k: int, seed: int) -> dict:
     t0 = time.time()
     agent = train(args, d, k, seed, make_writer(args, f"chain_d{d}_k{k}_s{seed}"))
     ev = evaluate(args, mean_policy(agent), d, k)
-    ev.update(order=d, obs_order=k, seed=seed, wall_s=time.time() - t0,
-              stabilizes=stabilizes(ev["stabilized_fraction"]))
+    ev.update(
+        order=d, obs_order=k, seed=seed, wall_s=time.time() - t0, stabilizes=stabilizes(ev["stabilized_fraction"])
+    )
     return ev
 
 
 def chain_table_lines(rows, orders) -> list:
     """The chain table (markdown) from chain_run rows: per (d, k) the seeds that stabilize (>= 90 % of the bank),
     the stabilized fraction's mean and population std over seeds, the mean final |q|."""
-    lines = ["| d | k (observed orders) | seeds stabilizing (>= 90% of the bank) | stabilized fraction, mean ± std |"
-             " final abs q, mean |", "|---|---|---|---|---|"]
+    lines = [
+        "| d | k (observed orders) | seeds stabilizing (>= 90% of the bank) | stabilized fraction, mean ± std |"
+        " final abs q, mean |",
+        "|---|---|---|---|---|",
+    ]
     for d in orders:
         for k in range(1, d + 1):
             rs = [r for r in rows if r["order"] == d and r["obs_order"] == k]
             fr = np.array([r["stabilized_fraction"] for r in rs])
-            lines.append(f"| {d} | {k}{' (full)' if k == d else ''} | {sum(r['stabilizes'] for r in rs)}/{len(rs)} | "
-                         f"{fr.mean():.3f} ± {fr.std():.3f} | {np.mean([r['final_abs_q'] for r in rs]):.3g} |")
+            lines.append(
+                f"| {d} | {k}{' (full)' if k == d else ''} | {sum(r['stabilizes'] for r in rs)}/{len(rs)} | "
+                f"{fr.mean():.3f} ± {fr.std():.3f} | {np.mean([r['final_abs_q'] for r in rs]):.3g} |"
+            )
     return lines
 
 
@@ -447,8 +453,11 @@ def table_mode(args: Args) -> dict:
             for seed in args.seeds:
                 r = chain_run(args, d, k, seed)
                 rows.append(r)
-                print(f"d={d} k={k} seed={seed}: stabilized {r['stabilized_fraction']:.3f}, final |q| "
-                      f"{r['final_abs_q']:.3g} ({r['wall_s']:.0f} s)", flush=True)
+                print(
+                    f"d={d} k={k} seed={seed}: stabilized {r['stabilized_fraction']:.3f}, final |q| "
+                    f"{r['final_abs_q']:.3g} ({r['wall_s']:.0f} s)",
+                    flush=True,
+                )
     lines = chain_table_lines(rows, args.orders)
     with open(os.path.join(args.out_dir, "chain_table.md"), "w") as f:
         f.write("\n".join(lines) + "\n")
@@ -457,26 +466,32 @@ def table_mode(args: Args) -> dict:
 
 
 def main(argv=None) -> int:
-    args = tyro.cli(Args, args=argv)
+    args = ppo_stabilize.parse_cli(Args, argv)
     try:
         validate(args)
     except ConfigError as exc:
         print(f"error: {exc}", file=sys.stderr)
         return 2
-    torch.set_num_threads(args.threads or os.cpu_count() or 1)
+    torch.set_num_threads(args.torch_threads or os.cpu_count() or 1)
     os.makedirs(args.out_dir, exist_ok=True)
     if args.mode == "pair":
         res = pair_mode(args)
         name = f"double_integrator_s{args.seed}.json"
         f, q = res["full"], res["q_only"]
         print(f"J* = {res['J_star_analytic']:.4f} (bank, optimal policy: {res['optimal']['discounted_return']:.4f})")
-        print(f"full obs: return {f['discounted_return']:.4f}, stabilized {f['stabilized_fraction']:.3f}, "
-              f"grid RMSE vs a* {f['grid_rmse_vs_a_star']:.4f}")
-        print(f"q only:   return {q['discounted_return']:.4f}, stabilized {q['stabilized_fraction']:.3f}, "
-              f"residual measured/predicted {q['residual_measured_over_predicted']:.3f}")
+        print(
+            f"full obs: return {f['discounted_return']:.4f}, stabilized {f['stabilized_fraction']:.3f}, "
+            f"grid RMSE vs a* {f['grid_rmse_vs_a_star']:.4f}"
+        )
+        print(
+            f"q only:   return {q['discounted_return']:.4f}, stabilized {q['stabilized_fraction']:.3f}, "
+            f"residual measured/predicted {q['residual_measured_over_predicted']:.3f}"
+        )
         for c in res["gradient_check"]:
-            print(f"gradient at q={c['q']}, v={c['v']}, mu={c['mu']}: MC {c['mc_gradient']:.4f} vs 2(a*-mu) "
-                  f"{c['predicted']:.4f}")
+            print(
+                f"gradient at q={c['q']}, v={c['v']}, mu={c['mu']}: MC {c['mc_gradient']:.4f} vs 2(a*-mu) "
+                f"{c['predicted']:.4f}"
+            )
     elif args.mode == "chain":
         k = args.obs_order or args.order
         res = chain_run(args, args.order, k, args.seed)

@@ -1,5 +1,5 @@
 <!-- Franka Emika Panda, meshless, for Franka Reach (Isaac-Reach-Franka-v0 as the paper used it). Written from
-     ../shared/reference/robots.md: menagerie panda.xml link frames (= the modified-DH table of Franka's docs),
+     Franka's published data (docs/tasks.md): menagerie panda.xml link frames (= the modified-DH table of Franka's docs),
      franka_ros joint limits and inertials (Gaz et al. 2019). No meshes and no collision geometry: the task needs no
      contacts (Isaac Lab's self-collisions are left out). The hand is one rigid body (hand 0.73 kg + two 0.015 kg
      fingers, fingers fixed); its origin, site "hand", is the end effector (Isaac Lab's panda_hand).

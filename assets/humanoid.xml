@@ -1,6 +1,6 @@
 <!-- Humanoid: the classic MuJoCo capsule humanoid (body sizes, masses by density 1000, joint axes and ranges follow
      gymnasium 1.4's envs/mujoco/assets/humanoid.xml, MIT) with two-hinge ankles and box feet added, so that it has
-     Isaac Lab's 21 actuated joints in Isaac Lab's grouping (isaaclab_tasks.md 2.5 / 3.1):
+     Isaac Lab's 21 actuated joints in Isaac Lab's grouping (docs/tasks.md, Humanoid):
        lower_waist = abdomen_z, abdomen_y; pelvis = abdomen_x; thigh x / y / z = hip_x, hip_y, hip_z; shin = knee;
        foot = ankle_y, ankle_x; upper_arm = shoulder1, shoulder2; lower_arm = elbow.
      Actuators: torque = Isaac Lab's joint gear x a, a in [-1, 1] (ctrlrange; action scale 1.0), joints ordered as

@@ -7,6 +7,7 @@ ppo_stabilize.evaluate) and, over the second half of the episode, reports per jo
 joint speed changes sign from the previous step (a period-2 chatter gives ~1, a settled or smoothly moving joint
 ~0), the mean |qdot|, and the occupancies of the success parts P_pR (hand on the pose) and P_v (||qdot|| < 0.25).
 """
+
 import argparse
 import json
 import os
@@ -51,13 +52,19 @@ def chatter(ckpt_path: str) -> dict:
     env.close()
     half = task.episode_steps // 2
     # after control steps half-1 .. T-1: one row before the window for its first flip
-    flips, speed = chatter_metrics(np.stack(qvel)[half - 2:])
-    return {"checkpoint": ckpt_path, "target": cfg["franka_target"], "beta": cfg["beta"], "seed": cfg["seed"],
-            "iteration": int(ckpt["iteration"]), "window_steps": f"{half}-{task.episode_steps - 1}",
-            "sign_flip_fraction_per_joint": [round(float(x), 3) for x in flips],
-            "mean_abs_qdot_per_joint": [round(float(x), 3) for x in speed],
-            "P_pR_second_half": round(float(np.stack(p_pr)[half - 1:].mean()), 3),
-            "P_v_second_half": round(float(np.stack(p_v)[half - 1:].mean()), 3)}
+    flips, speed = chatter_metrics(np.stack(qvel)[half - 2 :])
+    return {
+        "checkpoint": ckpt_path,
+        "target": cfg["franka_target"],
+        "beta": cfg["beta"],
+        "seed": cfg["seed"],
+        "iteration": int(ckpt["iteration"]),
+        "window_steps": f"{half}-{task.episode_steps - 1}",
+        "sign_flip_fraction_per_joint": [round(float(x), 3) for x in flips],
+        "mean_abs_qdot_per_joint": [round(float(x), 3) for x in speed],
+        "P_pR_second_half": round(float(np.stack(p_pr)[half - 1 :].mean()), 3),
+        "P_v_second_half": round(float(np.stack(p_v)[half - 1 :].mean()), 3),
+    }
 
 
 if __name__ == "__main__":

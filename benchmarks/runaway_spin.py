@@ -9,6 +9,7 @@ RK4 is the accurate integrator: its unclamped speeds are what torque-limited pum
 far larger ones (pendubot) are the integrator's energy gain. So 200 rad/s is above every RK4 speed here and still
 stops Euler's blow-up.
 """
+
 import os
 import sys
 
@@ -22,8 +23,11 @@ for name in ("acrobot", "pendubot", "cartpole", "double_cartpole"):
     task = ps.TASKS[name]
     for integrator in ("Euler", "RK4"):
         for clamp in ("off", "on", "200"):
-            xml = open(os.path.join(ps.ASSETS, task.xml)).read().replace('integrator="Euler"',
-                                                                         f'integrator="{integrator}"')
+            xml = (
+                open(os.path.join(ps.ASSETS, task.xml))
+                .read()
+                .replace('integrator="Euler"', f'integrator="{integrator}"')
+            )
             m = mujoco.MjModel.from_xml_string(xml)
             d = mujoco.MjData(m)
             qpos, qvel, _ = ps.eval_bank(task, 1)
@@ -41,5 +45,7 @@ for name in ("acrobot", "pendubot", "cartpole", "double_cartpole"):
                     np.clip(d.qvel, -limit, limit, out=d.qvel)
                 fastest = max(fastest, float(np.abs(d.qvel).max()))
             warnings = int(d.warning[mujoco.mjtWarning.mjWARN_BADQACC].number)
-            print(f"{name:16s} {integrator:5s} clamp={clamp:3s} max |qvel| = {fastest:12.1f}"
-                  f"  bad-acceleration warnings: {warnings}")
+            print(
+                f"{name:16s} {integrator:5s} clamp={clamp:3s} max |qvel| = {fastest:12.1f}"
+                f"  bad-acceleration warnings: {warnings}"
+            )

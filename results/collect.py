@@ -9,6 +9,7 @@ Copies each matching runs/<name>/summary.json (plus its eval.jsonl and metrics.c
 --cart-damping variant and, with --obs any, the observation), the seeds found, Success Rate and Dwell of the final
 and of the best evaluation (mean ± population std over seeds, as the paper's figures), and wall-clock.
 """
+
 import json
 import os
 import shutil
@@ -20,9 +21,15 @@ import numpy as np
 import tyro
 
 # paper values at beta = 0, full observation (Section 5, "Velocity rewards are not required")
-PAPER_BETA0 = {"acrobot": (1.00, 8.13), "pendubot": (0.973, 7.00), "cartpole": (1.00, 7.81),
-               "double_cartpole": (1.00, 8.88), "quadcopter": (0.894, 10.09), "franka": (0.870, 14.86),
-               "humanoid": (0.997, 6.74)}
+PAPER_BETA0 = {
+    "acrobot": (1.00, 8.13),
+    "pendubot": (0.973, 7.00),
+    "cartpole": (1.00, 7.81),
+    "double_cartpole": (1.00, 8.88),
+    "quadcopter": (0.894, 10.09),
+    "franka": (0.870, 14.86),
+    "humanoid": (0.997, 6.74),
+}
 
 
 @dataclass
@@ -87,9 +94,13 @@ def main(args: Args):
                 with open(config_path) as f:
                     text = f.read()
                 config = json.loads(text) if text.strip() else {}
-            if (s["preset"] != args.preset or args.beta not in (None, s["beta"]) or args.obs not in ("any", s["obs"])
-                    or not (args.any_cap or s["velocity_cap"] == args.velocity_cap)
-                    or (args.seeds is not None and s["seed"] not in args.seeds)):
+            if (
+                s["preset"] != args.preset
+                or args.beta not in (None, s["beta"])
+                or args.obs not in ("any", s["obs"])
+                or not (args.any_cap or s["velocity_cap"] == args.velocity_cap)
+                or (args.seeds is not None and s["seed"] not in args.seeds)
+            ):
                 continue
             dest = os.path.join(args.out, name)
             if os.path.abspath(dest) != os.path.abspath(os.path.join(folder, name)):
@@ -98,22 +109,36 @@ def main(args: Args):
                     if os.path.exists(os.path.join(folder, name, file)):
                         shutil.copy(os.path.join(folder, name, file), os.path.join(dest, file))
             by_task.setdefault(condition(s, config, args), []).append(s)
-    table, lines = {}, ["| task | seeds | env steps | wall-clock per run | final success | final dwell (s) | "
-                        "best success | best dwell (s) | paper success | paper dwell (s) |",
-                        "|---|---|---|---|---|---|---|---|---|---|"]
+    table, lines = (
+        {},
+        [
+            "| task | seeds | env steps | wall-clock per run | final success | final dwell (s) | "
+            "best success | best dwell (s) | paper success | paper dwell (s) |",
+            "|---|---|---|---|---|---|---|---|---|---|",
+        ],
+    )
     for task, runs in by_task.items():
-        row = dict(seeds=sorted(r["seed"] for r in runs), env_steps=runs[0]["env_steps"],
-                   wall_s=mean_std([r["wall_s"] for r in runs]), machine=runs[0]["machine"])
+        row = dict(
+            seeds=sorted(r["seed"] for r in runs),
+            env_steps=runs[0]["env_steps"],
+            wall_s=mean_std([r["wall_s"] for r in runs]),
+            machine=runs[0]["machine"],
+        )
         for which in ("final", "best"):
             row[f"{which}_success"] = mean_std([r[which]["success_rate"] for r in runs])
             row[f"{which}_dwell"] = mean_std([r[which]["dwell"] for r in runs])
         table[task] = row
-        paper = (PAPER_BETA0.get(runs[0]["task"], ("-", "-")) if runs[0]["obs"] == "full" and runs[0]["beta"] == 0
-                 else ("-", "-"))
+        paper = (
+            PAPER_BETA0.get(runs[0]["task"], ("-", "-"))
+            if runs[0]["obs"] == "full" and runs[0]["beta"] == 0
+            else ("-", "-")
+        )
         fmt = lambda ms, d=3: f"{ms[0]:.{d}f} ± {ms[1]:.{d}f}"  # noqa: E731
-        lines.append(f"| {task} | {','.join(map(str, row['seeds']))} | {row['env_steps'] / 1e6:.1f}M | "
-                     f"{row['wall_s'][0] / 60:.1f} min | {fmt(row['final_success'])} | {fmt(row['final_dwell'], 2)} | "
-                     f"{fmt(row['best_success'])} | {fmt(row['best_dwell'], 2)} | {paper[0]} | {paper[1]} |")
+        lines.append(
+            f"| {task} | {','.join(map(str, row['seeds']))} | {row['env_steps'] / 1e6:.1f}M | "
+            f"{row['wall_s'][0] / 60:.1f} min | {fmt(row['final_success'])} | {fmt(row['final_dwell'], 2)} | "
+            f"{fmt(row['best_success'])} | {fmt(row['best_dwell'], 2)} | {paper[0]} | {paper[1]} |"
+        )
     os.makedirs(args.out, exist_ok=True)
     with open(os.path.join(args.out, "table.json"), "w") as f:
         json.dump(table, f, indent=2)

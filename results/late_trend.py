@@ -21,6 +21,7 @@ simulates AR(1) noise around a flat line (100 points) and writes how often the i
 results/late_trend_coverage.txt. Verdict: "rising" if the interval lies above 0, "falling" if below, "flat" if it
 contains 0 (no trend that this window can show). Reads only committed records; no checkpoints.
 """
+
 import csv
 import json
 import math
@@ -32,14 +33,17 @@ from typing import List, Optional
 import numpy as np
 import tyro
 
-NAME = re.compile(r"^(?P<task>.+?)__beta(?P<beta>[^_]+)__cap(?P<cap>[^_]+)__(?P<obs>.+?)__(?P<preset>[^_]+)"
-                  r"__s(?P<seed>\d+)__[0-9a-f]+$")
+NAME = re.compile(
+    r"^(?P<task>.+?)__beta(?P<beta>[^_]+)__cap(?P<cap>[^_]+)__(?P<obs>.+?)__(?P<preset>[^_]+)"
+    r"__s(?P<seed>\d+)__[0-9a-f]+$"
+)
 
 
 @dataclass
 class Args:
-    experiments: List[str] = field(default_factory=lambda: ["results/beta", "results/no-velocity", "results/cap",
-                                                            "results/completeness"])
+    experiments: List[str] = field(
+        default_factory=lambda: ["results/beta", "results/no-velocity", "results/cap", "results/completeness"]
+    )
     """experiment folders holding run records (one sub-folder per run)"""
     last: int = 100
     """fit over the last this many iterations of each run"""
@@ -152,7 +156,7 @@ def coverage(series: int, seed: int = 0):
             for _ in range(series):
                 z = rng.normal(size=n)
                 e = np.empty(n)
-                e[0] = z[0] / math.sqrt(1 - phi ** 2)
+                e[0] = z[0] / math.sqrt(1 - phi**2)
                 for t in range(1, n):
                     e[t] = phi * e[t - 1] + z[t]
                 hits += trend(x, e)["verdict"] == "flat"
@@ -166,8 +170,9 @@ def main(args: Args):
         lines = coverage(args.check_coverage)
         if args.out:
             with open(args.out + "_coverage.txt", "w") as f:
-                f.write(f"python results/late_trend.py --check-coverage {args.check_coverage}\n"
-                        + "\n".join(lines) + "\n")
+                f.write(
+                    f"python results/late_trend.py --check-coverage {args.check_coverage}\n" + "\n".join(lines) + "\n"
+                )
         return
     runs = {}
     for exp in args.experiments:
@@ -188,10 +193,22 @@ def main(args: Args):
         spacing = int(np.median(np.diff(ev_it[esel]))) if esel.sum() > 1 else 1
         rho_ev = autocorr(residuals(it[sel].astype(float), r0[sel])[1], spacing)
         e = trend(ev_it[esel], ev_d[esel], rho_ev)
-        rows.append(dict(run=name, task=m["task"], beta=float(m["beta"]), cap=m["cap"], obs=m["obs"],
-                         seed=int(m["seed"]), iterations=last_it + 1, window=f"{w0}-{last_it}",
-                         r0_start=float(r0[sel][:10].mean()), r0_end=float(r0[sel][-10:].mean()),
-                         r0=r, dwell=e))
+        rows.append(
+            dict(
+                run=name,
+                task=m["task"],
+                beta=float(m["beta"]),
+                cap=m["cap"],
+                obs=m["obs"],
+                seed=int(m["seed"]),
+                iterations=last_it + 1,
+                window=f"{w0}-{last_it}",
+                r0_start=float(r0[sel][:10].mean()),
+                r0_end=float(r0[sel][-10:].mean()),
+                r0=r,
+                dwell=e,
+            )
+        )
     rows.sort(key=lambda r: (r["task"], r["obs"], r["cap"], r["beta"], r["seed"]))
 
     def num(v, sign=True):  # 3 decimals, or 2 significant digits for values that would round to 0
@@ -199,41 +216,92 @@ def main(args: Args):
         return format(v, fmt)
 
     def cell(t):
-        return ("-", "-", "-") if t is None else (f"{num(t['slope'])} ± {num(t['se'], False)}",
-                                                  f"[{num(t['lo'])}, {num(t['hi'])}]", t["verdict"])
+        return (
+            ("-", "-", "-")
+            if t is None
+            else (f"{num(t['slope'])} ± {num(t['se'], False)}", f"[{num(t['lo'])}, {num(t['hi'])}]", t["verdict"])
+        )
 
-    head = ("| task | obs | cap | β | seed | window | r0, mean of first / last 10 | r0 slope per 100 it ± SE | "
-            "95 % interval | r0 trend | eval dwell slope per 100 it (s) ± SE | 95 % interval | dwell trend | "
-            "evals |\n" + "|---" * 14 + "|")
+    head = (
+        "| task | obs | cap | β | seed | window | r0, mean of first / last 10 | r0 slope per 100 it ± SE | "
+        "95 % interval | r0 trend | eval dwell slope per 100 it (s) ± SE | 95 % interval | dwell trend | "
+        "evals |\n" + "|---" * 14 + "|"
+    )
     lines = [head]
     for r in rows:
-        lines.append(f"| {r['task']} | {r['obs']} | {r['cap']} | {r['beta']:g} | {r['seed']} | {r['window']} | "
-                     f"{r['r0_start']:.3f} / {r['r0_end']:.3f} | " + " | ".join(cell(r["r0"])) + " | "
-                     + " | ".join(cell(r["dwell"])) + f" | {r['dwell']['n'] if r['dwell'] else 0} |")
+        lines.append(
+            f"| {r['task']} | {r['obs']} | {r['cap']} | {r['beta']:g} | {r['seed']} | {r['window']} | "
+            f"{r['r0_start']:.3f} / {r['r0_end']:.3f} | "
+            + " | ".join(cell(r["r0"]))
+            + " | "
+            + " | ".join(cell(r["dwell"]))
+            + f" | {r['dwell']['n'] if r['dwell'] else 0} |"
+        )
     table = "\n".join(lines)
     print(table)
     if args.out:
         with open(args.out + ".md", "w") as f:
-            f.write(f"Late-training trend, last {args.last} iterations of each run (`python results/late_trend.py`; "
-                    "least-squares line, SE widened for AR(1) residuals, 95 % t interval; \"flat\" = the interval "
-                    "contains 0). r0 = training rollout mean r0 per step; eval dwell = the deterministic "
-                    "evaluation's dwell, one point per evaluation in the window (6-11 points, rho from the r0 "
-                    "residuals at the evaluation spacing; coverage check: `results/late_trend_coverage.txt`). "
-                    "A verdict on a slope of order 1e-4 or less (written in e-notation) is about a curve that "
-                    "is constant to 3 decimals, e.g. a "
-                    "policy that stays still.\n\n" + table + "\n")
+            f.write(
+                f"Late-training trend, last {args.last} iterations of each run (`python results/late_trend.py`; "
+                'least-squares line, SE widened for AR(1) residuals, 95 % t interval; "flat" = the interval '
+                "contains 0). r0 = training rollout mean r0 per step; eval dwell = the deterministic "
+                "evaluation's dwell, one point per evaluation in the window (6-11 points, rho from the r0 "
+                "residuals at the evaluation spacing; coverage check: `results/late_trend_coverage.txt`). "
+                "A verdict on a slope of order 1e-4 or less (written in e-notation) is about a curve that "
+                "is constant to 3 decimals, e.g. a "
+                "policy that stays still.\n\n" + table + "\n"
+            )
         with open(args.out + ".csv", "w", newline="") as f:
             w = csv.writer(f)
-            w.writerow(["run", "task", "obs", "cap", "beta", "seed", "iterations", "window", "r0_first10",
-                        "r0_last10", "r0_slope_per100", "r0_se", "r0_lo95", "r0_hi95", "r0_trend",
-                        "dwell_slope_per100", "dwell_se", "dwell_lo95", "dwell_hi95", "dwell_trend", "evals"])
+            w.writerow(
+                [
+                    "run",
+                    "task",
+                    "obs",
+                    "cap",
+                    "beta",
+                    "seed",
+                    "iterations",
+                    "window",
+                    "r0_first10",
+                    "r0_last10",
+                    "r0_slope_per100",
+                    "r0_se",
+                    "r0_lo95",
+                    "r0_hi95",
+                    "r0_trend",
+                    "dwell_slope_per100",
+                    "dwell_se",
+                    "dwell_lo95",
+                    "dwell_hi95",
+                    "dwell_trend",
+                    "evals",
+                ]
+            )
             for r in rows:
                 t, e = r["r0"], r["dwell"] or {}
-                w.writerow([r["run"], r["task"], r["obs"], r["cap"], f"{r['beta']:g}", r["seed"], r["iterations"],
-                            r["window"], f"{r['r0_start']:.4f}", f"{r['r0_end']:.4f}", f"{t['slope']:.4f}",
-                            f"{t['se']:.4f}", f"{t['lo']:.4f}", f"{t['hi']:.4f}", t["verdict"],
-                            *(f"{e[k]:.4f}" if k in e else "" for k in ("slope", "se", "lo", "hi")),
-                            e.get("verdict", ""), e.get("n", 0)])
+                w.writerow(
+                    [
+                        r["run"],
+                        r["task"],
+                        r["obs"],
+                        r["cap"],
+                        f"{r['beta']:g}",
+                        r["seed"],
+                        r["iterations"],
+                        r["window"],
+                        f"{r['r0_start']:.4f}",
+                        f"{r['r0_end']:.4f}",
+                        f"{t['slope']:.4f}",
+                        f"{t['se']:.4f}",
+                        f"{t['lo']:.4f}",
+                        f"{t['hi']:.4f}",
+                        t["verdict"],
+                        *(f"{e[k]:.4f}" if k in e else "" for k in ("slope", "se", "lo", "hi")),
+                        e.get("verdict", ""),
+                        e.get("n", 0),
+                    ]
+                )
 
 
 if __name__ == "__main__":

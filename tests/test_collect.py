@@ -1,4 +1,5 @@
 """results/collect.py: summaries are filtered, copied, and aggregated with the population std."""
+
 import json
 import os
 import subprocess
@@ -13,9 +14,23 @@ def fake_run(runs, name, task, seed, dwell, success, beta=0.0):
     d = runs / name
     d.mkdir(parents=True)
     ev = dict(success_rate=success, dwell=dwell, occupancy=0.1, iteration=9)
-    (d / "summary.json").write_text(json.dumps(dict(task=task, beta=beta, velocity_cap=None, obs="full", preset="cpu",
-                                                    seed=seed, env_steps=1000, wall_s=60.0 * (seed + 1), final=ev,
-                                                    best=ev, machine="test")))
+    (d / "summary.json").write_text(
+        json.dumps(
+            dict(
+                task=task,
+                beta=beta,
+                velocity_cap=None,
+                obs="full",
+                preset="cpu",
+                seed=seed,
+                env_steps=1000,
+                wall_s=60.0 * (seed + 1),
+                final=ev,
+                best=ev,
+                machine="test",
+            )
+        )
+    )
     for f in ("eval.jsonl", "metrics.csv", "config.json"):
         (d / f).write_text("{}\n")
 
@@ -26,8 +41,11 @@ def test_collect_table(tmp_path):
     fake_run(runs, "b", "cartpole", 1, 4.0, 0.5)
     fake_run(runs, "c", "cartpole", 2, 6.0, 0.0, beta=1.0)  # other beta: left out
     out = tmp_path / "res"
-    r = subprocess.run([sys.executable, os.path.join(ROOT, "results", "collect.py"), "--runs-dir", str(runs),
-                        "--out", str(out)], capture_output=True, text=True)
+    r = subprocess.run(
+        [sys.executable, os.path.join(ROOT, "results", "collect.py"), "--runs-dir", str(runs), "--out", str(out)],
+        capture_output=True,
+        text=True,
+    )
     assert r.returncode == 0, r.stderr
     table = json.loads((out / "table.json").read_text())
     row = table["cartpole"]
@@ -46,13 +64,39 @@ def test_collect_filters_and_conditions(tmp_path):
     fake_run(records, "double_cartpole__beta0__s0", "double_cartpole", 0, 7.0, 1.0)  # prefix does not match
     (runs / "cartpole_damp10__beta0__s0" / "config.json").write_text(json.dumps(dict(cart_damping=10.0)))
     out = tmp_path / "res"
-    r = subprocess.run([sys.executable, os.path.join(ROOT, "results", "collect.py"), "--runs-dir", str(runs),
-                        str(records), "--name-prefix", "cartpole_", "--seeds", "0", "--beta", "None",
-                        "--out", str(out)], capture_output=True, text=True)
+    r = subprocess.run(
+        [
+            sys.executable,
+            os.path.join(ROOT, "results", "collect.py"),
+            "--runs-dir",
+            str(runs),
+            str(records),
+            "--name-prefix",
+            "cartpole_",
+            "--seeds",
+            "0",
+            "--beta",
+            "None",
+            "--out",
+            str(out),
+        ],
+        capture_output=True,
+        text=True,
+    )
     assert r.returncode == 0, r.stderr
     table = json.loads((out / "table.json").read_text())
     assert sorted(table) == sorted(["cartpole_damp10 β=0", "cartpole β=1"])
     assert table["cartpole β=1"]["best_dwell"] == pytest.approx([3.0, 0.0])
-    r = subprocess.run([sys.executable, os.path.join(ROOT, "results", "collect.py"), "--runs-dir",
-                        str(tmp_path / "missing"), "--out", str(out)], capture_output=True, text=True)
+    r = subprocess.run(
+        [
+            sys.executable,
+            os.path.join(ROOT, "results", "collect.py"),
+            "--runs-dir",
+            str(tmp_path / "missing"),
+            "--out",
+            str(out),
+        ],
+        capture_output=True,
+        text=True,
+    )
     assert r.returncode == 2 and "missing is not a folder" in r.stderr

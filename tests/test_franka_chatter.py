@@ -1,5 +1,6 @@
 """benchmarks/franka_chatter.py: the chatter metrics on synthetic joint speeds, and a smoke test on a checkpoint of
 a tiny Franka training."""
+
 import json
 import os
 import subprocess
@@ -12,6 +13,7 @@ ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 sys.path.insert(0, os.path.join(ROOT, "benchmarks"))
 sys.path.insert(0, ROOT)
 import franka_chatter  # noqa: E402
+
 import ppo_stabilize as ps  # noqa: E402
 
 
@@ -29,16 +31,43 @@ def test_chatter_metrics_on_synthetic_speeds():
 
 
 def test_smoke_on_a_tiny_franka_checkpoint(tmp_path):
-    tiny = ["--task", "franka", "--num-envs", "8", "--num-steps", "16", "--iterations", "1", "--checkpoint-interval",
-            "1", "--eval-bank-size", "4", "--hidden", "8", "--no-progress", "--sim-threads", "1", "--torch-threads",
-            "1", "--runs-dir", str(tmp_path / "runs"), "--run-name", "tiny"]
-    out = subprocess.run([sys.executable, os.path.join(ROOT, "ppo_stabilize.py"), *tiny], capture_output=True,
-                         text=True, timeout=300)
+    tiny = [
+        "--task",
+        "franka",
+        "--num-envs",
+        "8",
+        "--num-steps",
+        "16",
+        "--iterations",
+        "1",
+        "--checkpoint-interval",
+        "1",
+        "--eval-bank-size",
+        "4",
+        "--hidden",
+        "8",
+        "--no-progress",
+        "--sim-threads",
+        "1",
+        "--torch-threads",
+        "1",
+        "--runs-dir",
+        str(tmp_path / "runs"),
+        "--run-name",
+        "tiny",
+    ]
+    out = subprocess.run(
+        [sys.executable, os.path.join(ROOT, "ppo_stabilize.py"), *tiny], capture_output=True, text=True, timeout=300
+    )
     assert out.returncode == 0, out.stderr
     ckpt = tmp_path / "runs" / "tiny" / "checkpoints" / "model_0.pt"
     result = tmp_path / "chatter.json"
-    out = subprocess.run([sys.executable, os.path.join(ROOT, "benchmarks", "franka_chatter.py"), str(ckpt), "--out",
-                          str(result)], capture_output=True, text=True, timeout=300)
+    out = subprocess.run(
+        [sys.executable, os.path.join(ROOT, "benchmarks", "franka_chatter.py"), str(ckpt), "--out", str(result)],
+        capture_output=True,
+        text=True,
+        timeout=300,
+    )
     assert out.returncode == 0, out.stderr
     (record,) = json.loads(result.read_text())
     assert record["target"] == "full" and record["iteration"] == 0 and record["window_steps"] == "300-599"

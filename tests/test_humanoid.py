@@ -1,6 +1,7 @@
 """The Humanoid row of ppo_stabilize.py: the MJCF (21 actuated joints, Isaac Lab's gears), the standing reward on
 hand-set poses against hand-computed values, e_v, the success predicate, falls (terminal reward and evaluation),
 and CLI smoke tests of the CPU preset and of the paper preset's first iteration."""
+
 import json
 import math
 import os
@@ -15,13 +16,14 @@ import torch
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 sys.path.insert(0, ROOT)
 sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
-import ppo_stabilize as ps  # noqa: E402
 from test_ppo_stabilize import check_finished_run  # noqa: E402
+
+import ppo_stabilize as ps  # noqa: E402
 
 HUMANOID = ps.TASKS["humanoid"]
 MODEL = mujoco.MjModel.from_xml_path(os.path.join(ps.ASSETS, "humanoid.xml"))
-# Isaac Lab's joint_gears, in our joint order (isaaclab_tasks.md 2.5): waist z/y, pelvis, then per leg hip x, z, y,
-# knee, ankle y, x, then per arm shoulder 1, 2, elbow
+# Isaac Lab's joint_gears, in our joint order (Isaac Lab's humanoid, docs/tasks.md): waist z/y, pelvis, then per
+# leg hip x, z, y, knee, ankle y, x, then per arm shoulder 1, 2, elbow
 GEARS = [67.5, 67.5, 67.5] + [45, 45, 135, 90, 22.5, 22.5] * 2 + [67.5, 67.5, 45] * 2
 
 
@@ -67,8 +69,9 @@ def test_calibrated_standing_height_puts_the_feet_on_the_floor():
     assert data.qpos[2] == pytest.approx(1.253, abs=1e-9)  # hand value from the MJCF: 1.3 - 0.047
     mujoco.mj_forward(MODEL, data)
     feet = [mujoco.mj_name2id(MODEL, mujoco.mjtObj.mjOBJ_GEOM, n) for n in ("right_foot", "left_foot")]
-    contacts = {int(data.contact[i].geom[1]) for i in range(data.ncon)} | {int(data.contact[i].geom[0])
-                                                                         for i in range(data.ncon)}
+    contacts = {int(data.contact[i].geom[1]) for i in range(data.ncon)} | {
+        int(data.contact[i].geom[0]) for i in range(data.ncon)
+    }
     assert set(feet) <= contacts and data.ncon == 8  # two flat boxes, four corners each, nothing else touching
     assert np.abs(data.contact.dist).max() < 1e-9
 
@@ -92,8 +95,16 @@ def test_reward_on_a_tilted_bent_pose_in_the_braking_zone_hand_value():
     r0, _ = HUMANOID.reward_terms(phys(qpos, goal=(d, 0.0), ctrl=ctrl))
     b = 0.5
     e_stand = (huber(tilt / 0.3) + huber(0.0) + huber(0.3 / 21 / 0.3) + huber(0.3 / 0.8)) / 4
-    expected = (2.0 + 0.1 * (math.cos(tilt) > 0.93) + (1 - b) * 0.5 - 0.01 * 21 * 0.25 - 0
-                - (2.0 - b) * math.tanh(d) + 2.0 * sigma((0.35 - d) / 0.04) - 3.0 * b * e_stand)
+    expected = (
+        2.0
+        + 0.1 * (math.cos(tilt) > 0.93)
+        + (1 - b) * 0.5
+        - 0.01 * 21 * 0.25
+        - 0
+        - (2.0 - b) * math.tanh(d)
+        + 2.0 * sigma((0.35 - d) / 0.04)
+        - 3.0 * b * e_stand
+    )
     assert r0[0] == pytest.approx(expected, abs=1e-12)
 
 
@@ -127,12 +138,15 @@ def test_reward_has_no_velocity_dependence():
 
 
 # --- success (Table 4) ---
-@pytest.mark.parametrize("goal, v, omega, inside", [
-    ((0.3, 0.1), 0.3, 0.7, True),  # d = 0.316 < 0.35
-    ((0.36, 0.0), 0.0, 0.0, False),  # too far
-    ((0.1, 0.0), 0.36, 0.0, False),  # ||v_root|| too large
-    ((0.1, 0.0), 0.0, 0.76, False),  # ||omega_root|| too large
-])
+@pytest.mark.parametrize(
+    "goal, v, omega, inside",
+    [
+        ((0.3, 0.1), 0.3, 0.7, True),  # d = 0.316 < 0.35
+        ((0.36, 0.0), 0.0, 0.0, False),  # too far
+        ((0.1, 0.0), 0.36, 0.0, False),  # ||v_root|| too large
+        ((0.1, 0.0), 0.0, 0.76, False),  # ||omega_root|| too large
+    ],
+)
 def test_success_predicate(goal, v, omega, inside):
     qvel = np.zeros(27)
     qvel[0], qvel[5] = v, omega
@@ -212,14 +226,35 @@ def test_evaluation_counts_a_fallen_trajectory_outside_after_the_fall():
 
 # --- CLI ---
 def run_cli(*args):
-    return subprocess.run([sys.executable, os.path.join(ROOT, "ppo_stabilize.py"), *args], capture_output=True,
-                          text=True, timeout=600)
+    return subprocess.run(
+        [sys.executable, os.path.join(ROOT, "ppo_stabilize.py"), *args], capture_output=True, text=True, timeout=600
+    )
 
 
 def test_cli_smoke_cpu_preset(tmp_path):
-    out = run_cli("--task", "humanoid", "--num-envs", "8", "--num-steps", "16", "--iterations", "2",
-                  "--checkpoint-interval", "1", "--eval-bank-size", "4", "--hidden", "8", "--no-progress",
-                  "--sim-threads", "1", "--torch-threads", "1", "--runs-dir", str(tmp_path))
+    out = run_cli(
+        "--task",
+        "humanoid",
+        "--num-envs",
+        "8",
+        "--num-steps",
+        "16",
+        "--iterations",
+        "2",
+        "--checkpoint-interval",
+        "1",
+        "--eval-bank-size",
+        "4",
+        "--hidden",
+        "8",
+        "--no-progress",
+        "--sim-threads",
+        "1",
+        "--torch-threads",
+        "1",
+        "--runs-dir",
+        str(tmp_path),
+    )
     assert out.returncode == 0, out.stderr
     (run_dir,) = tmp_path.iterdir()
     cfg, summary = check_finished_run(run_dir, iterations=2, steps_per_iteration=8 * 16)
@@ -229,15 +264,44 @@ def test_cli_smoke_cpu_preset(tmp_path):
 
 def test_paper_preset_first_iteration_with_fewer_envs(tmp_path):
     # Tables 5-6, humanoid column, at 16 envs x 600 steps for one iteration: the configuration a GPU node runs
-    out = run_cli("--task", "humanoid", "--preset", "paper", "--num-envs", "16", "--iterations", "1",
-                  "--eval-bank-size", "4", "--no-progress", "--sim-threads", "1", "--torch-threads", "1",
-                  "--runs-dir", str(tmp_path))
+    out = run_cli(
+        "--task",
+        "humanoid",
+        "--preset",
+        "paper",
+        "--num-envs",
+        "16",
+        "--iterations",
+        "1",
+        "--eval-bank-size",
+        "4",
+        "--no-progress",
+        "--sim-threads",
+        "1",
+        "--torch-threads",
+        "1",
+        "--runs-dir",
+        str(tmp_path),
+    )
     assert out.returncode == 0, out.stderr
     (run_dir,) = tmp_path.iterdir()
     cfg = json.loads((run_dir / "config.json").read_text())
-    expected = dict(num_steps=600, hidden=[400, 200, 100], activation="elu", learning_rate=1e-4, desired_kl=0.008,
-                    init_std=1.0, entropy_coef=0.0, action_clip=1.0, checkpoint_interval=150, epochs=5,
-                    minibatches=4, gamma=0.99, gae_lambda=0.95, clip_param=0.2)
+    expected = dict(
+        num_steps=600,
+        hidden=[400, 200, 100],
+        activation="elu",
+        learning_rate=1e-4,
+        desired_kl=0.008,
+        init_std=1.0,
+        entropy_coef=0.0,
+        action_clip=1.0,
+        checkpoint_interval=150,
+        epochs=5,
+        minibatches=4,
+        gamma=0.99,
+        gae_lambda=0.95,
+        clip_param=0.2,
+    )
     assert {k: cfg[k] for k in expected} == expected
     summary = json.loads((run_dir / "summary.json").read_text())
     assert summary["env_steps"] == 16 * 600 and summary["final"] is not None
@@ -249,14 +313,45 @@ def test_paper_preset_first_iteration_with_fewer_envs(tmp_path):
 def test_noise_probe_smoke(tmp_path):
     # results/humanoid/noise_probe.py: scale 0 must reproduce the run's own deterministic evaluation
     runs = tmp_path / "runs"
-    out = run_cli("--task", "humanoid", "--num-envs", "4", "--num-steps", "8", "--iterations", "1",
-                  "--eval-bank-size", "4", "--hidden", "8", "--no-progress", "--sim-threads", "1", "--torch-threads",
-                  "1", "--runs-dir", str(runs))
+    out = run_cli(
+        "--task",
+        "humanoid",
+        "--num-envs",
+        "4",
+        "--num-steps",
+        "8",
+        "--iterations",
+        "1",
+        "--eval-bank-size",
+        "4",
+        "--hidden",
+        "8",
+        "--no-progress",
+        "--sim-threads",
+        "1",
+        "--torch-threads",
+        "1",
+        "--runs-dir",
+        str(runs),
+    )
     assert out.returncode == 0, out.stderr
     (run_dir,) = runs.iterdir()
-    probe = subprocess.run([sys.executable, os.path.join(ROOT, "results", "humanoid", "noise_probe.py"), "--run",
-                            str(run_dir), "--scales", "0", "1", "--out-dir", str(tmp_path)], capture_output=True,
-                           text=True, timeout=300)
+    probe = subprocess.run(
+        [
+            sys.executable,
+            os.path.join(ROOT, "results", "humanoid", "noise_probe.py"),
+            "--run",
+            str(run_dir),
+            "--scales",
+            "0",
+            "1",
+            "--out-dir",
+            str(tmp_path),
+        ],
+        capture_output=True,
+        text=True,
+        timeout=300,
+    )
     assert probe.returncode == 0, probe.stderr
     (record_file,) = tmp_path.glob("noise_probe_*.json")
     records = json.loads(record_file.read_text())["records"]

@@ -9,6 +9,7 @@ commit 64a6d99) with
 
 Rewrite it only for a change that is meant to alter the numbers, never for a speed change.
 """
+
 import csv
 import hashlib
 import json
@@ -23,13 +24,51 @@ FIXTURE = os.path.join(ROOT, "tests", "fixtures", "identical_metrics.json")
 TIMING = {"wall_s", "sps"}  # metrics.csv / eval.jsonl columns that measure time, not learning
 RUNS = {
     # the issue's run: cartpole, default eval bank
-    "cartpole": ["--task", "cartpole", "--num-envs", "4", "--num-steps", "16", "--iterations", "3",
-                 "--checkpoint-interval", "1"],
+    "cartpole": [
+        "--task",
+        "cartpole",
+        "--num-envs",
+        "4",
+        "--num-steps",
+        "16",
+        "--iterations",
+        "3",
+        "--checkpoint-interval",
+        "1",
+    ],
     # a goal task (quadcopter) and one with action clipping, terminations and the fall reward (humanoid)
-    "quadcopter": ["--task", "quadcopter", "--num-envs", "4", "--num-steps", "16", "--iterations", "2",
-                   "--checkpoint-interval", "1", "--eval-bank-size", "4"],
-    "humanoid": ["--task", "humanoid", "--num-envs", "4", "--num-steps", "16", "--iterations", "2",
-                 "--checkpoint-interval", "1", "--eval-bank-size", "4", "--beta", "0.5", "--velocity-cap", "2"],
+    "quadcopter": [
+        "--task",
+        "quadcopter",
+        "--num-envs",
+        "4",
+        "--num-steps",
+        "16",
+        "--iterations",
+        "2",
+        "--checkpoint-interval",
+        "1",
+        "--eval-bank-size",
+        "4",
+    ],
+    "humanoid": [
+        "--task",
+        "humanoid",
+        "--num-envs",
+        "4",
+        "--num-steps",
+        "16",
+        "--iterations",
+        "2",
+        "--checkpoint-interval",
+        "1",
+        "--eval-bank-size",
+        "4",
+        "--beta",
+        "0.5",
+        "--velocity-cap",
+        "2",
+    ],
 }
 THREADS = (1, 2)  # --sim-threads = --torch-threads
 COMMON = ["--no-progress", "--seed", "3"]
@@ -38,18 +77,34 @@ COMMON = ["--no-progress", "--seed", "3"]
 def tiny_run(name, threads, runs_dir):
     """Train RUNS[name] in a fresh process; returns its logs without timing columns and a hash of the final weights."""
     run_dir = os.path.join(runs_dir, f"{name}_{threads}")
-    proc = subprocess.run([sys.executable, os.path.join(ROOT, "ppo_stabilize.py"), *RUNS[name], *COMMON,
-                           "--sim-threads", str(threads), "--torch-threads", str(threads), "--runs-dir", runs_dir,
-                           "--run-name", os.path.basename(run_dir)], capture_output=True, text=True, timeout=600)
+    proc = subprocess.run(
+        [
+            sys.executable,
+            os.path.join(ROOT, "ppo_stabilize.py"),
+            *RUNS[name],
+            *COMMON,
+            "--sim-threads",
+            str(threads),
+            "--torch-threads",
+            str(threads),
+            "--runs-dir",
+            runs_dir,
+            "--run-name",
+            os.path.basename(run_dir),
+        ],
+        capture_output=True,
+        text=True,
+        timeout=600,
+    )
     assert proc.returncode == 0, proc.stderr
     with open(os.path.join(run_dir, "metrics.csv")) as f:
         metrics = [{k: v for k, v in row.items() if k not in TIMING} for row in csv.DictReader(f)]
     with open(os.path.join(run_dir, "eval.jsonl")) as f:
         evals = [{k: v for k, v in json.loads(line).items() if k not in TIMING} for line in f]
     import torch
+
     last = max(int(f[6:-3]) for f in os.listdir(os.path.join(run_dir, "checkpoints")) if f.startswith("model_"))
-    ckpt = torch.load(os.path.join(run_dir, "checkpoints", f"model_{last}.pt"), map_location="cpu",
-                      weights_only=False)
+    ckpt = torch.load(os.path.join(run_dir, "checkpoints", f"model_{last}.pt"), map_location="cpu", weights_only=False)
     digest = hashlib.sha256()
     for key, tensor in sorted(ckpt["agent"].items()):
         digest.update(key.encode() + tensor.numpy().tobytes())
@@ -76,8 +131,10 @@ def test_gaussian_formulas_match_torch_distributions_bitwise(act_dim, threads):
     """ppo_stabilize's written-out Gaussian formulas against torch.distributions.Normal: values and gradients
     bit-identical, and the rollout's one log_prob over all T steps equal to T per-step log_probs."""
     import torch
+
     sys.path.insert(0, ROOT)
     import ppo_stabilize as ps
+
     old_threads = torch.get_num_threads()
     torch.set_num_threads(threads)
     try:
@@ -114,8 +171,7 @@ def test_gaussian_formulas_match_torch_distributions_bitwise(act_dim, threads):
             sigma = raw_std.detach().clamp_min(1e-6).expand(N, act_dim)
             mus, acts = torch.randn(T, N, act_dim, generator=gen), torch.randn(T, N, act_dim, generator=gen)
             whole = ps.gaussian_log_prob(acts, mus, sigma).sum(-1)
-            steps = torch.stack([torch.distributions.Normal(mus[t], sigma).log_prob(acts[t]).sum(-1)
-                                 for t in range(T)])
+            steps = torch.stack([torch.distributions.Normal(mus[t], sigma).log_prob(acts[t]).sum(-1) for t in range(T)])
         assert torch.equal(whole, steps)
     finally:
         torch.set_num_threads(old_threads)
@@ -127,8 +183,10 @@ def test_small_policy_batches_same_on_one_thread_or_two(task):
     torch thread whatever --torch-threads says; that is a speed change only if those steps give the same bits on one
     thread as on two: checked for each task's CPU-preset network, at 128 rows and at the SMALL_BATCH_ROWS limit."""
     import torch
+
     sys.path.insert(0, ROOT)
     import ppo_stabilize as ps
+
     cfg = ps.resolve_config(ps.Args(task=task))
     obs_dim = ps.observation_dim(cfg)
     env = ps.StabilizeVecEnv(ps.TASKS[task], 1, sim_threads=1)
@@ -156,6 +214,7 @@ def test_small_policy_batches_same_on_one_thread_or_two(task):
 
 if __name__ == "__main__":
     import tempfile
+
     if sys.argv[1:] != ["--write"]:
         sys.exit("usage: python tests/test_identical_metrics.py --write   (with the code the fixture must match)")
     with tempfile.TemporaryDirectory() as tmp:

@@ -1,4 +1,5 @@
 """results/late_trend.py: the t quantile, the widened slope interval and its verdicts, and the table it writes."""
+
 import importlib.util
 import os
 

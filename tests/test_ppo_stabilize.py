@@ -2,6 +2,7 @@
 plain-loop references, the environment (speed clamps, --speed-limit and --cart-damping physics, the randomized
 episode clock), the CLI (smoke per task, bad input, resume after a kill or from an older checkpoint, the best
 evaluation, reproducibility)."""
+
 import copy
 import csv
 import dataclasses
@@ -27,13 +28,35 @@ sys.path.insert(0, ROOT)
 import ppo_stabilize as ps  # noqa: E402
 
 PLANAR = ["acrobot", "pendubot", "cartpole", "double_cartpole"]
-TINY = ["--num-envs", "8", "--num-steps", "16", "--iterations", "2", "--checkpoint-interval", "1",
-        "--eval-bank-size", "4", "--hidden", "8", "--no-progress", "--sim-threads", "1", "--torch-threads", "1"]
+TINY = [
+    "--num-envs",
+    "8",
+    "--num-steps",
+    "16",
+    "--iterations",
+    "2",
+    "--checkpoint-interval",
+    "1",
+    "--eval-bank-size",
+    "4",
+    "--hidden",
+    "8",
+    "--no-progress",
+    "--sim-threads",
+    "1",
+    "--torch-threads",
+    "1",
+]
 
 
 def run_cli(*args, cwd=None):
-    return subprocess.run([sys.executable, os.path.join(ROOT, "ppo_stabilize.py"), *args], capture_output=True,
-                          text=True, cwd=cwd, timeout=300)
+    return subprocess.run(
+        [sys.executable, os.path.join(ROOT, "ppo_stabilize.py"), *args],
+        capture_output=True,
+        text=True,
+        cwd=cwd,
+        timeout=300,
+    )
 
 
 def check_finished_run(run_dir, iterations, steps_per_iteration, interval=1):
@@ -54,7 +77,8 @@ def check_finished_run(run_dir, iterations, steps_per_iteration, interval=1):
     assert [e["iteration"] for e in evals] == checkpoints
     assert [e["env_steps"] for e in evals] == [steps_per_iteration * (i + 1) for i in checkpoints]
     assert sorted(os.listdir(os.path.join(run_dir, "checkpoints"))) == sorted(
-        ["best.pt"] + [f"model_{i}.pt" for i in checkpoints])
+        ["best.pt"] + [f"model_{i}.pt" for i in checkpoints]
+    )
     summary = json.load(open(os.path.join(run_dir, "summary.json")))
     assert summary["iterations"] == iterations and summary["env_steps"] == steps_per_iteration * iterations
     best = None
@@ -64,8 +88,11 @@ def check_finished_run(run_dir, iterations, steps_per_iteration, interval=1):
     task = ps.task_of(cfg)
     n, dt = cfg["eval_bank_size"], 1.0 / task.control_hz
     for e in evals:  # whole trajectories of an n-state bank: counts are integers; eq. 7's metrics bound each other
-        for value, unit in ((e["success_rate"], 1.0 / n), (e["dwell"], dt / n),
-                            (e["occupancy"], 1.0 / (n * task.episode_steps))):
+        for value, unit in (
+            (e["success_rate"], 1.0 / n),
+            (e["dwell"], dt / n),
+            (e["occupancy"], 1.0 / (n * task.episode_steps)),
+        ):
             assert value / unit == pytest.approx(round(value / unit), abs=1e-6)
         assert (e["dwell"] > 0) == (e["success_rate"] > 0) and e["occupancy"] <= e["success_rate"]
         assert e["dwell"] <= e["occupancy"] * task.episode_steps * dt + 1e-9
@@ -73,8 +100,13 @@ def check_finished_run(run_dir, iterations, steps_per_iteration, interval=1):
     assert best_ckpt["iteration"] == best["iteration"]
     ckpt = torch.load(os.path.join(run_dir, "checkpoints", f"model_{iterations - 1}.pt"), weights_only=False)
     env = ps.StabilizeVecEnv(task, n, cfg["obs"], cfg["beta"], cfg["velocity_cap"], sim_threads=1, gamma=cfg["gamma"])
-    agent = ps.Agent(env.single_observation_space.shape[0], env.single_action_space.shape[0], tuple(cfg["hidden"]),
-                     cfg["activation"], cfg["init_std"])
+    agent = ps.Agent(
+        env.single_observation_space.shape[0],
+        env.single_action_space.shape[0],
+        tuple(cfg["hidden"]),
+        cfg["activation"],
+        cfg["init_std"],
+    )
     agent.load_state_dict(ckpt["agent"])
     again = ps.evaluate(agent.eval(), env, ps.eval_bank(task, n), "cpu", cfg["action_clip"])
     env.close()
@@ -126,36 +158,42 @@ def test_env_reward_is_r0_minus_beta_times_capped_e_v():
 
 
 # --- Table 4: success predicates ---
-@pytest.mark.parametrize("task,qpos,qvel,inside", [
-    ("acrobot", [0.1, 0.04], [0.4, -0.4], True),
-    ("acrobot", [0.1, 0.06], [0.0, 0.0], False),  # theta2a = 0.16
-    ("acrobot", [0.0, 0.0], [0.0, 0.6], False),
-    ("acrobot", [2 * math.pi + 0.1, 0.0], [0.0, 0.0], True),  # wrapped angle
-    ("pendubot", [-0.14, 0.0], [-0.49, 0.49], True),
-    ("cartpole", [2.0, 0.1], [0.4, 0.4], True),  # cart position does not matter
-    ("cartpole", [0.0, 0.1], [0.6, 0.0], False),  # cart speed does
-    ("double_cartpole", [0.0, 0.1, -0.2], [0.1, 0.1, 0.1], True),  # theta2a = -0.1
-    ("double_cartpole", [0.0, 0.1, 0.1], [0.1, 0.1, 0.1], False),  # theta2a = 0.2
-    ("acrobot", [0.0, 0.15], [0.0, 0.0], False),  # strict: theta2a = 0.15 is outside
-    ("acrobot", [0.0, 0.0], [0.0, 0.5], False),  # strict speed bound
-    ("pendubot", [0.0, 0.0], [0.1, 0.51], False),  # fast second link
-    ("pendubot", [-2 * math.pi + 0.05, 0.0], [0.0, 0.0], True),  # wrap near -2 pi
-    ("pendubot", [math.pi, 0.0], [0.0, 0.0], False),  # hanging down
-    ("double_cartpole", [0.0, 0.0, 0.0], [0.6, 0.0, 0.0], False),  # cart speed
-    ("double_cartpole", [0.0, 0.0, 0.0], [0.0, 0.0, -0.6], False),  # second link speed
-])
+@pytest.mark.parametrize(
+    "task,qpos,qvel,inside",
+    [
+        ("acrobot", [0.1, 0.04], [0.4, -0.4], True),
+        ("acrobot", [0.1, 0.06], [0.0, 0.0], False),  # theta2a = 0.16
+        ("acrobot", [0.0, 0.0], [0.0, 0.6], False),
+        ("acrobot", [2 * math.pi + 0.1, 0.0], [0.0, 0.0], True),  # wrapped angle
+        ("pendubot", [-0.14, 0.0], [-0.49, 0.49], True),
+        ("cartpole", [2.0, 0.1], [0.4, 0.4], True),  # cart position does not matter
+        ("cartpole", [0.0, 0.1], [0.6, 0.0], False),  # cart speed does
+        ("double_cartpole", [0.0, 0.1, -0.2], [0.1, 0.1, 0.1], True),  # theta2a = -0.1
+        ("double_cartpole", [0.0, 0.1, 0.1], [0.1, 0.1, 0.1], False),  # theta2a = 0.2
+        ("acrobot", [0.0, 0.15], [0.0, 0.0], False),  # strict: theta2a = 0.15 is outside
+        ("acrobot", [0.0, 0.0], [0.0, 0.5], False),  # strict speed bound
+        ("pendubot", [0.0, 0.0], [0.1, 0.51], False),  # fast second link
+        ("pendubot", [-2 * math.pi + 0.05, 0.0], [0.0, 0.0], True),  # wrap near -2 pi
+        ("pendubot", [math.pi, 0.0], [0.0, 0.0], False),  # hanging down
+        ("double_cartpole", [0.0, 0.0, 0.0], [0.6, 0.0, 0.0], False),  # cart speed
+        ("double_cartpole", [0.0, 0.0, 0.0], [0.0, 0.0, -0.6], False),  # second link speed
+    ],
+)
 def test_success_predicates(task, qpos, qvel, inside):
     assert bool(ps.TASKS[task].success(state(task, qpos, qvel))[0]) is inside
 
 
 # --- eq. 7: success rate, dwell, occupancy on synthetic trajectories ---
 def test_success_metrics_synthetic():
-    C = np.array([
-        [0, 1, 1, 0, 1, 1, 1, 0],  # gaps: longest run 3
-        [1, 1, 0, 0, 0, 0, 1, 1],  # runs at both edges: 2
-        [1, 1, 1, 1, 1, 1, 1, 1],  # all inside: 8
-        [0, 0, 0, 0, 0, 0, 0, 0],  # never: 0
-    ], dtype=bool).T  # [T, N]
+    C = np.array(
+        [
+            [0, 1, 1, 0, 1, 1, 1, 0],  # gaps: longest run 3
+            [1, 1, 0, 0, 0, 0, 1, 1],  # runs at both edges: 2
+            [1, 1, 1, 1, 1, 1, 1, 1],  # all inside: 8
+            [0, 0, 0, 0, 0, 0, 0, 0],  # never: 0
+        ],
+        dtype=bool,
+    ).T  # [T, N]
     m = ps.success_metrics(C, dt=0.5)
     assert m["success_rate"] == pytest.approx(3 / 4)
     assert m["dwell"] == pytest.approx(0.5 * (3 + 2 + 8 + 0) / 4)
@@ -184,7 +222,8 @@ def test_gae_with_time_outs_matches_plain_loop():
 
 
 def test_time_out_bootstrap():
-    # only time-out steps get + gamma * V(s_t) (fact 14); the done then cuts GAE, so the target is r + gamma V(s_t)
+    # only time-out steps get + gamma * V(s_t) (docs/rsl_rl_semantics.md §14); the done then cuts GAE, so the target
+    # is r + gamma V(s_t)
     r, v, time_out = torch.tensor([[1.0, 1.0]]), torch.tensor([[5.0, 5.0]]), torch.tensor([[1.0, 0.0]])
     boot = ps.bootstrap_time_outs(r, v, time_out, 0.99)
     assert boot.tolist() == [[pytest.approx(1.0 + 0.99 * 5.0), 1.0]]
@@ -212,8 +251,7 @@ def test_normalizer_matches_numpy():
     np.testing.assert_allclose(norm.mean.numpy(), allx.mean(0), rtol=1e-4, atol=1e-5)
     np.testing.assert_allclose(norm.var.numpy(), allx.var(0), rtol=1e-4)
     x = torch.tensor(allx[:4]).float()
-    np.testing.assert_allclose(norm(x).numpy(), (allx[:4] - allx.mean(0)) / (allx.std(0) + 0.01), rtol=1e-4,
-                               atol=1e-5)
+    np.testing.assert_allclose(norm(x).numpy(), (allx[:4] - allx.mean(0)) / (allx.std(0) + 0.01), rtol=1e-4, atol=1e-5)
 
 
 def test_ppo_update_reduces_value_loss_and_keeps_shapes():
@@ -225,10 +263,25 @@ def test_ppo_update_reduces_value_loss_and_keeps_shapes():
     with torch.no_grad():
         dist = agent.distribution(obs)
         act = dist.sample()
-        batch = dict(obs=obs, actions=act, mu=dist.mean, sigma=dist.stddev, log_prob=dist.log_prob(act).sum(-1),
-                     values=agent.value(obs), returns=obs[:, 0] * 2, advantages=torch.randn(n))
-    cfg = dict(minibatches=4, epochs=5, clip_param=0.2, desired_kl=0.01, value_loss_coef=1.0, entropy_coef=0.0,
-               max_grad_norm=1.0)
+        batch = dict(
+            obs=obs,
+            actions=act,
+            mu=dist.mean,
+            sigma=dist.stddev,
+            log_prob=dist.log_prob(act).sum(-1),
+            values=agent.value(obs),
+            returns=obs[:, 0] * 2,
+            advantages=torch.randn(n),
+        )
+    cfg = dict(
+        minibatches=4,
+        epochs=5,
+        clip_param=0.2,
+        desired_kl=0.01,
+        value_loss_coef=1.0,
+        entropy_coef=0.0,
+        max_grad_norm=1.0,
+    )
     before = ((agent.value(obs) - batch["returns"]) ** 2).mean().item()
     for _ in range(60):
         batch["values"] = agent.value(obs).detach()
@@ -245,9 +298,16 @@ def _ppo_batch(agent, n=64, seed=0):
         dist = agent.distribution(obs)
         act = dist.mean + dist.stddev * torch.randn(n, 2, generator=g)
         values = agent.value(obs)
-        return dict(obs=obs, actions=act, mu=dist.mean, sigma=dist.stddev, log_prob=dist.log_prob(act).sum(-1),
-                    values=values + 0.3 * torch.randn(n, generator=g),  # old values differ: value clip active
-                    returns=values + 2.0 * torch.randn(n, generator=g), advantages=torch.randn(n, generator=g))
+        return dict(
+            obs=obs,
+            actions=act,
+            mu=dist.mean,
+            sigma=dist.stddev,
+            log_prob=dist.log_prob(act).sum(-1),
+            values=values + 0.3 * torch.randn(n, generator=g),  # old values differ: value clip active
+            returns=values + 2.0 * torch.randn(n, generator=g),
+            advantages=torch.randn(n, generator=g),
+        )
 
 
 def test_ppo_update_step_matches_hand_written_loss():
@@ -260,8 +320,15 @@ def test_ppo_update_step_matches_hand_written_loss():
         for p in agent.actor.parameters():
             p.add_(0.3 * torch.randn_like(p))
     ref = copy.deepcopy(agent)
-    cfg = dict(minibatches=1, epochs=1, clip_param=0.2, desired_kl=None, value_loss_coef=0.7, entropy_coef=0.05,
-               max_grad_norm=1e9)
+    cfg = dict(
+        minibatches=1,
+        epochs=1,
+        clip_param=0.2,
+        desired_kl=None,
+        value_loss_coef=0.7,
+        entropy_coef=0.05,
+        max_grad_norm=1e9,
+    )
     lr = 0.05
     ps.ppo_update(agent, torch.optim.SGD(agent.parameters(), lr=lr), batch, cfg, lr, torch.Generator())
     mu = ref.actor(ref.normalizer(batch["obs"]))
@@ -275,14 +342,16 @@ def test_ppo_update_step_matches_hand_written_loss():
     surrogate = torch.maximum(-adv * ratio, -adv * clipped_ratio).mean()
     v = ref.critic(ref.normalizer(batch["obs"])).squeeze(-1)
     v_old, ret = batch["values"], batch["returns"]
-    v_clip = v_old + torch.where(v - v_old > 0.2, torch.tensor(0.2), torch.where(v - v_old < -0.2, torch.tensor(-0.2),
-                                                                                 v - v_old))
+    v_clip = v_old + torch.where(
+        v - v_old > 0.2, torch.tensor(0.2), torch.where(v - v_old < -0.2, torch.tensor(-0.2), v - v_old)
+    )
     value_loss = torch.maximum((v - ret) ** 2, (v_clip - ret) ** 2).mean()
     loss = surrogate + 0.7 * value_loss - 0.05 * entropy.mean()
     loss.backward()
     for (name, p_new), p_ref in zip(agent.named_parameters(), ref.parameters()):
-        np.testing.assert_allclose((p_new - p_ref).detach().numpy(), (-lr * p_ref.grad).numpy(), rtol=1e-4,
-                                   atol=1e-7, err_msg=name)
+        np.testing.assert_allclose(
+            (p_new - p_ref).detach().numpy(), (-lr * p_ref.grad).numpy(), rtol=1e-4, atol=1e-7, err_msg=name
+        )
 
 
 def test_ppo_update_clips_actor_and_critic_gradients_separately():
@@ -291,11 +360,20 @@ def test_ppo_update_clips_actor_and_critic_gradients_separately():
     batch = _ppo_batch(agent, seed=1)
     batch["returns"] = batch["returns"] * 1000  # huge critic gradient
     before = copy.deepcopy(agent)
-    cfg = dict(minibatches=1, epochs=1, clip_param=0.2, desired_kl=None, value_loss_coef=1.0, entropy_coef=0.0,
-               max_grad_norm=0.01)
+    cfg = dict(
+        minibatches=1,
+        epochs=1,
+        clip_param=0.2,
+        desired_kl=None,
+        value_loss_coef=1.0,
+        entropy_coef=0.0,
+        max_grad_norm=0.01,
+    )
     ps.ppo_update(agent, torch.optim.SGD(agent.parameters(), lr=1.0), batch, cfg, 1.0, torch.Generator())
+
     def step_norm(params_new, params_old):
         return torch.sqrt(sum(((a - b) ** 2).sum() for a, b in zip(params_new, params_old))).item()
+
     # each group's step is its own clipped gradient: norm 0.01 for both (a joint clip would starve the actor)
     assert step_norm(agent.critic.parameters(), before.critic.parameters()) == pytest.approx(0.01, rel=1e-3)
     assert step_norm(agent.actor_parameters(), before.actor_parameters()) == pytest.approx(0.01, rel=1e-3)
@@ -305,19 +383,28 @@ def test_ppo_update_adapts_learning_rate_every_minibatch():
     torch.manual_seed(2)
     agent = ps.Agent(4, 2, (8,), "tanh", 0.7)
     batch = _ppo_batch(agent, seed=2)
-    cfg = dict(minibatches=4, epochs=2, clip_param=0.2, desired_kl=0.01, value_loss_coef=1.0, entropy_coef=0.0,
-               max_grad_norm=1.0)
+    cfg = dict(
+        minibatches=4,
+        epochs=2,
+        clip_param=0.2,
+        desired_kl=0.01,
+        value_loss_coef=1.0,
+        entropy_coef=0.0,
+        max_grad_norm=1.0,
+    )
     opt = torch.optim.Adam(agent.parameters(), lr=1e-4)
     lr, _ = ps.ppo_update(agent, opt, batch, cfg, 1e-4, torch.Generator())
     # the first minibatch has KL = 0 exactly (policy = rollout policy): no change; after that the KL is tiny, so
     # every later minibatch multiplies the rate by 1.5 (7 of the 8 minibatches)
-    assert lr == pytest.approx(1e-4 * 1.5 ** 7)
+    assert lr == pytest.approx(1e-4 * 1.5**7)
     assert all(g["lr"] == lr for g in opt.param_groups)
 
 
 # --- environment ---
-@pytest.mark.parametrize("task,actuated", [("acrobot", "elbow"), ("pendubot", "shoulder"), ("cartpole", "slider"),
-                                           ("double_cartpole", "slider")])
+@pytest.mark.parametrize(
+    "task,actuated",
+    [("acrobot", "elbow"), ("pendubot", "shoulder"), ("cartpole", "slider"), ("double_cartpole", "slider")],
+)
 def test_mjcf_loads_with_right_actuated_joint(task, actuated):
     m = mujoco.MjModel.from_xml_path(os.path.join(ps.ASSETS, ps.TASKS[task].xml))
     assert m.nu == 1
@@ -336,7 +423,7 @@ def test_observation_modes(task):
     nv = full.model.nv
     assert o_full.shape[1] == o_nov.shape[1] + nv  # exactly the velocities are removed
     np.testing.assert_allclose(o_full[:, :-nv], o_nov)
-    np.testing.assert_allclose(o_full[:, -nv:], full.state[:, 1 + full.model.nq:], rtol=1e-6)
+    np.testing.assert_allclose(o_full[:, -nv:], full.state[:, 1 + full.model.nq :], rtol=1e-6)
     # wrap-safe: angle and angle + 2 pi give the same observation
     s = full._phys()
     shifted = s.qpos.copy()
@@ -390,7 +477,9 @@ def test_divergence_resets_env_and_is_counted(bad):
     assert info["diverged"].tolist() == [False, True, False]
     assert trunc[1] and not trunc[0] and not trunc[2] and env.diverged_total == 1
     assert np.isfinite(obs).all() and np.isfinite(reward).all()
-    assert env.episode_step[1] == 0 and abs(env.state[1, 1] - np.pi) <= 0.2 and abs(env.state[1, 2]) <= 0.2  # fresh start
+    assert (
+        env.episode_step[1] == 0 and abs(env.state[1, 1] - np.pi) <= 0.2 and abs(env.state[1, 2]) <= 0.2
+    )  # fresh start
     if np.isfinite(bad):  # the diverged env ends on its last valid state (speed-clamped), not on a made-up one
         pre_step_obs[-2:] = np.clip(pre_step_obs[-2:], -20.0, 20.0)
         np.testing.assert_allclose(info["final_obs"][1], pre_step_obs, rtol=1e-6)
@@ -439,27 +528,69 @@ def test_cli_smoke_per_task(task, tmp_path):
     assert {"config.json", "summary.json", "metrics.csv", "eval.jsonl", "checkpoints"} <= files
     assert any(f.startswith("events.out.tfevents") for f in files)
     cfg, _ = check_finished_run(tmp_path / run, iterations=2, steps_per_iteration=8 * 16)
-    assert run == ps.default_run_name(cfg) and cfg == ps.resolve_config(ps.Args(
-        task=task, num_envs=8, num_steps=16, iterations=2, checkpoint_interval=1, eval_bank_size=4, hidden=(8,)))
+    assert run == ps.default_run_name(cfg) and cfg == ps.resolve_config(
+        ps.Args(task=task, num_envs=8, num_steps=16, iterations=2, checkpoint_interval=1, eval_bank_size=4, hidden=(8,))
+    )
 
 
-@pytest.mark.parametrize("flags,needle", [
-    (["--task", "walker"], "unknown task 'walker'; choose one of: acrobot, pendubot, cartpole, double_cartpole"),
-    (["--beta", "-1"], "--beta must be a finite number >= 0"),
-    (["--velocity-cap", "0"], "--velocity-cap must be > 0"),
-    (["--obs", "position"], "unknown --obs 'position'; choose one of: full, no-velocity"),
-    (["--preset", "gpu"], "unknown --preset 'gpu'"),
-    (["--resume", "/nonexistent/run"], "no such checkpoint file or run folder"),
-    (["--num-envs", "0"], "--num-envs must be >= 1"),
-    (["--task", "humanoid", "--gamma", "1"], "--gamma 1 is not allowed for humanoid"),
-    (["--num-envs", "3", "--num-steps", "5"], "num_envs * num_steps = 15 is not divisible by --minibatches 4"),
-    (["--task", "pendubot", "--cart-damping", "1"], "--cart-damping is only for the tasks with a cart"),
-])
-def test_bad_input_one_line_error_and_no_run_folder(flags, needle, tmp_path):
-    out = run_cli(*TINY, "--runs-dir", str(tmp_path / "runs"), *flags)
-    assert out.returncode == 2
-    assert needle in out.stderr and len(out.stderr.strip().splitlines()) == 1, out.stderr
+@pytest.mark.parametrize(
+    "flags,needle",
+    [
+        (["--beta", "-1"], "--beta must be a finite number >= 0"),
+        (["--velocity-cap", "0"], "--velocity-cap must be > 0"),
+        (["--resume", "/nonexistent/run"], "no such checkpoint file or run folder"),
+        (["--num-envs", "0"], "--num-envs must be >= 1"),
+        (["--task", "humanoid", "--gamma", "1"], "--gamma 1 is not allowed for humanoid"),
+        (["--num-envs", "3", "--num-steps", "5"], "num_envs * num_steps = 15 is not divisible by --minibatches 4"),
+        (["--task", "pendubot", "--cart-damping", "1"], "--cart-damping is only for the tasks with a cart"),
+    ],
+)
+def test_bad_input_one_line_error_and_no_run_folder(flags, needle, tmp_path, capsys):
+    # in process (main returns the exit status); test_cli_bad_input_exit_status runs the script itself
+    assert ps.main([*TINY, "--runs-dir", str(tmp_path / "runs"), *flags]) == 2
+    err = capsys.readouterr().err
+    assert needle in err and len(err.strip().splitlines()) == 1, err
     assert not (tmp_path / "runs").exists()
+
+
+def test_cli_bad_input_exit_status(tmp_path):
+    for flags, needle in (
+        (["--beta", "-1"], "--beta must be a finite number >= 0"),
+        (["--task", "walker"], "error: invalid choice 'walker' for argument '--task'"),
+    ):
+        out = run_cli(*TINY, "--runs-dir", str(tmp_path / "runs"), *flags)
+        assert out.returncode == 2 and needle in out.stderr and len(out.stderr.strip().splitlines()) == 1, out.stderr
+    assert not (tmp_path / "runs").exists()
+
+
+@pytest.mark.parametrize(
+    "flags,allowed",
+    [
+        (["--task", "walker"], ps.TASKS),
+        (["--obs", "position"], ps.OBS_MODES),
+        (["--preset", "gpu"], ps.PRESETS),
+        (["--activation", "gelu"], ps.ACTIVATIONS),
+        (["--task", "franka", "--franka-target", "half"], ps.FRANKA_TARGETS),
+    ],
+)
+def test_choice_flags_are_types_and_a_bad_choice_is_one_line(flags, allowed, tmp_path, capsys):
+    # Literal types: --help lists the choices, the parser refuses others, parse_cli folds tyro's box into one line
+    with pytest.raises(SystemExit) as exit_info:
+        ps.main(flags + ["--runs-dir", str(tmp_path / "runs")])
+    err = capsys.readouterr().err
+    assert exit_info.value.code == 2 and len(err.strip().splitlines()) == 1, err
+    assert err.startswith(f"error: invalid choice '{flags[-1]}' for argument '{flags[-2]}'"), err
+    assert all(f"'{choice}'" in err for choice in allowed), err
+    assert not (tmp_path / "runs").exists()
+
+
+def test_malformed_number_is_one_line(capsys):
+    with pytest.raises(SystemExit) as exit_info:
+        ps.main(["--seed", "one"])
+    err = capsys.readouterr().err
+    assert exit_info.value.code == 2 and err.strip().splitlines() == [
+        "error: Error parsing --seed: invalid literal for int() with base 10: 'one'"
+    ]
 
 
 def test_resume_incompatible_checkpoint_and_run_name_clash(tmp_path):
@@ -509,9 +640,11 @@ def test_seed_reproducibility_and_resume_continues_exactly(tmp_path):
     flags[flags.index("--iterations") + 1] = "4"
     assert run_cli(*flags, "--run-name", "x").returncode == 0
     assert run_cli(*flags, "--run-name", "y").returncode == 0
+
     def metrics(name):  # drop wall-clock columns
         rows = (tmp_path / "runs" / name / "metrics.csv").read_text().splitlines()
         return [",".join(c for j, c in enumerate(r.split(",")) if j not in (2, 3)) for r in rows]
+
     assert metrics("x") == metrics("y")
     # a run stopped after iteration 1 and resumed to 4 iterations reproduces the uninterrupted run
     short = list(flags)
@@ -520,8 +653,8 @@ def test_seed_reproducibility_and_resume_continues_exactly(tmp_path):
     out = run_cli(*flags, "--resume", os.path.join(runs, "z"))
     assert out.returncode == 0, out.stderr
     assert metrics("z") == metrics("x")
-    ex = [json.loads(l)["dwell"] for l in (tmp_path / "runs" / "x" / "eval.jsonl").read_text().splitlines()]
-    ez = [json.loads(l)["dwell"] for l in (tmp_path / "runs" / "z" / "eval.jsonl").read_text().splitlines()]
+    ex = [json.loads(line)["dwell"] for line in (tmp_path / "runs" / "x" / "eval.jsonl").read_text().splitlines()]
+    ez = [json.loads(line)["dwell"] for line in (tmp_path / "runs" / "z" / "eval.jsonl").read_text().splitlines()]
     assert ex == ez
 
 
@@ -530,8 +663,13 @@ def test_paper_preset_is_tables_5_and_6():
     assert (cfg["num_envs"], cfg["num_steps"], cfg["iterations"], cfg["checkpoint_interval"]) == (4096, 600, 2300, 150)
     assert cfg["hidden"] == [256, 256, 256] and cfg["activation"] == "lrelu"
     assert (cfg["learning_rate"], cfg["desired_kl"], cfg["init_std"], cfg["entropy_coef"]) == (1e-3, 0.01, 0.7, 0.005)
-    assert (cfg["epochs"], cfg["minibatches"], cfg["gamma"], cfg["gae_lambda"], cfg["clip_param"]) == (5, 4, 0.99,
-                                                                                                      0.95, 0.2)
+    assert (cfg["epochs"], cfg["minibatches"], cfg["gamma"], cfg["gae_lambda"], cfg["clip_param"]) == (
+        5,
+        4,
+        0.99,
+        0.95,
+        0.2,
+    )
     assert cfg["action_clip"] is None and cfg["value_loss_coef"] == 1.0 and cfg["max_grad_norm"] == 1.0
     assert cfg["eval_bank_size"] == 128
     # every field can still be overridden
@@ -539,8 +677,21 @@ def test_paper_preset_is_tables_5_and_6():
 
 
 def test_paper_preset_first_iteration_runs(tmp_path):
-    out = run_cli("--task", "double_cartpole", "--preset", "paper", "--num-envs", "32", "--iterations", "1",
-                  "--eval-bank-size", "4", "--runs-dir", str(tmp_path), "--no-progress")
+    out = run_cli(
+        "--task",
+        "double_cartpole",
+        "--preset",
+        "paper",
+        "--num-envs",
+        "32",
+        "--iterations",
+        "1",
+        "--eval-bank-size",
+        "4",
+        "--runs-dir",
+        str(tmp_path),
+        "--no-progress",
+    )
     assert out.returncode == 0, out.stderr
     (run,) = os.listdir(tmp_path)
     cfg = json.loads((tmp_path / run / "config.json").read_text())
@@ -568,12 +719,15 @@ def stepped_by_hand(env, qpos, qvel, action):
     return d.qvel.copy()
 
 
-@pytest.mark.parametrize("task,limit,qvel,clamped", [
-    ("cartpole", 5.0, [12.0, 15.0], [10.0, 5.0]),  # the cart keeps its 10 m/s, the hinge gets the new 5 rad/s
-    ("pendubot", 5.0, [15.0, -15.0], [5.0, -5.0]),
-    ("double_cartpole", 30.0, [0.0, 25.0, -25.0], None),  # above the default 20, below the new 30: not clamped
-    ("acrobot", math.inf, [25.0, 0.0], None),  # inf: no clamp
-])
+@pytest.mark.parametrize(
+    "task,limit,qvel,clamped",
+    [
+        ("cartpole", 5.0, [12.0, 15.0], [10.0, 5.0]),  # the cart keeps its 10 m/s, the hinge gets the new 5 rad/s
+        ("pendubot", 5.0, [15.0, -15.0], [5.0, -5.0]),
+        ("double_cartpole", 30.0, [0.0, 25.0, -25.0], None),  # above the default 20, below the new 30: not clamped
+        ("acrobot", math.inf, [25.0, 0.0], None),  # inf: no clamp
+    ],
+)
 def test_speed_limit_sets_the_hinge_clamp_applied_in_step(task, limit, qvel, clamped):
     cfg = ps.resolve_config(ps.Args(task=task, speed_limit=limit))
     env = ps.StabilizeVecEnv(ps.task_of(cfg), 1, sim_threads=1)
@@ -581,7 +735,7 @@ def test_speed_limit_sets_the_hinge_clamp_applied_in_step(task, limit, qvel, cla
     qpos[env.task.hinge_dofs[0]] = np.pi  # hanging down
     env.reset_to(qpos[None], np.array([qvel]), np.zeros((1, 0)))
     env.step(np.zeros((1, 1)))
-    after = env.state[0, 1 + env.model.nq:]
+    after = env.state[0, 1 + env.model.nq :]
     free = stepped_by_hand(env, qpos, qvel, 0.0)
     if clamped is None:
         np.testing.assert_allclose(after, free, rtol=1e-12)
@@ -604,8 +758,8 @@ def hand_cartpole_step(x, theta, v, omega, damping, substeps=2, h=1 / 120):
     (M + h diag(b, 0)) qdd = -b v - bias, then v += h qdd, q += h v. Zero force."""
     mc, mp, lc, inertia, g = 1.0, 0.5, 0.5, 0.041666666666667, 9.81
     for _ in range(substeps):
-        mass = np.array([[mc + mp, mp * lc * math.cos(theta)], [mp * lc * math.cos(theta), inertia + mp * lc ** 2]])
-        bias = np.array([-mp * lc * math.sin(theta) * omega ** 2, -mp * g * lc * math.sin(theta)])
+        mass = np.array([[mc + mp, mp * lc * math.cos(theta)], [mp * lc * math.cos(theta), inertia + mp * lc**2]])
+        bias = np.array([-mp * lc * math.sin(theta) * omega**2, -mp * g * lc * math.sin(theta)])
         qdd = np.linalg.solve(mass + h * np.diag([damping, 0.0]), np.array([-damping * v, 0.0]) - bias)
         v, omega = v + h * qdd[0], omega + h * qdd[1]
         x, theta = x + h * v, theta + h * omega
@@ -634,8 +788,9 @@ def test_cart_damping_decelerates_the_cart_as_mujocos_implicit_damping():
         mujoco.mj_step(m, d)
     np.testing.assert_allclose(np.concatenate([d.qpos, d.qvel]), after[10.0], rtol=1e-12, atol=1e-13)
     # double cartpole: the slider only; default: no damping anywhere
-    env = ps.StabilizeVecEnv(ps.task_of(ps.resolve_config(ps.Args(task="double_cartpole", cart_damping=2.5))), 1,
-                             sim_threads=1)
+    env = ps.StabilizeVecEnv(
+        ps.task_of(ps.resolve_config(ps.Args(task="double_cartpole", cart_damping=2.5))), 1, sim_threads=1
+    )
     assert env.model.dof_damping.tolist() == [2.5, 0.0, 0.0]
     env = ps.StabilizeVecEnv(ps.task_of(ps.resolve_config(ps.Args(task="cartpole"))), 1, sim_threads=1)
     assert env.model.dof_damping.tolist() == [0.0, 0.0]
@@ -650,7 +805,9 @@ def test_physics_flags_enter_config_and_name_only_when_set():
     assert cfg == dict(default, speed_limit=5.0)
     assert ps.default_run_name(cfg).startswith("cartpole_vmax5__beta0__capnone__full__cpu__s0__")
     assert ps.task_of(cfg).speed_limit.tolist() == [10.0, 5.0] and ps.TASKS["cartpole"].speed_limit.tolist() == [
-        10.0, 20.0]  # the table's row is not modified
+        10.0,
+        20.0,
+    ]  # the table's row is not modified
     cfg = ps.resolve_config(ps.Args(task="cartpole", cart_damping=10.0))
     assert cfg == dict(default, cart_damping=10.0) and ps.task_of(cfg).cart_damping == 10.0
     assert ps.default_run_name(cfg).startswith("cartpole_damp10__beta0__")
@@ -658,8 +815,10 @@ def test_physics_flags_enter_config_and_name_only_when_set():
     assert ps.default_run_name(both).startswith("double_cartpole_vmax200_damp2.5__beta0__capnone__full__cpu__s3__")
     assert ps.task_of(both).speed_limit.tolist() == [10.0, 200.0, 200.0]
     # the physics sensitivity runs of the pendubot (runs/ of this project) keep their names
-    assert ps.default_run_name(ps.resolve_config(ps.Args(task="pendubot", seed=42, speed_limit=200.0))) == \
-        "pendubot_vmax200__beta0__capnone__full__cpu__s42__9477c161"
+    assert (
+        ps.default_run_name(ps.resolve_config(ps.Args(task="pendubot", seed=42, speed_limit=200.0)))
+        == "pendubot_vmax200__beta0__capnone__full__cpu__s42__9477c161"
+    )
 
 
 def test_committed_records_resolve_to_their_own_config_and_name():
@@ -681,25 +840,38 @@ def test_committed_records_resolve_to_their_own_config_and_name():
     assert checked >= 100
 
 
-@pytest.mark.parametrize("flags,needle", [
-    (["--task", "acrobot", "--cart-damping", "1"],
-     "--cart-damping is only for the tasks with a cart (cartpole, double_cartpole), not acrobot"),
-    (["--task", "quadcopter", "--speed-limit", "5"],
-     "--speed-limit is only for the planar tasks (acrobot, pendubot, cartpole, double_cartpole), not quadcopter"),
-    (["--speed-limit", "0"], "--speed-limit must be > 0 rad/s (or None for the task's), got 0.0"),
-    (["--speed-limit", "-3"], "--speed-limit must be > 0 rad/s (or None for the task's), got -3.0"),
-    (["--speed-limit", "nan"], "--speed-limit must be > 0 rad/s (or None for the task's), got nan"),
-    (["--cart-damping", "-1"], "--cart-damping must be a finite number >= 0 N s/m, got -1.0"),
-    (["--cart-damping", "inf"], "--cart-damping must be a finite number >= 0 N s/m, got inf"),
-    (["--cart-damping", "nan"], "--cart-damping must be a finite number >= 0 N s/m, got nan"),
-    # a batch that the minibatches do not divide (rsl_rl's batch // minibatches would drop the rest)
-    (["--num-envs", "3", "--num-steps", "5", "--minibatches", "4"],
-     "num_envs * num_steps = 15 is not divisible by --minibatches 4"),
-    (["--num-envs", "3", "--num-steps", "5", "--minibatches", "7"],
-     "num_envs * num_steps = 15 is not divisible by --minibatches 7"),
-    (["--num-envs", "3", "--num-steps", "5", "--minibatches", "16"],
-     "num_envs * num_steps = 15 is smaller than --minibatches 16"),
-])
+@pytest.mark.parametrize(
+    "flags,needle",
+    [
+        (
+            ["--task", "acrobot", "--cart-damping", "1"],
+            "--cart-damping is only for the tasks with a cart (cartpole, double_cartpole), not acrobot",
+        ),
+        (
+            ["--task", "quadcopter", "--speed-limit", "5"],
+            "--speed-limit is only for the planar tasks (acrobot, pendubot, cartpole, double_cartpole), not quadcopter",
+        ),
+        (["--speed-limit", "0"], "--speed-limit must be > 0 rad/s (or None for the task's), got 0.0"),
+        (["--speed-limit", "-3"], "--speed-limit must be > 0 rad/s (or None for the task's), got -3.0"),
+        (["--speed-limit", "nan"], "--speed-limit must be > 0 rad/s (or None for the task's), got nan"),
+        (["--cart-damping", "-1"], "--cart-damping must be a finite number >= 0 N s/m, got -1.0"),
+        (["--cart-damping", "inf"], "--cart-damping must be a finite number >= 0 N s/m, got inf"),
+        (["--cart-damping", "nan"], "--cart-damping must be a finite number >= 0 N s/m, got nan"),
+        # a batch that the minibatches do not divide (rsl_rl's batch // minibatches would drop the rest)
+        (
+            ["--num-envs", "3", "--num-steps", "5", "--minibatches", "4"],
+            "num_envs * num_steps = 15 is not divisible by --minibatches 4",
+        ),
+        (
+            ["--num-envs", "3", "--num-steps", "5", "--minibatches", "7"],
+            "num_envs * num_steps = 15 is not divisible by --minibatches 7",
+        ),
+        (
+            ["--num-envs", "3", "--num-steps", "5", "--minibatches", "16"],
+            "num_envs * num_steps = 15 is smaller than --minibatches 16",
+        ),
+    ],
+)
 def test_new_bad_input_one_line_exit_2_nothing_written(flags, needle, tmp_path, capsys):
     assert ps.main([*TINY, "--runs-dir", str(tmp_path / "runs"), *flags]) == 2
     err = capsys.readouterr().err.strip()
@@ -710,8 +882,10 @@ def test_new_bad_input_one_line_exit_2_nothing_written(flags, needle, tmp_path, 
 def test_unusable_runs_dir_is_refused_before_anything_is_written(tmp_path, capsys, monkeypatch):
     blocker = tmp_path / "a_file"
     blocker.write_text("not a folder")
-    for runs_dir, needle in ((blocker, f"--runs-dir {blocker}: it exists and is not a directory"),
-                             (blocker / "runs", f"--runs-dir {blocker / 'runs'}: {blocker} is not a directory")):
+    for runs_dir, needle in (
+        (blocker, f"--runs-dir {blocker}: it exists and is not a directory"),
+        (blocker / "runs", f"--runs-dir {blocker / 'runs'}: {blocker} is not a directory"),
+    ):
         assert ps.main([*TINY, "--runs-dir", str(runs_dir)]) == 2
         err = capsys.readouterr().err.strip()
         assert len(err.splitlines()) == 1 and needle in err, err
@@ -750,8 +924,10 @@ def timing_free(run_dir):
     rows = (run_dir / "metrics.csv").read_text().splitlines()
     drop = [ps.METRIC_FIELDS.index("wall_s"), ps.METRIC_FIELDS.index("sps")]
     metrics = [[c for j, c in enumerate(r.split(",")) if j not in drop] for r in rows]
-    evals = [{k: v for k, v in json.loads(line).items() if k != "wall_s"}
-             for line in (run_dir / "eval.jsonl").read_text().splitlines()]
+    evals = [
+        {k: v for k, v in json.loads(line).items() if k != "wall_s"}
+        for line in (run_dir / "eval.jsonl").read_text().splitlines()
+    ]
     summary = json.loads((run_dir / "summary.json").read_text())
     summary = {k: v for k, v in summary.items() if k not in ("wall_s", "run_dir")}
     for key in ("final", "best"):
@@ -762,8 +938,11 @@ def timing_free(run_dir):
 def test_resume_after_a_hard_kill_continues_exactly(six_iteration_run, tmp_path):
     runs = tmp_path / "runs"
     killed = runs / "ref"
-    proc = subprocess.Popen([sys.executable, os.path.join(ROOT, "ppo_stabilize.py"), *SIX, "--runs-dir", str(runs),
-                             "--run-name", "ref"], stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    proc = subprocess.Popen(
+        [sys.executable, os.path.join(ROOT, "ppo_stabilize.py"), *SIX, "--runs-dir", str(runs), "--run-name", "ref"],
+        stdout=subprocess.DEVNULL,
+        stderr=subprocess.DEVNULL,
+    )
     deadline = time.time() + 240
     while not (killed / "checkpoints" / "model_2.pt").exists():  # the checkpoint of iteration 2 is on disk
         assert proc.poll() is None and time.time() < deadline
@@ -790,8 +969,11 @@ def test_resume_after_a_hard_kill_continues_exactly(six_iteration_run, tmp_path)
 
 
 def file_digests(folder):
-    return {os.path.relpath(p, folder): hashlib.sha256(open(p, "rb").read()).hexdigest()
-            for p in glob.glob(os.path.join(folder, "**"), recursive=True) if os.path.isfile(p)}
+    return {
+        os.path.relpath(p, folder): hashlib.sha256(open(p, "rb").read()).hexdigest()
+        for p in glob.glob(os.path.join(folder, "**"), recursive=True)
+        if os.path.isfile(p)
+    }
 
 
 def test_resume_from_an_older_checkpoint_sets_the_later_ones_aside(six_iteration_run, tmp_path, capsys):
@@ -807,19 +989,23 @@ def test_resume_from_an_older_checkpoint_sets_the_later_ones_aside(six_iteration
     # the branch continued from iteration 2 is the same deterministic run again, its best.pt its own best
     assert timing_free(run) == timing_free(six_iteration_run)
     assert sorted(f for f in os.listdir(run / "checkpoints") if f.endswith(".pt")) == sorted(
-        os.listdir(six_iteration_run / "checkpoints"))
+        os.listdir(six_iteration_run / "checkpoints")
+    )
     best = json.loads((run / "summary.json").read_text())["best"]
     assert torch.load(run / "checkpoints" / "best.pt", weights_only=False)["iteration"] == best["iteration"]
 
 
-def test_resume_with_another_config_is_refused_and_nothing_written(six_iteration_run, tmp_path, capsys,
-                                                                  monkeypatch):
+def test_resume_with_another_config_is_refused_and_nothing_written(six_iteration_run, tmp_path, capsys, monkeypatch):
     run = tmp_path / "ref"
     shutil.copytree(six_iteration_run, run)
     (run / "summary.json").unlink()  # interrupted: the plain command would resume it
     before = file_digests(run)
-    for flags, differs in ((["--beta", "1"], "beta"), (["--num-envs", "4"], "num_envs"),
-                           (["--speed-limit", "5"], "speed_limit"), (["--seed", "1", "--gamma", "0.9"], "gamma, seed")):
+    for flags, differs in (
+        (["--beta", "1"], "beta"),
+        (["--num-envs", "4"], "num_envs"),
+        (["--speed-limit", "5"], "speed_limit"),
+        (["--seed", "1", "--gamma", "0.9"], "gamma, seed"),
+    ):
         assert ps.main([*SIX, "--runs-dir", str(tmp_path), "--resume", str(run), *flags]) == 2
         err = capsys.readouterr().err.strip()
         assert len(err.splitlines()) == 1, err
@@ -844,8 +1030,17 @@ def test_resume_refuses_a_checkpoint_whose_config_has_a_flag_left_out(six_iterat
     ckpt = torch.load(six_iteration_run / "checkpoints" / "model_2.pt", weights_only=False)
     ckpt["config"] = dict(ckpt["config"], speed_limit=15.0)
     torch.save(ckpt, tmp_path / "model_2.pt")
-    cfg = ps.resolve_config(ps.Args(task="cartpole", num_envs=8, num_steps=16, iterations=6, checkpoint_interval=2,
-                                    eval_bank_size=4, hidden=(8,)))
+    cfg = ps.resolve_config(
+        ps.Args(
+            task="cartpole",
+            num_envs=8,
+            num_steps=16,
+            iterations=6,
+            checkpoint_interval=2,
+            eval_bank_size=4,
+            hidden=(8,),
+        )
+    )
     assert ckpt["config"] == dict(cfg, speed_limit=15.0)
     with pytest.raises(ps.ConfigError, match=r"config differs from the checkpoint's in speed_limit \(only"):
         ps.load_checkpoint(str(tmp_path / "model_2.pt"), cfg)
@@ -864,10 +1059,16 @@ def test_truncate_log_keeps_rows_up_to_the_checkpoint_and_drops_a_torn_line(tmp_
 
 # --- the best evaluation ---
 def test_best_evaluation_is_the_highest_dwell_then_success_earliest_on_ties():
-    sequence = [(0, 0.0, 0.0), (10, 2.0, 0.5), (20, 2.0, 0.5),  # 20 ties 10 exactly: 10 stays
-                (30, 1.5, 1.0),  # a higher success rate does not beat a longer dwell
-                (40, 2.0, 0.75),  # same dwell, higher success: 40
-                (50, 3.0, 0.25), (60, 3.0, 0.25), (70, 2.9, 1.0)]
+    sequence = [
+        (0, 0.0, 0.0),
+        (10, 2.0, 0.5),
+        (20, 2.0, 0.5),  # 20 ties 10 exactly: 10 stays
+        (30, 1.5, 1.0),  # a higher success rate does not beat a longer dwell
+        (40, 2.0, 0.75),  # same dwell, higher success: 40
+        (50, 3.0, 0.25),
+        (60, 3.0, 0.25),
+        (70, 2.9, 1.0),
+    ]
     best, chosen = None, []
     for iteration, dwell, success in sequence:
         e = dict(iteration=iteration, dwell=dwell, success_rate=success, occupancy=0.0)

@@ -1,5 +1,6 @@
 """probe_critic.py: the probe's return targets against an independent GAE, the probe as an exact extra training
 iteration, the surface grid, the checkpoint left untouched, Table 2 selection, CLI smoke and errors."""
+
 import csv
 import hashlib
 import json
@@ -8,15 +9,31 @@ import sys
 
 import numpy as np
 import pytest
-import torch
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 sys.path.insert(0, ROOT)
 import ppo_stabilize as ps  # noqa: E402
 import probe_critic as pc  # noqa: E402
 
-TINY = ["--num-envs", "6", "--num-steps", "12", "--iterations", "3", "--checkpoint-interval", "1",
-        "--eval-bank-size", "4", "--hidden", "8", "--no-progress", "--sim-threads", "1", "--torch-threads", "1"]
+TINY = [
+    "--num-envs",
+    "6",
+    "--num-steps",
+    "12",
+    "--iterations",
+    "3",
+    "--checkpoint-interval",
+    "1",
+    "--eval-bank-size",
+    "4",
+    "--hidden",
+    "8",
+    "--no-progress",
+    "--sim-threads",
+    "1",
+    "--torch-threads",
+    "1",
+]
 
 
 @pytest.fixture(scope="module")
@@ -55,8 +72,9 @@ def test_probe_return_targets_match_an_independent_gae(tiny_runs):
     buf = details["buf"]
     values, rewards, dones = (buf[k].numpy().astype(np.float64) for k in ("values", "rewards", "dones"))
     returns = details["returns"].numpy()
-    expected = plain_gae(rewards, values, dones, details["last_values"].numpy().astype(np.float64), cfg["gamma"],
-                         cfg["gae_lambda"])
+    expected = plain_gae(
+        rewards, values, dones, details["last_values"].numpy().astype(np.float64), cfg["gamma"], cfg["gae_lambda"]
+    )
     np.testing.assert_allclose(returns, expected, rtol=1e-5, atol=1e-4)
     assert record["mean_return_target"] == pytest.approx(float(returns.mean()))
     minima = pc.trajectory_minima(returns, dones)
@@ -140,8 +158,20 @@ def test_cli_experiment_selects_the_sweeps_recorded_runs(tiny_runs, tmp_path, ca
     with open(results / "cap" / name / "summary.json", "w") as f:
         f.write("{}")
     out = str(tmp_path / "probe")
-    argv = ["--experiment", "cap", "--results-dir", str(results), "--runs-dir", tiny_runs, "--checkpoints", "1",
-            "--grid", "4", "--out-dir", out]
+    argv = [
+        "--experiment",
+        "cap",
+        "--results-dir",
+        str(results),
+        "--runs-dir",
+        tiny_runs,
+        "--checkpoints",
+        "1",
+        "--grid",
+        "4",
+        "--out-dir",
+        out,
+    ]
     assert pc.main(argv) == 0
     with open(os.path.join(out, "table2.csv")) as f:
         assert [r["run"] for r in csv.DictReader(f)] == ["pendubot beta=1 capped c=4"]
@@ -154,8 +184,10 @@ def test_unusable_out_dir_and_an_indivisible_probe_batch_are_refused(tiny_runs, 
     run = run_folder(tiny_runs, 0.0, None)
     blocker = tmp_path / "a_file"
     blocker.write_text("")
-    for out, needle in ((blocker, f"--out-dir {blocker}: it exists and is not a directory"),
-                        (blocker / "probe", f"--out-dir {blocker / 'probe'}: {blocker} is not a directory")):
+    for out, needle in (
+        (blocker, f"--out-dir {blocker}: it exists and is not a directory"),
+        (blocker / "probe", f"--out-dir {blocker / 'probe'}: {blocker} is not a directory"),
+    ):
         assert pc.main(["--runs", run, "--out-dir", str(out)]) == 2
         err = capsys.readouterr().err.strip()
         assert len(err.splitlines()) == 1 and needle in err, err

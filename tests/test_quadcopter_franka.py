@@ -1,6 +1,7 @@
 """The Quadcopter and Franka Reach rows of ppo_stabilize.py: kinematics, rotations, rewards and predicates against
 hand values, the env's Franka success on hand-built states, the per-dof speed clamps, the hover action, the
 --franka-target flag, and a CLI smoke test per task."""
+
 import math
 import os
 import subprocess
@@ -13,17 +14,36 @@ import pytest
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 sys.path.insert(0, ROOT)
 sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
-import ppo_stabilize as ps  # noqa: E402
 from test_ppo_stabilize import check_finished_run, stepped_by_hand  # noqa: E402
 
-TINY = ["--num-envs", "8", "--num-steps", "16", "--iterations", "2", "--checkpoint-interval", "1",
-        "--eval-bank-size", "4", "--hidden", "8", "--no-progress", "--sim-threads", "1", "--torch-threads", "1"]
+import ppo_stabilize as ps  # noqa: E402
+
+TINY = [
+    "--num-envs",
+    "8",
+    "--num-steps",
+    "16",
+    "--iterations",
+    "2",
+    "--checkpoint-interval",
+    "1",
+    "--eval-bank-size",
+    "4",
+    "--hidden",
+    "8",
+    "--no-progress",
+    "--sim-threads",
+    "1",
+    "--torch-threads",
+    "1",
+]
 QUAD, FRANKA, PARTIAL = ps.TASKS["quadcopter"], ps.FRANKA_TARGETS["full"], ps.FRANKA_TARGETS["partial"]
 
 
 def run_cli(*args):
-    return subprocess.run([sys.executable, os.path.join(ROOT, "ppo_stabilize.py"), *args], capture_output=True,
-                          text=True, timeout=300)
+    return subprocess.run(
+        [sys.executable, os.path.join(ROOT, "ppo_stabilize.py"), *args], capture_output=True, text=True, timeout=300
+    )
 
 
 def phys(qpos, qvel, goal):
@@ -49,13 +69,14 @@ def test_quaternion_matrix_and_geodesic_hand_values():
     for i in range(5):  # agrees with MuJoCo's converter
         expected = np.zeros(9)
         mujoco.mju_quat2Mat(expected, quats[i])
-        np.testing.assert_allclose(ps.quat_to_matrix(quats[i:i + 1])[0].ravel(), expected, atol=1e-12)
+        np.testing.assert_allclose(ps.quat_to_matrix(quats[i : i + 1])[0].ravel(), expected, atol=1e-12)
     eye = np.eye(3)[None]
     for axis in ([1, 0, 0], [0.3, -1, 2]):
         turned = ps.quat_to_matrix(axis_angle_quat(axis, 0.3)[None])
         assert ps.geodesic_angle(eye, turned)[0] == pytest.approx(0.3)
-    assert ps.geodesic_angle(eye, ps.quat_to_matrix(axis_angle_quat([0, 1, 0], math.pi)[None]))[0] == \
-        pytest.approx(math.pi)
+    assert ps.geodesic_angle(eye, ps.quat_to_matrix(axis_angle_quat([0, 1, 0], math.pi)[None]))[0] == pytest.approx(
+        math.pi
+    )
 
 
 # --- quadcopter ---
@@ -78,14 +99,17 @@ def test_quadcopter_reward_and_observation_hand_values():
     np.testing.assert_allclose(QUAD.observe(s, False)[0], obs[6:])
 
 
-@pytest.mark.parametrize("qpos, qvel, goal, inside", [
-    ([0, 0, 1, 1, 0, 0, 0], [0.1, 0, 0, 0, 0.2, 0], [0.05, 0.05, 1], True),
-    ([0, 0, 1, *axis_angle_quat([1, 1, 0], 0.14)], np.zeros(6), [0, 0, 1], True),
-    ([0, 0, 1, *axis_angle_quat([1, 1, 0], 0.16)], np.zeros(6), [0, 0, 1], False),  # tilt
-    ([0, 0, 1, 1, 0, 0, 0], np.zeros(6), [0.08, 0.08, 1], False),  # d_p = 0.113
-    ([0, 0, 1, 1, 0, 0, 0], [0.15, 0.15, 0, 0, 0, 0], [0, 0, 1], False),  # ||v|| = 0.21
-    ([0, 0, 1, 1, 0, 0, 0], [0, 0, 0, 0.25, 0.25, 0], [0, 0, 1], False),  # ||omega|| = 0.35
-])
+@pytest.mark.parametrize(
+    "qpos, qvel, goal, inside",
+    [
+        ([0, 0, 1, 1, 0, 0, 0], [0.1, 0, 0, 0, 0.2, 0], [0.05, 0.05, 1], True),
+        ([0, 0, 1, *axis_angle_quat([1, 1, 0], 0.14)], np.zeros(6), [0, 0, 1], True),
+        ([0, 0, 1, *axis_angle_quat([1, 1, 0], 0.16)], np.zeros(6), [0, 0, 1], False),  # tilt
+        ([0, 0, 1, 1, 0, 0, 0], np.zeros(6), [0.08, 0.08, 1], False),  # d_p = 0.113
+        ([0, 0, 1, 1, 0, 0, 0], [0.15, 0.15, 0, 0, 0, 0], [0, 0, 1], False),  # ||v|| = 0.21
+        ([0, 0, 1, 1, 0, 0, 0], [0, 0, 0, 0.25, 0.25, 0], [0, 0, 1], False),  # ||omega|| = 0.35
+    ],
+)
 def test_quadcopter_success_predicate(qpos, qvel, goal, inside):
     assert bool(QUAD.success(phys(qpos, qvel, goal))[0]) is inside
 
@@ -114,7 +138,9 @@ def test_quadcopter_starts_and_goals():
 # --- Franka ---
 def test_panda_forward_kinematics_matches_dh_table_and_mjcf():
     pos, _ = ps.panda_hand_pose(np.zeros((1, 7)))
-    np.testing.assert_allclose(pos[0], [0.088, 0, 0.926], atol=1e-12)  # robots.md: hand origin at q = 0
+    np.testing.assert_allclose(
+        pos[0], [0.088, 0, 0.926], atol=1e-12
+    )  # Franka's published kinematics: hand origin at q = 0
     home = np.array([[0, 0, 0, -1.57079, 0, 1.57079, -0.7853]])
     np.testing.assert_allclose(ps.panda_hand_pose(home)[0][0], [0.5545, 0, 0.6245], atol=1e-4)  # menagerie home key
     model = mujoco.MjModel.from_xml_path(os.path.join(ps.ASSETS, "franka.xml"))
@@ -137,8 +163,11 @@ def test_franka_servo_is_a_pd_on_default_offset_targets():
     data.qvel[:] = 0.1
     data.ctrl[:] = 0.2  # target = default + 0.1
     mujoco.mj_forward(model, data)
-    expected = np.clip(80 * (ps.PANDA_DEFAULT + 0.1 - data.qpos) - 4 * data.qvel, -model.actuator_forcerange[:, 1],
-                       model.actuator_forcerange[:, 1])
+    expected = np.clip(
+        80 * (ps.PANDA_DEFAULT + 0.1 - data.qpos) - 4 * data.qvel,
+        -model.actuator_forcerange[:, 1],
+        model.actuator_forcerange[:, 1],
+    )
     np.testing.assert_allclose(data.actuator_force, expected, atol=1e-9)
 
 
@@ -157,7 +186,7 @@ def test_franka_full_and_partial_rewards_hand_values():
     q = q_star.copy()
     q[6] += 0.3
     s = phys(q, np.zeros(7), goal)
-    assert FRANKA.reward_terms(s)[0][0] == pytest.approx(1 - 3 * math.sqrt(0.3 ** 2 / 7))
+    assert FRANKA.reward_terms(s)[0][0] == pytest.approx(1 - 3 * math.sqrt(0.3**2 / 7))
     assert PARTIAL.reward_terms(s)[0][0] == pytest.approx(1 - 3 * 0.3 / math.pi)
     # every joint off by 0.1: e_q = 0.1, plus the hand's distance term
     q = q_star + 0.1
@@ -169,8 +198,11 @@ def test_franka_success_parts():
     goal = franka_goal(ps.PANDA_DEFAULT)
     q = ps.PANDA_DEFAULT.copy()
     q[6] += 0.25  # d_R = 0.25 > 0.20
-    s = phys(np.stack([ps.PANDA_DEFAULT, ps.PANDA_DEFAULT, q]), [np.zeros(7), np.full(7, 0.1), np.zeros(7)],
-             np.repeat(goal, 3, axis=0))
+    s = phys(
+        np.stack([ps.PANDA_DEFAULT, ps.PANDA_DEFAULT, q]),
+        [np.zeros(7), np.full(7, 0.1), np.zeros(7)],
+        np.repeat(goal, 3, axis=0),
+    )
     parts = FRANKA.success_parts(s)
     assert parts["P_pR"].tolist() == [True, True, False] and parts["P_v"].tolist() == [True, False, True]
     assert FRANKA.success(s).tolist() == [True, False, False]
@@ -237,8 +269,16 @@ def test_franka_env_success_on_hand_built_states():
     env = ps.StabilizeVecEnv(FRANKA, 8, sim_threads=1)
     env.model.opt.gravity[:] = 0.0
     # (target offset (m), target rotation (rad), initial joint-1 speed)
-    cases = [(0.0, 0.0, 0.0), (0.049, 0.0, 0.0), (0.051, 0.0, 0.0), (0.0, 0.19, 0.0), (0.0, 0.21, 0.0),
-             (0.0, 0.0, 0.05), (0.0, 0.0, 0.5), (0.06, 0.0, 0.5)]
+    cases = [
+        (0.0, 0.0, 0.0),
+        (0.049, 0.0, 0.0),
+        (0.051, 0.0, 0.0),
+        (0.0, 0.19, 0.0),
+        (0.0, 0.21, 0.0),
+        (0.0, 0.0, 0.05),
+        (0.0, 0.0, 0.5),
+        (0.06, 0.0, 0.5),
+    ]
     qpos = np.tile(ps.PANDA_DEFAULT, (8, 1))
     qvel = np.zeros((8, 7))
     qvel[:, 0] = [c[2] for c in cases]
@@ -263,21 +303,36 @@ def test_franka_env_success_on_hand_built_states():
 
 
 # --- the per-dof speed clamps applied after every control step (PhysX-style max joint velocity) ---
-@pytest.mark.parametrize("task,qpos,qvel,action,limit,clamped", [
-    # quadcopter: 10 m/s per linear component (world frame), 40 rad/s per body-rate component
-    (QUAD, [0, 0, 1, 1, 0, 0, 0], [15, -3, 12, 1, -50, 45], [2 / 1.9 - 1, 0, 0, 0], [10.0] * 3 + [40.0] * 3,
-     [True, False, True, False, True, True]),
-    # Franka: franka_ros joint speed limits 2.175 rad/s (joints 1-4), 2.61 rad/s (5-7)
-    (FRANKA, ps.PANDA_DEFAULT, [3, -3, 3, -3, 4, -4, 4], [0.3] * 7, [2.175] * 4 + [2.61] * 3,
-     [True, False, True, False, True, False, True]),
-])
+@pytest.mark.parametrize(
+    "task,qpos,qvel,action,limit,clamped",
+    [
+        # quadcopter: 10 m/s per linear component (world frame), 40 rad/s per body-rate component
+        (
+            QUAD,
+            [0, 0, 1, 1, 0, 0, 0],
+            [15, -3, 12, 1, -50, 45],
+            [2 / 1.9 - 1, 0, 0, 0],
+            [10.0] * 3 + [40.0] * 3,
+            [True, False, True, False, True, True],
+        ),
+        # Franka: franka_ros joint speed limits 2.175 rad/s (joints 1-4), 2.61 rad/s (5-7)
+        (
+            FRANKA,
+            ps.PANDA_DEFAULT,
+            [3, -3, 3, -3, 4, -4, 4],
+            [0.3] * 7,
+            [2.175] * 4 + [2.61] * 3,
+            [True, False, True, False, True, False, True],
+        ),
+    ],
+)
 def test_speed_clamps_per_dof(task, qpos, qvel, action, limit, clamped):
     np.testing.assert_array_equal(task.speed_limit, limit)
     env = ps.StabilizeVecEnv(task, 1, sim_threads=1)
     goal = np.zeros((1, task.goal_dim))
     env.reset_to(np.array([qpos], float), np.array([qvel], float), goal)
     env.step(np.array([action]))
-    after = env.state[0, 1 + env.model.nq:]
+    after = env.state[0, 1 + env.model.nq :]
     free = stepped_by_hand(env, qpos, qvel, action)  # the same step without the clamp
     assert (np.abs(free) > limit).tolist() == clamped
     np.testing.assert_array_equal(after[clamped], np.sign(free[clamped]) * np.array(limit)[clamped])

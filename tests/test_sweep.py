@@ -1,6 +1,7 @@
 """Tests of sweep.py: grid expansion (counts, names, seeds), bad input, the moving average and population std against
 hand values, records, skip-finished and retry with a stand-in run that fails once, Ctrl-C, the report, and a two-run
 grid end to end at tiny scale locally and on a local Ray instance started here."""
+
 import json
 import math
 import os
@@ -22,7 +23,7 @@ TINY = ["--iterations", "1", "--num-envs", "4", "--num-steps", "8", "--eval-bank
 # A stand-in for ppo_stabilize.py (sweep.py --script): the real script, except that seed 1 crashes once (mode
 # "once"), always ("always"), or sleeps until interrupted after writing its pid ("sleep"); "plain": none of these.
 # The mode is read from a file beside the script (a Ray worker does not see the driver's environment).
-STAND_IN = r'''
+STAND_IN = r"""
 import os, sys, time
 sys.path.insert(0, {root!r})
 import tyro
@@ -40,7 +41,7 @@ if args.seed == 1 and (mode == "always" or (mode == "once" and not os.path.exist
     print("stand-in: crashing on purpose", file=sys.stderr)
     sys.exit(3)
 sys.exit(ps.main(sys.argv[1:]))
-'''
+"""
 
 
 def dirs(tmp_path):
@@ -66,9 +67,10 @@ def test_beta_grid_counts_names_and_seed_major_order(tmp_path):
     tasks = list(ps.TASKS)
     assert sweep.BETAS == (0.0, 0.01, 0.1, 1.0, 10.0)
     assert len(points) == len(tasks) * 5 * 5 and len({p.name for p in points}) == len(points)
-    assert [p.seed for p in points[::len(tasks) * 5]] == [0, 1, 2, 3, 42]  # seed-major: whole figures per seed
-    assert {(p.task, p.beta, p.seed) for p in points} == {(t, b, s) for t in tasks for b in sweep.BETAS
-                                                          for s in (0, 1, 2, 3, 42)}
+    assert [p.seed for p in points[:: len(tasks) * 5]] == [0, 1, 2, 3, 42]  # seed-major: whole figures per seed
+    assert {(p.task, p.beta, p.seed) for p in points} == {
+        (t, b, s) for t in tasks for b in sweep.BETAS for s in (0, 1, 2, 3, 42)
+    }
     for p in points:
         assert p.cfg == ps.resolve_config(ps.Args(task=p.task, beta=p.beta, seed=p.seed))
         assert p.name == ps.default_run_name(p.cfg) and p.cfg["obs"] == "full" and p.cfg["velocity_cap"] is None
@@ -80,12 +82,17 @@ def test_beta_grid_counts_names_and_seed_major_order(tmp_path):
 
 
 def test_grid_flags_and_other_grids(tmp_path, capsys):
-    args = sweep.Beta(tasks=("pendubot",), betas=(0.0, 1.0), seeds=(3, 42), scale="paper", iterations=7,
-                      num_envs=16)
+    args = sweep.Beta(tasks=("pendubot",), betas=(0.0, 1.0), seeds=(3, 42), preset="paper", iterations=7, num_envs=16)
     points = sweep.expand_grid("beta", args)
     assert [(p.seed, p.beta) for p in points] == [(3, 0.0), (3, 1.0), (42, 0.0), (42, 1.0)]
-    assert all(p.cfg["preset"] == "paper" and p.cfg["iterations"] == 7 and p.cfg["num_envs"] == 16 and
-               p.cfg["hidden"] == [256, 256, 256] and "__paper__" in p.name for p in points)
+    assert all(
+        p.cfg["preset"] == "paper"
+        and p.cfg["iterations"] == 7
+        and p.cfg["num_envs"] == 16
+        and p.cfg["hidden"] == [256, 256, 256]
+        and "__paper__" in p.name
+        for p in points
+    )
     # runtime flags do not enter the config: the same run on any machine, thread count or device
     assert "--sim-threads" not in points[0].argv and "--threads-per-run" not in points[0].argv
 
@@ -100,8 +107,12 @@ def test_grid_flags_and_other_grids(tmp_path, capsys):
     assert "left out" not in capsys.readouterr().out  # both of Fig. 4's tasks exist
     # beta = 0 capped is the raw run (r0 - 0 * min(e_v, c) = r0): 5 raw + 4 capped betas per task and seed
     assert {(p.task, p.variant, p.beta) for p in cap} == {
-        (t, v, b) for t in ("pendubot", "franka") for v in ("raw", "capped") for b in sweep.BETAS
-        if (v, b) != ("capped", 0.0)}
+        (t, v, b)
+        for t in ("pendubot", "franka")
+        for v in ("raw", "capped")
+        for b in sweep.BETAS
+        if (v, b) != ("capped", 0.0)
+    }
     assert len(cap) == 2 * 5 * (5 + 4)
     assert all(p.cfg["velocity_cap"] == (4.0 if p.variant == "capped" else None) for p in cap)
 
@@ -110,27 +121,47 @@ def test_completeness_grid_is_franka_full_and_partial_with_1e_3():
     points = sweep.expand_grid("completeness", sweep.Completeness())
     assert sweep.COMPLETENESS_BETAS == (0.0, 1e-3, 0.01, 0.1, 1.0)
     assert {(p.task, p.variant, p.cfg["franka_target"], p.beta, p.seed) for p in points} == {
-        ("franka", v, v.lower(), b, s) for v in ("Full", "Partial") for b in sweep.COMPLETENESS_BETAS
-        for s in (0, 1, 2, 3, 42)}
+        ("franka", v, v.lower(), b, s)
+        for v in ("Full", "Partial")
+        for b in sweep.COMPLETENESS_BETAS
+        for s in (0, 1, 2, 3, 42)
+    }
     assert len(points) == 2 * 5 * 5
     assert all(p.name.startswith(f"franka_{p.cfg['franka_target']}__beta") for p in points)
 
 
-@pytest.mark.parametrize("argv,needle", [
-    (["beta", "--tasks", "cartpole", "nope"], "unknown task 'nope'; available in ppo_stabilize.TASKS: acrobot"),
-    (["beta", "--backend", "slurm"], "unknown --backend 'slurm'"),
-    (["beta", "--scale", "huge"], "unknown --scale 'huge'"),
-    (["beta", "--seeds", "1", "1"], "distinct seeds"),
-    (["beta", "--betas", "-1"], "--beta must be a finite number >= 0"),
-    (["beta", "--address", "127.0.0.1:6379"], "--address is only used with --backend ray"),
-    (["beta", "--threads-per-run", "0"], "--threads-per-run must be >= 1"),
-    (["beta", "--script", "missing.py"], "--script missing.py: no such file"),
-    (["report", "nope"], "unknown experiment 'nope'; choose one of: beta, no-velocity, cap, completeness"),
-    (["report", "beta", "--smooth", "50"], "--smooth must be an odd number"),
-])
+@pytest.mark.parametrize(
+    "argv,needle",
+    [
+        (
+            ["beta", "--tasks", "cartpole", "nope"],
+            "invalid choice 'nope' for argument '--tasks'. Expected one of (",
+        ),
+        (
+            ["beta", "--backend", "slurm"],
+            "invalid choice 'slurm' for argument '--backend'. Expected one of ('local', 'ray')",
+        ),
+        (
+            ["beta", "--preset", "huge"],
+            "invalid choice 'huge' for argument '--preset'. Expected one of ('cpu', 'paper')",
+        ),
+        (["beta", "--seeds", "1", "1"], "distinct seeds"),
+        (["beta", "--betas", "-1"], "--beta must be a finite number >= 0"),
+        (["beta", "--address", "127.0.0.1:6379"], "--address is only used with --backend ray"),
+        (["beta", "--threads-per-run", "0"], "--threads-per-run must be >= 1"),
+        (["beta", "--script", "missing.py"], "--script missing.py: no such file"),
+        (["report", "nope"], "invalid choice 'nope' for argument 'experiment'. Expected one of ('beta', 'no-velocity'"),
+        (["report", "beta", "--preset", "huge"], "invalid choice 'huge' for argument '--preset'"),
+        (["report", "beta", "--smooth", "50"], "--smooth must be an odd number"),
+    ],
+)
 def test_bad_input_one_line_error_nothing_written(argv, needle, tmp_path, capsys):
     extra = ["--results-dir", str(tmp_path / "results")] if argv[0] == "report" else dirs(tmp_path)
-    assert sweep.main(argv + extra) == 2
+    try:
+        code = sweep.main(argv + extra)
+    except SystemExit as exc:  # a choice refused by the CLI parser (Literal types) exits from parse_cli
+        code = exc.code
+    assert code == 2
     err = capsys.readouterr().err.strip()
     assert len(err.splitlines()) == 1 and needle in err, err
     assert not os.listdir(tmp_path)
@@ -142,13 +173,35 @@ def test_unusable_output_folders_and_batches_are_refused(tmp_path, capsys, monke
     grid = ["beta", "--tasks", "cartpole", "--betas", "0", "--seeds", "0", *TINY, "--no-progress"]
     results, runs = str(tmp_path / "results"), str(tmp_path / "runs")
     for argv, needle in (
-            ([*grid, "--results-dir", str(blocker), "--runs-dir", runs],
-             f"--results-dir {blocker}: it exists and is not a directory"),
-            ([*grid, "--results-dir", results, "--runs-dir", str(blocker / "runs")],
-             f"--runs-dir {blocker / 'runs'}: {blocker} is not a directory, so the folder cannot be created"),
-            (["beta", "--tasks", "cartpole", "--betas", "0", "--seeds", "0", "--num-envs", "3", "--num-steps", "5",
-              "--results-dir", results, "--runs-dir", runs],
-             "num_envs * num_steps = 15 is not divisible by --minibatches 4")):
+        (
+            [*grid, "--results-dir", str(blocker), "--runs-dir", runs],
+            f"--results-dir {blocker}: it exists and is not a directory",
+        ),
+        (
+            [*grid, "--results-dir", results, "--runs-dir", str(blocker / "runs")],
+            f"--runs-dir {blocker / 'runs'}: {blocker} is not a directory, so the folder cannot be created",
+        ),
+        (
+            [
+                "beta",
+                "--tasks",
+                "cartpole",
+                "--betas",
+                "0",
+                "--seeds",
+                "0",
+                "--num-envs",
+                "3",
+                "--num-steps",
+                "5",
+                "--results-dir",
+                results,
+                "--runs-dir",
+                runs,
+            ],
+            "num_envs * num_steps = 15 is not divisible by --minibatches 4",
+        ),
+    ):
         assert sweep.main(argv) == 2
         err = capsys.readouterr().err.strip()
         assert len(err.splitlines()) == 1 and needle in err, err
@@ -156,9 +209,11 @@ def test_unusable_output_folders_and_batches_are_refused(tmp_path, capsys, monke
     record = tmp_path / "results" / "beta" / "x"
     record.mkdir(parents=True)
     real_access = os.access
-    monkeypatch.setattr(sweep.ppo_stabilize.os, "access",
-                        lambda p, mode: False if str(p).endswith(os.path.join("results", "beta")) else
-                        real_access(p, mode))
+    monkeypatch.setattr(
+        sweep.ppo_stabilize.os,
+        "access",
+        lambda p, mode: False if str(p).endswith(os.path.join("results", "beta")) else real_access(p, mode),
+    )
     monkeypatch.setattr(sweep, "load_records", lambda experiment, args: [])
     assert sweep.main(["report", "beta", "--results-dir", results]) == 2
     err = capsys.readouterr().err.strip()
@@ -174,8 +229,21 @@ def test_unknown_experiment_subcommand_is_refused(capsys):
 
 def test_unreachable_ray_address_fails_before_any_run(tmp_path, capsys):
     pytest.importorskip("ray")
-    argv = ["beta", "--tasks", "cartpole", "--betas", "0", "--seeds", "0", "--backend", "ray", "--address",
-            f"127.0.0.1:{free_port()}", "--no-progress", *dirs(tmp_path)]
+    argv = [
+        "beta",
+        "--tasks",
+        "cartpole",
+        "--betas",
+        "0",
+        "--seeds",
+        "0",
+        "--backend",
+        "ray",
+        "--address",
+        f"127.0.0.1:{free_port()}",
+        "--no-progress",
+        *dirs(tmp_path),
+    ]
     assert sweep.main(argv) == 2
     err = capsys.readouterr().err.strip()
     assert len(err.splitlines()) == 1 and "no Ray cluster reachable" in err, err
@@ -207,12 +275,13 @@ def test_population_std_hand_values():
 
 
 def test_curves_csv_joins_training_and_evaluation():
-    metrics = ("iteration,env_steps,wall_s,sps,mean_return,value_loss,mean_r0,mean_e_v,policy_loss\n"
-               "0,10,0.5,20,-12.3456789,4908.2066,-4.1,8.0,0.1\n1,20,1.0,20,nan,4407.277832,-4.0,9.0,0.2\n")
+    metrics = (
+        "iteration,env_steps,wall_s,sps,mean_return,value_loss,mean_r0,mean_e_v,policy_loss\n"
+        "0,10,0.5,20,-12.3456789,4908.2066,-4.1,8.0,0.1\n1,20,1.0,20,nan,4407.277832,-4.0,9.0,0.2\n"
+    )
     evals = '{"success_rate": 0.25, "dwell": 0.5, "iteration": 1, "env_steps": 20, "wall_s": 1.0}\n'
     lines = sweep.curves_csv(metrics, evals).splitlines()
-    assert lines[0] == "iteration,env_steps,wall_s,mean_return,value_loss,mean_r0,mean_e_v," \
-                       "eval_success_rate,eval_dwell"
+    assert lines[0] == "iteration,env_steps,wall_s,mean_return,value_loss,mean_r0,mean_e_v,eval_success_rate,eval_dwell"
     assert lines[1] == "0,10,0.5,-12.3457,4908.21,-4.1,8,,"
     assert lines[2] == "1,20,1,nan,4407.28,-4,9,0.25,0.5"
 
@@ -221,17 +290,57 @@ def test_curves_csv_joins_training_and_evaluation():
 def test_local_grid_records_retries_skips_and_reports(tmp_path, capsys):
     runs = tmp_path / "runs"
     # seed 2 was run by hand with the plain command (as the 12 runs of results/planar_beta0): finished already
-    plain = subprocess.run([sys.executable, os.path.join(ROOT, "ppo_stabilize.py"), "--task", "cartpole", "--seed",
-                            "2", *TINY, "--runs-dir", str(runs), "--sim-threads", "1", "--torch-threads", "1",
-                            "--no-progress"], capture_output=True, text=True, timeout=120)
+    plain = subprocess.run(
+        [
+            sys.executable,
+            os.path.join(ROOT, "ppo_stabilize.py"),
+            "--task",
+            "cartpole",
+            "--seed",
+            "2",
+            *TINY,
+            "--runs-dir",
+            str(runs),
+            "--sim-threads",
+            "1",
+            "--torch-threads",
+            "1",
+            "--no-progress",
+        ],
+        capture_output=True,
+        text=True,
+        timeout=120,
+    )
     assert plain.returncode == 0, plain.stderr
-    argv = ["beta", "--tasks", "cartpole", "--betas", "0", "--seeds", "0", "1", "2", *TINY, "--jobs", "1",
-            "--retries", "1", "--no-progress", "--script", stand_in(tmp_path, "once"), *dirs(tmp_path)]
+    argv = [
+        "beta",
+        "--tasks",
+        "cartpole",
+        "--betas",
+        "0",
+        "--seeds",
+        "0",
+        "1",
+        "2",
+        *TINY,
+        "--jobs",
+        "1",
+        "--retries",
+        "1",
+        "--no-progress",
+        "--script",
+        stand_in(tmp_path, "once"),
+        *dirs(tmp_path),
+    ]
     assert sweep.main(argv) == 0
     out = capsys.readouterr().out
     assert "1 finished, 2 to run (1 finished in" in out and "failed: cartpole full beta=0 seed=1 (attempt 1/2" in out
-    points = sweep.expand_grid("beta", sweep.Beta(tasks=("cartpole",), betas=(0.0,), seeds=(0, 1, 2), iterations=1,
-                                                  num_envs=4, num_steps=8, eval_bank_size=4))
+    points = sweep.expand_grid(
+        "beta",
+        sweep.Beta(
+            tasks=("cartpole",), betas=(0.0,), seeds=(0, 1, 2), iterations=1, num_envs=4, num_steps=8, eval_bank_size=4
+        ),
+    )
     results = tmp_path / "results" / "beta"
     for p in points:
         rec = results / p.name
@@ -239,8 +348,15 @@ def test_local_grid_records_retries_skips_and_reports(tmp_path, capsys):
         summary = json.loads((rec / "summary.json").read_text())
         assert summary == json.loads((runs / p.name / "summary.json").read_text())
         header = (rec / "curves.csv").read_text().splitlines()[0].split(",")
-        for column in ("iteration", "mean_return", "value_loss", "mean_r0", "mean_e_v", "eval_dwell",
-                       "eval_success_rate"):
+        for column in (
+            "iteration",
+            "mean_return",
+            "value_loss",
+            "mean_r0",
+            "mean_e_v",
+            "eval_dwell",
+            "eval_success_rate",
+        ):
             assert column in header
     assert not (runs / f"{points[2].name}.log").exists()  # seed 2: recorded, not run again
     failures = [json.loads(line) for line in (results / "failures.jsonl").read_text().splitlines()]
@@ -273,8 +389,25 @@ def test_local_grid_records_retries_skips_and_reports(tmp_path, capsys):
 
 
 def test_retries_are_bounded_and_the_others_go_on(tmp_path, capsys):
-    argv = ["beta", "--tasks", "cartpole", "--betas", "0", "--seeds", "1", "0", *TINY, "--jobs", "1", "--retries",
-            "1", "--no-progress", "--script", stand_in(tmp_path, "always"), *dirs(tmp_path)]
+    argv = [
+        "beta",
+        "--tasks",
+        "cartpole",
+        "--betas",
+        "0",
+        "--seeds",
+        "1",
+        "0",
+        *TINY,
+        "--jobs",
+        "1",
+        "--retries",
+        "1",
+        "--no-progress",
+        "--script",
+        stand_in(tmp_path, "always"),
+        *dirs(tmp_path),
+    ]
     assert sweep.main(argv) == 1
     assert "1 failed 2 time(s)" in capsys.readouterr().out
     results = tmp_path / "results" / "beta"
@@ -287,18 +420,40 @@ def test_retries_are_bounded_and_the_others_go_on(tmp_path, capsys):
 def wait_for_sleeper_and_record(tmp_path, proc, seed_tag="__s0__"):
     results, pid_file = tmp_path / "results" / "beta", tmp_path / "runs" / "sleeper.pid"
     deadline = time.time() + 120
-    while time.time() < deadline and proc.poll() is None and not (
-            pid_file.exists() and results.exists() and
-            any(seed_tag in d and ".tmp" not in d for d in os.listdir(results))):
+    while (
+        time.time() < deadline
+        and proc.poll() is None
+        and not (
+            pid_file.exists()
+            and results.exists()
+            and any(seed_tag in d and ".tmp" not in d for d in os.listdir(results))
+        )
+    ):
         time.sleep(0.2)
     assert pid_file.exists() and results.exists(), proc.communicate(timeout=30)[0]
     return int(pid_file.read_text())
 
 
 def test_ctrl_c_keeps_finished_records_and_stops_running_runs(tmp_path):
-    argv = [sys.executable, os.path.join(ROOT, "sweep.py"), "beta", "--tasks", "cartpole", "--betas", "0",
-            "--seeds", "0", "1", *TINY, "--jobs", "2", "--no-progress", "--script", stand_in(tmp_path, "sleep"),
-            *dirs(tmp_path)]
+    argv = [
+        sys.executable,
+        os.path.join(ROOT, "sweep.py"),
+        "beta",
+        "--tasks",
+        "cartpole",
+        "--betas",
+        "0",
+        "--seeds",
+        "0",
+        "1",
+        *TINY,
+        "--jobs",
+        "2",
+        "--no-progress",
+        "--script",
+        stand_in(tmp_path, "sleep"),
+        *dirs(tmp_path),
+    ]
     proc = subprocess.Popen(argv, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
     results = tmp_path / "results" / "beta"
     sleeper = wait_for_sleeper_and_record(tmp_path, proc)
@@ -319,10 +474,22 @@ def test_ray_backend_two_run_grid(tmp_path):
     ray_cli = os.path.join(os.path.dirname(sys.executable), "ray")
     # a throw-away instance on localhost: no token authentication (else a token left in ~/.ray decides)
     env = dict(os.environ, RAY_AUTH_MODE="disabled")
-    head = subprocess.Popen([ray_cli, "start", "--head", f"--port={port}", "--num-cpus=1",
-                             "--include-dashboard=false", "--disable-usage-stats", "--block"],
-                            stdout=open(tmp_path / "ray_head.log", "w"), stderr=subprocess.STDOUT,
-                            start_new_session=True, env=env)
+    head = subprocess.Popen(
+        [
+            ray_cli,
+            "start",
+            "--head",
+            f"--port={port}",
+            "--num-cpus=1",
+            "--include-dashboard=false",
+            "--disable-usage-stats",
+            "--block",
+        ],
+        stdout=open(tmp_path / "ray_head.log", "w"),
+        stderr=subprocess.STDOUT,
+        start_new_session=True,
+        env=env,
+    )
     try:
         deadline = time.time() + 60
         while True:
@@ -332,9 +499,27 @@ def test_ray_backend_two_run_grid(tmp_path):
             except OSError:
                 assert time.time() < deadline and head.poll() is None, (tmp_path / "ray_head.log").read_text()
                 time.sleep(0.2)
-        argv = [sys.executable, os.path.join(ROOT, "sweep.py"), "beta", "--tasks", "cartpole", "--betas", "0",
-                "--seeds", "0", "1", *TINY, "--backend", "ray", "--address", f"127.0.0.1:{port}", "--no-progress",
-                "--script", stand_in(tmp_path, "sleep"), *dirs(tmp_path)]
+        argv = [
+            sys.executable,
+            os.path.join(ROOT, "sweep.py"),
+            "beta",
+            "--tasks",
+            "cartpole",
+            "--betas",
+            "0",
+            "--seeds",
+            "0",
+            "1",
+            *TINY,
+            "--backend",
+            "ray",
+            "--address",
+            f"127.0.0.1:{port}",
+            "--no-progress",
+            "--script",
+            stand_in(tmp_path, "sleep"),
+            *dirs(tmp_path),
+        ]
         # first sitting: seed 0 finishes (one CPU: the tasks run one after the other), seed 1 hangs; Ctrl-C
         proc = subprocess.Popen(argv, env=env, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
         sleeper = wait_for_sleeper_and_record(tmp_path, proc)

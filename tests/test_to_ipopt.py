@@ -1,4 +1,5 @@
 """to_ipopt.py: dynamics parity with MuJoCo, the NLP, the dwell metric, Appendix B's nullspace analysis, CLI."""
+
 import json
 import os
 import shutil
@@ -46,13 +47,17 @@ def test_reward_hand_values():
 
 
 def test_success_predicate_and_dwell():
-    inside = to.inside_success_set(np.array([
-        [0.1, -0.05, 0.4, -0.4],          # inside
-        [2 * np.pi + 0.1, 0.0, 0.0, 0.0],  # a full turn away: wrapped, inside
-        [0.1, 0.1, 0.0, 0.0],             # theta2a = 0.2: outside
-        [0.0, 0.0, 0.0, 0.6],             # speed: outside
-        [np.nan] * 4,                      # diverged replay: outside
-    ]))
+    inside = to.inside_success_set(
+        np.array(
+            [
+                [0.1, -0.05, 0.4, -0.4],  # inside
+                [2 * np.pi + 0.1, 0.0, 0.0, 0.0],  # a full turn away: wrapped, inside
+                [0.1, 0.1, 0.0, 0.0],  # theta2a = 0.2: outside
+                [0.0, 0.0, 0.0, 0.6],  # speed: outside
+                [np.nan] * 4,  # diverged replay: outside
+            ]
+        )
+    )
     assert inside.tolist() == [True, True, False, False, False]
     assert to.stable_dwell(np.array([1, 1, 0, 1, 1, 1, 0], bool), 0.5) == 1.5
     assert to.stable_dwell(np.zeros(5, bool), 0.5) == 0.0
@@ -116,8 +121,22 @@ def test_short_solve_converges_and_satisfies_dynamics(short_nlp):
 
 def test_cli_smoke_resume_and_errors(tmp_path, capsys):
     out = str(tmp_path / "sweep")
-    argv = ["--tasks", "acrobot", "--betas", "0", "1", "--bank-size", "1", "--horizon", "20", "--out-dir", out,
-            "--no-progress", "--no-hessian-analysis", "--no-jit"]
+    argv = [
+        "--tasks",
+        "acrobot",
+        "--betas",
+        "0",
+        "1",
+        "--bank-size",
+        "1",
+        "--horizon",
+        "20",
+        "--out-dir",
+        out,
+        "--no-progress",
+        "--no-hessian-analysis",
+        "--no-jit",
+    ]
     assert to.main(argv) == 0
     for name in ("config.json", "records.jsonl", "records.csv", "summary.json", "table.md", "dwell_vs_beta.png"):
         assert os.path.exists(os.path.join(out, name))
@@ -125,14 +144,23 @@ def test_cli_smoke_resume_and_errors(tmp_path, capsys):
         records = [json.loads(line) for line in f]
     # every guess at every beta, in the protocol's order; warm-down visits the betas in descending order
     assert [(r["init"], r["beta"]) for r in records] == [
-        ("hold", 0.0), ("hold", 1.0), ("swing", 0.0), ("swing", 1.0), ("warm-up", 0.0), ("warm-up", 1.0),
-        ("warm-down", 1.0), ("warm-down", 0.0)]
+        ("hold", 0.0),
+        ("hold", 1.0),
+        ("swing", 0.0),
+        ("swing", 1.0),
+        ("warm-up", 0.0),
+        ("warm-up", 1.0),
+        ("warm-down", 1.0),
+        ("warm-down", 0.0),
+    ]
     by = {(r["init"], r["beta"]): r for r in records}
     # chain heads are hold's solves; the other chain members start from the previous beta's solution
     assert by[("warm-up", 0.0)]["objective"] == by[("hold", 0.0)]["objective"]
     assert by[("warm-down", 1.0)]["objective"] == by[("hold", 1.0)]["objective"]
-    assert by[("warm-up", 1.0)]["guess_from"] == "warm-up beta=0" and by[("warm-down", 0.0)]["guess_from"] == \
-        "warm-down beta=1"
+    assert (
+        by[("warm-up", 1.0)]["guess_from"] == "warm-up beta=0"
+        and by[("warm-down", 0.0)]["guess_from"] == "warm-down beta=1"
+    )
     with open(os.path.join(out, "records.csv")) as f:
         assert len(f.readlines()) == 1 + 8
     assert to.main(argv) == 0  # same config: everything is already there, nothing is solved again
@@ -155,18 +183,31 @@ def test_cli_smoke_resume_and_errors(tmp_path, capsys):
     a_file = tmp_path / "a_file"
     a_file.write_text("x")
     for argv_bad, message, folder in (
-            (["--tasks", "cartpole"], "--tasks cartpole", bad), (["--betas", "-1"], "--betas -1.0", bad),
-            (["--bank-size", "0"], "--bank-size 0", bad), (["--jobs", "0"], "--jobs 0", bad),
-            (["--inits", "hold", "hold"], "--inits hold hold", bad),
-            ([], f"--out-dir {a_file}: exists and is not a folder", str(a_file)),
-            ([], f"--out-dir {a_file}/sub: cannot create", str(a_file / "sub"))):
+        (["--betas", "-1"], "--betas -1.0", bad),
+        (["--bank-size", "0"], "--bank-size 0", bad),
+        (["--jobs", "0"], "--jobs 0", bad),
+        (["--inits", "hold", "hold"], "--inits hold hold", bad),
+        ([], f"--out-dir {a_file}: it exists and is not a directory", str(a_file)),
+        (
+            [],
+            f"--out-dir {a_file}/sub: {a_file} is not a directory, so the folder cannot be created",
+            str(a_file / "sub"),
+        ),
+    ):
         assert to.main(argv_bad + ["--out-dir", folder]) == 2
         err = capsys.readouterr().err
         assert message in err and len(err.strip().splitlines()) == 1
         assert not os.path.exists(bad) and a_file.read_text() == "x"
-    with pytest.raises(SystemExit) as exit_info:  # an unknown guess is refused by the CLI parser itself
-        to.main(["--inits", "cold", "--out-dir", bad])
-    assert exit_info.value.code == 2 and not os.path.exists(bad)
+    for argv_bad, message, allowed in (
+        (["--inits", "cold"], "invalid choice 'cold'", "'warm-down'"),  # the parser's
+        (["--tasks", "cartpole"], "invalid choice 'cartpole'", "'pendubot'"),
+    ):
+        with pytest.raises(SystemExit) as exit_info:
+            to.main(argv_bad + ["--out-dir", bad])
+        err = capsys.readouterr().err
+        assert exit_info.value.code == 2 and not os.path.exists(bad)
+        assert message in err and allowed in err, err
+        assert len(err.strip().splitlines()) == 1, err
 
 
 def test_jit_compiled_nlp_is_the_same_problem(short_nlp):
@@ -174,8 +215,9 @@ def test_jit_compiled_nlp_is_the_same_problem(short_nlp):
     # the same guess reaches the same optimum within IPOPT's tolerance
     compiled = to.SwingUpNLP(short_nlp.plant, horizon=30, speed_bound=20.0, max_iter=300, tol=1e-8, jit=True)
     w = np.random.default_rng(0).normal(size=short_nlp.n_w)
-    np.testing.assert_allclose(np.asarray(compiled.constraint_fn(w)), np.asarray(short_nlp.constraint_fn(w)),
-                               rtol=0, atol=1e-12)
+    np.testing.assert_allclose(
+        np.asarray(compiled.constraint_fn(w)), np.asarray(short_nlp.constraint_fn(w)), rtol=0, atol=1e-12
+    )
     assert float(compiled.objective_fn(w, 0.7)) == pytest.approx(float(short_nlp.objective_fn(w, 0.7)), rel=1e-14)
     s0 = to.hanging_bank(1, 0)[0]
     fast, _ = to.solve_one(compiled, s0, 1.0, compiled.initial_guess(s0), analyze=False)
@@ -188,7 +230,7 @@ def test_banded_nullspace_spans_the_same_subspace_as_a_dense_qr(short_nlp):
     jacobian = to.dense(short_nlp.jacobian_g(w))[:, short_nlp.free_columns()]
     basis = to.nullspace_basis(jacobian)
     q, _ = np.linalg.qr(jacobian.T, mode="complete")
-    reference = q[:, jacobian.shape[0]:]
+    reference = q[:, jacobian.shape[0] :]
     np.testing.assert_allclose(basis.T @ basis, np.eye(basis.shape[1]), atol=1e-12)
     np.testing.assert_allclose(basis @ basis.T, reference @ reference.T, atol=1e-10)  # the same projector
 
@@ -210,14 +252,30 @@ def test_swing_guess_ramps_to_upright_then_holds(short_nlp):
 def test_interrupted_sweep_resumes_to_the_same_records(tmp_path):
     # warm chains need the previous solution: cached in solutions/, or (in a fresh clone, without the cache)
     # solved again from the chain's head; both give the records of the uninterrupted sweep
-    argv = ["--tasks", "pendubot", "--betas", "0", "0.5", "2", "--bank-size", "1", "--horizon", "25",
-            "--no-progress", "--no-hessian-analysis", "--no-jit"]
+    argv = [
+        "--tasks",
+        "pendubot",
+        "--betas",
+        "0",
+        "0.5",
+        "2",
+        "--bank-size",
+        "1",
+        "--horizon",
+        "25",
+        "--no-progress",
+        "--no-hessian-analysis",
+        "--no-jit",
+    ]
     full, cut, fresh = str(tmp_path / "full"), str(tmp_path / "cut"), str(tmp_path / "fresh")
     assert to.main(argv + ["--out-dir", full]) == 0 and to.main(argv + ["--jobs", "2", "--out-dir", cut]) == 0
+
     def load(folder):
         with open(os.path.join(folder, "records.jsonl")) as f:
-            return sorted((r["init"], r["beta"], r["objective"], r["iterations"], r["guess_from"])
-                          for r in map(json.loads, f))
+            return sorted(
+                (r["init"], r["beta"], r["objective"], r["iterations"], r["guess_from"]) for r in map(json.loads, f)
+            )
+
     assert load(cut) == load(full)  # two worker processes: the same records
     shutil.copytree(cut, fresh)
     for folder in (cut, fresh):
@@ -232,27 +290,41 @@ def test_interrupted_sweep_resumes_to_the_same_records(tmp_path):
 
 
 def record(init, start, beta, objective, dwell, success=True, violation=0.0):
-    return dict(task="acrobot", start=start, init=init, beta=beta, objective=objective, dwell_nlp_s=dwell,
-                dwell_replay_s=dwell / 2, success=success, max_dynamics_violation=violation, iterations=10,
-                wall_s=1.0, reduced_hessian_condition=100.0, kernel_intersection_dim=0)
+    return dict(
+        task="acrobot",
+        start=start,
+        init=init,
+        beta=beta,
+        objective=objective,
+        dwell_nlp_s=dwell,
+        dwell_replay_s=dwell / 2,
+        success=success,
+        max_dynamics_violation=violation,
+        iterations=10,
+        wall_s=1.0,
+        reduced_hessian_condition=100.0,
+        kernel_intersection_dim=0,
+    )
 
 
 def test_summary_counts_only_valid_solves_and_picks_the_best_guess_by_objective():
     records = [
         record("hold", 0, 0.0, objective=5.0, dwell=1.0),
-        record("swing", 0, 0.0, objective=3.0, dwell=4.0),                 # start 0: swing is best
-        record("hold", 1, 0.0, objective=2.0, dwell=9.0, success=False),   # iteration limit: never counted
+        record("swing", 0, 0.0, objective=3.0, dwell=4.0),  # start 0: swing is best
+        record("hold", 1, 0.0, objective=2.0, dwell=9.0, success=False),  # iteration limit: never counted
         record("swing", 1, 0.0, objective=4.0, dwell=2.0, violation=1e-3),  # infeasible: never counted
         record("hold", 2, 0.0, objective=1.0, dwell=3.0),
-        record("swing", 2, 0.0, objective=1.0, dwell=5.0),                 # tie: the first in INITS order (hold)
+        record("swing", 2, 0.0, objective=1.0, dwell=5.0),  # tie: the first in INITS order (hold)
     ]
     rows = {r["init"]: r for r in to.summarize(records)["acrobot"]}
     assert rows["hold"]["n"] == 3 and rows["hold"]["n_valid"] == 2
     assert rows["hold"]["dwell_nlp_mean"] == pytest.approx(2.0)  # (1 + 3) / 2: start 1 left out, and marked
-    assert rows["hold"]["solved_fraction"] == pytest.approx(2 / 3) and rows["swing"]["feasible_fraction"] == \
-        pytest.approx(2 / 3)
-    assert rows["swing"]["dwell_nlp_mean"] == pytest.approx(4.5) and rows["swing"]["dwell_nlp_std"] == \
-        pytest.approx(0.5)
+    assert rows["hold"]["solved_fraction"] == pytest.approx(2 / 3) and rows["swing"][
+        "feasible_fraction"
+    ] == pytest.approx(2 / 3)
+    assert rows["swing"]["dwell_nlp_mean"] == pytest.approx(4.5) and rows["swing"]["dwell_nlp_std"] == pytest.approx(
+        0.5
+    )
     best = rows["best"]
     assert best["n"] == 3 and best["n_valid"] == 2  # start 1 has no valid solve at all
     assert best["dwell_nlp_mean"] == pytest.approx((4.0 + 3.0) / 2) and best["chosen"] == {"hold": 1, "swing": 1}

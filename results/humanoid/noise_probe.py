@@ -6,6 +6,7 @@ scale 0 is the paper's deterministic evaluation; scale 1 is the training (stocha
 
 Writes results/humanoid/noise_probe_<run name>_it<iteration>.json (one record per scale) and prints a table.
 """
+
 import json
 import os
 import sys
@@ -48,31 +49,54 @@ class NoisyPolicy(torch.nn.Module):
 def main(args: Args):
     with open(os.path.join(args.run, "config.json")) as f:
         cfg = json.load(f)
-    path = (os.path.join(args.run, "checkpoints", f"model_{args.iteration}.pt") if args.iteration is not None
-            else ps.latest_checkpoint(args.run))
+    path = (
+        os.path.join(args.run, "checkpoints", f"model_{args.iteration}.pt")
+        if args.iteration is not None
+        else ps.latest_checkpoint(args.run)
+    )
     if path is None or not os.path.isfile(path):
         sys.exit(f"error: no checkpoint {path!r} in {args.run}")
     ckpt = torch.load(path, map_location="cpu", weights_only=False)
     task = ps.task_of(cfg)
     size = args.bank_size or cfg["eval_bank_size"]
-    env = ps.StabilizeVecEnv(task, size, cfg["obs"], cfg["beta"], cfg["velocity_cap"], sim_threads=1,
-                             gamma=cfg["gamma"])
-    agent = ps.Agent(env.single_observation_space.shape[0], env.single_action_space.shape[0], tuple(cfg["hidden"]),
-                     cfg["activation"], cfg["init_std"])
+    env = ps.StabilizeVecEnv(
+        task, size, cfg["obs"], cfg["beta"], cfg["velocity_cap"], sim_threads=1, gamma=cfg["gamma"]
+    )
+    agent = ps.Agent(
+        env.single_observation_space.shape[0],
+        env.single_action_space.shape[0],
+        tuple(cfg["hidden"]),
+        cfg["activation"],
+        cfg["init_std"],
+    )
     agent.load_state_dict(ckpt["agent"])
     records = []
     for scale in args.scales:
         torch.manual_seed(args.seed)
         metrics = ps.evaluate(NoisyPolicy(agent, scale), env, ps.eval_bank(task, size), "cpu", cfg["action_clip"])
         records.append(dict(scale=scale, **metrics))
-        print(f"noise {scale:4g} x std: success {metrics['success_rate']:.3f}  dwell {metrics['dwell']:.2f} s  "
-              f"fell {metrics.get('fell', 0)}/{size}  mean r0 {metrics['mean_r0']:.2f}", flush=True)
+        print(
+            f"noise {scale:4g} x std: success {metrics['success_rate']:.3f}  dwell {metrics['dwell']:.2f} s  "
+            f"fell {metrics.get('fell', 0)}/{size}  mean r0 {metrics['mean_r0']:.2f}",
+            flush=True,
+        )
     env.close()
-    out = os.path.join(args.out_dir, f"noise_probe_{os.path.basename(os.path.normpath(args.run))}_it"
-                                     f"{ckpt['iteration']}.json")
+    out = os.path.join(
+        args.out_dir, f"noise_probe_{os.path.basename(os.path.normpath(args.run))}_it{ckpt['iteration']}.json"
+    )
     with open(out, "w") as f:
-        json.dump(dict(run=args.run, checkpoint=path, iteration=ckpt["iteration"], bank_size=size,
-                       mean_std=float(agent.std.detach().mean()), records=records), f, indent=1)
+        json.dump(
+            dict(
+                run=args.run,
+                checkpoint=path,
+                iteration=ckpt["iteration"],
+                bank_size=size,
+                mean_std=float(agent.std.detach().mean()),
+                records=records,
+            ),
+            f,
+            indent=1,
+        )
     print(out)
 
 

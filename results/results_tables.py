@@ -1,0 +1,750 @@
+"""Render the generated tables of RESULTS.md (and README.md's verdict table) from the committed records in results/.
+
+  python results/results_tables.py              # rewrite every generated block of RESULTS.md and README.md in place
+  python results/results_tables.py --check      # exit 1 and name the blocks that differ from the records
+  python results/results_tables.py --print fig3 # print one block's text (or several: --print fig3 verdict)
+
+A generated block is the text between `<!-- BEGIN GENERATED: <name> -->` and `<!-- END GENERATED: <name> -->`;
+nothing outside the blocks is touched. Every block is computed from the records alone:
+results/<experiment>/<run name>/{config.json, summary.json, curves.csv} (through sweep.py's load_records, aggregate
+and markdown_table, the code of `python sweep.py report`), results/to_ipopt/records.jsonl (to_ipopt.py's summarize
+and format_table), results/probe/table2.csv and results/physics/speed_limit/probe/table2.csv (probe_critic.py's
+table2.md format), results/physics/{speed_limit,cart_damping}/<run>/ (results/collect.py's table, computed in a
+scratch folder), and results/toy/*.json. README.md holds only the `verdict` block, RESULTS.md every block (BLOCKS
+below); the verdict words (the judgments) are the one hand-written column, kept in VERDICTS below. Bad input (a
+missing record folder, an unknown or unclosed block) is one line on stderr and exit status 2.
+"""
+
+import contextlib
+import csv
+import importlib.util
+import io
+import json
+import math
+import os
+import re
+import sys
+import tempfile
+from dataclasses import dataclass, fields
+from typing import Callable, Dict, List, Optional, Tuple
+
+import numpy as np
+
+ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+sys.path.insert(0, ROOT)
+
+import ppo_stabilize  # noqa: E402
+import sweep  # noqa: E402
+
+
+@dataclass
+class Args:
+    check: bool = False
+    """compare instead of write: exit 1 and name every block that differs from what the records give"""
+    results_dir: str = "results"
+    """folder holding the committed records (<experiment>/<run name>/, to_ipopt/, probe/, physics/, toy/); relative
+    paths are taken from the repository root"""
+    files: Tuple[str, ...] = ("RESULTS.md", "README.md")
+    """markdown files whose generated blocks to rewrite or check (README.md: the verdict block only); relative to the
+    repository root"""
+    print: Optional[Tuple[str, ...]] = None
+    """print these blocks' text to stdout and write nothing"""
+
+
+class TablesError(ValueError):
+    """Bad input: one line, exit status 2, nothing written."""
+
+
+PAPER_SEEDS = next(f.default for f in fields(sweep.GridArgs) if f.name == "seeds")  # the paper's five: 0 1 2 3 42
+BEGIN, END = "<!-- BEGIN GENERATED: {} -->", "<!-- END GENERATED: {} -->"
+MARKER = re.compile(r"<!-- (BEGIN|END) GENERATED: ([A-Za-z0-9_.-]+) -->")
+EXPECTED = {"RESULTS.md": None, "README.md": ("verdict",)}  # None: every block
+
+
+# ----------------------------------------------------------------------------------------------------------------
+# Records
+# ----------------------------------------------------------------------------------------------------------------
+class Records:
+    """The committed records under one results folder, each source read once."""
+
+    def __init__(self, results_dir: str):
+        if not os.path.isdir(results_dir):
+            raise TablesError(f"--results-dir {results_dir} is not a folder")
+        self.dir = results_dir
+        self._cache = {}
+
+    def path(self, *parts) -> str:
+        return os.path.join(self.dir, *parts)
+
+    def _once(self, key, make):
+        if key not in self._cache:
+            self._cache[key] = make()
+        return self._cache[key]
+
+    def sweep_records(self, experiment: str) -> List[dict]:
+        def load():
+            try:
+                return sweep.load_records(experiment, sweep.Report(experiment=experiment, results_dir=self.dir))
+            except sweep.SweepError as exc:
+                raise TablesError(str(exc)) from None
+
+        return self._once(("sweep", experiment), load)
+
+    def sweep_rows(self, experiment: str) -> List[dict]:
+        return self._once(("rows", experiment), lambda: sweep.aggregate(experiment, self.sweep_records(experiment)))
+
+    def pooled(self) -> Dict[tuple, Dict[int, dict]]:
+        """Every PPO run of the sweep folders, each run once (runs are shared between folders by name), keyed by
+        condition (task, franka target, observation, velocity cap, beta) -> {seed: summary}."""
+
+        def load():
+            pool, names = {}, {}
+            for experiment in sweep.GRIDS:
+                if not os.path.isdir(self.path(experiment)):
+                    continue
+                for r in self.sweep_records(experiment):
+                    c = r["cfg"]
+                    key = (c["task"], c.get("franka_target"), c["obs"], c["velocity_cap"], c["beta"])
+                    seeds = pool.setdefault(key, {})
+                    if r["seed"] in seeds and names[(key, r["seed"])] != r["name"]:
+                        raise TablesError(
+                            f"two runs for {key} seed {r['seed']}: {names[(key, r['seed'])]} and {r['name']}"
+                        )
+                    seeds[r["seed"]], names[(key, r["seed"])] = r["summary"], r["name"]
+            return pool
+
+        return self._once("pooled", load)
+
+    def to_ipopt(self):
+        def load():
+            import to_ipopt
+
+            if not os.path.exists(self.path("to_ipopt", "records.jsonl")):
+                raise TablesError(f"no records in {self.path('to_ipopt', 'records.jsonl')}; run `python to_ipopt.py`")
+            try:
+                records = to_ipopt.read_records(self.path("to_ipopt"))
+            except ValueError as exc:  # a line being appended by a running `python to_ipopt.py`
+                raise TablesError(f"{self.path('to_ipopt', 'records.jsonl')}: {exc}") from None
+            with open(self.path("to_ipopt", "config.json")) as f:
+                config = json.load(f)
+            return to_ipopt, records, to_ipopt.summarize(records), config
+
+        return self._once("to_ipopt", load)
+
+    def csv_rows(self, *parts) -> List[dict]:
+        path = self.path(*parts)
+        if not os.path.exists(path):
+            raise TablesError(f"no records in {path}")
+        with open(path, newline="") as f:
+            return list(csv.DictReader(f))
+
+    def json(self, *parts) -> dict:
+        path = self.path(*parts)
+        if not os.path.exists(path):
+            raise TablesError(f"no records in {path}")
+        with open(path) as f:
+            return json.load(f)
+
+
+# ----------------------------------------------------------------------------------------------------------------
+# Section tables
+# ----------------------------------------------------------------------------------------------------------------
+def sweep_table(rec: Records, experiment: str, keep: Callable[[dict], bool] = lambda row: True) -> str:
+    """`python sweep.py report <experiment>`'s table (results/<experiment>/table.md) for the rows kept, without its
+    fixed footnote (RESULTS.md says once what best, final and ± mean)."""
+    rows = [r for r in rec.sweep_rows(experiment) if keep(r)]
+    lines = sweep.markdown_table(experiment, rows).splitlines()
+    return "\n".join(line for line in lines if not line.startswith("Mean ± population std over seeds")) + "\n"
+
+
+def per_seed_table(rec: Records) -> str:
+    """Fig. 2 at beta = 0, one cell per task and seed: best dwell / best success, pooled over the sweep folders."""
+    pool = rec.pooled()
+    seeds = sorted(
+        {
+            s
+            for (task, target, obs, cap, beta), runs in pool.items()
+            if obs == "full" and cap is None and beta == 0.0 and target in (None, "full")
+            for s in runs
+        }
+    )
+    head = ["task"] + [f"seed {s}" for s in seeds]
+    lines = ["| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
+    for task in ppo_stabilize.TASKS:
+        runs = pool.get((task, "full" if task == "franka" else None, "full", None, 0.0))
+        if not runs:
+            continue
+        cells = [
+            f"{runs[s]['best']['dwell']:.2f} / {runs[s]['best']['success_rate']:.3f}" if s in runs else "—"
+            for s in seeds
+        ]
+        lines.append("| " + " | ".join([task] + cells) + " |")
+    return "\n".join(lines) + "\n\nBest evaluation of each run: dwell (s) / success; — not run.\n"
+
+
+def to_ipopt_table(rec: Records) -> str:
+    """`python to_ipopt.py --report-only`'s dwell tables (results/to_ipopt/table.md), per plant."""
+    to_ipopt, _, summary, _ = rec.to_ipopt()
+    parts = []
+    for task, rows in summary.items():
+        text = to_ipopt.format_table({task: rows})
+        parts.append(text.split(f"### {task}: mean IPOPT iterations")[0].strip("\n"))
+    return "\n\n".join(parts) + "\n"
+
+
+def probe_table(rec: Records, *parts) -> str:
+    """probe_critic.py's Table 2 (table2.md) from its table2.csv: the same columns and number formats."""
+    lines = [
+        "| run | seed | best dwell (s) | mean G_t | mean abs(min_t G_t) | value MSE | advantage std | KL | "
+        "checkpoints probed |",
+        "|---|---|---|---|---|---|---|---|---|",
+    ]
+    for r in rec.csv_rows(*parts, "table2.csv"):
+        v = {
+            k: float(r[k])
+            for k in (
+                "best_dwell",
+                "mean_return_target",
+                "mean_abs_min_return_target",
+                "value_loss",
+                "advantage_std",
+                "kl",
+            )
+        }
+        lines.append(
+            f"| {r['run']} | {r['seed']} | {v['best_dwell']:.3f} | {v['mean_return_target']:.4g} | "
+            f"{v['mean_abs_min_return_target']:.4g} | {v['value_loss']:.4g} | {v['advantage_std']:.4g} | "
+            f"{v['kl']:.3g} | {r['checkpoints']} |"
+        )
+    return "\n".join(lines) + "\n"
+
+
+def _collect_module():
+    spec = importlib.util.spec_from_file_location("results_collect", os.path.join(ROOT, "results", "collect.py"))
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    return module
+
+
+def collect_table(rec: Records, folder: str, **filters) -> str:
+    """results/collect.py's table (the physics folders' table.md) of the records in one folder, computed in a
+    scratch folder so that nothing under results/ is written."""
+    if not os.path.isdir(rec.path(folder)):
+        raise TablesError(f"no records in {rec.path(folder)}")
+    collect = _collect_module()
+    with tempfile.TemporaryDirectory() as tmp, contextlib.redirect_stdout(io.StringIO()):
+        collect.main(collect.Args(runs_dir=(rec.path(folder),), out=tmp, **filters))
+        with open(os.path.join(tmp, "table.md")) as f:
+            return f.read()
+
+
+# ----------------------------------------------------------------------------------------------------------------
+# Verdict table: the paper's claims, the judgment (hand-written, here only) and key numbers computed from records
+# ----------------------------------------------------------------------------------------------------------------
+def span(seeds) -> str:
+    return " ".join(str(s) for s in sorted(seeds))
+
+
+def dwell_of(
+    rec: Records,
+    task: str,
+    beta: float,
+    obs: str = "full",
+    cap: Optional[float] = None,
+    target: Optional[str] = None,
+    seeds=None,
+) -> Tuple[float, float, List[int]]:
+    """Best dwell mean and population std over the paper's seeds recorded for one condition (or over `seeds`)."""
+    if task == "franka" and target is None:
+        target = "full"
+    runs = rec.pooled().get((task, target, obs, cap, beta), {})
+    chosen = sorted(s for s in runs if s in (PAPER_SEEDS if seeds is None else seeds))
+    if not chosen:
+        raise TablesError(f"no record of {task} obs={obs} cap={cap} beta={beta:g} (seeds {span(PAPER_SEEDS)})")
+    mean, std = sweep.mean_std([runs[s]["best"]["dwell"] for s in chosen])
+    return mean, std, chosen
+
+
+def seeds_of(
+    rec: Records, task: str, beta: float, obs: str = "full", cap: Optional[float] = None, target: Optional[str] = None
+) -> List[int]:
+    return dwell_of(rec, task, beta, obs, cap, target)[2]
+
+
+def ms(mean: float, std: float, n: int = 2) -> str:
+    """mean ± std as the section tables write it; one seed: the value alone."""
+    return f"{mean:.2f}" if n == 1 else sweep.fmt(mean, std)
+
+
+def minus(text: str) -> str:
+    return text.replace("-", "−")
+
+
+PAPER = sweep.PAPER_TEXT[("beta", "full", 0.0)]  # (success, dwell s) at beta = 0, the paper's Section 5 text
+NAMES = {"double_cartpole": "double cart"}
+
+
+def name(task: str) -> str:
+    return NAMES.get(task, task)
+
+
+def beta0_numbers(tasks) -> Callable[[Records], Tuple[str, str]]:
+    def numbers(rec):
+        parts, seeds = [], []
+        for task in tasks:
+            mean, std, chosen = dwell_of(rec, task, 0.0)
+            parts.append(f"{name(task)} {ms(mean, std, len(chosen))} s (paper {PAPER[task][1]:.2f})")
+            seeds.append(f"{name(task)} {span(chosen)}")
+        return "best dwell: " + "; ".join(parts), "; ".join(seeds)
+
+    return numbers
+
+
+def humanoid_numbers(rec):
+    runs = rec.pooled()[("humanoid", None, "full", None, 0.0)]
+    chosen = sorted(s for s in runs if s in PAPER_SEEDS)
+    dwell = sweep.mean_std([runs[s]["best"]["dwell"] for s in chosen])
+    success = sweep.mean_std([runs[s]["best"]["success_rate"] for s in chosen])
+    success = f"{success[0]:.3f}" if len(chosen) == 1 else sweep.fmt(*success, 3)
+    return (
+        f"best dwell {ms(*dwell, len(chosen))} s, success {success} (paper {PAPER['humanoid'][1]:.2f} s, "
+        f"{PAPER['humanoid'][0]:.3f})",
+        span(chosen),
+    )
+
+
+def franka_beta0_numbers(rec):
+    runs = rec.pooled()[("franka", "full", "full", None, 0.0)]
+    chosen = sorted(s for s in runs if s in PAPER_SEEDS)
+    best = sweep.mean_std([runs[s]["best"]["dwell"] for s in chosen])
+    final = sweep.mean_std([runs[s]["final"]["dwell"] for s in chosen])
+    return (
+        f"best dwell {ms(*best, len(chosen))} s (paper {PAPER['franka'][1]:.2f}), final {ms(*final, len(chosen))} s",
+        span(chosen),
+    )
+
+
+def seed_note(per_beta: Dict[float, List[int]]) -> str:
+    """The seeds of a beta grid: the most common set, then the betas that differ."""
+    sets = [tuple(s) for s in per_beta.values()]
+    common = max(sets, key=sets.count)
+    odd = [f"β = {b:g}: {span(s)}" for b, s in per_beta.items() if tuple(s) != common]
+    return span(common) + (f" ({'; '.join(odd)})" if odd else "")
+
+
+def over_beta_numbers(tasks) -> Callable[[Records], Tuple[str, str]]:
+    def numbers(rec):
+        parts, seeds = [], []
+        for task in tasks:
+            cells, per_beta = [], {}
+            for beta in sweep.BETAS:
+                mean, std, chosen = dwell_of(rec, task, beta)
+                cells.append(ms(mean, std, len(chosen)))
+                per_beta[beta] = chosen
+            parts.append(f"{name(task)} {' / '.join(cells)} s")
+            seeds.append(f"{name(task)} {seed_note(per_beta)}")
+        head = "best dwell at β = " + " / ".join(f"{b:g}" for b in sweep.BETAS) + ": "
+        return head + "<br>".join(parts), "<br>".join(seeds)
+
+    return numbers
+
+
+def paired(rec: Records, task: str, beta: float, a: dict, b: dict):
+    """Best dwell of two conditions over the seeds recorded for both."""
+    common = sorted(set(seeds_of(rec, task, beta, **a)) & set(seeds_of(rec, task, beta, **b)))
+    if not common:
+        raise TablesError(f"{task} beta={beta:g}: no seed recorded in both {a} and {b}")
+    return dwell_of(rec, task, beta, seeds=common, **a)[:2], dwell_of(rec, task, beta, seeds=common, **b)[:2], common
+
+
+TABLE2_PAPER = {  # Table 2 (seed 42): mean |min G| and value MSE, beta = 1, raw vs capped
+    "pendubot": ("3.0·10⁶ vs 1150", "2.65·10⁷ vs 1040", 0.018, 5.72),
+    "franka": ("1910 vs 187", "1090 vs 149", 0.008, 9.46),
+}
+
+
+def cap_numbers(task: str) -> Callable[[Records], Tuple[str, str]]:
+    def numbers(rec):
+        parts, per_beta = [], {}
+        for beta in sweep.BETAS[1:]:
+            (cm, cs), (rm, rs), common = paired(rec, task, beta, dict(cap=sweep.VELOCITY_CAP), dict(cap=None))
+            paper = f" (paper, seed 42: {TABLE2_PAPER[task][3]:g} vs {TABLE2_PAPER[task][2]:g})" if beta == 1.0 else ""
+            parts.append(f"β = {beta:g}: {ms(cm, cs, len(common))} vs {ms(rm, rs, len(common))}{paper}")
+            per_beta[beta] = common
+        return "best dwell, capped vs raw: " + "; ".join(parts) + " s", seed_note(per_beta)
+
+    return numbers
+
+
+def probe_numbers(rec):
+    rows = {r["run"]: r for r in rec.csv_rows("probe", "table2.csv")}
+    parts, seeds = [], set()
+    for task, label in (("pendubot", "pendubot"), ("franka", "franka (full)")):
+        raw, capped = rows[f"{label} beta=1 raw"], rows[f"{label} beta=1 capped c=4"]
+        seeds |= {raw["seed"], capped["seed"]}
+        g = lambda r, k: f"{float(r[k]):.4g}"  # noqa: E731  (probe_critic.py's format)
+        paper_min, paper_mse = TABLE2_PAPER[task][:2]
+        parts.append(
+            f"{task} β = 1, raw vs capped: mean \\|min Ĝ\\| {g(raw, 'mean_abs_min_return_target')} vs "
+            f"{g(capped, 'mean_abs_min_return_target')} (paper {paper_min}), value MSE "
+            f"{g(raw, 'value_loss')} vs {g(capped, 'value_loss')} (paper {paper_mse})"
+        )
+    return "; ".join(parts), span(int(s) for s in seeds)
+
+
+def no_velocity_numbers(rec):
+    parts, seeds = [], []
+    for task in ppo_stabilize.TASKS:
+        try:
+            (nm, ns), (fm, fs), common = paired(rec, task, 0.0, dict(obs="no-velocity"), dict(obs="full"))
+        except TablesError:
+            continue  # not run without velocities
+        parts.append(f"{name(task)} {ms(nm, ns, len(common))} vs {ms(fm, fs, len(common))}")
+        seeds.append(f"{name(task)} {span(common)}")
+    return "best dwell without vs with velocities: " + "; ".join(parts) + " s", "; ".join(seeds)
+
+
+def completeness_numbers(rec):
+    parts, per_beta = [], {}
+    for beta in (0.0, 1e-3):
+        (fm, fs), (pm, ps), common = paired(rec, "franka", beta, dict(target="full"), dict(target="partial"))
+        parts.append(f"β = {beta:g}: {ms(fm, fs, len(common))} vs {ms(pm, ps, len(common))}")
+        per_beta[beta] = common
+    paper = sweep.PAPER_TEXT[("completeness", "Partial", 1e-3)]["franka"][1]
+    return (
+        f"best dwell, Full vs Partial: {'; '.join(parts)} s (paper: Partial {paper:g} s at β = 0.001)",
+        seed_note(per_beta),
+    )
+
+
+def to_numbers(rec):
+    _, records, summary, config = rec.to_ipopt()
+    paper = {
+        "acrobot": "paper 1.41 s at β = 0, 3.2-3.4 s at moderate β",
+        "pendubot": "paper almost 0 at β = 0, 3.8 s near β = 2",
+    }
+    parts, starts = [], []
+    for task, rows in summary.items():
+        best = [r for r in rows if r["init"] == "best"]
+        dwell = {r["beta"]: r for r in best}
+        peak = max(best, key=lambda r: -1 if r["dwell_nlp_mean"] is None else r["dwell_nlp_mean"])
+        zero_from = None
+        for r in reversed(best):
+            if r["dwell_nlp_mean"] is None or r["dwell_nlp_mean"] > 0:
+                break
+            zero_from = r["beta"]
+        d0 = dwell[0.0]
+        text = (
+            f"{task} {ms(d0['dwell_nlp_mean'], d0['dwell_nlp_std'])} s at β = 0, peak "
+            f"{ms(peak['dwell_nlp_mean'], peak['dwell_nlp_std'])} s at β = {peak['beta']:g}"
+        )
+        if zero_from is not None:
+            text += f", 0 from β = {zero_from:g}"
+        parts.append(text + f" ({paper.get(task, 'paper: -')})")
+        n_starts = len({r["start"] for r in records if r["task"] == task})
+        starts.append(f"{task} {n_starts} of {config['bank_size']} starts")
+    planned = len(config["tasks"]) * len(config["betas"]) * len(config["inits"]) * config["bank_size"]
+    return (
+        "NLP dwell, best over 4 initial guesses: " + "; ".join(parts),
+        "; ".join(starts) + f" ({len(records)} of {planned} solves)",
+    )
+
+
+def sci(x: float) -> str:
+    exponent = int(math.floor(math.log10(x)))
+    digits = str.maketrans("-0123456789", "⁻⁰¹²³⁴⁵⁶⁷⁸⁹")
+    return f"{x / 10**exponent:.1f}·10{str(exponent).translate(digits)}"
+
+
+def hessian_numbers(rec):
+    to_ipopt, records, summary, _ = rec.to_ipopt()
+    valid = [r for r in records if to_ipopt.is_valid(r)]
+    dims = [r["kernel_intersection_dim"] for r in valid if "kernel_intersection_dim" in r]
+    parts = []
+    for task in summary:
+        conds = {
+            b: np.median(
+                [
+                    r["reduced_hessian_condition"]
+                    for r in valid
+                    if r["task"] == task and r["beta"] == b and "reduced_hessian_condition" in r
+                ]
+            )
+            for b in (0.0, 1.0)
+        }
+        parts.append(f"{task} {sci(conds[0.0])} (β = 1: {sci(conds[1.0])})")
+    return (
+        f"max dim(ker H_f ∩ ker J) over the {len(dims)} valid solves: {max(dims)}; median cond(ZᵀH_fZ) at "
+        f"β = 0: " + ", ".join(parts),
+        "the Fig. 1 solves",
+    )
+
+
+def toy_numbers(rec):
+    pair = rec.json("toy", "double_integrator_s0.json")
+    chain = rec.json("toy", "chain_table.json")["rows"]
+    full = {
+        d: [r for r in chain if r["order"] == d and r["obs_order"] == d] for d in sorted({r["order"] for r in chain})
+    }
+    partial = [r for r in chain if r["obs_order"] < r["order"]]
+    chains = ", ".join(f"d = {d} {sum(r['stabilizes'] for r in rs)}/{len(rs)}" for d, rs in full.items())
+    text = (
+        f"return with (q, v) {minus(format(pair['full']['discounted_return'], '.3f'))} vs optimal "
+        f"{minus(format(pair['optimal']['discounted_return'], '.3f'))}, with q only "
+        f"{minus(format(pair['q_only']['discounted_return'], '.0f'))} "
+        f"(stabilized {pair['full']['stabilized_fraction']:.3f} vs {pair['q_only']['stabilized_fraction']:.3f}); "
+        f"q-only residual {pair['q_only']['residual_measured_over_predicted']:.2f} × the 4·Var(v \\| q) bound; "
+        f"chains, full state: {chains} seeds; partial observations {sum(r['stabilizes'] for r in partial)}/"
+        f"{len(partial)}"
+    )
+    seeds = span(sorted({r["seed"] for r in chain}))
+    return text, f"{pair['config']['seed']} (chains {seeds})"
+
+
+@dataclass(frozen=True)
+class Claim:
+    claim: str  # the paper's claim
+    verdict: str  # the judgment: RESULTS.md's readings say why; change it here only
+    numbers: Callable[[Records], Tuple[str, str]]  # (key numbers, seeds), from the records
+    figure: str  # PNG under results/
+
+
+VERDICTS = (
+    Claim(
+        "PPO with the zeroth-order reward r0 alone stabilizes the task (Fig. 2, β = 0): Cartpole, Pendubot, Quadcopter",
+        "**yes** (Cartpole in 4 seeds of 5: seed 3 never leaves the bottom)",
+        beta0_numbers(("cartpole", "pendubot", "quadcopter")),
+        "results/beta/fig2_beta.png",
+    ),
+    Claim(
+        "... Humanoid",
+        "**close to the paper**, one seed, still rising at the end",
+        humanoid_numbers,
+        "results/beta/fig2_beta.png",
+    ),
+    Claim(
+        "... Franka Reach (Full)",
+        "**partly**: at its best checkpoint; then a late period-2 target chatter fails the speed predicate",
+        franka_beta0_numbers,
+        "results/beta/fig2_beta.png",
+    ),
+    Claim(
+        "... Acrobot, double cart pendulum",
+        "**not shown** at this budget, which does not refute it either",
+        beta0_numbers(("acrobot", "double_cartpole")),
+        "results/beta/fig2_beta.png",
+    ),
+    Claim(
+        "A velocity penalty hurts as β grows (Fig. 2): Cartpole, Pendubot, Acrobot",
+        "**yes**: on Cartpole dwell falls monotonically with β; Pendubot fails in one seed of three at β = 0.01 "
+        "and in every seed at β ≥ 0.1; Acrobot gives 0 at every β > 0 (but barely succeeds at β = 0)",
+        over_beta_numbers(("cartpole", "pendubot", "acrobot")),
+        "results/beta/fig2_beta.png",
+    ),
+    Claim(
+        "... Franka, Quadcopter",
+        "**yes**, at large β: Franka collapses at β = 1 and 10; the Quadcopter is robust up to β = 1 and "
+        "collapses at β = 10",
+        over_beta_numbers(("franka", "quadcopter")),
+        "results/beta/fig2_beta.png",
+    ),
+    Claim(
+        "... double cart pendulum",
+        "**the exception**: β = 0.01 is not worse than β = 0 (one seed much better; not significant at this "
+        "spread); β ≥ 0.1 prevents the swing-up",
+        over_beta_numbers(("double_cartpole",)),
+        "results/beta/fig2_beta.png",
+    ),
+    Claim(
+        "Capping e_v at c = 4 repairs the velocity penalty (Fig. 4, eq. 3): Franka",
+        "**yes** at β = 1 (above β = 0, and the late chatter is gone) and at β = 0.1; **no** at β = 10, where "
+        "the penalty below c already outweighs r0",
+        cap_numbers("franka"),
+        "results/cap/fig4_cap.png",
+    ),
+    Claim(
+        "... Pendubot",
+        "**partly**: at β = 0.01 and 0.1; not at β ≥ 1, where the policy freezes before it moves fast enough "
+        "for the cap to act",
+        cap_numbers("pendubot"),
+        "results/cap/fig4_cap.png",
+    ),
+    Claim(
+        "Uncapped, the critic regresses on heavy-tailed return targets (Table 2, Fig. 5)",
+        "**not seen**: the failed raw runs had stopped moving long before the probed checkpoints, so their "
+        "targets have no velocity tail",
+        probe_numbers,
+        "results/probe/critic_surfaces.png",
+    ),
+    Claim(
+        "Velocity must be in the observation (Fig. 3)",
+        "**yes** on Cartpole, Pendubot and the Quadcopter (and the double integrator); Franka degrades modestly, "
+        "as in the paper; Acrobot and the double cart say little (they barely succeed with velocities)",
+        no_velocity_numbers,
+        "results/no-velocity/fig3_no_velocity.png",
+    ),
+    Claim(
+        "The reward must cover every goal-relevant coordinate (Fig. 6, Franka Full vs Partial)",
+        "**partly**: Partial falls short of Full at β = 0 and loses the speed condition earlier (the paper's "
+        "failure mode), but Full ends in the same state here and β = 10⁻³ does not repair Partial",
+        completeness_numbers,
+        "results/completeness/fig6_completeness.png",
+    ),
+    Claim(
+        "Trajectory optimization needs the velocity term, and too much of it hurts (Fig. 1)",
+        "**the second half yes, the first half no**: with the initial guess controlled, β = 0 dwells about as "
+        "long as small β, and the guess matters more than β up to β ≈ 1; a dominant β makes the "
+        "lowest-objective trajectory stay low",
+        to_numbers,
+        "results/to_ipopt/dwell_vs_beta.png",
+    ),
+    Claim(
+        "Without the velocity term the reduced Hessian is singular (App. B)",
+        "**no**: ill-conditioned, not singular (no exact nullspace)",
+        hessian_numbers,
+        "results/to_ipopt/dwell_vs_beta.png",
+    ),
+    Claim(
+        "Double integrator: with (q, v) observed PPO stabilizes under −q², with q only it cannot (App. E)",
+        "**yes**; chains of d integrators: the full state stabilizes d = 2, 3, no partial observation does, and "
+        "d = 4 fails even fully observed at this budget",
+        toy_numbers,
+        "results/toy/double_integrator_s0.png",
+    ),
+)
+
+
+def verdict_table(rec: Records) -> str:
+    lines = ["| paper claim | reproduces here? | key numbers | seeds | figure |", "|---|---|---|---|---|"]
+    for c in VERDICTS:
+        numbers, seeds = c.numbers(rec)
+        lines.append(f"| {c.claim} | {c.verdict} | {numbers} | {seeds} | [{os.path.basename(c.figure)}]({c.figure}) |")
+    lines += [
+        "",
+        "Key numbers from the committed records (`python results/results_tables.py`): best dwell, mean ± "
+        "population std over the seeds listed (the paper's " + span(PAPER_SEEDS) + " where recorded, "
+        "pooled over `results/{beta,no-velocity,cap,completeness}/`; a comparison uses the seeds recorded "
+        "for both sides); trajectory optimization over the starts solved. The verdict words are "
+        "judgments, argued in [RESULTS.md](RESULTS.md).",
+    ]
+    return "\n".join(lines) + "\n"
+
+
+# ----------------------------------------------------------------------------------------------------------------
+# Blocks
+# ----------------------------------------------------------------------------------------------------------------
+BLOCKS: Dict[str, Callable[[Records], str]] = {
+    "verdict": verdict_table,
+    "fig2-beta0": lambda rec: sweep_table(rec, "beta", lambda r: r["beta"] == 0.0),
+    "fig2-beta0-seeds": per_seed_table,
+    "fig2-beta": lambda rec: sweep_table(rec, "beta", lambda r: r["beta"] > 0.0),
+    "fig3": lambda rec: sweep_table(rec, "no-velocity"),
+    "fig1": to_ipopt_table,
+    "fig4": lambda rec: sweep_table(rec, "cap"),
+    "table2": lambda rec: probe_table(rec, "probe"),
+    "fig6": lambda rec: sweep_table(rec, "completeness"),
+    "physics-speed-limit": lambda rec: collect_table(
+        rec, os.path.join("physics", "speed_limit"), beta=None, any_cap=True
+    ),
+    "physics-speed-limit-probe": lambda rec: probe_table(rec, "physics", "speed_limit", "probe"),
+    "physics-cart-damping": lambda rec: collect_table(rec, os.path.join("physics", "cart_damping"), obs="any"),
+}
+
+
+def render(name: str, results_dir: str, rec: Optional[Records] = None) -> str:
+    """One block's text (what goes between its markers, less the blank lines around it)."""
+    if name not in BLOCKS:
+        raise TablesError(f"unknown block {name!r}; blocks: {', '.join(BLOCKS)}")
+    return BLOCKS[name](rec or Records(results_dir))
+
+
+def find_blocks(text: str, path: str) -> Dict[str, Tuple[int, int]]:
+    """name -> (start, end) of the text between its BEGIN and END markers."""
+    blocks, open_name, open_at = {}, None, 0
+    for m in MARKER.finditer(text):
+        kind, block = m.groups()
+        if kind == "BEGIN":
+            if open_name is not None:
+                raise TablesError(f"{path}: block {open_name!r} is not closed before {block!r} begins")
+            if block in blocks:
+                raise TablesError(f"{path}: block {block!r} appears twice")
+            open_name, open_at = block, m.end()
+        else:
+            if block != open_name:
+                raise TablesError(f"{path}: END of {block!r} without its BEGIN")
+            blocks[block], open_name = (open_at, m.start()), None
+    if open_name is not None:
+        raise TablesError(f"{path}: block {open_name!r} has no END marker")
+    unknown = [b for b in blocks if b not in BLOCKS]
+    if unknown:
+        raise TablesError(f"{path}: unknown block {unknown[0]!r}; blocks: {', '.join(BLOCKS)}")
+    return blocks
+
+
+def update(text: str, path: str, rendered: Dict[str, str]) -> Tuple[str, List[str], List[str]]:
+    """(new text, blocks that differ, expected blocks missing from the file)."""
+    blocks = find_blocks(text, path)
+    expected = EXPECTED.get(os.path.basename(path))
+    missing = [b for b in (BLOCKS if expected is None else expected) if b not in blocks]
+    differ, out, at = [], [], 0
+    for block, (start, end) in sorted(blocks.items(), key=lambda kv: kv[1]):
+        new = "\n\n" + rendered[block].strip("\n") + "\n\n"
+        if text[start:end] != new:
+            differ.append(block)
+        out += [text[at:start], new]
+        at = end
+    return "".join(out) + text[at:], differ, missing
+
+
+def main(argv=None) -> int:
+    args = ppo_stabilize.parse_cli(Args, argv, description=__doc__.split("\n\n")[0])
+    args.results_dir = os.path.join(ROOT, args.results_dir)
+    args.files = tuple(os.path.join(ROOT, p) for p in args.files)
+    try:
+        rec = Records(args.results_dir)
+        if args.print is not None:
+            for block in args.print:
+                sys.stdout.write(render(block, args.results_dir, rec))
+            return 0
+        texts = {}
+        for path in args.files:
+            if not os.path.isfile(path):
+                raise TablesError(f"--files: {path} is not a file")
+            with open(path) as f:
+                texts[path] = f.read()
+            find_blocks(texts[path], path)  # malformed markers: nothing is rendered or written
+        rendered = {block: render(block, args.results_dir, rec) for block in BLOCKS}
+        results = {path: update(text, path, rendered) for path, text in texts.items()}
+    except TablesError as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        return 2
+    problems = [
+        f"{os.path.relpath(p, ROOT)}: block {b} differs from the records" for p, (_, d, _) in results.items() for b in d
+    ]
+    problems += [
+        f"{os.path.relpath(p, ROOT)}: block {b} is missing (add its BEGIN/END markers)"
+        for p, (_, _, m) in results.items()
+        for b in m
+    ]
+    if args.check:
+        for line in problems:
+            print(line)
+        if problems:
+            print("run `python results/results_tables.py` to regenerate", file=sys.stderr)
+            return 1
+        print(f"{sum(len(find_blocks(t, p)) for p, t in texts.items())} generated blocks match the records")
+        return 0
+    for path, (new, differ, missing) in results.items():
+        if new != texts[path]:
+            with open(path, "w") as f:
+                f.write(new)
+        names = f": {', '.join(differ)}" if differ else ""
+        print(
+            f"{os.path.relpath(path, ROOT)}: {len(differ)} block(s) rewritten{names}"
+            + (f"; missing (add markers): {', '.join(missing)}" if missing else "")
+        )
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

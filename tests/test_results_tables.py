@@ -1,0 +1,130 @@
+"""results/results_tables.py: RESULTS.md's and README.md's generated tables equal what the committed records give.
+
+python -m pytest -q tests/test_results_tables.py
+"""
+
+import importlib.util
+import json
+import os
+import re
+import shutil
+
+import numpy as np
+import pytest
+
+ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+_spec = importlib.util.spec_from_file_location("results_tables", os.path.join(ROOT, "results", "results_tables.py"))
+rt = importlib.util.module_from_spec(_spec)
+_spec.loader.exec_module(rt)
+
+FILES = [os.path.join(ROOT, "RESULTS.md"), os.path.join(ROOT, "README.md")]
+
+
+def block_text(text: str, name: str) -> str:
+    m = re.search(re.escape(rt.BEGIN.format(name)) + r"(.*?)" + re.escape(rt.END.format(name)), text, re.S)
+    assert m, f"no block {name}"
+    return m.group(1)
+
+
+def test_committed_blocks_match_the_records(capsys):
+    assert rt.main(["--check"]) == 0, capsys.readouterr().out
+    results, readme = (open(p).read() for p in FILES)
+    assert block_text(results, "verdict") == block_text(readme, "verdict")  # one table, two copies
+    assert set(re.findall(r"BEGIN GENERATED: (\S+) -->", results)) == set(rt.BLOCKS)
+    assert re.findall(r"BEGIN GENERATED: (\S+) -->", readme) == ["verdict"]
+
+
+def fake_run(folder, seed, best_dwell, best_success, task="cartpole", beta=0.0):
+    run = folder / f"{task}__beta{beta:g}__capnone__full__cpu__s{seed}__0000000{seed}"
+    run.mkdir(parents=True)
+    cfg = dict(
+        task=task, beta=beta, seed=seed, obs="full", velocity_cap=None, franka_target=None, preset="cpu", iterations=200
+    )
+    evaluation = dict(dwell=best_dwell, success_rate=best_success, iteration=100)
+    summary = dict(
+        task=task,
+        beta=beta,
+        seed=seed,
+        obs="full",
+        velocity_cap=None,
+        preset="cpu",
+        env_steps=15360000,
+        wall_s=360.0,
+        best=evaluation,
+        final=dict(evaluation, dwell=best_dwell / 2),
+    )
+    (run / "config.json").write_text(json.dumps(cfg))
+    (run / "summary.json").write_text(json.dumps(summary))
+    (run / "curves.csv").write_text("iteration,mean_return\n0,1.0\n")
+
+
+def test_synthetic_records_give_mean_and_population_std(tmp_path):
+    beta = tmp_path / "results" / "beta"
+    dwells, successes = (1.0, 2.0, 6.0), (0.5, 1.0, 1.0)
+    for seed, (d, s) in enumerate(zip(dwells, successes)):
+        fake_run(beta, seed, d, s)
+    fake_run(beta, 0, 9.0, 1.0, beta=0.1)  # another beta: not in the beta = 0 table
+    table = rt.render("fig2-beta0", str(tmp_path / "results"))
+    rows = [line for line in table.splitlines() if line.startswith("| cartpole")]
+    assert len(rows) == 1
+    cells = [c.strip() for c in rows[0].strip("|").split("|")]
+    # by hand: mean 3.00, population std sqrt((4 + 1 + 9) / 3) = 2.16 (the sample std would be 2.65)
+    assert np.isclose(np.std(dwells), 2.1602, atol=1e-4)
+    assert cells[:4] == ["cartpole", "full", "0", "0 1 2"]
+    assert cells[7] == "3.00 ± 2.16" and cells[8] == "0.833 ± 0.236"  # best dwell, best success
+    assert cells[9] == "1.50 ± 1.08"  # final dwell: half of each
+    seeds = rt.render("fig2-beta0-seeds", str(tmp_path / "results"))
+    assert "| cartpole | 1.00 / 0.500 | 2.00 / 1.000 | 6.00 / 1.000 |" in seeds
+    over = rt.render("fig2-beta", str(tmp_path / "results"))
+    assert "| cartpole | full | 0.1 | 0 |" in over and "| cartpole | full | 0 |" not in over
+
+
+def outside_blocks(text: str) -> str:
+    return re.sub(r"(<!-- BEGIN GENERATED: (\S+) -->).*?(<!-- END GENERATED: \2 -->)", r"\1\3", text, flags=re.S)
+
+
+def test_a_changed_number_is_detected_and_rewritten(tmp_path, capsys):
+    copies = {}
+    for which in ("reference", "changed"):
+        (tmp_path / which).mkdir()
+        copies[which] = [str(tmp_path / which / os.path.basename(p)) for p in FILES]
+        for src, dst in zip(FILES, copies[which]):
+            shutil.copy(src, dst)
+    original = open(FILES[0]).read()
+    body = block_text(original, "fig3")
+    m = re.search(r"\d+\.\d\d ± \d+\.\d\d", body)
+    changed = body[: m.start()] + "9" + body[m.start() + 1 :]
+    assert changed != body
+    with open(copies["changed"][0], "w") as f:
+        f.write(original.replace(body, changed))
+    assert rt.main(["--check", "--files", *copies["changed"]]) == 1
+    assert "RESULTS.md: block fig3 differs from the records" in capsys.readouterr().out
+    # rewriting puts the records' number back and touches nothing outside the blocks
+    assert rt.main(["--files", *copies["reference"]]) == 0
+    assert rt.main(["--files", *copies["changed"]]) == 0
+    for ref, new, src in zip(copies["reference"], copies["changed"], FILES):
+        assert open(new).read() == open(ref).read()
+        assert outside_blocks(open(new).read()) == outside_blocks(open(src).read())
+    assert rt.main(["--check", "--files", *copies["changed"]]) == 0
+
+
+@pytest.mark.parametrize(
+    "text, message",
+    [
+        ("<!-- BEGIN GENERATED: nonsense -->\n<!-- END GENERATED: nonsense -->\n", "unknown block 'nonsense'"),
+        ("<!-- BEGIN GENERATED: fig3 -->\n", "has no END marker"),
+    ],
+)
+def test_bad_markers_are_one_line_errors(tmp_path, capsys, text, message):
+    path = tmp_path / "RESULTS.md"
+    path.write_text(text)
+    assert rt.main(["--check", "--files", str(path)]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and err[0].startswith("error: ") and message in err[0]
+    assert path.read_text() == text
+
+
+def test_missing_records_are_a_one_line_error(tmp_path, capsys):
+    assert rt.main(["--print", "fig3", "--results-dir", str(tmp_path)]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "no records" in err[0]
