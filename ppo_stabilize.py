@@ -41,7 +41,7 @@ EVAL_BANK_SEED = 20270101  # one fixed seed: the evaluation bank is identical ac
 TaskName = Literal["acrobot", "pendubot", "cartpole", "double_cartpole", "quadcopter", "franka", "humanoid"]
 FrankaTarget = Literal["full", "partial"]
 ObsMode = Literal["full", "no-velocity"]
-Preset = Literal["cpu", "paper"]
+Preset = Literal["cpu", "paper", "cpu-long"]
 Activation = Literal["elu", "lrelu", "relu", "tanh"]
 OBS_MODES, PRESETS = get_args(ObsMode), get_args(Preset)
 
@@ -67,7 +67,9 @@ class Args:
     """cartpole and double_cartpole only: viscous damping of the cart's slider in N s/m (None: the MJCF's 0; Isaac
     Lab's cartpole drive has 10); part of the run's config and name"""
     preset: Preset = "cpu"
-    """'cpu': per-task settings tuned for 2 CPU cores; 'paper': exactly Tables 5-6 (4096 envs x 600 steps)"""
+    """'cpu': per-task settings sized for 2 CPU cores; 'paper': exactly Tables 5-6 (4096 envs x 600 steps);
+    'cpu-long': the cpu preset with a budget of 3e8 env steps, stopped early by --stop-success/--stop-dwell
+    (issue 22's long runs of the hardest tasks)"""
     seed: int = 0
     """seed of torch, of the training environments' initial states and of the minibatch order"""
     device: str = "cpu"
@@ -100,6 +102,11 @@ class Args:
     """hidden activation (None: the preset's value)"""
     eval_bank_size: Optional[int] = None
     """number of fixed initial states in the evaluation bank (None: the task's, 128 as the paper)"""
+    stop_success: Optional[float] = None
+    """end the run once the best evaluation reaches this success rate and --stop-dwell (None: the preset's; only
+    cpu-long has one: 0.9)"""
+    stop_dwell: Optional[float] = None
+    """dwell in seconds of the stopping rule (None: the preset's; cpu-long: 5.0)"""
 
     # --- PPO (rsl_rl semantics, Tables 5-6; None = preset value) ---
     learning_rate: Optional[float] = None
@@ -683,6 +690,10 @@ TASKS: Dict[str, Task] = {
     ]
 }
 # fmt: on
+# cpu-long: the CPU preset run to LONG_BUDGET_STEPS env steps, or until the best evaluation is inside LONG_STOP
+# (issue 22: Acrobot and the double cart pendulum at beta = 0, whose CPU-preset budget ends while they still improve)
+LONG_BUDGET_STEPS = 300_000_000
+LONG_STOP = dict(stop_success=0.9, stop_dwell=5.0)
 # --franka-target: the two reward variants of Franka Reach (Fig. 6), same targets and observation
 FRANKA_TARGETS = {"full": TASKS["franka"], "partial": franka_task("partial", TASKS["franka"].cpu_preset)}
 assert tuple(TASKS) == get_args(TaskName) and tuple(FRANKA_TARGETS) == get_args(FrankaTarget)
@@ -747,7 +758,7 @@ class StabilizeVecEnv(gym.vector.VectorEnv):
         self._out = np.zeros((num_envs, self.substeps, self.nstate))
         self._sens_out = np.zeros((num_envs, self.substeps, m.nsensordata))
         self.rng = np.random.default_rng(seed)
-        obs_dim = self._observe().shape[1]
+        obs_dim = self.observe().shape[1]
         self.single_observation_space = gym.spaces.Box(-np.inf, np.inf, (obs_dim,), np.float32)
         self.single_action_space = gym.spaces.Box(-1.0, 1.0, (m.nu,), np.float32)  # MJCF ctrlrange clamps
         self.observation_space = gym.vector.utils.batch_space(self.single_observation_space, num_envs)
@@ -760,7 +771,8 @@ class StabilizeVecEnv(gym.vector.VectorEnv):
             self.state[:, 1 : 1 + nq], self.state[:, 1 + nq : 1 + nq + nv], self.sensor, self.goal, self.applied_ctrl
         )
 
-    def _observe(self) -> np.ndarray:
+    def observe(self) -> np.ndarray:
+        """The policy observation of every env's current state (what reset/step returned last, after autoreset)."""
         return self.task.observe(self._phys(), self.with_velocity).astype(np.float32)
 
     def _set_states(self, idx: np.ndarray, qpos: np.ndarray, qvel: np.ndarray, goal: np.ndarray):
@@ -786,12 +798,12 @@ class StabilizeVecEnv(gym.vector.VectorEnv):
         if seed is not None:
             self.rng = np.random.default_rng(seed)
         self._reset_envs(np.arange(self.num_envs))
-        return self._observe(), {}
+        return self.observe(), {}
 
     def reset_to(self, qpos: np.ndarray, qvel: np.ndarray, goal: np.ndarray):
         """Reset every env to given initial states (the evaluation bank)."""
         self._set_states(np.arange(self.num_envs), qpos, qvel, goal)
-        return self._observe(), {}
+        return self.observe(), {}
 
     def randomize_episode_clock(self):
         """Spread episode time-outs over [0, episode_steps), as Isaac Lab's init_at_random_ep_len."""
@@ -847,7 +859,7 @@ class StabilizeVecEnv(gym.vector.VectorEnv):
         terminated &= ~diverged
         if terminated.any():  # a fall: the step pays fall_reward_rate / (1 - gamma) (Task.fall_reward_rate)
             reward = np.where(terminated, self.fall_reward, reward)
-        obs = self._observe()
+        obs = self.observe()
         done = terminated | truncated
         info = {"r0": r0, "e_v": e_v, "success": success, "diverged": diverged}
         if parts is not None:
@@ -857,7 +869,7 @@ class StabilizeVecEnv(gym.vector.VectorEnv):
             info["final_obs"], info["_final_obs"] = obs.copy(), done
             self._reset_envs(idx)
             self.diverged_total += int(diverged.sum())
-            obs[idx] = self._observe()[idx]
+            obs[idx] = self.observe()[idx]
         return obs, reward.astype(np.float32), terminated, truncated, info
 
     def close(self, **kwargs):
@@ -1187,17 +1199,29 @@ def resolve_config(args: Args) -> dict:
         raise ConfigError(f"unknown --franka-target {args.franka_target!r}; choose one of: {', '.join(FRANKA_TARGETS)}")
     task = TASKS[args.task]
     preset = {**PAPER_PRESET, **task.paper_preset} if args.preset == "paper" else {**CPU_PRESET, **task.cpu_preset}
+    if args.preset == "cpu-long":
+        preset.update(LONG_STOP, iterations=None)  # iterations: LONG_BUDGET_STEPS over the resolved batch, below
     cfg = {k: v for k, v in dataclasses.asdict(args).items() if k not in RUNTIME_FIELDS}
     if args.task == "franka":
         cfg["franka_target"] = args.franka_target or "full"
     else:
         del cfg["franka_target"]  # absent, so the configs (and run names) of the other tasks are unchanged
-    for key in ("speed_limit", "cart_damping"):  # absent unless set: every earlier run keeps its config and name
+    # absent unless set (or the preset's): every earlier run keeps its config and name
+    for key in ("speed_limit", "cart_damping", "stop_success", "stop_dwell"):
         if cfg[key] is None:
             del cfg[key]
     for key, value in preset.items():
         if cfg.get(key) is None:
             cfg[key] = value
+    if cfg["iterations"] is None:  # cpu-long: the budget in env steps over the resolved batch
+        cfg["iterations"] = math.ceil(LONG_BUDGET_STEPS / (cfg["num_envs"] * cfg["num_steps"]))
+    if ("stop_success" in cfg) != ("stop_dwell" in cfg):
+        raise ConfigError("--stop-success and --stop-dwell go together (the rule needs both), or neither")
+    if "stop_success" in cfg and not (0 < cfg["stop_success"] <= 1 and 0 <= cfg["stop_dwell"] < math.inf):
+        raise ConfigError(
+            f"--stop-success must be in (0, 1] and --stop-dwell a finite number >= 0 s, got "
+            f"{cfg['stop_success']}, {cfg['stop_dwell']}"
+        )
     if cfg["eval_bank_size"] is None:
         cfg["eval_bank_size"] = task.eval_bank_size
     cfg["hidden"] = list(cfg["hidden"])
@@ -1244,6 +1268,19 @@ def resolve_config(args: Args) -> dict:
     if cfg["action_clip"] is not None and not cfg["action_clip"] > 0:
         raise ConfigError(f"--action-clip must be > 0 (or None), got {cfg['action_clip']}")
     return cfg
+
+
+def config_argv(cfg: dict) -> list:
+    """The ppo_stabilize.py flags that resolve to `cfg` (a resolved config, e.g. a run's config.json): every
+    field explicit, so that `--resume` of that run accepts them on any machine (results/long.py continue)."""
+    argv = []
+    for key, value in cfg.items():
+        flag = "--" + key.replace("_", "-")
+        if isinstance(value, (list, tuple)):
+            argv += [flag, *map(str, value)]
+        else:
+            argv += [flag, "None" if value is None else repr(value) if isinstance(value, float) else str(value)]
+    return argv
 
 
 def default_run_name(cfg: dict) -> str:
@@ -1539,6 +1576,74 @@ def collect_rollout(
     return obs_t, batch, stats
 
 
+def stop_rule_met(cfg: dict, best: Optional[dict]) -> bool:
+    """The stopping rule of --stop-success / --stop-dwell (cpu-long): the best evaluation reached both."""
+    return (
+        "stop_success" in cfg
+        and best is not None
+        and (best["success_rate"] >= cfg["stop_success"] and best["dwell"] >= cfg["stop_dwell"])
+    )
+
+
+def checkpoint_state(
+    agent,
+    optimizer,
+    generator,
+    env,
+    device,
+    cfg,
+    it,
+    lr,
+    best,
+    last_eval,
+    wall_s,
+    env_steps,
+    returns_window,
+    episode_sums,
+) -> dict:
+    """Everything a resume needs to continue exactly: networks, optimizer, learning rate, the env's physics state
+    and RNG, torch's RNGs (sampling, minibatch order), the episode bookkeeping and the best evaluation so far."""
+    return dict(
+        agent=agent.state_dict(),
+        optimizer=optimizer.state_dict(),
+        learning_rate=lr,
+        iteration=it,
+        config=cfg,
+        obs_dim=env.single_observation_space.shape[0],
+        best=best,
+        wall_s=wall_s,
+        env_steps=env_steps,
+        returns_window=returns_window,
+        episode_sums=episode_sums.copy(),
+        generator=generator.get_state(),
+        torch_rng=torch.get_rng_state(),
+        env=env.snapshot(),
+        eval=last_eval,
+        cuda_rng=torch.cuda.get_rng_state(device) if device.type == "cuda" else None,
+    )
+
+
+def restore_checkpoint(ckpt: dict, agent, optimizer, generator, env, device):
+    """The inverse of checkpoint_state: loads the state in place and returns the loop's counters (learning rate,
+    next iteration, best, wall-clock and env steps so far, the return window, the episode sums)."""
+    agent.load_state_dict(ckpt["agent"])
+    optimizer.load_state_dict(ckpt["optimizer"])
+    generator.set_state(ckpt["generator"])
+    torch.set_rng_state(ckpt["torch_rng"])
+    if device.type == "cuda" and ckpt.get("cuda_rng") is not None:
+        torch.cuda.set_rng_state(ckpt["cuda_rng"], device)
+    env.restore(ckpt["env"])
+    return (
+        ckpt["learning_rate"],
+        ckpt["iteration"] + 1,
+        ckpt["best"],
+        ckpt["wall_s"],
+        ckpt["env_steps"],
+        ckpt["returns_window"],
+        ckpt["episode_sums"],
+    )
+
+
 def train(args: Args, cfg: dict, run_dir: str, ckpt: Optional[dict]) -> dict:
     from torch.utils.tensorboard import SummaryWriter
 
@@ -1576,17 +1681,10 @@ def train(args: Args, cfg: dict, run_dir: str, ckpt: Optional[dict]) -> dict:
     episode_sums = np.zeros((2, cfg["num_envs"]))  # running return and r0 sum of each env's current episode
     os.makedirs(os.path.join(run_dir, "checkpoints"), exist_ok=True)
     if ckpt is not None:
-        agent.load_state_dict(ckpt["agent"])
-        optimizer.load_state_dict(ckpt["optimizer"])
-        lr, start_it, best = ckpt["learning_rate"], ckpt["iteration"] + 1, ckpt["best"]
-        wall_offset, env_steps, returns_window = ckpt["wall_s"], ckpt["env_steps"], ckpt["returns_window"]
-        episode_sums = ckpt["episode_sums"]
-        generator.set_state(ckpt["generator"])
-        torch.set_rng_state(ckpt["torch_rng"])
-        if device.type == "cuda" and ckpt.get("cuda_rng") is not None:
-            torch.cuda.set_rng_state(ckpt["cuda_rng"], device)
-        env.restore(ckpt["env"])
-        obs = env._observe()
+        lr, start_it, best, wall_offset, env_steps, returns_window, episode_sums = restore_checkpoint(
+            ckpt, agent, optimizer, generator, env, device
+        )
+        obs = env.observe()
         for name in ("metrics.csv", "eval.jsonl"):
             truncate_log(os.path.join(run_dir, name), ckpt["iteration"])
         set_aside_later_checkpoints(run_dir, ckpt)
@@ -1619,6 +1717,9 @@ def train(args: Args, cfg: dict, run_dir: str, ckpt: Optional[dict]) -> dict:
     start_time = time.time()
     it = start_it - 1
     for it in range(start_it, cfg["iterations"]):
+        if stop_rule_met(cfg, best):  # cpu-long: the best evaluation is good enough (also on resume)
+            it -= 1
+            break
         it_start, physics_before = time.time(), env.physics_s
         obs_t, batch, rollout = collect_rollout(agent, env, obs_t, buf, episode_sums, cfg, device)
         r0_acc, ev_acc = rollout["r0_sum"], rollout["e_v_sum"]
@@ -1670,23 +1771,21 @@ def train(args: Args, cfg: dict, run_dir: str, ckpt: Optional[dict]) -> dict:
             is_best = better_evaluation(last_eval, best)
             if is_best:
                 best = dict(last_eval)
-            state = dict(
-                agent=agent.state_dict(),
-                optimizer=optimizer.state_dict(),
-                learning_rate=lr,
-                iteration=it,
-                config=cfg,
-                obs_dim=obs_dim,
-                best=best,
-                wall_s=row["wall_s"],
-                env_steps=env_steps,
-                returns_window=returns_window,
-                episode_sums=episode_sums.copy(),
-                generator=generator.get_state(),
-                torch_rng=torch.get_rng_state(),
-                env=env.snapshot(),
-                eval=last_eval,
-                cuda_rng=torch.cuda.get_rng_state(device) if device.type == "cuda" else None,
+            state = checkpoint_state(
+                agent,
+                optimizer,
+                generator,
+                env,
+                device,
+                cfg,
+                it,
+                lr,
+                best,
+                last_eval,
+                row["wall_s"],
+                env_steps,
+                returns_window,
+                episode_sums,
             )
             path = os.path.join(run_dir, "checkpoints", f"model_{it}.pt")
             atomic_torch_save(state, path)
@@ -1724,6 +1823,8 @@ def train(args: Args, cfg: dict, run_dir: str, ckpt: Optional[dict]) -> dict:
         machine=machine_description(),
         device=str(device),
     )
+    if "stop_success" in cfg:  # cpu-long: did the stopping rule end the run, and at which iteration
+        summary.update(stop_rule_met=stop_rule_met(cfg, best), last_iteration=it)
     atomic_write_json(summary, os.path.join(run_dir, "summary.json"))
     return summary
 

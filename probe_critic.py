@@ -217,7 +217,7 @@ def probe_checkpoint(
         episode_sums = np.zeros((2, n_envs))
         torch.manual_seed(cfg["seed"])
     buf = ps.rollout_storage(cfg["num_steps"], n_envs, obs_dim, act_dim, "cpu")
-    obs_t = torch.as_tensor(env._observe())
+    obs_t = torch.as_tensor(env.observe())
     _, batch, rollout = ps.collect_rollout(agent, env, obs_t, buf, episode_sums, cfg, "cpu")
     lr, stats = ps.ppo_update(agent, optimizer, batch, cfg, ckpt["learning_rate"], generator)
     env.close()

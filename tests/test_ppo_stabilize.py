@@ -472,7 +472,7 @@ def test_divergence_resets_env_and_is_counted(bad):
     env = ps.StabilizeVecEnv(ps.TASKS["acrobot"], 3, sim_threads=1)
     env.reset(seed=0)
     env.state[1, 3] = bad  # a non-finite or huge velocity makes MuJoCo warn and stop that rollout
-    pre_step_obs = env._observe()[1].copy()
+    pre_step_obs = env.observe()[1].copy()
     obs, reward, term, trunc, info = env.step(np.zeros((3, 1)))
     assert info["diverged"].tolist() == [False, True, False]
     assert trunc[1] and not trunc[0] and not trunc[2] and env.diverged_total == 1

@@ -1,0 +1,251 @@
+"""Long runs that outlive a session (issue 22): commit each run's latest and best checkpoints with its records, and
+continue it exactly on any machine, also a fresh one without runs/.
+
+  python results/long.py save                  # every cpu-long run in runs/ -> results/long/<run>/ (commit it)
+  python results/long.py save --runs RUN ...   # only these runs
+  python results/long.py continue RUN          # results/long/RUN -> runs/RUN if that is newer, then train on
+  python results/long.py report                # results/long/<task>.png (success, dwell vs env steps) + table.md
+
+results/long/<run>/ holds config.json, metrics.csv, eval.jsonl, summary.json (once finished) and
+checkpoints/{best.pt, model_<it>.pt} with only the latest model_<it>.pt (each about 150 kB for the CPU preset's
+[64, 64] nets and 128 envs; metrics.csv grows by about 0.24 kB per iteration). `continue` copies it back and runs
+`python ppo_stabilize.py <the run's config as flags> --resume runs/<run>`: the checkpoint holds the networks,
+optimizer, env state and every RNG, so the run continues exactly as if it had never stopped on a machine with the
+same CPU type and thread count (tests/test_long.py); with another thread count or CPU, torch's reductions may round
+differently, so it continues from the same state but its numbers drift apart from an uninterrupted run's at
+rounding level.
+Nothing is lost: save never replaces a record with an older one, and continue sets an older runs/<run> aside.
+"""
+
+import csv
+import json
+import os
+import shutil
+import sys
+import time
+from dataclasses import dataclass
+from typing import Annotated, Optional, Tuple, Union
+
+import tyro
+
+ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+sys.path.insert(0, ROOT)
+import ppo_stabilize as ps  # noqa: E402
+
+RECORDS = ("config.json", "metrics.csv", "eval.jsonl", "summary.json")
+
+
+@dataclass
+class Save:
+    """Copy runs/<run> into results/long/<run>/: records, best.pt and the latest model_<it>.pt."""
+
+    runs: Optional[Tuple[str, ...]] = None
+    """run names under --runs-dir (None: every run there whose config.json has preset cpu-long)"""
+    runs_dir: str = os.path.join(ROOT, "runs")
+    """where the runs train"""
+    long_dir: str = os.path.join(ROOT, "results", "long")
+    """the committed copies"""
+
+
+@dataclass
+class Continue:
+    """Put results/long/<run> back into runs/<run> (unless runs/ has it further along) and continue training it."""
+
+    run: tyro.conf.Positional[str]
+    """run name (a folder of --long-dir)"""
+    iterations: Optional[int] = None
+    """train to this many iterations instead of the run's config (ppo_stabilize.py --resume allows only this)"""
+    sim_threads: int = 1
+    """MuJoCo threads (the long runs so far: 1)"""
+    torch_threads: int = 1
+    """torch threads (the long runs so far: 1; another count continues, but not bit-exactly)"""
+    progress: bool = False
+    """show ppo_stabilize.py's progress bar"""
+    runs_dir: str = os.path.join(ROOT, "runs")
+    """where the run trains"""
+    long_dir: str = os.path.join(ROOT, "results", "long")
+    """the committed copies"""
+
+
+@dataclass
+class Report:
+    """Per task: success rate and dwell at every evaluation against env steps (log axis), seeds overlaid."""
+
+    long_dir: str = os.path.join(ROOT, "results", "long")
+    """the committed copies"""
+
+
+class LongError(ValueError):
+    """Bad input: one line, exit status 2, nothing written."""
+
+
+def latest_iteration(run_dir: str) -> int:
+    path = ps.latest_checkpoint(run_dir)
+    return -1 if path is None else int(os.path.basename(path)[6:-3])
+
+
+def save_run(run_dir: str, dest: str) -> str:
+    """Copy one run's records and its best and latest checkpoints to dest, atomically (a temporary folder renamed
+    over the old copy), unless dest already holds a later checkpoint."""
+    latest = ps.latest_checkpoint(run_dir)
+    if latest is None:
+        return f"{os.path.basename(run_dir)}: no checkpoint yet, not saved"
+    if latest_iteration(dest) > latest_iteration(run_dir):
+        return f"{os.path.basename(run_dir)}: {dest} holds a later checkpoint, left as it is"
+    tmp = dest + ".saving"
+    shutil.rmtree(tmp, ignore_errors=True)
+    os.makedirs(os.path.join(tmp, "checkpoints"))
+    for name in RECORDS:
+        if os.path.exists(os.path.join(run_dir, name)):
+            shutil.copy2(os.path.join(run_dir, name), tmp)
+    for path in (latest, os.path.join(run_dir, "checkpoints", "best.pt")):
+        if os.path.exists(path):
+            shutil.copy2(path, os.path.join(tmp, "checkpoints"))
+    old = dest + ".old"
+    if os.path.exists(dest):
+        os.replace(dest, old)
+    os.replace(tmp, dest)
+    shutil.rmtree(old, ignore_errors=True)
+    return f"{os.path.basename(run_dir)}: saved iteration {latest_iteration(dest)} to {dest}"
+
+
+def cmd_save(args: Save) -> int:
+    if not os.path.isdir(args.runs_dir):
+        raise LongError(f"--runs-dir {args.runs_dir}: no such folder")
+    names = args.runs
+    if names is None:
+        names = []
+        for name in sorted(os.listdir(args.runs_dir)):
+            config = os.path.join(args.runs_dir, name, "config.json")
+            if os.path.isfile(config):
+                with open(config) as f:
+                    if json.load(f).get("preset") == "cpu-long":
+                        names.append(name)
+    missing = [n for n in names if not os.path.isfile(os.path.join(args.runs_dir, n, "config.json"))]
+    if missing:
+        raise LongError(f"--runs {' '.join(missing)}: not a run folder of {args.runs_dir}")
+    os.makedirs(args.long_dir, exist_ok=True)
+    for name in names:
+        print(save_run(os.path.join(args.runs_dir, name), os.path.join(args.long_dir, name)))
+    if not names:
+        print(f"no cpu-long runs in {args.runs_dir}")
+    return 0
+
+
+def cmd_continue(args: Continue) -> int:
+    saved, run_dir = os.path.join(args.long_dir, args.run), os.path.join(args.runs_dir, args.run)
+    if not os.path.isfile(os.path.join(saved, "config.json")):
+        raise LongError(f"{args.run}: not a saved run of {args.long_dir}")
+    if latest_iteration(run_dir) >= latest_iteration(saved):
+        print(
+            f"{run_dir} is at iteration {latest_iteration(run_dir)}, the saved copy at {latest_iteration(saved)}: "
+            "continuing runs/"
+        )
+    else:
+        if os.path.exists(run_dir):  # older than the saved copy: set aside, never deleted
+            aside = f"{run_dir}.older_{time.strftime('%Y%m%d_%H%M%S')}"
+            os.replace(run_dir, aside)
+            print(f"set the older {run_dir} aside as {aside}")
+        os.makedirs(args.runs_dir, exist_ok=True)
+        shutil.copytree(saved, run_dir)
+        print(f"copied {saved} (iteration {latest_iteration(saved)}) to {run_dir}")
+    with open(os.path.join(run_dir, "config.json")) as f:
+        cfg = json.load(f)
+    if args.iterations is not None:
+        cfg["iterations"] = args.iterations
+    argv = ps.config_argv(cfg) + ["--resume", run_dir, "--runs-dir", args.runs_dir]
+    argv += ["--sim-threads", str(args.sim_threads), "--torch-threads", str(args.torch_threads)]
+    argv += ["--progress" if args.progress else "--no-progress"]
+    print("python ppo_stabilize.py " + " ".join(argv))
+    return ps.main(argv)
+
+
+def read_run(folder: str) -> dict:
+    with open(os.path.join(folder, "config.json")) as f:
+        cfg = json.load(f)
+    evals = []
+    if os.path.exists(os.path.join(folder, "eval.jsonl")):
+        with open(os.path.join(folder, "eval.jsonl")) as f:
+            evals = [json.loads(line) for line in f if line.strip()]
+    wall = 0.0
+    if os.path.exists(os.path.join(folder, "metrics.csv")):
+        with open(os.path.join(folder, "metrics.csv")) as f:
+            rows = list(csv.DictReader(f))
+        wall = float(rows[-1]["wall_s"]) if rows else 0.0
+    summary = None
+    if os.path.exists(os.path.join(folder, "summary.json")):
+        with open(os.path.join(folder, "summary.json")) as f:
+            summary = json.load(f)
+    return dict(name=os.path.basename(folder), cfg=cfg, evals=evals, wall_s=wall, summary=summary)
+
+
+def cmd_report(args: Report) -> int:
+    if not os.path.isdir(args.long_dir):
+        raise LongError(f"--long-dir {args.long_dir}: no such folder")
+    runs = [
+        read_run(os.path.join(args.long_dir, n))
+        for n in sorted(os.listdir(args.long_dir))
+        if os.path.isfile(os.path.join(args.long_dir, n, "config.json"))
+    ]
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    lines = [
+        "| run | seed | β | iterations done / budget | env steps | wall-clock (h) | best success | best dwell (s) "
+        "| stopping rule met |",
+        "|---|---|---|---|---|---|---|---|---|",
+    ]
+    for task in dict.fromkeys(r["cfg"]["task"] for r in runs):
+        fig, axes = plt.subplots(1, 2, figsize=(9, 3.2))
+        for r in (r for r in runs if r["cfg"]["task"] == task):
+            steps = [e["env_steps"] for e in r["evals"]]
+            label = f"seed {r['cfg']['seed']}, β {r['cfg']['beta']:g}"
+            axes[0].plot(steps, [e["success_rate"] for e in r["evals"]], label=label)
+            axes[1].plot(steps, [e["dwell"] for e in r["evals"]], label=label)
+            best = max(r["evals"], key=lambda e: (e["dwell"], e["success_rate"]), default=None)
+            done = r["evals"][-1]["iteration"] + 1 if r["evals"] else 0
+            met = ps.stop_rule_met(r["cfg"], best) if best else False
+            lines.append(
+                f"| {r['name']} | {r['cfg']['seed']} | {r['cfg']['beta']:g} | {done} / {r['cfg']['iterations']} | "
+                f"{(r['evals'][-1]['env_steps'] if r['evals'] else 0) / 1e6:.1f}M | {r['wall_s'] / 3600:.2f} | "
+                f"{best['success_rate'] if best else float('nan'):.3f} | {best['dwell'] if best else float('nan'):.2f} "
+                f"| {'yes' if met else 'no'} |"
+            )
+        for ax, ylabel in zip(axes, ("success rate", "dwell (s)")):
+            ax.set_xscale("log")
+            ax.set_xlabel("env steps")
+            ax.set_ylabel(ylabel)
+            ax.set_ylim(bottom=0)
+            ax.legend(fontsize=7)
+        axes[0].set_ylim(0, 1.02)
+        fig.suptitle(f"{task}, cpu-long: evaluation at every checkpoint", fontsize=10)
+        fig.tight_layout()
+        fig.savefig(os.path.join(args.long_dir, f"{task}.png"), dpi=110)
+        plt.close(fig)
+    with open(os.path.join(args.long_dir, "table.md"), "w") as f:
+        f.write("\n".join(lines) + "\n")
+    print("\n".join(lines))
+    return 0
+
+
+Cli = Union[
+    Annotated[Save, tyro.conf.subcommand("save")],
+    Annotated[Continue, tyro.conf.subcommand("continue")],
+    Annotated[Report, tyro.conf.subcommand("report")],
+]
+
+
+def main(argv=None) -> int:
+    args = ps.parse_cli(Cli, argv)
+    command = {Save: cmd_save, Continue: cmd_continue, Report: cmd_report}[type(args)]
+    try:
+        return command(args)
+    except (LongError, ps.ConfigError) as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        return 2
+
+
+if __name__ == "__main__":
+    sys.exit(main())

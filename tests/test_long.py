@@ -1,0 +1,114 @@
+"""cpu-long preset and stopping rule (ppo_stabilize.py), and results/long.py: save, continue exactly, report."""
+
+import csv
+import json
+import math
+import os
+import shutil
+import sys
+
+import pytest
+
+ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+sys.path.insert(0, ROOT)
+sys.path.insert(0, os.path.join(ROOT, "results"))
+import long as long_runs  # noqa: E402
+
+import ppo_stabilize as ps  # noqa: E402
+
+TINY = [
+    "--num-envs",
+    "8",
+    "--num-steps",
+    "16",
+    "--checkpoint-interval",
+    "1",
+    "--eval-bank-size",
+    "4",
+    "--hidden",
+    "8",
+    "--sim-threads",
+    "1",
+    "--torch-threads",
+    "1",
+    "--no-progress",
+]
+
+
+def test_cpu_long_is_the_cpu_preset_with_a_budget_in_env_steps_and_a_stopping_rule():
+    cpu, long = (ps.resolve_config(ps.Args(task="acrobot", preset=p)) for p in ("cpu", "cpu-long"))
+    assert long["iterations"] == math.ceil(3e8 / (128 * 600)) == 3907
+    assert (long["stop_success"], long["stop_dwell"]) == (0.9, 5.0)
+    assert {k: v for k, v in long.items() if k not in ("iterations", "preset", "stop_success", "stop_dwell")} == {
+        k: v for k, v in cpu.items() if k not in ("iterations", "preset")
+    }
+    # the budget follows the batch; the CPU preset's configs (and run names) are unchanged: no stop keys
+    assert ps.resolve_config(ps.Args(task="acrobot", preset="cpu-long", num_envs=64))["iterations"] == 7813
+    assert "stop_success" not in cpu and ps.default_run_name(cpu) == "acrobot__beta0__capnone__full__cpu__s0__39e384c4"
+    assert os.path.isdir(os.path.join(ROOT, "results", "beta", ps.default_run_name(cpu)))
+    with pytest.raises(ps.ConfigError, match="go together"):
+        ps.resolve_config(ps.Args(task="acrobot", stop_success=0.5))
+    with pytest.raises(ps.ConfigError, match="--stop-success must be in"):
+        ps.resolve_config(ps.Args(task="acrobot", stop_success=1.5, stop_dwell=1.0))
+
+
+def test_stop_rule_needs_both_thresholds():
+    cfg = dict(stop_success=0.9, stop_dwell=5.0)
+    assert not ps.stop_rule_met(cfg, None)
+    assert not ps.stop_rule_met(cfg, dict(success_rate=0.95, dwell=4.99))
+    assert not ps.stop_rule_met(cfg, dict(success_rate=0.89, dwell=8.0))
+    assert ps.stop_rule_met(cfg, dict(success_rate=0.9, dwell=5.0))
+    assert not ps.stop_rule_met({}, dict(success_rate=1.0, dwell=10.0))  # no rule: never
+
+
+def test_a_met_stopping_rule_ends_the_run_after_its_evaluation(tmp_path, monkeypatch):
+    monkeypatch.setattr(ps, "stop_rule_met", lambda cfg, best: "stop_success" in cfg and best is not None)
+    runs = str(tmp_path / "runs")
+    assert ps.main(["--task", "cartpole", "--preset", "cpu-long", "--iterations", "5", *TINY, "--runs-dir", runs]) == 0
+    (run,) = os.listdir(runs)
+    with open(os.path.join(runs, run, "summary.json")) as f:
+        summary = json.load(f)
+    assert summary["stop_rule_met"] and summary["last_iteration"] == 0 and summary["iterations"] == 5
+    with open(os.path.join(runs, run, "metrics.csv")) as f:
+        assert [r["iteration"] for r in csv.DictReader(f)] == ["0"]
+
+
+def metrics_without_clock(run_dir):
+    with open(os.path.join(run_dir, "metrics.csv")) as f:
+        return [{k: v for k, v in r.items() if k not in ("wall_s", "sps")} for r in csv.DictReader(f)]
+
+
+def test_save_then_continue_on_a_fresh_machine_reproduces_the_uninterrupted_run(tmp_path, capsys):
+    flags = ["--task", "pendubot", "--preset", "cpu-long", *TINY]
+    whole, runs, saved = str(tmp_path / "whole"), str(tmp_path / "runs"), str(tmp_path / "long")
+    assert ps.main([*flags, "--iterations", "4", "--runs-dir", whole]) == 0
+    assert ps.main([*flags, "--iterations", "2", "--runs-dir", runs]) == 0
+    (name,) = os.listdir(runs)
+    assert long_runs.main(["save", "--runs-dir", runs, "--long-dir", saved]) == 0
+    kept = sorted(os.listdir(os.path.join(saved, name, "checkpoints")))
+    assert kept == ["best.pt", "model_1.pt"]  # only the latest and the best checkpoint
+    assert not os.path.exists(os.path.join(saved, name, ".lock"))
+    shutil.rmtree(runs)  # a fresh machine: no runs/
+    assert long_runs.main(["continue", name, "--iterations", "4", "--runs-dir", runs, "--long-dir", saved]) == 0
+    assert metrics_without_clock(os.path.join(runs, name)) == metrics_without_clock(
+        os.path.join(whole, os.listdir(whole)[0])
+    )
+    # save never replaces a later checkpoint by an older one; continue sets an older runs/ copy aside
+    assert long_runs.main(["save", "--runs-dir", runs, "--long-dir", saved]) == 0
+    assert "model_3.pt" in os.listdir(os.path.join(saved, name, "checkpoints"))
+    os.remove(os.path.join(runs, name, "checkpoints", "model_3.pt"))
+    capsys.readouterr()
+    assert long_runs.main(["save", "--runs-dir", runs, "--long-dir", saved]) == 0
+    assert "later checkpoint, left as it is" in capsys.readouterr().out
+    assert long_runs.main(["continue", name, "--runs-dir", runs, "--long-dir", saved]) == 0
+    assert any(n.startswith(name + ".older_") for n in os.listdir(runs))
+    assert long_runs.main(["report", "--long-dir", saved]) == 0
+    assert os.path.exists(os.path.join(saved, "pendubot.png")) and os.path.exists(os.path.join(saved, "table.md"))
+
+
+def test_bad_input_is_one_line(tmp_path, capsys):
+    assert long_runs.main(["continue", "nope", "--long-dir", str(tmp_path)]) == 2
+    err = capsys.readouterr().err
+    assert err.strip().splitlines() == [f"error: nope: not a saved run of {tmp_path}"]
+    assert long_runs.main(["save", "--runs-dir", str(tmp_path / "missing")]) == 2
+    assert not os.path.exists(tmp_path / "missing")
