@@ -313,12 +313,9 @@ def quadcopter_task(cpu_preset) -> Task:
     """Isaac-Quadcopter-Direct-v0 on MuJoCo (assets/quadcopter.xml): fly from (0, 0, 0.5) to a goal and hover there.
     qpos = [p (3), quat (4)], qvel = [world linear velocity, body angular velocity]; goal = target position (3).
     Its observation: Isaac Lab's (body-frame linear and angular velocity, projected gravity, goal in the body frame)
-    plus the body x axis in the world frame. The target orientation q* is the start attitude (level, yaw 0), so
-    e_R = 1 - qw^2 covers yaw too, and the heading makes that yaw observable at the goal, where the goal vector
-    vanishes (without it, seed 0 hovered at the goals with its yaw drifting anywhere). A first version left yaw out
-    of e_R: its seed-0 policy hovered at the goal spinning about its axis at the 40 rad/s clamp, a gyroscopically stiff
-    hover that r0 did not see and Table 4's |omega| < 0.3 rejects (the Franka Partial failure mode: continued motion
-    in a coordinate the reward leaves out)."""
+    plus the body x axis in the world frame (the heading: yaw observable at the goal, where the goal vector vanishes).
+    The target orientation q* is the start attitude (level, yaw 0), so e_R = 1 - qw^2 covers yaw too. Why both:
+    docs/ppo_stabilize.md, Implementation details 2 and 7."""
 
     def body_frame(s: PhysState):
         rot = quat_to_matrix(s.qpos[:, 3:7])
@@ -714,10 +711,11 @@ def task_of(cfg: dict) -> Task:
 
 # ----------------------------------------------------------------------------------------------------------------
 # Batched environment: N MuJoCo copies stepped by mujoco.rollout C threads, gymnasium VectorEnv API
-# (SAME_STEP autoreset: a finished env is reset inside step(); its last observation is in info["final_obs"]).
+# (SAME_STEP autoreset, what PPO here uses: a finished env is reset inside step(), its last observation is in
+# info["final_obs"]; NEXT_STEP, for gymnasium's stateful vector wrappers: the step after the last one resets it).
 # ----------------------------------------------------------------------------------------------------------------
 class StabilizeVecEnv(gym.vector.VectorEnv):
-    metadata = {"autoreset_mode": gym.vector.AutoresetMode.SAME_STEP}
+    metadata = {"autoreset_mode": gym.vector.AutoresetMode.SAME_STEP}  # the default; an instance may choose another
 
     def __init__(
         self,
@@ -729,7 +727,12 @@ class StabilizeVecEnv(gym.vector.VectorEnv):
         seed: int = 0,
         sim_threads: Optional[int] = None,
         gamma: float = 0.99,
+        autoreset_mode: gym.vector.AutoresetMode = gym.vector.AutoresetMode.SAME_STEP,
     ):
+        if autoreset_mode not in (gym.vector.AutoresetMode.SAME_STEP, gym.vector.AutoresetMode.NEXT_STEP):
+            raise ValueError(f"autoreset_mode {autoreset_mode}: SAME_STEP or NEXT_STEP")
+        self.metadata = {**self.metadata, "autoreset_mode": autoreset_mode}
+        self._next_step_reset = np.zeros(num_envs, dtype=bool)  # NEXT_STEP: envs whose episode ended last step
         self.task, self.num_envs, self.beta, self.velocity_cap = task, num_envs, beta, velocity_cap
         self.fall_reward = task.fall_reward_rate / (1.0 - gamma) if task.fall_reward_rate else 0.0
         self.with_velocity = obs_mode == "full"
@@ -798,6 +801,7 @@ class StabilizeVecEnv(gym.vector.VectorEnv):
         if seed is not None:
             self.rng = np.random.default_rng(seed)
         self._reset_envs(np.arange(self.num_envs))
+        self._next_step_reset[:] = False
         return self.observe(), {}
 
     def reset_to(self, qpos: np.ndarray, qvel: np.ndarray, goal: np.ndarray):
@@ -864,12 +868,30 @@ class StabilizeVecEnv(gym.vector.VectorEnv):
         info = {"r0": r0, "e_v": e_v, "success": success, "diverged": diverged}
         if parts is not None:
             info["success_parts"] = parts
+        if self.metadata["autoreset_mode"] == gym.vector.AutoresetMode.NEXT_STEP:
+            return self._next_step_autoreset(obs, reward, terminated, truncated, info)
         if done.any():
             idx = np.flatnonzero(done)
             info["final_obs"], info["_final_obs"] = obs.copy(), done
             self._reset_envs(idx)
             self.diverged_total += int(diverged.sum())
             obs[idx] = self.observe()[idx]
+        return obs, reward.astype(np.float32), terminated, truncated, info
+
+    def _next_step_autoreset(self, obs, reward, terminated, truncated, info):
+        """NEXT_STEP: envs that ended at the previous step ignore this step's action and start a new episode (reset
+        observation, reward 0, not done); envs that end now keep their last observation until the next step."""
+        idx = np.flatnonzero(self._next_step_reset)
+        if len(idx):
+            self._reset_envs(idx)
+            obs[idx] = self.observe()[idx]
+            reward, terminated, truncated = reward.copy(), terminated.copy(), truncated.copy()
+            reward[idx], terminated[idx], truncated[idx] = 0.0, False, False
+            for key in ("r0", "e_v", "success", "diverged"):
+                info[key] = info[key].copy()
+                info[key][idx] = 0
+        self._next_step_reset = terminated | truncated
+        self.diverged_total += int(info["diverged"].sum())
         return obs, reward.astype(np.float32), terminated, truncated, info
 
     def close(self, **kwargs):

@@ -1107,3 +1107,35 @@ def test_randomized_episode_clock_is_seeded_and_spreads_the_time_outs():
     np.testing.assert_array_equal(first, T - clock)
     assert (count == 1).all()
     np.testing.assert_array_equal(env.episode_step, clock)
+
+
+def test_next_step_autoreset_and_a_cleanrl_style_wrapper_stack():
+    # gymnasium's stateful vector wrappers need NEXT_STEP (or DISABLED) autoreset; SAME_STEP stays the default
+    from gymnasium.vector import AutoresetMode
+    from gymnasium.wrappers import vector as vw
+
+    task = ps.TASKS["cartpole"]
+    env = ps.StabilizeVecEnv(task, 3, sim_threads=1, autoreset_mode=AutoresetMode.NEXT_STEP)
+    assert ps.StabilizeVecEnv.metadata["autoreset_mode"] == AutoresetMode.SAME_STEP
+    env.reset(seed=1)
+    env.episode_step[:] = [task.episode_steps - 1, 0, 0]  # env 0 times out at the next step
+    obs, reward, terminated, truncated, info = env.step(np.zeros((3, 1)))
+    assert truncated.tolist() == [True, False, False] and "final_obs" not in info
+    last = obs[0].copy()
+    np.testing.assert_array_equal(last, env.observe()[0])  # the ended env keeps its last observation for now
+    obs, reward, terminated, truncated, info = env.step(np.ones((3, 1)))  # its action is ignored: it restarts
+    assert reward[0] == 0.0 and not truncated[0] and not terminated[0] and env.episode_step[0] == 0
+    assert not np.array_equal(obs[0], last) and reward[1] != 0.0
+    env.close()
+
+    env = ps.StabilizeVecEnv(task, 4, sim_threads=1, autoreset_mode=AutoresetMode.NEXT_STEP)
+    wrapped = vw.NormalizeReward(vw.NormalizeObservation(vw.ClipAction(vw.RecordEpisodeStatistics(env))))
+    wrapped.reset(seed=0)
+    rng, lengths = np.random.default_rng(0), []
+    for _ in range(task.episode_steps + 2):
+        obs, reward, terminated, truncated, info = wrapped.step(rng.uniform(-2, 2, (4, 1)).astype(np.float32))
+        assert np.isfinite(obs).all() and np.isfinite(reward).all()
+        if "episode" in info:
+            lengths += info["episode"]["l"][info["_episode"]].tolist()
+    assert lengths == [task.episode_steps] * 4  # every env's time-out, recorded once
+    wrapped.close()
