@@ -1766,19 +1766,7 @@ def train(args: Args, cfg: dict, run_dir: str, ckpt: Optional[dict]) -> dict:
             diverged_total=env.diverged_total,
             **stats,
         )
-        metrics_csv.writerow({k: row[k] for k in METRIC_FIELDS})
-        metrics_file.flush()
-        for key in ("mean_return", "mean_episode_r0", "mean_r0", "mean_e_v"):
-            if math.isfinite(row[key]):
-                writer.add_scalar(f"train/{key}", row[key], it)
-        for key in ("policy_loss", "value_loss", "entropy", "kl", "clip_fraction"):
-            writer.add_scalar(f"loss/{key}", row[key], it)
-        writer.add_scalar("train/learning_rate", lr, it)
-        writer.add_scalar("train/action_std", row["action_std"], it)
-        writer.add_scalar("perf/sps", row["sps"], it)
-        physics_s = env.physics_s - physics_before  # this iteration's time inside the MuJoCo calls
-        writer.add_scalar("perf/physics_ms_per_step", 1e3 * physics_s / T, it)
-        writer.add_scalar("perf/diverged_total", env.diverged_total, it)
+        log_iteration(writer, metrics_csv, metrics_file, row, 1e3 * (env.physics_s - physics_before) / T)
 
         # --- checkpoint + evaluation: every checkpoint_interval iterations and at the last one ---
         if it % cfg["checkpoint_interval"] == 0 or it == cfg["iterations"] - 1:
@@ -1786,13 +1774,8 @@ def train(args: Args, cfg: dict, run_dir: str, ckpt: Optional[dict]) -> dict:
             last_eval = evaluate(agent, eval_env, bank, device, cfg["action_clip"])
             agent.train()
             last_eval.update(iteration=it, env_steps=env_steps, wall_s=row["wall_s"])
-            for key in ("success_rate", "dwell", "occupancy", "mean_r0", "mean_e_v"):
-                writer.add_scalar(f"eval/{key}", last_eval[key], it)
-            with open(os.path.join(run_dir, "eval.jsonl"), "a") as f:
-                f.write(json.dumps(last_eval) + "\n")
             is_best = better_evaluation(last_eval, best)
-            if is_best:
-                best = dict(last_eval)
+            best = dict(last_eval) if is_best else best
             state = checkpoint_state(
                 agent,
                 optimizer,
@@ -1809,10 +1792,7 @@ def train(args: Args, cfg: dict, run_dir: str, ckpt: Optional[dict]) -> dict:
                 returns_window,
                 episode_sums,
             )
-            path = os.path.join(run_dir, "checkpoints", f"model_{it}.pt")
-            atomic_torch_save(state, path)
-            if is_best:
-                atomic_torch_save(state, os.path.join(run_dir, "checkpoints", "best.pt"))
+            log_evaluation(writer, run_dir, last_eval, state, is_best)
         if bar is not None:
             post = dict(sps=row["sps"], ret=f"{np.mean(returns_window):.1f}" if returns_window else "-")
             if last_eval is not None:
@@ -1827,6 +1807,43 @@ def train(args: Args, cfg: dict, run_dir: str, ckpt: Optional[dict]) -> dict:
     eval_env.close()
     if last_eval is None:  # nothing ran (resumed at the end): use the last checkpoint's evaluation
         last_eval = ckpt["eval"] if ckpt is not None else None
+    summary = run_summary(
+        cfg, env_steps, wall_offset + time.time() - start_time, last_eval, best, it, env.diverged_total, run_dir, device
+    )
+    atomic_write_json(summary, os.path.join(run_dir, "summary.json"))
+    return summary
+
+
+def log_iteration(writer, metrics_csv, metrics_file, row: dict, physics_ms_per_step: float):
+    """One metrics.csv row and the iteration's TensorBoard scalars (docs/ppo_stabilize.md, Logged metrics)."""
+    it = row["iteration"]
+    metrics_csv.writerow({k: row[k] for k in METRIC_FIELDS})
+    metrics_file.flush()
+    for key in ("mean_return", "mean_episode_r0", "mean_r0", "mean_e_v"):
+        if math.isfinite(row[key]):
+            writer.add_scalar(f"train/{key}", row[key], it)
+    for key in ("policy_loss", "value_loss", "entropy", "kl", "clip_fraction"):
+        writer.add_scalar(f"loss/{key}", row[key], it)
+    writer.add_scalar("train/learning_rate", row["learning_rate"], it)
+    writer.add_scalar("train/action_std", row["action_std"], it)
+    writer.add_scalar("perf/sps", row["sps"], it)
+    writer.add_scalar("perf/physics_ms_per_step", physics_ms_per_step, it)  # inside the MuJoCo calls
+    writer.add_scalar("perf/diverged_total", row["diverged_total"], it)
+
+
+def log_evaluation(writer, run_dir: str, evaluation: dict, state: dict, is_best: bool):
+    """An evaluation's scalars and eval.jsonl line, and its checkpoint (also as best.pt when it is the best)."""
+    it = evaluation["iteration"]
+    for key in ("success_rate", "dwell", "occupancy", "mean_r0", "mean_e_v"):
+        writer.add_scalar(f"eval/{key}", evaluation[key], it)
+    with open(os.path.join(run_dir, "eval.jsonl"), "a") as f:
+        f.write(json.dumps(evaluation) + "\n")
+    atomic_torch_save(state, os.path.join(run_dir, "checkpoints", f"model_{it}.pt"))
+    if is_best:
+        atomic_torch_save(state, os.path.join(run_dir, "checkpoints", "best.pt"))
+
+
+def run_summary(cfg, env_steps, wall_s, final, best, last_iteration, diverged_total, run_dir, device) -> dict:
     summary = dict(
         task=cfg["task"],
         franka_target=cfg.get("franka_target"),
@@ -1837,17 +1854,16 @@ def train(args: Args, cfg: dict, run_dir: str, ckpt: Optional[dict]) -> dict:
         seed=cfg["seed"],
         iterations=cfg["iterations"],
         env_steps=env_steps,
-        wall_s=wall_offset + time.time() - start_time,
-        final=last_eval,
+        wall_s=wall_s,
+        final=final,
         best=best,
-        diverged_total=env.diverged_total,
+        diverged_total=diverged_total,
         run_dir=run_dir,
         machine=machine_description(),
         device=str(device),
     )
     if "stop_success" in cfg:  # cpu-long: did the stopping rule end the run, and at which iteration
-        summary.update(stop_rule_met=stop_rule_met(cfg, best), last_iteration=it)
-    atomic_write_json(summary, os.path.join(run_dir, "summary.json"))
+        summary.update(stop_rule_met=stop_rule_met(cfg, best), last_iteration=last_iteration)
     return summary
 
 

@@ -5,10 +5,9 @@
 #                 clamp at 200 rad/s instead of 20 (benchmarks/runaway_spin.py: 200 is above every RK4 speed of
 #                 torque-limited pumping), then its one-iteration probes (Table 2 columns);
 #   cart damping  Cartpole at beta 0, full and no-velocity observation, with slider damping: Isaac Lab's 10 N s/m
-#                 (seed 0 so far: with our 10 N force bound the cart's terminal speed is 1 m/s), beside the
-#                 undamped records of results/no-velocity/. Not run yet: seeds 1-2, and 1 N s/m (Isaac Lab's
-#                 damping-to-force ratio, 10 N s/m against its 100 N action scale, at our bound) for seeds 0-2:
-#                 uncomment the loop below.
+#                 (seeds 0-2; with our 10 N force bound the cart's terminal speed is 1 m/s), beside the
+#                 undamped records of results/no-velocity/. Not run: 1 N s/m (Isaac Lab's damping-to-force ratio,
+#                 10 N s/m against its 100 N action scale, at our bound) for seeds 0-2: uncomment the loop below.
 #   bash results/physics_checks.sh
 set -euo pipefail
 cd "$(dirname "$0")/.."
@@ -19,7 +18,9 @@ jobs=(
   "--task pendubot --seed 42 --beta 1 --speed-limit 200"
   "--task pendubot --seed 42 --beta 1 --velocity-cap 4 --speed-limit 200"
 )
-jobs+=("--task cartpole --seed 0 --cart-damping 10" "--task cartpole --seed 0 --cart-damping 10 --obs no-velocity")
+for seed in 0 1 2; do
+  jobs+=("--task cartpole --seed $seed --cart-damping 10" "--task cartpole --seed $seed --cart-damping 10 --obs no-velocity")
+done
 # for seed in 0 1 2; do
 #   jobs+=("--task cartpole --seed $seed --cart-damping 1" "--task cartpole --seed $seed --cart-damping 1 --obs no-velocity")
 # done
@@ -31,7 +32,7 @@ python probe_critic.py --runs runs/pendubot_vmax200__beta0__capnone__full__cpu__
   runs/pendubot_vmax200__beta1__capnone__full__cpu__s42__74db8d17 runs/pendubot_vmax200__beta1__cap4__full__cpu__s42__e2f8b8d7 \
   --out-dir results/physics/speed_limit/probe
 python results/collect.py --runs-dir runs results/no-velocity --name-prefix cartpole__ cartpole_damp10__ \
-  cartpole_damp1__ --seeds 0 --obs any --out results/physics/cart_damping
+  cartpole_damp1__ --seeds 0 1 2 --obs any --out results/physics/cart_damping
 # how far each 200 rad/s run is from its 20 rad/s twin (results/cap/), per logged training column
 python - <<'PY' | tee results/physics/speed_limit/twins.txt
 import csv, glob
