@@ -22,6 +22,7 @@ import json
 import math
 import os
 import re
+import shutil
 import sys
 import time
 from dataclasses import dataclass
@@ -82,6 +83,10 @@ class Args:
     """continue a run: its folder or one of its checkpoint files (.pt)"""
     progress: bool = True
     """show a progress bar (iteration, SPS, return, last eval)"""
+    capture_video: bool = False
+    """when training ends, render the deterministic policy of the final and of the best checkpoint on the first
+    bank states to <run>/videos/{final,best}_it<iteration>.mp4 (play.py, headless EGL; about a minute each) and log
+    a filmstrip of each to TensorBoard (video/final, video/best)"""
     sim_threads: Optional[int] = None
     """MuJoCo rollout threads; None = all CPU cores"""
     torch_threads: Optional[int] = None
@@ -1184,7 +1189,16 @@ def evaluate(agent: Agent, env: StabilizeVecEnv, bank, device, action_clip: Opti
 # ----------------------------------------------------------------------------------------------------------------
 # Configuration, run folder and checkpoints
 # ----------------------------------------------------------------------------------------------------------------
-RUNTIME_FIELDS = ("device", "run_name", "runs_dir", "resume", "progress", "sim_threads", "torch_threads")
+RUNTIME_FIELDS = (
+    "device",
+    "run_name",
+    "runs_dir",
+    "resume",
+    "progress",
+    "sim_threads",
+    "torch_threads",
+    "capture_video",
+)
 
 
 def resolve_config(args: Args) -> dict:
@@ -1801,6 +1815,8 @@ def train(args: Args, cfg: dict, run_dir: str, ckpt: Optional[dict]) -> dict:
             bar.update(1)
     if bar is not None:
         bar.close()
+    if args.capture_video:
+        capture_videos(run_dir, writer, it)
     metrics_file.close()
     writer.close()
     env.close()
@@ -1812,6 +1828,54 @@ def train(args: Args, cfg: dict, run_dir: str, ckpt: Optional[dict]) -> dict:
     )
     atomic_write_json(summary, os.path.join(run_dir, "summary.json"))
     return summary
+
+
+VIDEO_STARTS, VIDEO_SIZE = 4, (320, 240)  # --capture-video: bank states per video, frame width and height
+
+
+def capture_videos(run_dir: str, writer, iteration: int):
+    """--capture-video: play.py renders the final and the best checkpoint in its own process (it sets up headless
+    OpenGL before importing mujoco, which this process has imported already) into a temporary file, which is then
+    moved into <run>/videos/; a filmstrip of 8 frames of each goes to TensorBoard. A failure (e.g. no OpenGL) is
+    reported in one line and leaves the finished run as it is."""
+    import subprocess
+    import tempfile
+
+    final = os.path.join(run_dir, "checkpoints", f"model_{iteration}.pt")
+    best = os.path.join(run_dir, "checkpoints", "best.pt")
+    os.makedirs(os.path.join(run_dir, "videos"), exist_ok=True)
+    for label, ckpt_path in (("final", final), ("best", best)):
+        if not os.path.exists(ckpt_path):
+            continue
+        with tempfile.TemporaryDirectory() as tmp:
+            out = os.path.join(tmp, "video.mp4")
+            cmd = [
+                sys.executable,
+                os.path.join(os.path.dirname(os.path.abspath(__file__)), "play.py"),
+                ckpt_path,
+                "--num-starts",
+                str(VIDEO_STARTS),
+                "--width",
+                str(VIDEO_SIZE[0]),
+                "--height",
+                str(VIDEO_SIZE[1]),
+                "--out",
+                out,
+            ]
+            done = subprocess.run(cmd, capture_output=True, text=True)
+            if done.returncode != 0 or not os.path.exists(out):
+                reason = (done.stderr.strip().splitlines() or ["no output"])[-1]
+                print(f"--capture-video: no {label} video ({reason})", file=sys.stderr)
+                continue
+            it = torch.load(ckpt_path, map_location="cpu", weights_only=False)["iteration"]
+            path = os.path.join(run_dir, "videos", f"{label}_it{it}.mp4")
+            shutil.move(out, path)
+        import imageio.v3 as iio
+
+        frames = iio.imread(path)  # (frames, H, W, 3) uint8
+        strip = np.concatenate(list(frames[np.linspace(0, len(frames) - 1, 8).astype(int)]), axis=1)
+        writer.add_image(f"video/{label}", strip, it, dataformats="HWC")
+        print(f"--capture-video: {path} ({len(frames)} frames)")
 
 
 def log_iteration(writer, metrics_csv, metrics_file, row: dict, physics_ms_per_step: float):

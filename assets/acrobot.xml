@@ -13,6 +13,7 @@
   <compiler angle="radian"/>
   <option timestep="0.008333333333333333" integrator="Euler" gravity="0 0 -9.81"/>
   <worldbody>
+    <camera name="view" pos="0 -5.2 0" xyaxes="1 0 0 0 0 1"/>  <!-- play.py: fixed, faces the swing plane -->
     <body name="link1" pos="0 0 0">
       <joint name="shoulder" type="hinge" axis="0 1 0" damping="0"/>
       <inertial pos="0 0 0.5" mass="1" diaginertia="0.083333333333333 0.083333333333333 0.0001"/>

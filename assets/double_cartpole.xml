@@ -12,6 +12,7 @@
   <compiler angle="radian"/>
   <option timestep="0.008333333333333333" integrator="Euler" gravity="0 0 -9.81"/>
   <worldbody>
+    <camera name="view" pos="0 -4.6 0" xyaxes="1 0 0 0 0 1"/>  <!-- play.py: fixed, the whole rail -->
     <body name="cart" pos="0 0 0">
       <joint name="slider" type="slide" axis="1 0 0" limited="true" range="-2.4 2.4" damping="0"/>
       <inertial pos="0 0 0" mass="1" diaginertia="0.01 0.01 0.01"/>

@@ -18,6 +18,7 @@
     <geom type="capsule" size="0.04" contype="0" conaffinity="0" mass="0"/>
   </default>
   <worldbody>
+    <camera name="view" pos="1.587 -1.156 0.9545" xyaxes="0.6402 0.7682 0 -0.168 0.14 0.9758"/>  <!-- play.py: fixed -->
     <body name="link0">
       <inertial pos="-0.041018 -0.00014 0.049974" mass="0.629769" fullinertia="0.00315 0.00388 0.004285 8.2904e-7 0.00015 8.2299e-6"/>
       <body name="link1" pos="0 0 0.333">

@@ -22,6 +22,7 @@
     <geom name="floor" type="plane" size="50 50 0.1" contype="1" conaffinity="0"/>
     <body name="torso" pos="0 0 1.3">
       <freejoint name="root"/>
+      <camera name="view" mode="trackcom" pos="-1.2 -3.6 1.0" xyaxes="0.9138 -0.4061 0 0.1273 0.2864 0.9496"/>  <!-- play.py: follows the torso -->
       <geom name="torso1" type="capsule" fromto="0 -.07 0 0 .07 0" size="0.07"/>
       <geom name="head" type="sphere" pos="0 0 .19" size=".09"/>
       <geom name="uwaist" type="capsule" fromto="-.01 -.06 -.12 -.01 .06 -.12" size="0.06"/>

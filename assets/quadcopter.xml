@@ -15,6 +15,7 @@
     <geom name="floor" type="plane" size="10 10 0.1" contype="1" conaffinity="0"/>
     <body name="body" pos="0 0 0.5">
       <freejoint name="root"/>
+      <camera name="view" mode="trackcom" pos="0 -1.2 0.45" xyaxes="1 0 0 0 0.3511 0.9363"/>  <!-- play.py: follows the body -->
       <inertial pos="0 0 0" mass="0.027" diaginertia="2.3951e-5 2.3951e-5 3.2347e-5"/>
       <geom name="hull" type="box" size="0.04 0.04 0.012" contype="0" conaffinity="1" mass="0"/>
       <site name="thrust" pos="0 0 0"/>
