@@ -143,7 +143,7 @@ def test_completeness_grid_is_franka_full_and_partial_with_1e_3():
         ),
         (
             ["beta", "--preset", "huge"],
-            "invalid choice 'huge' for argument '--preset'. Expected one of ('cpu', 'paper')",
+            "invalid choice 'huge' for argument '--preset'. Expected one of ('cpu', 'paper', 'cpu-long')",
         ),
         (["beta", "--seeds", "1", "1"], "distinct seeds"),
         (["beta", "--betas", "-1"], "--beta must be a finite number >= 0"),
