@@ -333,3 +333,19 @@ def test_summary_counts_only_valid_solves_and_picks_the_best_guess_by_objective(
     rows = {r["init"]: r for r in to.summarize([record("hold", 0, 1.0, 1.0, 2.0, success=False)])["acrobot"]}
     assert rows["hold"]["dwell_nlp_mean"] is None and rows["best"]["n_valid"] == 0
     assert "— (0/1)" in to.format_table(to.summarize([record("hold", 0, 1.0, 1.0, 2.0, success=False)]))
+
+
+def test_solve_time_benchmark_smoke(tmp_path, capsys):
+    # benchmarks/ipopt_solve_time.py: the compiled and the interpreted NLP reach the same optimum from one guess
+    import sys
+
+    sys.path.insert(0, os.path.join(os.path.dirname(os.path.dirname(os.path.abspath(__file__))), "benchmarks"))
+    import ipopt_solve_time
+
+    out = tmp_path / "t.jsonl"
+    assert ipopt_solve_time.main(["--tasks", "acrobot", "--betas", "1", "--horizon", "20", "--out", str(out)]) == 0
+    (row,) = [json.loads(line) for line in out.read_text().splitlines()]
+    assert row["jit_status"] == row["no_jit_status"] == "Solve_Succeeded"
+    assert row["jit_objective"] == pytest.approx(row["no_jit_objective"], rel=1e-6)
+    assert ipopt_solve_time.main(["--tasks", "cartpole"]) == 2
+    assert capsys.readouterr().err.strip().splitlines()[-1].startswith("error: --tasks cartpole")

@@ -1,0 +1,84 @@
+"""IPOPT solve time of to_ipopt.py's swing-up NLP, compiled (CasADi jit, gcc) vs interpreted, from the same guess
+(a benchmark that prints figures, not a test; run it on an idle core).
+
+  python benchmarks/ipopt_solve_time.py                                  # both plants, beta 0 / 1 / 10, start 0
+  python benchmarks/ipopt_solve_time.py --tasks acrobot --betas 0 --starts 0 1 2 --out /tmp/ipopt_time.jsonl
+
+Every (plant, beta, start) is solved from the `hold` guess (the start state held, zero torque) with --jit and with
+--no-jit, one after the other, so that both see the same machine load; one JSON line per pair: iterations, IPOPT
+status, wall seconds of the solve call (IPOPT with its function evaluations; the NLP's construction and the jit's
+compile are timed separately, as build_s) and the objectives, which must agree to IPOPT's tolerance.
+"""
+
+import json
+import os
+import sys
+import time
+from dataclasses import dataclass
+from typing import Optional, Tuple
+
+sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
+import ppo_stabilize as ps  # noqa: E402
+import to_ipopt as to  # noqa: E402
+
+
+@dataclass
+class Args:
+    tasks: Tuple[str, ...] = ("acrobot", "pendubot")
+    """plants: acrobot, pendubot"""
+    betas: Tuple[float, ...] = (0.0, 1.0, 10.0)
+    """velocity weights"""
+    starts: Tuple[int, ...] = (0,)
+    """indices into to_ipopt's bank of hanging-down starts (default bank: 8 states, seed 0)"""
+    horizon: int = 600
+    """control steps (the protocol's 600)"""
+    max_iter: int = 1000
+    """IPOPT iteration limit (the protocol's 1000)"""
+    out: Optional[str] = None
+    """also append the JSON lines to this file"""
+
+
+def main(argv=None) -> int:
+    args = ps.parse_cli(Args, argv)
+    unknown = [t for t in args.tasks if t not in to.TASK_XML]
+    if unknown or not args.starts or min(args.starts) < 0:
+        print(
+            f"error: --tasks {' '.join(unknown)} / --starts: tasks from {', '.join(to.TASK_XML)}, starts >= 0",
+            file=sys.stderr,
+        )
+        return 2
+    bank = to.hanging_bank(max(args.starts) + 1, 0)
+    for task in args.tasks:
+        plant = to.load_plant(task)
+        nlps = {}
+        for jit in (True, False):
+            started = time.perf_counter()
+            nlps[jit] = to.SwingUpNLP(plant, args.horizon, 20.0, args.max_iter, 1e-8, jit=jit)
+            nlps[jit].build_s = time.perf_counter() - started
+        for beta in args.betas:
+            for start in args.starts:
+                s0 = bank[start]
+                solved = {jit: nlp.solve(s0, beta, nlp.initial_guess(s0)) for jit, nlp in nlps.items()}
+                row = dict(task=task, beta=beta, start=start, horizon=args.horizon)
+                for jit, name in ((True, "jit"), (False, "no_jit")):
+                    r = solved[jit]
+                    row.update(
+                        {
+                            f"{name}_iterations": r["iterations"],
+                            f"{name}_status": r["status"],
+                            f"{name}_wall_s": round(r["wall_s"], 3),
+                            f"{name}_objective": r["objective"],
+                            f"{name}_build_s": round(nlps[jit].build_s, 2),
+                        }
+                    )
+                row["speedup"] = round(row["no_jit_wall_s"] / max(row["jit_wall_s"], 1e-9), 2)
+                line = json.dumps(row)
+                print(line, flush=True)
+                if args.out:
+                    with open(args.out, "a") as f:
+                        f.write(line + "\n")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
