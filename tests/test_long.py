@@ -112,3 +112,17 @@ def test_bad_input_is_one_line(tmp_path, capsys):
     assert err.strip().splitlines() == [f"error: nope: not a saved run of {tmp_path}"]
     assert long_runs.main(["save", "--runs-dir", str(tmp_path / "missing")]) == 2
     assert not os.path.exists(tmp_path / "missing")
+
+
+def test_saved_checkpoints_are_not_ignored_by_git():
+    # results/long/<run>/checkpoints/*.pt must reach the repository (a later session continues from them)
+    import subprocess
+
+    if subprocess.run(["git", "rev-parse", "--git-dir"], cwd=ROOT, capture_output=True).returncode != 0:
+        pytest.skip("not a git checkout")
+    path = "results/long/some_run/checkpoints/model_10.pt"
+    ignored = subprocess.run(["git", "check-ignore", "-q", path], cwd=ROOT).returncode == 0
+    assert (
+        not ignored
+        and subprocess.run(["git", "check-ignore", "-q", "runs/x/checkpoints/model_1.pt"], cwd=ROOT).returncode == 0
+    )
