@@ -48,11 +48,13 @@ from ppo_stabilize import (  # noqa: E402
     TASKS,
     Agent,
     ConfigError,
-    StabilizeVecEnv,
     Task,
+    agent_from_checkpoint,
+    env_for,
     eval_bank,
     evaluate,
     latest_checkpoint,
+    load_checkpoint,
     output_dir_problem,
     parse_cli,
     task_of,
@@ -192,9 +194,7 @@ def policy_configurations(cfg: dict, agent: Agent, num_starts: int) -> Tuple[np.
     no random generator of training is used."""
     task = task_of(cfg)
     starts = tuple(x[:num_starts] for x in eval_bank(task, cfg["eval_bank_size"]))
-    env = StabilizeVecEnv(
-        task, num_starts, cfg["obs"], cfg["beta"], cfg["velocity_cap"], sim_threads=1, gamma=cfg["gamma"]
-    )
+    env = env_for(cfg, num_starts, sim_threads=1)
     nq, stride = env.model.nq, frame_stride(task)
     device = next(agent.parameters()).device
     obs, _ = env.reset_to(*starts)
@@ -298,29 +298,13 @@ def load_run(path: str) -> Tuple[str, dict, dict]:
         task_of(cfg)
     except (OSError, ValueError, KeyError, TypeError) as exc:
         raise ConfigError(f"{config_path}: not a ppo_stabilize.py run config ({type(exc).__name__})") from None
-    try:
-        ckpt = torch.load(ckpt_path, map_location="cpu", weights_only=False)
-        saved = ckpt["config"]
-        missing = [k for k in ("agent", "iteration", "obs_dim", "env_steps", "wall_s") if k not in ckpt]
-        if missing or not isinstance(saved, dict):
-            raise KeyError(missing)
-    except Exception as exc:  # a foreign or truncated file
-        raise ConfigError(f"{ckpt_path}: not a ppo_stabilize.py checkpoint ({type(exc).__name__})") from None
-    # the rule of ppo_stabilize's --resume: only --iterations may differ (a resumed run rewrites config.json)
-    differing = sorted(k for k in set(saved) | set(cfg) if k != "iterations" and saved.get(k) != cfg.get(k))
-    if differing:
-        raise ConfigError(f"{ckpt_path}: its config differs from {config_path} in {', '.join(differing)}")
-    ckpt["path"] = ckpt_path
+    ckpt = load_checkpoint(ckpt_path, cfg, flag="checkpoint")  # --resume's rule: only iterations may differ
     return run_dir, cfg, ckpt
 
 
 def make_agent(cfg: dict, ckpt: dict) -> Agent:
     """The checkpoint's agent, on the CPU, in eval mode."""
-    task = task_of(cfg)
-    act_dim = mujoco.MjModel.from_xml_path(os.path.join(ASSETS, task.xml)).nu
-    agent = Agent(ckpt["obs_dim"], act_dim, tuple(cfg["hidden"]), cfg["activation"], cfg["init_std"])
-    agent.load_state_dict(ckpt["agent"])
-    return agent.eval()
+    return agent_from_checkpoint(ckpt, cfg)
 
 
 def recorded_evaluation(run_dir: str, iteration: int) -> Optional[dict]:
@@ -398,15 +382,7 @@ def main(argv=None) -> int:
     task = task_of(cfg)
     agent = make_agent(cfg, ckpt)
     torch.set_num_threads(os.cpu_count() or 1)  # as ppo_stabilize.py's default --torch-threads
-    env = StabilizeVecEnv(
-        task,
-        cfg["eval_bank_size"],
-        cfg["obs"],
-        cfg["beta"],
-        cfg["velocity_cap"],
-        sim_threads=args.sim_threads,
-        gamma=cfg["gamma"],
-    )  # built as train()'s eval_env
+    env = env_for(cfg, cfg["eval_bank_size"], args.sim_threads)  # as train()'s eval_env
     metrics = evaluate(agent, env, eval_bank(task, cfg["eval_bank_size"]), torch.device("cpu"), cfg["action_clip"])
     env.close()
     metrics.update(iteration=ckpt["iteration"], env_steps=ckpt["env_steps"], wall_s=ckpt["wall_s"])

@@ -925,6 +925,20 @@ def eval_bank(task: Task, size: int):
     return task.sample_initial(np.random.default_rng(EVAL_BANK_SEED), size)
 
 
+def env_for(cfg: dict, num_envs: int, sim_threads: Optional[int] = None, seed: int = 0) -> "StabilizeVecEnv":
+    """The environment of a resolved config (task, observation, reward, discount), with num_envs copies."""
+    return StabilizeVecEnv(
+        task_of(cfg),
+        num_envs,
+        cfg["obs"],
+        cfg["beta"],
+        cfg["velocity_cap"],
+        seed=seed,
+        sim_threads=sim_threads,
+        gamma=cfg["gamma"],
+    )
+
+
 # ----------------------------------------------------------------------------------------------------------------
 # Agent: separate actor and critic MLPs, scalar state-independent std, empirical observation normalization
 # (rsl_rl: Table 5; docs/rsl_rl_semantics.md sections 3-12).
@@ -1000,6 +1014,18 @@ class Agent(nn.Module):
 
     def act_deterministic(self, obs):
         return self.actor(self.normalizer(obs))
+
+
+def agent_for(cfg: dict, obs_dim: int, act_dim: int) -> Agent:
+    """A fresh agent with a resolved config's network shape and initial std."""
+    return Agent(obs_dim, act_dim, tuple(cfg["hidden"]), cfg["activation"], cfg["init_std"])
+
+
+def agent_from_checkpoint(ckpt: dict, cfg: dict) -> Agent:
+    """A checkpoint's agent, on the CPU, in eval mode (replays, probes, diagnostics)."""
+    agent = agent_for(cfg, ckpt["obs_dim"], ckpt["agent"]["std"].numel())
+    agent.load_state_dict(ckpt["agent"])
+    return agent.eval()
 
 
 SMALL_BATCH_ROWS = 512  # policy batches of up to this many rows run on one torch thread (torch_threads_for)
@@ -1368,32 +1394,33 @@ def latest_checkpoint(run_dir: str) -> Optional[str]:
     return os.path.join(ckpt_dir, max(names, key=lambda f: int(f[6:-3])))
 
 
-def load_checkpoint(path: str, cfg: dict) -> dict:
-    """Load a checkpoint and check it belongs to the same experiment; ConfigError otherwise."""
+def load_checkpoint(path: str, cfg: dict, flag: str = "--resume") -> dict:
+    """Load a checkpoint and check it belongs to the same experiment; ConfigError otherwise, its message starting
+    with `flag` and the path (--resume here; play.py names the checkpoint it replays)."""
     if os.path.isdir(path):
         found = latest_checkpoint(path)
         if found is None:
-            raise ConfigError(f"--resume {path}: no checkpoints/model_*.pt in that folder")
+            raise ConfigError(f"{flag} {path}: no checkpoints/model_*.pt in that folder")
         path = found
     if not os.path.isfile(path):
-        raise ConfigError(f"--resume {path}: no such checkpoint file or run folder")
+        raise ConfigError(f"{flag} {path}: no such checkpoint file or run folder")
     try:
         ckpt = torch.load(path, map_location="cpu", weights_only=False)
         saved = ckpt["config"]
     except Exception as exc:  # a foreign or truncated file
-        raise ConfigError(f"--resume {path}: not a ppo_stabilize checkpoint ({type(exc).__name__})") from None
+        raise ConfigError(f"{flag} {path}: not a ppo_stabilize checkpoint ({type(exc).__name__})") from None
     if saved["task"] != cfg["task"]:
-        raise ConfigError(f"--resume {path}: checkpoint is for task {saved['task']!r}, not {cfg['task']!r}")
+        raise ConfigError(f"{flag} {path}: checkpoint is for task {saved['task']!r}, not {cfg['task']!r}")
     if ckpt["obs_dim"] != observation_dim(cfg):
         raise ConfigError(
-            f"--resume {path}: checkpoint observation size {ckpt['obs_dim']} (obs={saved['obs']!r}) "
+            f"{flag} {path}: checkpoint observation size {ckpt['obs_dim']} (obs={saved['obs']!r}) "
             f"does not match {observation_dim(cfg)} (obs={cfg['obs']!r})"
         )
     # both configs' keys: a flag absent unless set (--speed-limit, --cart-damping) must match too
     differing = sorted(k for k in set(saved) | set(cfg) if k != "iterations" and saved.get(k) != cfg.get(k))
     if differing:
         raise ConfigError(
-            f"--resume {path}: config differs from the checkpoint's in {', '.join(differing)} "
+            f"{flag} {path}: config differs from the checkpoint's in {', '.join(differing)} "
             f"(only --iterations may change when resuming)"
         )
     ckpt["path"] = path
@@ -1687,29 +1714,11 @@ def train(args: Args, cfg: dict, run_dir: str, ckpt: Optional[dict]) -> dict:
     threads = os.cpu_count() or 1
     torch.set_num_threads(args.torch_threads or threads)
     torch.manual_seed(cfg["seed"])
-    task = task_of(cfg)
-    env = StabilizeVecEnv(
-        task,
-        cfg["num_envs"],
-        cfg["obs"],
-        cfg["beta"],
-        cfg["velocity_cap"],
-        seed=cfg["seed"],
-        sim_threads=args.sim_threads,
-        gamma=cfg["gamma"],
-    )
-    bank = eval_bank(task, cfg["eval_bank_size"])
-    eval_env = StabilizeVecEnv(
-        task,
-        cfg["eval_bank_size"],
-        cfg["obs"],
-        cfg["beta"],
-        cfg["velocity_cap"],
-        sim_threads=args.sim_threads,
-        gamma=cfg["gamma"],
-    )
+    env = env_for(cfg, cfg["num_envs"], args.sim_threads, seed=cfg["seed"])
+    bank = eval_bank(task_of(cfg), cfg["eval_bank_size"])
+    eval_env = env_for(cfg, cfg["eval_bank_size"], args.sim_threads)
     obs_dim, act_dim = env.single_observation_space.shape[0], env.single_action_space.shape[0]
-    agent = Agent(obs_dim, act_dim, tuple(cfg["hidden"]), cfg["activation"], cfg["init_std"]).to(device)
+    agent = agent_for(cfg, obs_dim, act_dim).to(device)
     optimizer = torch.optim.Adam(agent.parameters(), lr=cfg["learning_rate"])
     generator = torch.Generator().manual_seed(cfg["seed"])
     lr, start_it, best, wall_offset, env_steps = cfg["learning_rate"], 0, None, 0.0, 0
@@ -1816,7 +1825,7 @@ def train(args: Args, cfg: dict, run_dir: str, ckpt: Optional[dict]) -> dict:
     if bar is not None:
         bar.close()
     if args.capture_video:
-        capture_videos(run_dir, writer, it)
+        capture_videos(run_dir, writer, it, best["iteration"])
     metrics_file.close()
     writer.close()
     env.close()
@@ -1833,7 +1842,7 @@ def train(args: Args, cfg: dict, run_dir: str, ckpt: Optional[dict]) -> dict:
 VIDEO_STARTS, VIDEO_SIZE = 4, (320, 240)  # --capture-video: bank states per video, frame width and height
 
 
-def capture_videos(run_dir: str, writer, iteration: int):
+def capture_videos(run_dir: str, writer, final_iteration: int, best_iteration: int):
     """--capture-video: play.py renders the final and the best checkpoint in its own process (it sets up headless
     OpenGL before importing mujoco, which this process has imported already) into a temporary file, which is then
     moved into <run>/videos/; a filmstrip of 8 frames of each goes to TensorBoard. A failure (e.g. no OpenGL) is
@@ -1841,10 +1850,10 @@ def capture_videos(run_dir: str, writer, iteration: int):
     import subprocess
     import tempfile
 
-    final = os.path.join(run_dir, "checkpoints", f"model_{iteration}.pt")
-    best = os.path.join(run_dir, "checkpoints", "best.pt")
+    final = (os.path.join(run_dir, "checkpoints", f"model_{final_iteration}.pt"), final_iteration)
+    best = (os.path.join(run_dir, "checkpoints", "best.pt"), best_iteration)
     os.makedirs(os.path.join(run_dir, "videos"), exist_ok=True)
-    for label, ckpt_path in (("final", final), ("best", best)):
+    for label, (ckpt_path, it) in (("final", final), ("best", best)):
         if not os.path.exists(ckpt_path):
             continue
         with tempfile.TemporaryDirectory() as tmp:
@@ -1867,7 +1876,6 @@ def capture_videos(run_dir: str, writer, iteration: int):
                 reason = (done.stderr.strip().splitlines() or ["no output"])[-1]
                 print(f"--capture-video: no {label} video ({reason})", file=sys.stderr)
                 continue
-            it = torch.load(ckpt_path, map_location="cpu", weights_only=False)["iteration"]
             path = os.path.join(run_dir, "videos", f"{label}_it{it}.mp4")
             shutil.move(out, path)
         import imageio.v3 as iio

@@ -183,25 +183,15 @@ def probe_checkpoint(
     ckpt = torch.load(ckpt_path, map_location="cpu", weights_only=False)
     if ckpt["config"]["task"] != cfg["task"] or ckpt["config"].get("franka_target") != cfg.get("franka_target"):
         raise ProbeError(f"{ckpt_path}: a checkpoint of task {ckpt['config']['task']}, but its run is {cfg['task']}")
-    task = ps.task_of(cfg)
     n_envs = num_envs or cfg["num_envs"]
-    env = ps.StabilizeVecEnv(
-        task,
-        n_envs,
-        cfg["obs"],
-        cfg["beta"],
-        cfg["velocity_cap"],
-        seed=cfg["seed"],
-        sim_threads=sim_threads,
-        gamma=cfg["gamma"],
-    )
+    env = ps.env_for(cfg, n_envs, sim_threads, seed=cfg["seed"])
     obs_dim, act_dim = env.single_observation_space.shape[0], env.single_action_space.shape[0]
     if ckpt["obs_dim"] != obs_dim:
         raise ProbeError(
             f"{ckpt_path}: observation size {ckpt['obs_dim']}, but the run's env ({cfg['task']}, "
             f"obs {cfg['obs']}) has {obs_dim}"
         )
-    agent = ps.Agent(obs_dim, act_dim, tuple(cfg["hidden"]), cfg["activation"], cfg["init_std"])
+    agent = ps.agent_for(cfg, obs_dim, act_dim)
     agent.load_state_dict(ckpt["agent"])
     optimizer = torch.optim.Adam(agent.parameters(), lr=ckpt["learning_rate"])
     optimizer.load_state_dict(ckpt["optimizer"])
@@ -293,12 +283,7 @@ def critic_surface(agent, cfg: dict, grid: int):
 
 
 def load_agent(ckpt_path: str, cfg: dict) -> ps.Agent:
-    ckpt = torch.load(ckpt_path, map_location="cpu", weights_only=False)
-    agent = ps.Agent(
-        ckpt["obs_dim"], ckpt["agent"]["std"].numel(), tuple(cfg["hidden"]), cfg["activation"], cfg["init_std"]
-    )
-    agent.load_state_dict(ckpt["agent"])
-    return agent.eval()
+    return ps.agent_from_checkpoint(torch.load(ckpt_path, map_location="cpu", weights_only=False), cfg)
 
 
 def plot_surfaces(panels: List[dict], path: str):

@@ -36,7 +36,7 @@ def chatter(ckpt_path: str) -> dict:
         raise SystemExit(f"{ckpt_path}: checkpoint of task {cfg['task']!r}; this diagnostic is for task 'franka'")
     task = ps.task_of(cfg)
     bank = ps.eval_bank(task, cfg["eval_bank_size"])
-    env = ps.StabilizeVecEnv(task, len(bank[0]), cfg["obs"], cfg["beta"], cfg["velocity_cap"], seed=0, sim_threads=1)
+    env = ps.env_for(cfg, len(bank[0]), sim_threads=1)
     agent = load_agent(ckpt_path, cfg)
     obs, _ = env.reset_to(*bank)
     qvel, p_pr, p_v = [], [], []

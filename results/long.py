@@ -204,7 +204,9 @@ def cmd_report(args: Report) -> int:
             label = f"seed {r['cfg']['seed']}, β {r['cfg']['beta']:g}"
             axes[0].plot(steps, [e["success_rate"] for e in r["evals"]], label=label)
             axes[1].plot(steps, [e["dwell"] for e in r["evals"]], label=label)
-            best = max(r["evals"], key=lambda e: (e["dwell"], e["success_rate"]), default=None)
+            best = None
+            for e in r["evals"]:  # the run's own choice of its best evaluation
+                best = e if ps.better_evaluation(e, best) else best
             done = r["evals"][-1]["iteration"] + 1 if r["evals"] else 0
             met = ps.stop_rule_met(r["cfg"], best) if best else False
             lines.append(
