@@ -26,8 +26,9 @@ import shutil
 import sys
 import time
 from dataclasses import dataclass
-from typing import Callable, Dict, Literal, NamedTuple, Optional, Tuple, get_args
+from typing import Any, Callable, Dict, Literal, NamedTuple, Optional, Tuple, get_args
 
+import array_api_compat
 import gymnasium as gym
 import mujoco
 import numpy as np
@@ -169,26 +170,65 @@ def parse_cli(cls, argv=None, **kwargs):
 
 
 # ----------------------------------------------------------------------------------------------------------------
-# Task table (Tables 1 and 4). One row per task; rewards and predicates are batched numpy functions of the
-# post-step physics state. Tasks with targets (quadcopter, Franka, humanoid) use `goal`; tasks with contacts or
-# position servos only change their MJCF and their row.
+# Task table (Tables 1 and 4). One row per task; rewards and predicates are batched functions of the post-step
+# physics state, written once for both backends through the array API: numpy float64 arrays (--sim mujoco) or
+# torch float32 tensors (--sim warp, ppo_stabilize_warp.py). Tasks with targets (quadcopter, Franka, humanoid) use
+# `goal`; tasks with contacts or position servos only change their MJCF and their row.
 # ----------------------------------------------------------------------------------------------------------------
+Array = Any  # a numpy ndarray or a torch tensor; every formula below takes its namespace from its inputs
+
+
+def namespace(x: Array):
+    """The array namespace of x: numpy itself (array-API compatible since numpy 2) or array_api_compat's torch."""
+    return np if isinstance(x, np.ndarray) else array_api_compat.array_namespace(x)
+
+
+def constant(x: Array, c) -> Array:
+    """The numpy constant c as an array of x's kind, dtype and device (c itself when x is a float64 array)."""
+    if isinstance(x, np.ndarray):
+        return np.asarray(c, dtype=x.dtype)
+    return torch.as_tensor(c, dtype=x.dtype, device=x.device)
+
+
+def zeros(x: Array, shape) -> Array:
+    """Zeros of x's kind, dtype and device."""
+    return namespace(x).zeros(shape, dtype=x.dtype, device=array_api_compat.device(x))
+
+
+def einsum(spec: str, *operands: Array) -> Array:
+    # the array API has no einsum; numpy's keeps the C backend's numbers bit-identical to its earlier releases
+    return np.einsum(spec, *operands) if isinstance(operands[0], np.ndarray) else torch.einsum(spec, *operands)
+
+
+class TorchGenerator:
+    """numpy Generator.uniform on a torch.Generator: the warp backend samples autoreset states on its device."""
+
+    def __init__(self, seed: int, device, dtype=torch.float32):
+        self.device, self.dtype = torch.device(device), dtype
+        self.generator = torch.Generator(self.device).manual_seed(seed)
+
+    def uniform(self, low=0.0, high=1.0, size=None) -> torch.Tensor:
+        size = (size,) if isinstance(size, int) else tuple(size)
+        u = torch.rand(size, generator=self.generator, device=self.device, dtype=self.dtype)
+        return low + (high - low) * u
+
+
 class PhysState(NamedTuple):
-    qpos: np.ndarray  # (N, nq)
-    qvel: np.ndarray  # (N, nv)
-    sensor: np.ndarray  # (N, nsensordata)
-    goal: np.ndarray  # (N, goal_dim), zero columns for tasks without targets
-    ctrl: Optional[np.ndarray] = None  # (N, nu) control applied in the step just taken, clipped to ctrlrange
+    qpos: Array  # (N, nq)
+    qvel: Array  # (N, nv)
+    sensor: Array  # (N, nsensordata)
+    goal: Array  # (N, goal_dim), zero columns for tasks without targets
+    ctrl: Optional[Array] = None  # (N, nu) control applied in the step just taken, clipped to ctrlrange
 
 
-def e_c(theta: np.ndarray) -> np.ndarray:
+def e_c(theta: Array) -> Array:
     # Table 1: angular error e_c(theta) = 1 - cos(theta)
-    return 1.0 - np.cos(theta)
+    return 1.0 - namespace(theta).cos(theta)
 
 
-def wrap_angle(theta: np.ndarray) -> np.ndarray:
+def wrap_angle(theta: Array) -> Array:
     """Angle in [-pi, pi]; exact (no rounding) for angles already in range."""
-    return theta - 2.0 * np.pi * np.round(theta / (2.0 * np.pi))
+    return theta - 2.0 * math.pi * namespace(theta).round(theta / (2.0 * math.pi))
 
 
 @dataclass(frozen=True)
@@ -199,16 +239,17 @@ class Task:
     episode_steps: int  # control steps per episode (time-out)
     eval_bank_size: int  # paper: 128 (640 for humanoid)
     goal_dim: int
-    observe: Callable[[PhysState, bool], np.ndarray]  # (state, with_velocity) -> obs
-    reward_terms: Callable[[PhysState], Tuple[np.ndarray, np.ndarray]]  # -> (r0, e_v), Table 1
-    success: Callable[[PhysState], np.ndarray]  # Table 4 predicate C_{i,t}
-    sample_initial: Callable[[np.random.Generator, int], Tuple[np.ndarray, np.ndarray, np.ndarray]]
-    terminated: Optional[Callable[[PhysState], np.ndarray]]  # None: no termination (time-outs only)
+    observe: Callable[[PhysState, bool], Array]  # (state, with_velocity) -> obs
+    reward_terms: Callable[[PhysState], Tuple[Array, Array]]  # -> (r0, e_v), Table 1
+    success: Callable[[PhysState], Array]  # Table 4 predicate C_{i,t}
+    # (rng, n) -> (qpos, qvel, goal); rng: a numpy Generator (float64 arrays) or a TorchGenerator (its tensors)
+    sample_initial: Callable[[Any, int], Tuple[Array, Array, Array]]
+    terminated: Optional[Callable[[PhysState], Array]]  # None: no termination (time-outs only)
     speed_limit: Optional[np.ndarray]  # per-dof |qvel| clamp after each control step (PhysX-style max joint velocity)
     cpu_preset: Dict[str, object]  # per-task overrides of CPU_PRESET
     # named parts of the success predicate whose occupancies evaluation also reports (Fig. 6: P_pR, P_v); when set,
     # the env takes C as their conjunction, which `success` must equal
-    success_parts: Optional[Callable[[PhysState], Dict[str, np.ndarray]]] = None
+    success_parts: Optional[Callable[[PhysState], Dict[str, Array]]] = None
     # reward of a terminating step per unit of 1 / (1 - gamma): the step's reward is replaced by
     # fall_reward_rate / (1 - gamma), the value of paying fall_reward_rate for ever (see humanoid_task)
     fall_reward_rate: float = 0.0
@@ -237,36 +278,38 @@ def planar_task(
     first_hinge = 1 if cart else 0
 
     def absolute_angles(qpos):  # theta1, theta2a = theta1 + theta2, ...
-        return np.cumsum(qpos[:, first_hinge : first_hinge + n_links], axis=1)
+        return namespace(qpos).cumulative_sum(qpos[:, first_hinge : first_hinge + n_links], axis=1)
 
     def observe(s: PhysState, with_velocity: bool):
-        hinge = s.qpos[:, first_hinge:]
-        parts = ([s.qpos[:, :1]] if cart else []) + [np.cos(hinge), np.sin(hinge)]  # wrap-safe angles
+        xp, hinge = namespace(s.qpos), s.qpos[:, first_hinge:]
+        parts = ([s.qpos[:, :1]] if cart else []) + [xp.cos(hinge), xp.sin(hinge)]  # wrap-safe angles
         if with_velocity:
             parts.append(s.qvel)
-        return np.concatenate(parts, axis=1)
+        return xp.concat(parts, axis=1)
 
     def reward_terms(s: PhysState):
         # Table 1: r0 = offset - 3 * sum_i e_c(absolute angle i); e_v = sum of squared joint velocities
         # (acrobot/pendubot: th1'^2 + th2'^2; cartpole: v_c^2 + th'^2; double cart: v_c^2 + th1'^2 + th2'^2)
-        r0 = r0_offset - 3.0 * e_c(absolute_angles(s.qpos)).sum(axis=1)
-        e_v = np.square(s.qvel).sum(axis=1)
+        xp = namespace(s.qpos)
+        r0 = r0_offset - 3.0 * xp.sum(e_c(absolute_angles(s.qpos)), axis=1)
+        e_v = xp.sum(xp.square(s.qvel), axis=1)
         return r0, e_v
 
     def success(s: PhysState):
         # Table 4: every absolute angle within 0.15 rad of upright and every joint speed (cart included) < 0.5
-        angles_ok = (np.abs(wrap_angle(absolute_angles(s.qpos))) < 0.15).all(axis=1)
-        return angles_ok & (np.abs(s.qvel) < 0.5).all(axis=1)
+        xp = namespace(s.qpos)
+        angles_ok = xp.all(xp.abs(wrap_angle(absolute_angles(s.qpos))) < 0.15, axis=1)
+        return angles_ok & xp.all(xp.abs(s.qvel) < 0.5, axis=1)
 
-    def sample_initial(rng: np.random.Generator, n: int):
+    def sample_initial(rng, n: int):
         # swing-up starts: near hanging down (theta1 = pi), randomized angles and velocities
         nq = n_links + first_hinge
         qpos = rng.uniform(-init_noise, init_noise, size=(n, nq))
-        qpos[:, first_hinge] += np.pi
+        qpos[:, first_hinge] += math.pi
         if cart:
             qpos[:, 0] = rng.uniform(-cart_noise, cart_noise, size=n)
         qvel = rng.uniform(-init_noise, init_noise, size=(n, nq))
-        return qpos, qvel, np.zeros((n, 0))
+        return qpos, qvel, zeros(qpos, (n, 0))
 
     return Task(
         name=name,
@@ -287,31 +330,51 @@ def planar_task(
     )
 
 
-def quat_to_matrix(quat: np.ndarray) -> np.ndarray:
+def quat_to_matrix(quat: Array) -> Array:
     """Rotation matrices (N, 3, 3) of unit quaternions (N, 4) in MuJoCo's (w, x, y, z) order (body to world)."""
-    w, x, y, z = quat[:, 0], quat[:, 1], quat[:, 2], quat[:, 3]
-    return np.stack(
+    xp, (w, x, y, z) = namespace(quat), (quat[:, 0], quat[:, 1], quat[:, 2], quat[:, 3])
+    return xp.stack(
         [
-            np.stack([1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)], axis=1),
-            np.stack([2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)], axis=1),
-            np.stack([2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)], axis=1),
+            xp.stack([1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)], axis=1),
+            xp.stack([2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)], axis=1),
+            xp.stack([2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)], axis=1),
         ],
         axis=1,
     )
 
 
-def matrix_to_quat(rot: np.ndarray) -> np.ndarray:
-    """Unit quaternions (N, 4), (w, x, y, z) with w >= 0, of rotation matrices (N, 3, 3)."""
-    quat = np.empty((len(rot), 4))
-    for i, r in enumerate(rot):  # only at resets; mujoco's converter is exact and handles every branch
-        mujoco.mju_mat2Quat(quat[i], r.ravel())
-    return quat * np.where(quat[:, :1] < 0, -1.0, 1.0)
+def matrix_to_quat(rot: Array) -> Array:
+    """Unit quaternions (N, 4), (w, x, y, z) with w >= 0, of rotation matrices (N, 3, 3): mujoco's mju_mat2Quat
+    (Shepperd's method: the branch of the largest component, then normalized), batched; bit-identical to it on
+    float64 (tests/test_tasks.py)."""
+    xp, m = namespace(rot), [rot[:, i // 3, i % 3] for i in range(9)]
+    branches = [  # (is this the branch, (w, x, y, z)) in mju_mat2Quat's order
+        (m[0] + m[4] + m[8] > 0, (0, 1 + m[0] + m[4] + m[8], m[7] - m[5], m[2] - m[6], m[3] - m[1])),
+        ((m[0] > m[4]) & (m[0] > m[8]), (1, 1 + m[0] - m[4] - m[8], m[7] - m[5], m[1] + m[3], m[2] + m[6])),
+        (m[4] > m[8], (2, 1 - m[0] + m[4] - m[8], m[2] - m[6], m[1] + m[3], m[5] + m[7])),
+        (True, (3, 1 - m[0] - m[4] + m[8], m[3] - m[1], m[2] + m[6], m[5] + m[7])),
+    ]
+    quat, taken = (
+        zeros(rot, (rot.shape[0], 4)),
+        xp.zeros(rot.shape[0], dtype=xp.bool, device=array_api_compat.device(rot)),
+    )
+    for condition, (k, radicand, *others) in branches:
+        use = ~taken & condition
+        q_k = 0.5 * xp.sqrt(xp.clip(radicand, 0.0, None))
+        safe = xp.where(use, q_k, constant(q_k, 1.0))
+        parts = [0.25 * other / safe for other in others]
+        parts.insert(k, q_k)
+        quat = xp.where(use[:, None], xp.stack(parts, axis=1), quat)
+        taken = taken | use
+    norm = xp.sqrt(xp.sum(quat * quat, axis=1, keepdims=True))  # mju_normalize4: only when |norm - 1| > mjMINVAL
+    quat = xp.where(xp.abs(norm - 1) > 1e-15, quat * (1 / norm), quat)
+    return quat * xp.where(quat[:, :1] < 0, constant(quat, -1.0), constant(quat, 1.0))
 
 
-def geodesic_angle(rot_a: np.ndarray, rot_b: np.ndarray) -> np.ndarray:
+def geodesic_angle(rot_a: Array, rot_b: Array) -> Array:
     """Rotation angle of rot_a^T rot_b in [0, pi]: the geodesic orientation distance d_R (Table 4)."""
-    cos = (np.einsum("nij,nij->n", rot_a, rot_b) - 1.0) / 2.0
-    return np.arccos(np.clip(cos, -1.0, 1.0))
+    cos = (einsum("nij,nij->n", rot_a, rot_b) - 1.0) / 2.0
+    return namespace(cos).acos(namespace(cos).clip(cos, -1.0, 1.0))
 
 
 def quadcopter_task(cpu_preset) -> Task:
@@ -324,39 +387,41 @@ def quadcopter_task(cpu_preset) -> Task:
 
     def body_frame(s: PhysState):
         rot = quat_to_matrix(s.qpos[:, 3:7])
-        v_body = np.einsum("nji,nj->ni", rot, s.qvel[:, :3])  # R^T v
+        v_body = einsum("nji,nj->ni", rot, s.qvel[:, :3])  # R^T v
         return rot, v_body, s.qvel[:, 3:6]
 
     def observe(s: PhysState, with_velocity: bool):
         rot, v_body, omega = body_frame(s)
         gravity_body = -rot[:, 2, :]  # R^T (0, 0, -1)
         heading = rot[:, :, 0]  # body x axis in the world frame: the yaw that e_R penalizes (not in Isaac Lab's obs)
-        goal_body = np.einsum("nji,nj->ni", rot, s.goal - s.qpos[:, :3])
-        return np.concatenate(([v_body, omega] if with_velocity else []) + [gravity_body, heading, goal_body], axis=1)
+        goal_body = einsum("nji,nj->ni", rot, s.goal - s.qpos[:, :3])
+        parts = ([v_body, omega] if with_velocity else []) + [gravity_body, heading, goal_body]
+        return namespace(rot).concat(parts, axis=1)
 
     def reward_terms(s: PhysState):
         # Table 1: r0 = 1 - 3 tanh(d_p / 0.8) - e_R, e_R = 1 - (q . q*)^2; e_v = ||v_body||^2
-        _, v_body, _ = body_frame(s)
-        d_p = np.linalg.norm(s.goal - s.qpos[:, :3], axis=1)
-        e_rot = 1.0 - np.square(s.qpos[:, 3])  # q* = (1, 0, 0, 0): q . q* = qw
-        return 1.0 - 3.0 * np.tanh(d_p / 0.8) - e_rot, np.square(v_body).sum(axis=1)
+        xp, (_, v_body, _) = namespace(s.qpos), body_frame(s)
+        d_p = xp.linalg.vector_norm(s.goal - s.qpos[:, :3], axis=1)
+        e_rot = 1.0 - xp.square(s.qpos[:, 3])  # q* = (1, 0, 0, 0): q . q* = qw
+        return 1.0 - 3.0 * xp.tanh(d_p / 0.8) - e_rot, xp.sum(xp.square(v_body), axis=1)
 
     def success(s: PhysState):
         # Table 4: d_p < 0.10 m, ||v_body|| < 0.20 m/s, ||omega_body|| < 0.30 rad/s, tilt < 0.15 rad
-        rot, v_body, omega = body_frame(s)
-        tilt = np.arccos(np.clip(rot[:, 2, 2], -1.0, 1.0))
+        xp, (rot, v_body, omega) = namespace(s.qpos), body_frame(s)
+        tilt = xp.acos(xp.clip(rot[:, 2, 2], -1.0, 1.0))
         return (
-            (np.linalg.norm(s.goal - s.qpos[:, :3], axis=1) < 0.10)
-            & (np.linalg.norm(v_body, axis=1) < 0.20)
-            & (np.linalg.norm(omega, axis=1) < 0.30)
+            (xp.linalg.vector_norm(s.goal - s.qpos[:, :3], axis=1) < 0.10)
+            & (xp.linalg.vector_norm(v_body, axis=1) < 0.20)
+            & (xp.linalg.vector_norm(omega, axis=1) < 0.30)
             & (tilt < 0.15)
         )
 
-    def sample_initial(rng: np.random.Generator, n: int):
+    def sample_initial(rng, n: int):
         # Isaac Lab: start at rest at (0, 0, 0.5), level; goal xy ~ U(-2, 2) m, z ~ U(0.5, 1.5) m
-        qpos = np.tile([0.0, 0.0, 0.5, 1.0, 0.0, 0.0, 0.0], (n, 1))
-        goal = np.concatenate([rng.uniform(-2.0, 2.0, (n, 2)), rng.uniform(0.5, 1.5, (n, 1))], axis=1)
-        return qpos, np.zeros((n, 6)), goal
+        goal_xy, goal_z = rng.uniform(-2.0, 2.0, (n, 2)), rng.uniform(0.5, 1.5, (n, 1))
+        xp, goal = namespace(goal_xy), namespace(goal_xy).concat([goal_xy, goal_z], axis=1)
+        qpos = xp.tile(constant(goal, [[0.0, 0.0, 0.5, 1.0, 0.0, 0.0, 0.0]]), (n, 1))
+        return qpos, zeros(goal, (n, 6)), goal
 
     return Task(
         name="quadcopter",
@@ -408,21 +473,36 @@ PANDA_LIMITS = np.array(
 PANDA_MAX_SPEED = np.array([2.175] * 4 + [2.61] * 3)  # rad/s, franka_ros (Isaac Lab 2.x velocity limits)
 
 
-def panda_hand_pose(q: np.ndarray) -> Tuple[np.ndarray, np.ndarray]:
+PANDA_ROT_X = [  # RotX(alpha_{i-1}) of each DH row
+    np.array([[1, 0, 0], [0, np.cos(alpha), -np.sin(alpha)], [0, np.sin(alpha), np.cos(alpha)]])
+    for alpha in PANDA_DH[:, 2]
+]
+PANDA_HAND_ROT = np.array(  # RotZ(PANDA_HAND_YAW)
+    [
+        [np.cos(PANDA_HAND_YAW), -np.sin(PANDA_HAND_YAW), 0.0],
+        [np.sin(PANDA_HAND_YAW), np.cos(PANDA_HAND_YAW), 0.0],
+        [0.0, 0.0, 1.0],
+    ]
+)
+
+
+def panda_hand_pose(q: Array) -> Tuple[Array, Array]:
     """Hand position (N, 3) and rotation (N, 3, 3) in the base frame, for joint angles q (N, 7)."""
-    n = len(q)
-    rot, pos = np.tile(np.eye(3), (n, 1, 1)), np.zeros((n, 3))
-    for (a, d, alpha), theta in zip(PANDA_DH, q.T):
-        ca_, sa = np.cos(alpha), np.sin(alpha)
-        rot_x = np.array([[1, 0, 0], [0, ca_, -sa], [0, sa, ca_]])
-        ct, st, zero, one = np.cos(theta), np.sin(theta), np.zeros(n), np.ones(n)
-        rot_z = np.stack([np.stack([ct, -st, zero], 1), np.stack([st, ct, zero], 1), np.stack([zero, zero, one], 1)], 1)
-        pos = pos + rot @ np.array([a, 0.0, 0.0])  # TransX(a) after the previous frame
-        rot = rot @ rot_x @ rot_z
+    xp, n = namespace(q), q.shape[0]
+    rot, pos = xp.tile(constant(q, np.eye(3)[None]), (n, 1, 1)), zeros(q, (n, 3))
+    for i, (a, d, _) in enumerate(PANDA_DH.tolist()):
+        theta = q[:, i]
+        ct, st = xp.cos(theta), xp.sin(theta)
+        zero, one = xp.zeros_like(ct), xp.ones_like(ct)
+        rot_z = xp.stack(
+            [xp.stack([ct, -st, zero], axis=1), xp.stack([st, ct, zero], axis=1), xp.stack([zero, zero, one], axis=1)],
+            axis=1,
+        )
+        pos = pos + rot @ constant(q, [a, 0.0, 0.0])  # TransX(a) after the previous frame
+        rot = rot @ constant(q, PANDA_ROT_X[i]) @ rot_z
         pos = pos + rot[:, :, 2] * d  # TransZ(d)
     pos = pos + rot[:, :, 2] * PANDA_FLANGE
-    c, s_ = np.cos(PANDA_HAND_YAW), np.sin(PANDA_HAND_YAW)
-    return pos, rot @ np.array([[c, -s_, 0.0], [s_, c, 0.0], [0.0, 0.0, 1.0]])
+    return pos, rot @ constant(q, PANDA_HAND_ROT)
 
 
 def franka_task(target: str, cpu_preset) -> Task:
@@ -434,42 +514,45 @@ def franka_task(target: str, cpu_preset) -> Task:
 
     def errors(s: PhysState):
         pos, rot = panda_hand_pose(s.qpos)
-        d_p = np.linalg.norm(pos - s.goal[:, 7:10], axis=1)
+        d_p = namespace(pos).linalg.vector_norm(pos - s.goal[:, 7:10], axis=1)
         d_rot = geodesic_angle(rot, quat_to_matrix(s.goal[:, 10:14]))
         return d_p, d_rot
 
     def observe(s: PhysState, with_velocity: bool):
-        return np.concatenate([s.qpos] + ([s.qvel] if with_velocity else []) + [s.goal[:, 7:14], s.goal[:, :7]], 1)
+        parts = [s.qpos] + ([s.qvel] if with_velocity else []) + [s.goal[:, 7:14], s.goal[:, :7]]
+        return namespace(s.qpos).concat(parts, axis=1)
 
     def reward_terms(s: PhysState):
         # Table 1 / eqs. of Fig. 6: Full r0 = 1 - 3 tanh(d_p / 0.8) - 3 e_q, e_q = sqrt(mean_j (q_j - q*_j)^2);
         # Partial r0 = 1 - 3 tanh(d_p / 0.8) - 3 d_R / pi; e_v = ||qdot||^2
-        d_p, d_rot = errors(s)
+        xp, (d_p, d_rot) = namespace(s.qpos), errors(s)
         if target == "full":
-            config_error = np.sqrt(np.mean(np.square(s.qpos - s.goal[:, :7]), axis=1))
+            config_error = xp.sqrt(xp.mean(xp.square(s.qpos - s.goal[:, :7]), axis=1))
         else:
-            config_error = d_rot / np.pi
-        return 1.0 - 3.0 * np.tanh(d_p / 0.8) - 3.0 * config_error, np.square(s.qvel).sum(axis=1)
+            config_error = d_rot / math.pi
+        return 1.0 - 3.0 * xp.tanh(d_p / 0.8) - 3.0 * config_error, xp.sum(xp.square(s.qvel), axis=1)
 
     def success_parts(s: PhysState):
         # Table 4: C_p (d_p < 0.05 m), C_R (d_R < 0.20 rad), C_v (||qdot|| < 0.25 rad/s); Fig. 6: P_pR, P_v
         d_p, d_rot = errors(s)
-        return {"P_pR": (d_p < 0.05) & (d_rot < 0.20), "P_v": np.linalg.norm(s.qvel, axis=1) < 0.25}
+        return {"P_pR": (d_p < 0.05) & (d_rot < 0.20), "P_v": namespace(d_p).linalg.vector_norm(s.qvel, axis=1) < 0.25}
 
     def success(s: PhysState):
         parts = success_parts(s)
         return parts["P_pR"] & parts["P_v"]
 
-    def sample_initial(rng: np.random.Generator, n: int):
+    def sample_initial(rng, n: int):
         # start: Isaac Lab's reset_joints_by_scale, q = q_default * U(0.5, 1.5) clamped to the limits, at rest.
         # target posture: q_default + U(-0.5, 0.5) rad per joint, joint 7 (hand yaw) over its whole range (Isaac Lab
         # samples the hand yaw in [-pi, pi]); all within the limits minus 0.05 rad.
-        qpos = np.clip(PANDA_DEFAULT * rng.uniform(0.5, 1.5, (n, 7)), PANDA_LIMITS[:, 0], PANDA_LIMITS[:, 1])
+        scale = rng.uniform(0.5, 1.5, (n, 7))
+        xp, c = namespace(scale), lambda value: constant(scale, value)
+        qpos = xp.clip(c(PANDA_DEFAULT) * scale, c(PANDA_LIMITS[:, 0]), c(PANDA_LIMITS[:, 1]))
         lo, hi = PANDA_LIMITS[:, 0] + 0.05, PANDA_LIMITS[:, 1] - 0.05
-        q_target = np.clip(PANDA_DEFAULT + rng.uniform(-0.5, 0.5, (n, 7)), lo, hi)
-        q_target[:, 6] = rng.uniform(lo[6], hi[6], n)
+        q_target = xp.clip(c(PANDA_DEFAULT) + rng.uniform(-0.5, 0.5, (n, 7)), c(lo), c(hi))
+        q_target[:, 6] = rng.uniform(float(lo[6]), float(hi[6]), n)
         pos, rot = panda_hand_pose(q_target)
-        return qpos, np.zeros((n, 7)), np.concatenate([q_target, pos, matrix_to_quat(rot)], axis=1)
+        return qpos, zeros(scale, (n, 7)), xp.concat([q_target, pos, matrix_to_quat(rot)], axis=1)
 
     return Task(
         name="franka",
@@ -489,13 +572,13 @@ def franka_task(target: str, cpu_preset) -> Task:
     )
 
 
-def pseudo_huber(x: np.ndarray) -> np.ndarray:
+def pseudo_huber(x: Array) -> Array:
     """sqrt(1 + x^2) - 1: quadratic near 0, linear far away."""
-    return np.sqrt(1.0 + np.square(x)) - 1.0
+    return namespace(x).sqrt(1.0 + namespace(x).square(x)) - 1.0
 
 
-def logistic(x: np.ndarray) -> np.ndarray:
-    return 0.5 * (1.0 + np.tanh(0.5 * x))  # sigma(x) = 1 / (1 + e^-x), overflow-free
+def logistic(x: Array) -> Array:
+    return 0.5 * (1.0 + namespace(x).tanh(0.5 * x))  # sigma(x) = 1 / (1 + e^-x), overflow-free
 
 
 HUMANOID_FALL_HEIGHT = 0.8  # m, torso height below which the humanoid has fallen (Isaac Lab's termination_height)
@@ -543,37 +626,40 @@ def humanoid_task(cpu_preset, paper_preset) -> Task:
     def features(s: PhysState):
         """Torso rotation, horizontal facing unit vector, vector and distance to the target, heading_proj (cosine
         of the angle between facing and target direction) and joint positions scaled to [-1, 1] over their ranges."""
-        rot = quat_to_matrix(s.qpos[:, 3:7])
+        xp, rot = namespace(s.qpos), quat_to_matrix(s.qpos[:, 3:7])
         forward = rot[:, :2, 0]  # torso x axis, horizontal part
-        forward = forward / np.maximum(np.linalg.norm(forward, axis=1, keepdims=True), 1e-9)
+        forward = forward / xp.maximum(xp.linalg.vector_norm(forward, axis=1, keepdims=True), 1e-9)
         to_target = s.goal - s.qpos[:, :2]
-        d_xy = np.linalg.norm(to_target, axis=1)
-        heading_proj = (forward * to_target).sum(axis=1) / np.maximum(d_xy, 1e-9)
-        joint_scaled = 2.0 * (s.qpos[:, 7:] - joint_lo) / (joint_hi - joint_lo) - 1.0
+        d_xy = xp.linalg.vector_norm(to_target, axis=1)
+        heading_proj = xp.sum(forward * to_target, axis=1) / xp.maximum(d_xy, 1e-9)
+        lo, hi = constant(s.qpos, joint_lo), constant(s.qpos, joint_hi)
+        joint_scaled = 2.0 * (s.qpos[:, 7:] - lo) / (hi - lo) - 1.0
         return rot, forward, to_target, d_xy, heading_proj, joint_scaled
 
     def braking_gate(d_xy):
         # paper: b(d) = 1[d <= 0.55] clip((0.55 - d) / 0.20, 0, 1)
-        return (d_xy <= 0.55) * np.clip((0.55 - d_xy) / 0.20, 0.0, 1.0)
+        xp = namespace(d_xy)
+        return xp.astype(d_xy <= 0.55, d_xy.dtype) * xp.clip((0.55 - d_xy) / 0.20, 0.0, 1.0)
 
     def stand_error(s: PhysState, rot):
         # paper: e_stand, a zeroth-order pseudo-Huber combination of root orientation, calibrated root height,
         # joint-mean error and joint-max error
-        joints = np.abs(s.qpos[:, 7:])
-        x = np.stack(
+        xp = namespace(rot)
+        joints = xp.abs(s.qpos[:, 7:])
+        x = xp.stack(
             [
-                np.arccos(np.clip(rot[:, 2, 2], -1.0, 1.0)) / 0.3,
+                xp.acos(xp.clip(rot[:, 2, 2], -1.0, 1.0)) / 0.3,
                 (s.qpos[:, 2] - stand_height) / 0.15,
-                joints.mean(axis=1) / 0.3,
-                joints.max(axis=1) / 0.8,
+                xp.mean(joints, axis=1) / 0.3,
+                xp.max(joints, axis=1) / 0.8,
             ],
             axis=1,
         )
-        return pseudo_huber(np.clip(x, -3.0, 3.0)).mean(axis=1)
+        return xp.mean(pseudo_huber(xp.clip(x, -3.0, 3.0)), axis=1)
 
     def observe(s: PhysState, with_velocity: bool):
-        rot, forward, to_target, d_xy, heading_proj, joint_scaled = features(s)
-        target_heading_frame = np.stack(
+        xp, (rot, forward, to_target, d_xy, heading_proj, joint_scaled) = namespace(s.qpos), features(s)
+        target_heading_frame = xp.stack(
             [
                 forward[:, 0] * to_target[:, 0] + forward[:, 1] * to_target[:, 1],
                 forward[:, 0] * to_target[:, 1] - forward[:, 1] * to_target[:, 0],
@@ -582,7 +668,7 @@ def humanoid_task(cpu_preset, paper_preset) -> Task:
         )
         parts = [s.qpos[:, 2:3]]
         if with_velocity:
-            v_body = np.einsum("nji,nj->ni", rot, s.qvel[:, :3])
+            v_body = einsum("nji,nj->ni", rot, s.qvel[:, :3])
             parts += [v_body, HUMANOID_OMEGA_SCALE * s.qvel[:, 3:6]]
         parts += [
             -rot[:, 2, :],
@@ -594,54 +680,54 @@ def humanoid_task(cpu_preset, paper_preset) -> Task:
         ]
         if with_velocity:
             parts.append(HUMANOID_QVEL_SCALE * s.qvel[:, 6:])
-        return np.concatenate(parts, axis=1)
+        return xp.concat(parts, axis=1)
 
     def reward_terms(s: PhysState):
         # Table 1: r0 = r_default,ZO - alpha(d) tanh(d / s_p) + 2 sigma((0.35 - d) / 0.04) - 3 b(d) e_stand;
         # e_v = ||v_root||^2 + ||s_omega omega_root||^2 + sum ||s_q qdot||^2
-        rot, _, _, d_xy, heading_proj, joint_scaled = features(s)
-        up_proj = rot[:, 2, 2]
-        ctrl = s.ctrl if s.ctrl is not None else np.zeros((len(s.qpos), len(joint_lo)))
+        xp, (rot, _, _, d_xy, heading_proj, joint_scaled) = namespace(s.qpos), features(s)
+        up_proj, dtype = rot[:, 2, 2], s.qpos.dtype
+        ctrl = s.ctrl if s.ctrl is not None else zeros(s.qpos, (s.qpos.shape[0], len(joint_lo)))
         gate = braking_gate(d_xy)
-        heading = 0.5 * np.minimum(1.0, heading_proj / 0.8)
+        heading = 0.5 * xp.minimum(1.0, heading_proj / 0.8)
         r_default_zo = (
             HUMANOID_ALIVE
-            + 0.1 * (up_proj > 0.93)
+            + 0.1 * xp.astype(up_proj > 0.93, dtype)
             + (1.0 - gate) * heading
-            - 0.01 * np.square(ctrl).sum(axis=1)
-            - (joint_scaled > 0.98).sum(axis=1)
+            - 0.01 * xp.sum(xp.square(ctrl), axis=1)
+            - xp.sum(xp.astype(joint_scaled > 0.98, dtype), axis=1)
         )
         r0 = (
             r_default_zo
-            - (2.0 - gate) * np.tanh(d_xy / 1.0)
+            - (2.0 - gate) * xp.tanh(d_xy / 1.0)
             + 2.0 * logistic((0.35 - d_xy) / 0.04)
             - 3.0 * gate * stand_error(s, rot)
         )
         e_v = (
-            np.square(s.qvel[:, :3]).sum(axis=1)
-            + np.square(HUMANOID_OMEGA_SCALE * s.qvel[:, 3:6]).sum(axis=1)
-            + np.square(HUMANOID_QVEL_SCALE * s.qvel[:, 6:]).sum(axis=1)
+            xp.sum(xp.square(s.qvel[:, :3]), axis=1)
+            + xp.sum(xp.square(HUMANOID_OMEGA_SCALE * s.qvel[:, 3:6]), axis=1)
+            + xp.sum(xp.square(HUMANOID_QVEL_SCALE * s.qvel[:, 6:]), axis=1)
         )
         return r0, e_v
 
     def success(s: PhysState):
         # Table 4: d_xy < 0.35 m, ||v_root|| < 0.35 m/s, ||omega_root|| < 0.75 rad/s
-        d_xy = np.linalg.norm(s.goal - s.qpos[:, :2], axis=1)
+        norm = namespace(s.qpos).linalg.vector_norm
         return (
-            (d_xy < 0.35)
-            & (np.linalg.norm(s.qvel[:, :3], axis=1) < 0.35)
-            & (np.linalg.norm(s.qvel[:, 3:6], axis=1) < 0.75)
+            (norm(s.goal - s.qpos[:, :2], axis=1) < 0.35)
+            & (norm(s.qvel[:, :3], axis=1) < 0.35)
+            & (norm(s.qvel[:, 3:6], axis=1) < 0.75)
         )
 
     def fallen(s: PhysState):
         return s.qpos[:, 2] < HUMANOID_FALL_HEIGHT
 
-    def sample_initial(rng: np.random.Generator, n: int):
-        qpos = np.zeros((n, model.nq))
+    def sample_initial(rng, n: int):
+        distance, bearing = rng.uniform(0.75, 1.5, n), rng.uniform(-math.pi / 3, math.pi / 3, n)
+        xp, qpos = namespace(distance), zeros(distance, (n, model.nq))
         qpos[:, 2], qpos[:, 3] = stand_height, 1.0
-        distance, bearing = rng.uniform(0.75, 1.5, n), rng.uniform(-np.pi / 3, np.pi / 3, n)
-        goal = np.stack([distance * np.cos(bearing), distance * np.sin(bearing)], axis=1)
-        return qpos, np.zeros((n, model.nv)), goal
+        goal = xp.stack([distance * xp.cos(bearing), distance * xp.sin(bearing)], axis=1)
+        return qpos, zeros(distance, (n, model.nv)), goal
 
     return Task(
         name="humanoid",
