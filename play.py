@@ -194,7 +194,7 @@ def policy_configurations(cfg: dict, agent: Agent, num_starts: int) -> Tuple[np.
     no random generator of training is used."""
     task = task_of(cfg)
     starts = tuple(x[:num_starts] for x in eval_bank(task, cfg["eval_bank_size"]))
-    env = env_for(cfg, num_starts, sim_threads=1)
+    env = env_for(cfg, num_starts, sim_threads=1, sim="mujoco")  # frames need MjData: the C backend's states
     nq, stride = env.model.nq, frame_stride(task)
     device = next(agent.parameters()).device
     obs, _ = env.reset_to(*starts)
@@ -382,7 +382,7 @@ def main(argv=None) -> int:
     task = task_of(cfg)
     agent = make_agent(cfg, ckpt)
     torch.set_num_threads(os.cpu_count() or 1)  # as ppo_stabilize.py's default --torch-threads
-    env = env_for(cfg, cfg["eval_bank_size"], args.sim_threads)  # as train()'s eval_env
+    env = env_for(cfg, cfg["eval_bank_size"], args.sim_threads)  # as train()'s eval_env (a warp run's: on Warp's CPU)
     metrics = evaluate(agent, env, eval_bank(task, cfg["eval_bank_size"]), torch.device("cpu"), cfg["action_clip"])
     env.close()
     metrics.update(iteration=ckpt["iteration"], env_steps=ckpt["env_steps"], wall_s=ckpt["wall_s"])

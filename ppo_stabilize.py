@@ -44,6 +44,7 @@ TaskName = Literal["acrobot", "pendubot", "cartpole", "double_cartpole", "quadco
 FrankaTarget = Literal["full", "partial"]
 ObsMode = Literal["full", "no-velocity"]
 Preset = Literal["cpu", "paper", "cpu-long"]
+SimBackend = Literal["mujoco", "warp"]
 Activation = Literal["elu", "lrelu", "relu", "tanh"]
 OBS_MODES, PRESETS = get_args(ObsMode), get_args(Preset)
 
@@ -74,8 +75,12 @@ class Args:
     (issue 22's long runs of the hardest tasks)"""
     seed: int = 0
     """seed of torch, of the training environments' initial states and of the minibatch order"""
+    sim: SimBackend = "mujoco"
+    """physics backend: 'mujoco' (MuJoCo's C library on CPU threads, float64: every committed result) or 'warp'
+    (MuJoCo Warp, float32, on --device: a GPU for the paper's budget, or Warp's CPU device for tests;
+    ppo_stabilize_warp.py); part of the run's config and name when not 'mujoco'"""
     device: str = "cpu"
-    """torch device for networks and rollout storage ('cpu', 'cuda', 'cuda:1'); MuJoCo always runs on CPU threads"""
+    """torch device for networks and rollout storage ('cpu', 'cuda', 'cuda:1'); with --sim warp also the physics'"""
     run_name: Optional[str] = None
     """run folder name under --runs-dir; default: task, beta, cap, obs, preset, seed and a hash of the config"""
     runs_dir: str = "runs"
@@ -807,6 +812,7 @@ def task_of(cfg: dict) -> Task:
 # ----------------------------------------------------------------------------------------------------------------
 class StabilizeVecEnv(gym.vector.VectorEnv):
     metadata = {"autoreset_mode": gym.vector.AutoresetMode.SAME_STEP}  # the default; an instance may choose another
+    tensor_io = False  # numpy in and out (the warp backend takes and returns torch tensors)
 
     def __init__(
         self,
@@ -1011,10 +1017,18 @@ def eval_bank(task: Task, size: int):
     return task.sample_initial(np.random.default_rng(EVAL_BANK_SEED), size)
 
 
-def env_for(cfg: dict, num_envs: int, sim_threads: Optional[int] = None, seed: int = 0) -> "StabilizeVecEnv":
-    """The environment of a resolved config (task, observation, reward, discount), with num_envs copies."""
+def env_for(cfg: dict, num_envs: int, sim_threads: Optional[int] = None, seed: int = 0, device="cpu", sim=None):
+    """The environment of a resolved config (task, observation, reward, discount), with num_envs copies, on the
+    config's physics backend (or `sim`): a StabilizeVecEnv, or a ppo_stabilize_warp.WarpVecEnv on `device`."""
+    task, sim = task_of(cfg), sim or cfg.get("sim", "mujoco")
+    if sim == "warp":
+        import ppo_stabilize_warp
+
+        return ppo_stabilize_warp.WarpVecEnv(
+            task, num_envs, cfg["obs"], cfg["beta"], cfg["velocity_cap"], seed=seed, device=device, gamma=cfg["gamma"]
+        )
     return StabilizeVecEnv(
-        task_of(cfg),
+        task,
         num_envs,
         cfg["obs"],
         cfg["beta"],
@@ -1023,6 +1037,16 @@ def env_for(cfg: dict, num_envs: int, sim_threads: Optional[int] = None, seed: i
         sim_threads=sim_threads,
         gamma=cfg["gamma"],
     )
+
+
+def host(x) -> np.ndarray:
+    """A numpy array of an env output: itself (C backend) or the tensor copied to the host (warp backend)."""
+    return x.cpu().numpy() if isinstance(x, torch.Tensor) else x
+
+
+def env_actions(env, action: torch.Tensor):
+    """Actions as the env takes them: a numpy array (C backend) or the tensor on its device (warp backend)."""
+    return action if env.tensor_io else action.cpu().numpy()
 
 
 # ----------------------------------------------------------------------------------------------------------------
@@ -1041,6 +1065,11 @@ class EmpiricalNormalization(nn.Module):
         self.register_buffer("mean", torch.zeros(dim))
         self.register_buffer("var", torch.ones(dim))
         self.register_buffer("count", torch.zeros((), dtype=torch.long))
+        self._count = 0  # count on the host: the update's rate needs no device-to-host copy
+
+    def _load_from_state_dict(self, *args, **kwargs):
+        super()._load_from_state_dict(*args, **kwargs)
+        self._count = int(self.count)
 
     def forward(self, x):
         return (x - self.mean) / (self.var.sqrt() + self.eps)
@@ -1050,7 +1079,8 @@ class EmpiricalNormalization(nn.Module):
         # in-place add_ (what += does on a tensor) without nn.Module.__setattr__'s bookkeeping on every step
         n_b = x.shape[0]
         self.count.add_(n_b)
-        rate = n_b / self.count.item()
+        self._count += n_b
+        rate = n_b / self._count
         batch_mean, batch_var = x.mean(0), x.var(0, unbiased=False)
         delta = batch_mean - self.mean
         self.mean.add_(rate * delta)
@@ -1264,28 +1294,35 @@ def better_evaluation(new: dict, best: Optional[dict]) -> bool:
 @torch.no_grad()
 def evaluate(agent: Agent, env: StabilizeVecEnv, bank, device, action_clip: Optional[float]) -> dict:
     obs, _ = env.reset_to(*bank)
-    inside, r0_sum, ev_sum, running_steps, part_sums = [], 0.0, 0.0, 0, {}
-    # a diverged or terminated (fallen) trajectory is outside the set from then on; the env's autoreset restarts it,
-    # which must not count
-    diverged, fell = np.zeros(env.num_envs, dtype=bool), np.zeros(env.num_envs, dtype=bool)
+    outputs = []  # per step: the env's outputs that eq. 7 and the means need, in its array type
     with torch_threads_for(env.num_envs):  # a policy step on the bank's rows
         for _ in range(env.task.episode_steps):
             action = agent.act_deterministic(torch.as_tensor(obs, device=device))
             if action_clip is not None:
                 action = action.clamp(-action_clip, action_clip)
-            obs, _, terminated, _, info = env.step(action.cpu().numpy())
-            out_before = diverged | fell  # this step's C still counts for a trajectory that ends with it
-            diverged |= info["diverged"]
-            fell |= terminated
-            counted = ~out_before & ~info["diverged"]
-            inside.append(info["success"] & counted)
-            for name, part in info.get("success_parts", {}).items():  # Fig. 6: occupancies of parts of C
-                part_sums[name] = part_sums.get(name, 0.0) + float((part & counted).mean())
-            running = ~out_before  # mean r0 and e_v over the trajectories still in their first episode
-            if running.any():
-                r0_sum += info["r0"][running].mean()
-                ev_sum += info["e_v"][running].mean()
-                running_steps += 1
+            obs, _, terminated, _, info = env.step(env_actions(env, action))
+            parts = list(info.get("success_parts", {}).values())
+            outputs.append((info["success"], info["diverged"], terminated, info["r0"], info["e_v"], *parts))
+    stack = torch.stack if env.tensor_io else np.stack
+    success, diverged_at, terminated_at, r0_at, e_v_at, *parts_at = (host(stack(list(x))) for x in zip(*outputs))
+    part_names = list(info.get("success_parts", {}))
+    inside, r0_sum, ev_sum, running_steps, part_sums = [], 0.0, 0.0, 0, {}
+    # a diverged or terminated (fallen) trajectory is outside the set from then on; the env's autoreset restarts it,
+    # which must not count
+    diverged, fell = np.zeros(env.num_envs, dtype=bool), np.zeros(env.num_envs, dtype=bool)
+    for t in range(env.task.episode_steps):
+        out_before = diverged | fell  # this step's C still counts for a trajectory that ends with it
+        diverged |= diverged_at[t]
+        fell |= terminated_at[t]
+        counted = ~out_before & ~diverged_at[t]
+        inside.append(success[t] & counted)
+        for name, part in zip(part_names, parts_at):  # Fig. 6: occupancies of parts of C
+            part_sums[name] = part_sums.get(name, 0.0) + float((part[t] & counted).mean())
+        running = ~out_before  # mean r0 and e_v over the trajectories still in their first episode
+        if running.any():
+            r0_sum += r0_at[t][running].mean()
+            ev_sum += e_v_at[t][running].mean()
+            running_steps += 1
     metrics = success_metrics(np.stack(inside), env.dt)
     metrics.update(
         mean_r0=float(r0_sum / max(running_steps, 1)),
@@ -1358,6 +1395,8 @@ def resolve_config(args: Args) -> dict:
     for key in ("speed_limit", "cart_damping", "stop_success", "stop_dwell"):
         if cfg[key] is None:
             del cfg[key]
+    if cfg["sim"] == "mujoco":
+        del cfg["sim"]
     for key, value in preset.items():
         if cfg.get(key) is None:
             cfg[key] = value
@@ -1437,6 +1476,7 @@ def default_run_name(cfg: dict) -> str:
     task = cfg["task"] + (f"_{cfg['franka_target']}" if "franka_target" in cfg else "")
     task += f"_vmax{cfg['speed_limit']:g}" if "speed_limit" in cfg else ""
     task += f"_damp{cfg['cart_damping']:g}" if "cart_damping" in cfg else ""
+    task += f"_{cfg['sim']}" if "sim" in cfg else ""
     return f"{task}__beta{cfg['beta']:g}__cap{cap}__{cfg['obs']}__{cfg['preset']}__s{cfg['seed']}__{digest}"
 
 
@@ -1502,12 +1542,14 @@ def load_checkpoint(path: str, cfg: dict, flag: str = "--resume") -> dict:
             f"{flag} {path}: checkpoint observation size {ckpt['obs_dim']} (obs={saved['obs']!r}) "
             f"does not match {observation_dim(cfg)} (obs={cfg['obs']!r})"
         )
-    # both configs' keys: a flag absent unless set (--speed-limit, --cart-damping) must match too
-    differing = sorted(k for k in set(saved) | set(cfg) if k != "iterations" and saved.get(k) != cfg.get(k))
+    # both configs' keys: a flag absent unless set (--speed-limit, --cart-damping) must match too. --sim may change:
+    # both backends hold the same physics state (float32 on warp), so a run continues from it on the other one
+    may_change = ("iterations", "sim")
+    differing = sorted(k for k in set(saved) | set(cfg) if k not in may_change and saved.get(k) != cfg.get(k))
     if differing:
         raise ConfigError(
             f"{flag} {path}: config differs from the checkpoint's in {', '.join(differing)} "
-            f"(only --iterations may change when resuming)"
+            f"(only --iterations and --sim may change when resuming)"
         )
     ckpt["path"] = path
     return ckpt
@@ -1671,11 +1713,7 @@ def collect_rollout(
     running return and r0 sum and is updated in place. Returns (next obs, flat batch for ppo_update, rollout stats
     with the unnormalized advantages and episode boundaries, for logging and for probe_critic.py)."""
     T, N = buf["rewards"].shape
-    episode_return, episode_r0 = episode_sums  # views
-    r0_sum, ev_sum, finished_returns, finished_r0 = 0.0, 0.0, [], []
-    # the env's per-step outputs stay in numpy until the rollout ends: one conversion each instead of T small ones
-    rewards, terminated_all, truncated_all = (np.zeros((T, N), dtype) for dtype in (np.float32, bool, bool))
-    clip = cfg["action_clip"]
+    clip, outputs = cfg["action_clip"], []  # the env's per-step outputs, in its array type until the rollout ends
     with torch.inference_mode(), torch_threads_for(N):
         sigma = agent.action_std(buf["mu"][0])  # state-independent: one std for the whole rollout
         for t in range(T):
@@ -1683,21 +1721,28 @@ def collect_rollout(
             action = torch.normal(mean, sigma)  # = Normal(mean, sigma).sample(), the same draws
             buf["obs"][t], buf["actions"][t], buf["mu"][t], buf["values"][t] = obs_t, action, mean, value
             env_action = action if clip is None else action.clamp(-clip, clip)
-            next_obs, reward, terminated, truncated, info = env.step(env_action.cpu().numpy())
-            obs_t = torch.from_numpy(next_obs).to(device)
+            next_obs, reward, terminated, truncated, info = env.step(env_actions(env, env_action))
+            obs_t = torch.as_tensor(next_obs, device=device)
             agent.normalizer.update(obs_t)  # post-step observation, rollout only (rsl_rl §12)
-            rewards[t], terminated_all[t], truncated_all[t] = reward, terminated, truncated
-            episode_return += reward
-            episode_r0 += info["r0"]
-            r0_sum += info["r0"].mean()
-            ev_sum += info["e_v"].mean()
-            done = terminated | truncated
-            if done.any():
-                finished_returns.extend(episode_return[done].tolist())
-                finished_r0.extend(episode_r0[done].tolist())
-                episode_return[done] = 0.0
-                episode_r0[done] = 0.0
+            outputs.append((reward, terminated, truncated, info["r0"], info["e_v"]))
         last_values = agent.value(obs_t)
+    # one stack and (warp) one device-to-host copy per output, then the episode bookkeeping step by step
+    stack = torch.stack if env.tensor_io else np.stack
+    rewards, terminated_all, truncated_all, r0_all, e_v_all = (host(stack(list(x))) for x in zip(*outputs))
+    episode_return, episode_r0 = episode_sums  # views
+    r0_sum, ev_sum, finished_returns, finished_r0 = 0.0, 0.0, [], []
+    for t in range(T):
+        episode_return += rewards[t]
+        episode_r0 += r0_all[t]
+        r0_sum += r0_all[t].mean()
+        ev_sum += e_v_all[t].mean()
+        done = terminated_all[t] | truncated_all[t]
+        if done.any():
+            finished_returns.extend(episode_return[done].tolist())
+            finished_r0.extend(episode_r0[done].tolist())
+            episode_return[done] = 0.0
+            episode_r0[done] = 0.0
+    with torch.inference_mode(), torch_threads_for(N):
         # whole-rollout tensors, elementwise the same operations as step by step
         buf["sigma"][:] = sigma
         buf["log_prob"][:] = gaussian_log_prob(buf["actions"], buf["mu"], sigma).sum(-1)
@@ -1800,9 +1845,9 @@ def train(args: Args, cfg: dict, run_dir: str, ckpt: Optional[dict]) -> dict:
     threads = os.cpu_count() or 1
     torch.set_num_threads(args.torch_threads or threads)
     torch.manual_seed(cfg["seed"])
-    env = env_for(cfg, cfg["num_envs"], args.sim_threads, seed=cfg["seed"])
+    env = env_for(cfg, cfg["num_envs"], args.sim_threads, seed=cfg["seed"], device=device)
     bank = eval_bank(task_of(cfg), cfg["eval_bank_size"])
-    eval_env = env_for(cfg, cfg["eval_bank_size"], args.sim_threads)
+    eval_env = env_for(cfg, cfg["eval_bank_size"], args.sim_threads, device=device)
     obs_dim, act_dim = env.single_observation_space.shape[0], env.single_action_space.shape[0]
     agent = agent_for(cfg, obs_dim, act_dim).to(device)
     optimizer = torch.optim.Adam(agent.parameters(), lr=cfg["learning_rate"])
@@ -2019,6 +2064,7 @@ def run_summary(cfg, env_steps, wall_s, final, best, last_iteration, diverged_to
         run_dir=run_dir,
         machine=machine_description(),
         device=str(device),
+        sim=cfg.get("sim", "mujoco"),
     )
     if "stop_success" in cfg:  # cpu-long: did the stopping rule end the run, and at which iteration
         summary.update(stop_rule_met=stop_rule_met(cfg, best), last_iteration=last_iteration)
@@ -2063,6 +2109,10 @@ def main(argv=None) -> int:
             raise ConfigError(f"--device {args.device}: this machine has {torch.cuda.device_count()} CUDA device(s)")
         if device.type not in ("cpu", "cuda"):
             raise ConfigError(f"--device {args.device}: only cpu and cuda are supported")
+        if cfg.get("sim") == "warp":  # installed, and able to run the task's model
+            import ppo_stabilize_warp
+
+            ppo_stabilize_warp.load_model(task_of(cfg), device)
         run_dir, ckpt, finished = prepare_run(args, cfg)
         if finished is None:
             run_lock = lock_run_folder(run_dir)  # noqa: F841 (held until exit)
@@ -2081,4 +2131,5 @@ def main(argv=None) -> int:
 
 
 if __name__ == "__main__":
+    sys.modules.setdefault("ppo_stabilize", sys.modules["__main__"])  # ppo_stabilize_warp imports this module
     sys.exit(main())

@@ -3,6 +3,7 @@
 
   python benchmarks/ipopt_solve_time.py                                  # both plants, beta 0 / 1 / 10, start 0
   python benchmarks/ipopt_solve_time.py --tasks acrobot --betas 0 --starts 0 1 2 --out /tmp/ipopt_time.jsonl
+  python benchmarks/ipopt_solve_time.py --report results/speed/ipopt_solve_time.jsonl   # per-beta table (markdown)
 
 Every (plant, beta, start) is solved from the `hold` guess (the start state held, zero torque) with --jit and with
 --no-jit, one after the other, so that both see the same machine load; one JSON line per pair: iterations, IPOPT
@@ -36,10 +37,37 @@ class Args:
     """IPOPT iteration limit (the protocol's 1000)"""
     out: Optional[str] = None
     """also append the JSON lines to this file"""
+    report: Optional[str] = None
+    """solve nothing: print the per-(plant, beta) table of this file's JSON lines (mean solve seconds, jit and not,
+    over the solves IPOPT reports as converged, and over all)"""
+
+
+def report(path: str) -> str:
+    with open(path) as f:
+        rows = [json.loads(line) for line in f if line.strip()]
+    out = [
+        "| plant | β | starts | converged (jit) | mean iterations | jit: mean s, converged | jit: mean s, all | "
+        "no jit: mean s, all | no jit / jit |",
+        "|---|---|---|---|---|---|---|---|---|",
+    ]
+    for task, beta in sorted({(r["task"], r["beta"]) for r in rows}):
+        group = [r for r in rows if r["task"] == task and r["beta"] == beta]
+        ok = [r for r in group if r["jit_status"] == "Solve_Succeeded"]
+        mean = lambda xs: f"{sum(xs) / len(xs):.1f}" if xs else "–"  # noqa: E731
+        out.append(
+            f"| {task} | {beta:g} | {' '.join(str(r['start']) for r in group)} | {len(ok)} of {len(group)} | "
+            f"{mean([r['jit_iterations'] for r in group])} | {mean([r['jit_wall_s'] for r in ok])} | "
+            f"{mean([r['jit_wall_s'] for r in group])} | {mean([r['no_jit_wall_s'] for r in group])} | "
+            f"{mean([r['speedup'] for r in group])} |"
+        )
+    return "\n".join(out)
 
 
 def main(argv=None) -> int:
     args = ps.parse_cli(Args, argv)
+    if args.report is not None:
+        print(report(args.report))
+        return 0
     unknown = [t for t in args.tasks if t not in to.TASK_XML]
     if unknown or not args.starts or min(args.starts) < 0:
         print(
@@ -47,7 +75,8 @@ def main(argv=None) -> int:
             file=sys.stderr,
         )
         return 2
-    bank = to.hanging_bank(max(args.starts) + 1, 0)
+    # to_ipopt's default bank (its size fixes every start: the speeds are drawn after all the angles)
+    bank = to.hanging_bank(max(to.Args.bank_size, max(args.starts) + 1), 0)
     for task in args.tasks:
         plant = to.load_plant(task)
         nlps = {}

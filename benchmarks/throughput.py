@@ -29,10 +29,19 @@ The four measurements are interleaved, raw_long, raw_step, env, train, raw_long,
 change in machine load hits all of them alike; each figure is the median of the repeats, with its spread
 (max - min) / median. Ratios: env/raw_step, env/raw_long, train/env, train_physics/raw_step. One JSON line per task
 is printed last (and appended to --out).
+
+--sim warp --device D measures the MuJoCo Warp backend (ppo_stabilize_warp.py) the same way: raw_long is
+mujoco_warp.step called for all the substeps in a loop, raw_step the env's physics call once per control step (a
+CUDA graph on a GPU), env WarpVecEnv.step, train ppo_stabilize.py --sim warp --device D; the device is synchronized
+at the ends of every timed section. On a GPU, train_physics_us times only the launches (the training loop never
+waits for the device), so it is left out (NaN) there.
+
+  python benchmarks/throughput.py --all-tasks --sim warp --device cuda --num-envs 4096 --out /tmp/warp.jsonl
 """
 
 import contextlib
 import csv
+import importlib.metadata
 import io
 import json
 import math
@@ -73,9 +82,13 @@ class Args:
     """also append the JSON line(s) to this file"""
     markdown: bool = False
     """also print speed-table rows (docs/ppo_stabilize.md, Speed)"""
+    sim: ps.SimBackend = "mujoco"
+    """physics backend: 'mujoco' (C, CPU threads) or 'warp' (MuJoCo Warp on --device)"""
+    device: str = "cpu"
+    """torch (and, with --sim warp, Warp) device: cpu, cuda, cuda:1"""
 
 
-def train_once(task: str, num_envs: int, threads: int, iterations: int):
+def train_once(task: str, num_envs: int, threads: int, iterations: int, backend=("--sim", "mujoco")):
     """ppo_stabilize's own training loop in this process: (mean SPS column, MuJoCo call seconds per control step),
     both over the iterations after the first."""
     physics = []  # the training env's seconds inside MuJoCo, per rollout
@@ -106,6 +119,7 @@ def train_once(task: str, num_envs: int, threads: int, iterations: int):
             str(threads),
             "--eval-bank-size",
             "1",
+            *backend,
         ]
         train_args = tyro.cli(ps.Args, args=argv)
         cfg = ps.resolve_config(train_args)
@@ -187,10 +201,99 @@ def measure(task_name: str, args: Args) -> dict:
         machine=f"{platform.machine()} {os.cpu_count()} cores",
         mujoco=mujoco.__version__,
     )
+    return derived(rec, samples)  # mj_step_us: per thread, no call overhead
+
+
+def measure_warp(task_name: str, args: Args) -> dict:
+    """measure() for the MuJoCo Warp backend on args.device (see the module docstring)."""
+    import torch
+
+    import ppo_stabilize_warp as pw
+
+    threads = args.threads or os.cpu_count() or 1
+    torch.set_num_threads(threads)
+    device = torch.device(args.device)
+    task, N, S = ps.TASKS[task_name], args.num_envs, args.steps
+    env = pw.WarpVecEnv(task, N, device=device)
+    env.reset(seed=0)
+    wp, mjw, sub = env._wp, env._mjw, env.substeps
+    start_qpos, start_qvel = env.qpos.clone(), env.qvel.clone()
+    zeros = torch.zeros((N, env.model.nu), device=device)
+
+    def sync():
+        if device.type == "cuda":
+            torch.cuda.synchronize(device)
+
+    def restart():
+        env.qpos.copy_(start_qpos)
+        env.qvel.copy_(start_qvel)
+        env.ctrl.zero_()
+        sync()
+
+    def raw_long():
+        restart()
+        t = time.perf_counter()
+        with wp.ScopedDevice(env.wp_device):
+            for _ in range(S * sub):
+                mjw.step(env.warp_model, env.warp_data)
+        sync()
+        return time.perf_counter() - t
+
+    def raw_step():
+        restart()
+        t = time.perf_counter()
+        for _ in range(S):
+            env._physics()
+        sync()
+        return time.perf_counter() - t
+
+    def env_step():
+        env.reset(seed=0)
+        sync()
+        t = time.perf_counter()
+        for _ in range(S):
+            env.step(zeros)
+        sync()
+        return time.perf_counter() - t
+
+    samples = {k: [] for k in ("raw_long_sps", "raw_step_sps", "env_sps", "train_sps", "train_physics_us")}
+    backend = ("--sim", "warp", "--device", args.device)
+    for _ in range(args.repeats):
+        samples["raw_long_sps"].append(N * S / raw_long())
+        samples["raw_step_sps"].append(N * S / raw_step())
+        samples["env_sps"].append(N * S / env_step())
+        sps, physics_s, cfg = train_once(task_name, N, threads, args.train_iterations, backend)
+        samples["train_sps"].append(sps)
+        samples["train_physics_us"].append(physics_s * 1e6 if device.type == "cpu" else math.nan)
+    env.close()
+    rec = dict(
+        task=task_name,
+        sim="warp",
+        device=str(device),
+        device_name=torch.cuda.get_device_name(device) if device.type == "cuda" else platform.processor(),
+        num_envs=N,
+        threads=threads,
+        substeps=sub,
+        steps=S,
+        repeats=args.repeats,
+        train_num_steps=cfg["num_steps"],
+        train_hidden=cfg["hidden"],
+        train_iterations=args.train_iterations,
+        machine=f"{platform.machine()} {os.cpu_count()} cores",
+        mujoco=mujoco.__version__,
+        mujoco_warp=importlib.metadata.version("mujoco-warp"),
+        warp=wp.config.version,
+    )
+    return derived(rec, samples)
+
+
+def derived(rec: dict, samples: dict) -> dict:
+    """Medians, spreads and ratios of the samples, into rec."""
+    N, S, sub = rec["num_envs"], rec["steps"], rec["substeps"]
     for key, values in samples.items():
         rec[key] = float(np.median(values))
         rec[key.replace("_sps", "").replace("_us", "") + "_spread"] = float((max(values) - min(values)) / rec[key])
-    rec["mj_step_us"] = N * S / rec["raw_long_sps"] / (N * S * sub) * 1e6 * threads  # per thread, no call overhead
+    rec["mj_step_us"] = N * S / rec["raw_long_sps"] / (N * S * sub) * 1e6 * rec["threads"]
     rec["raw_step_us"] = 1e6 / rec["raw_step_sps"] * N  # one per-step call of all N envs
     rec["env_over_raw_step"] = rec["env_sps"] / rec["raw_step_sps"]
     rec["env_over_raw_long"] = rec["env_sps"] / rec["raw_long_sps"]
@@ -235,7 +338,7 @@ def main(args: Args):
         sys.exit("error: --repeats must be >= 1 and --train-iterations >= 2 (the first iteration is not timed)")
     records = []
     for name in tasks:
-        rec = measure(name, args)
+        rec = measure_warp(name, args) if args.sim == "warp" else measure(name, args)
         report(rec)
         line = json.dumps(rec)
         print(line)

@@ -1009,7 +1009,7 @@ def test_resume_with_another_config_is_refused_and_nothing_written(six_iteration
         assert ps.main([*SIX, "--runs-dir", str(tmp_path), "--resume", str(run), *flags]) == 2
         err = capsys.readouterr().err.strip()
         assert len(err.splitlines()) == 1, err
-        assert f"config differs from the checkpoint's in {differs} (only --iterations may change" in err, err
+        assert f"config differs from the checkpoint's in {differs} (only --iterations and --sim may change" in err, err
     # a run folder this user may not write (os.access stands in for the permission bits: tests run as root)
     with monkeypatch.context() as patch:
         real_access = os.access
