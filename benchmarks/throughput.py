@@ -76,6 +76,8 @@ class Args:
     """control steps per raw and env measurement"""
     train_iterations: int = 4
     """PPO iterations per training measurement (the first one is not timed)"""
+    train_num_steps: Optional[int] = None
+    """rollout length of the training measurement (None: the preset's 600)"""
     repeats: int = 3
     """interleaved repetitions of the four measurements; figures are their medians"""
     out: Optional[str] = None
@@ -88,7 +90,7 @@ class Args:
     """torch (and, with --sim warp, Warp) device: cpu, cuda, cuda:1"""
 
 
-def train_once(task: str, num_envs: int, threads: int, iterations: int, backend=("--sim", "mujoco")):
+def train_once(task: str, num_envs: int, threads: int, iterations: int, backend=("--sim", "mujoco"), num_steps=None):
     """ppo_stabilize's own training loop in this process: (mean SPS column, MuJoCo call seconds per control step),
     both over the iterations after the first."""
     physics = []  # the training env's seconds inside MuJoCo, per rollout
@@ -120,7 +122,7 @@ def train_once(task: str, num_envs: int, threads: int, iterations: int, backend=
             "--eval-bank-size",
             "1",
             *backend,
-        ]
+        ] + ([] if num_steps is None else ["--num-steps", str(num_steps)])
         train_args = tyro.cli(ps.Args, args=argv)
         cfg = ps.resolve_config(train_args)
         run_dir, _, _ = ps.prepare_run(train_args, cfg)
@@ -182,7 +184,7 @@ def measure(task_name: str, args: Args) -> dict:
         samples["raw_long_sps"].append(N * S / raw_long())
         samples["raw_step_sps"].append(N * S / raw_step())
         samples["env_sps"].append(N * S / env_step())
-        sps, physics_s, cfg = train_once(task_name, N, threads, args.train_iterations)
+        sps, physics_s, cfg = train_once(task_name, N, threads, args.train_iterations, num_steps=args.train_num_steps)
         samples["train_sps"].append(sps)
         samples["train_physics_us"].append(physics_s * 1e6)
     pool.close()
@@ -262,7 +264,7 @@ def measure_warp(task_name: str, args: Args) -> dict:
         samples["raw_long_sps"].append(N * S / raw_long())
         samples["raw_step_sps"].append(N * S / raw_step())
         samples["env_sps"].append(N * S / env_step())
-        sps, physics_s, cfg = train_once(task_name, N, threads, args.train_iterations, backend)
+        sps, physics_s, cfg = train_once(task_name, N, threads, args.train_iterations, backend, args.train_num_steps)
         samples["train_sps"].append(sps)
         samples["train_physics_us"].append(physics_s * 1e6 if device.type == "cpu" else math.nan)
     env.close()

@@ -347,5 +347,9 @@ def test_solve_time_benchmark_smoke(tmp_path, capsys):
     (row,) = [json.loads(line) for line in out.read_text().splitlines()]
     assert row["jit_status"] == row["no_jit_status"] == "Solve_Succeeded"
     assert row["jit_objective"] == pytest.approx(row["no_jit_objective"], rel=1e-6)
+    capsys.readouterr()
+    assert ipopt_solve_time.main(["--report", str(out)]) == 0  # the per-beta table of that line
+    table = capsys.readouterr().out.splitlines()
+    assert len(table) == 3 and table[2].startswith("| acrobot | 1 | 0 | 1 of 1 |"), table
     assert ipopt_solve_time.main(["--tasks", "cartpole"]) == 2
     assert capsys.readouterr().err.strip().splitlines()[-1].startswith("error: --tasks cartpole")

@@ -217,3 +217,18 @@ def test_bad_sim_input_is_one_line_exit_2_nothing_written(tmp_path, capsys, monk
     err = capsys.readouterr().err
     assert "--sim warp: task cartpole: MuJoCo Warp cannot run its model" in err and len(err.strip().splitlines()) == 1
     assert not runs.exists()
+
+
+def test_throughput_benchmark_on_warp_smoke(tmp_path):
+    sys.path.insert(0, os.path.join(ROOT, "tests"))
+    import test_throughput
+    import tyro
+
+    out = tmp_path / "t.jsonl"
+    argv = ["--task", "pendubot", "--sim", "warp", "--device", "cpu", *test_throughput.TINY, "--out", str(out)]
+    test_throughput.throughput.main(
+        tyro.cli(test_throughput.throughput.Args, args=argv + ["--repeats", "1", "--threads", "1"])
+    )
+    (rec,) = [json.loads(line) for line in out.read_text().splitlines()]
+    test_throughput.check_record(rec, "pendubot", repeats=1)
+    assert rec["sim"] == "warp" and rec["mujoco_warp"] == "4.0.0"

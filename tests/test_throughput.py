@@ -1,0 +1,35 @@
+"""Smoke test of benchmarks/throughput.py (a broken benchmark fails it): the four figures and their ratios of one
+tiny measurement, as the JSON line it appends to --out."""
+
+import json
+import os
+import sys
+
+import tyro
+
+ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+sys.path.insert(0, os.path.join(ROOT, "benchmarks"))
+import throughput  # noqa: E402
+
+TINY = ["--num-envs", "2", "--steps", "5", "--train-iterations", "2", "--train-num-steps", "8"]
+
+
+def check_record(rec: dict, task: str, repeats: int):
+    assert rec["task"] == task and rec["repeats"] == repeats and rec["train_num_steps"] == 8
+    for key in ("raw_long_sps", "raw_step_sps", "env_sps", "train_sps"):
+        assert rec[key] > 0 and rec[key.replace("_sps", "_spread")] >= 0, key
+    assert rec["env_over_raw_step"] == rec["env_sps"] / rec["raw_step_sps"]
+    assert rec["train_over_env"] == rec["train_sps"] / rec["env_sps"]
+
+
+def test_throughput_benchmark_smoke(tmp_path, capsys):
+    out = tmp_path / "t.jsonl"
+    throughput.main(
+        tyro.cli(
+            throughput.Args, args=["--task", "pendubot", *TINY, "--repeats", "2", "--threads", "1", "--out", str(out)]
+        )
+    )
+    (rec,) = [json.loads(line) for line in out.read_text().splitlines()]
+    check_record(rec, "pendubot", repeats=2)
+    assert rec["train_physics_us"] > 0
+    assert "env/raw_step" in capsys.readouterr().out
