@@ -232,3 +232,21 @@ def test_throughput_benchmark_on_warp_smoke(tmp_path):
     (rec,) = [json.loads(line) for line in out.read_text().splitlines()]
     test_throughput.check_record(rec, "pendubot", repeats=1)
     assert rec["sim"] == "warp" and rec["mujoco_warp"] == "4.0.0"
+
+
+@pytest.mark.parametrize("bad", [np.nan, 1e30])
+def test_divergence_resets_the_world_and_is_counted(bad):
+    # as the C backend's test_divergence_resets_env_and_is_counted
+    _, env = env_pair("pendubot")
+    env.reset(seed=0)
+    before = env.diverged_total
+    env.qvel[1, 1] = bad
+    pre_step_obs = env.observe()[1].clone()
+    obs, reward, _, truncated, info = env.step(torch.zeros(N, 1))
+    assert info["diverged"].tolist() == [False, True] + [False] * (N - 2)
+    assert truncated[1] and not truncated[0] and env.diverged_total == before + 1
+    assert torch.isfinite(obs).all() and torch.isfinite(reward).all()
+    assert env.episode_step[1] == 0 and abs(env.qpos[1, 0] - np.pi) <= 0.2 + 1e-6  # a fresh start
+    if np.isfinite(bad):  # it ends on its last valid (speed-clamped) state
+        pre_step_obs[-2:] = pre_step_obs[-2:].clamp(-20.0, 20.0)
+        assert torch.allclose(info["final_obs"][1], pre_step_obs)
