@@ -305,7 +305,7 @@ class WarpVecEnv(gym.vector.VectorEnv):
             episode_step=self.episode_step.cpu().numpy(),
             rng=self.rng.bit_generator.state,
             diverged_total=self.diverged_total,
-            device_rng=self.device_rng.generator.get_state(),
+            device_rng=(self.device.type, self.device_rng.generator.get_state()),
         )
 
     def restore(self, snap: dict):
@@ -319,7 +319,7 @@ class WarpVecEnv(gym.vector.VectorEnv):
         self.episode_step.copy_(torch.as_tensor(snap["episode_step"], device=self.device))
         self.rng.bit_generator.state = snap["rng"]
         self._diverged_total.fill_(snap["diverged_total"])
-        if "device_rng" in snap:
-            self.device_rng.generator.set_state(snap["device_rng"])
-        else:  # a C-backend snapshot: the autoreset stream is seeded from its numpy stream's state
+        if snap.get("device_rng", (None,))[0] == self.device.type:
+            self.device_rng.generator.set_state(snap["device_rng"][1])
+        else:  # a C-backend snapshot, or another device's generator: seeded from the numpy stream's state
             self.device_rng = ps.TorchGenerator(int(snap["rng"]["state"]["state"]) % 2**63, self.device)
