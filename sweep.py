@@ -7,11 +7,14 @@
 #   completeness  Fig. 6  (fig:completeness): Franka Full vs Partial target over beta (dwell, success, P_pR, P_v)
 #   report        the figures above, plus App. C (fig:training_curves_return / _loss): return and value loss per
 #                 iteration, each seed smoothed by a centred 51-iteration moving average, mean +- std over seeds
+#   collect       runs outside these grids (the physics checks, the planar beta = 0 runs): copy their records into a
+#                 results folder and tabulate them per condition, mean +- std over seeds
 #
 #   python sweep.py beta --tasks cartpole pendubot --seeds 0 1 2      # local process pool
 #   python sweep.py beta --iterations 100 --dry-run                   # what would run, and what is finished
 #   python sweep.py cap --backend ray --address head-node:6379        # the same grid on a Ray cluster
 #   python sweep.py report beta                                       # results/beta/fig2_beta.{csv,png}, ...
+#   python sweep.py collect --runs-dir runs --out results/planar_beta0 --beta 0   # results/planar_beta0/table.md
 #
 # Every grid point is `python ppo_stabilize.py <flags> --sim-threads k --torch-threads k --no-progress`, the command
 # a user runs, so a point is finished when ppo_stabilize.py would say so (same resolved config -> same run folder
@@ -137,12 +140,39 @@ class Report:
     """use only records of these seeds (e.g. 0 1 2, leaving out the seed-42 probe runs that share a folder)"""
 
 
+@dataclass
+class Collect:
+    """Copy the records of runs outside the grids (e.g. runs/<name>/) into a results folder and tabulate them: per
+    condition (task with its --speed-limit / --cart-damping variant, plus beta, observation and cap where those are
+    kept apart), the seeds, final and best success and dwell (mean +- population std over seeds) and wall-clock."""
+
+    runs_dir: Tuple[str, ...] = ("runs",)
+    """folders holding run folders (ppo_stabilize.py's, or committed records with a summary.json each)"""
+    name_prefix: Tuple[str, ...] = ()
+    """keep runs whose folder name starts with one of these strings (none: every name)"""
+    seeds: Optional[Tuple[int, ...]] = None
+    """keep runs with these seeds (None: every seed)"""
+    out: str = "results/planar_beta0"
+    """results folder to write: <out>/<run name>/ (copied records), table.md, table.json"""
+    beta: Optional[float] = 0.0
+    """keep runs with this beta (None: every beta, each its own row)"""
+    obs: Literal["full", "no-velocity", "any"] = "full"
+    """keep runs with this observation mode ('any': every mode, each its own row)"""
+    preset: ppo_stabilize.Preset = "cpu"
+    """keep runs with this preset"""
+    velocity_cap: Optional[float] = None
+    """keep runs with this cap"""
+    any_cap: bool = False
+    """keep runs with any cap, each cap its own row"""
+
+
 Cli = Union[
     Annotated[Beta, tyro.conf.subcommand("beta")],
     Annotated[NoVelocity, tyro.conf.subcommand("no-velocity")],
     Annotated[Cap, tyro.conf.subcommand("cap")],
     Annotated[Completeness, tyro.conf.subcommand("completeness")],
     Annotated[Report, tyro.conf.subcommand("report")],
+    Annotated[Collect, tyro.conf.subcommand("collect")],
 ]
 
 
@@ -1436,11 +1466,109 @@ def report(args: Report) -> int:
 
 
 # ----------------------------------------------------------------------------------------------------------------
+# Collect: runs outside the grids, one row per condition (the physics checks, the planar beta = 0 runs)
+# ----------------------------------------------------------------------------------------------------------------
+RECORD_FILES = ("summary.json", "eval.jsonl", "metrics.csv", "config.json", "curves.csv")
+
+
+def condition(summary: dict, config: dict, args: Collect) -> str:
+    """The table row of a run: its task and physics variant, plus its beta, observation and cap where those vary."""
+    label = summary["task"]
+    if config.get("speed_limit") is not None:
+        label += f"_vmax{config['speed_limit']:g}"
+    if config.get("cart_damping") is not None:
+        label += f"_damp{config['cart_damping']:g}"
+    if args.beta is None:
+        label += f" β={summary['beta']:g}"
+    if args.obs == "any":
+        label += f" ({summary['obs']})"
+    if args.any_cap:
+        label += f" (cap {'none' if summary['velocity_cap'] is None else format(summary['velocity_cap'], 'g')})"
+    return label
+
+
+def collect_runs(args: Collect) -> Dict[str, List[dict]]:
+    """The summaries kept by the filters, per condition; their record files are copied to <out>/<run name>/."""
+    for folder in args.runs_dir:
+        if not os.path.isdir(folder):
+            raise SweepError(f"--runs-dir {folder} is not a folder")
+    by_condition = {}
+    for folder in args.runs_dir:
+        for name in sorted(os.listdir(folder)):
+            summary = read_json(os.path.join(folder, name, "summary.json"))
+            if summary is None or (args.name_prefix and not name.startswith(args.name_prefix)):
+                continue
+            config = read_json(os.path.join(folder, name, "config.json")) or {}
+            if (
+                summary["preset"] != args.preset
+                or args.beta not in (None, summary["beta"])
+                or args.obs not in ("any", summary["obs"])
+                or not (args.any_cap or summary["velocity_cap"] == args.velocity_cap)
+                or (args.seeds is not None and summary["seed"] not in args.seeds)
+            ):
+                continue
+            dest = os.path.join(args.out, name)
+            if os.path.abspath(dest) != os.path.abspath(os.path.join(folder, name)):
+                os.makedirs(dest, exist_ok=True)
+                for file in RECORD_FILES:
+                    if os.path.exists(os.path.join(folder, name, file)):
+                        shutil.copy(os.path.join(folder, name, file), os.path.join(dest, file))
+            by_condition.setdefault(condition(summary, config, args), []).append(summary)
+    return by_condition
+
+
+def collect_table(by_condition: Dict[str, List[dict]]) -> Tuple[dict, str]:
+    """(table.json's rows, table.md): per condition, mean +- population std over seeds of the final and the best
+    evaluation, beside the paper's beta = 0 numbers where the runs are the paper's beta = 0 full-observation ones."""
+    table, lines = (
+        {},
+        [
+            "| task | seeds | env steps | wall-clock per run | final success | final dwell (s) | "
+            "best success | best dwell (s) | paper success | paper dwell (s) |",
+            "|---|---|---|---|---|---|---|---|---|---|",
+        ],
+    )
+    fmt3 = lambda ms, d=3: f"{ms[0]:.{d}f} ± {ms[1]:.{d}f}"  # noqa: E731
+    for label, runs in by_condition.items():
+        row = dict(
+            seeds=sorted(r["seed"] for r in runs),
+            env_steps=runs[0]["env_steps"],
+            wall_s=mean_std([r["wall_s"] for r in runs]),
+            machine=runs[0]["machine"],
+        )
+        for which in ("final", "best"):
+            row[f"{which}_success"] = mean_std([r[which]["success_rate"] for r in runs])
+            row[f"{which}_dwell"] = mean_std([r[which]["dwell"] for r in runs])
+        table[label] = row
+        beta0 = runs[0]["obs"] == "full" and runs[0]["beta"] == 0
+        paper = PAPER_TEXT[("beta", "full", 0.0)].get(runs[0]["task"], ("-", "-")) if beta0 else ("-", "-")
+        lines.append(
+            f"| {label} | {','.join(map(str, row['seeds']))} | {row['env_steps'] / 1e6:.1f}M | "
+            f"{row['wall_s'][0] / 60:.1f} min | {fmt3(row['final_success'])} | {fmt3(row['final_dwell'], 2)} | "
+            f"{fmt3(row['best_success'])} | {fmt3(row['best_dwell'], 2)} | {paper[0]} | {paper[1]} |"
+        )
+    return table, "\n".join(lines) + "\n"
+
+
+def collect(args: Collect) -> int:
+    table, markdown = collect_table(collect_runs(args))
+    os.makedirs(args.out, exist_ok=True)
+    for file, text in (("table.json", json.dumps(table, indent=2)), ("table.md", markdown)):
+        with open(os.path.join(args.out, file + ".tmp"), "w") as f:
+            f.write(text)
+        os.replace(os.path.join(args.out, file + ".tmp"), os.path.join(args.out, file))
+    print(markdown, end="")
+    return 0
+
+
+# ----------------------------------------------------------------------------------------------------------------
 def main(argv=None) -> int:
     args = ppo_stabilize.parse_cli(Cli, argv)
     try:
         if isinstance(args, Report):
             return report(args)
+        if isinstance(args, Collect):
+            return collect(args)
         return run_grid(EXPERIMENT_OF[type(args)], args)
     except SweepError as exc:
         print(f"error: {exc}", file=sys.stderr)

@@ -4,7 +4,7 @@
 
 For each run folder under the given experiment folders (default: results/beta, results/no-velocity, results/cap,
 results/completeness; a run recorded in several is listed once) it reads the committed per-iteration curve
-(`curves.csv`, or `metrics.csv` + `eval.jsonl` for records made by results/collect.py) and fits a least-squares
+(`curves.csv`, or `metrics.csv` + `eval.jsonl` for records made by `sweep.py collect`) and fits a least-squares
 line over the last `--last` iterations (default 100) to
 
 - mean r0: the training rollout's mean zeroth-order reward per step (`mean_r0`, one value per iteration);

@@ -26,12 +26,12 @@ done
 # done
 printf '%s\n' "${jobs[@]}" | xargs -P 2 -I{} sh -c \
   'python ppo_stabilize.py {} --sim-threads 1 --torch-threads 1 --no-progress > "runs/logs/$(echo {} | tr " -" "__").txt" 2>&1'
-python results/collect.py --runs-dir runs results/cap --name-prefix pendubot_vmax200__ pendubot__ --seeds 42 --any-cap \
+python sweep.py collect --runs-dir runs results/cap --name-prefix pendubot_vmax200__ pendubot__ --seeds 42 --any-cap \
   --beta None --out results/physics/speed_limit
 python probe_critic.py --runs runs/pendubot_vmax200__beta0__capnone__full__cpu__s42__9477c161 \
   runs/pendubot_vmax200__beta1__capnone__full__cpu__s42__74db8d17 runs/pendubot_vmax200__beta1__cap4__full__cpu__s42__e2f8b8d7 \
   --out-dir results/physics/speed_limit/probe
-python results/collect.py --runs-dir runs results/no-velocity --name-prefix cartpole__ cartpole_damp10__ \
+python sweep.py collect --runs-dir runs results/no-velocity --name-prefix cartpole__ cartpole_damp10__ \
   cartpole_damp1__ --seeds 0 1 2 --obs any --out results/physics/cart_damping
 # how far each 200 rad/s run is from its 20 rad/s twin (results/cap/), per logged training column
 python - <<'PY' | tee results/physics/speed_limit/twins.txt

@@ -9,16 +9,13 @@ nothing outside the blocks is touched. Every block is computed from the records 
 results/<experiment>/<run name>/{config.json, summary.json, curves.csv} (through sweep.py's load_records, aggregate
 and markdown_table, the code of `python sweep.py report`), results/to_ipopt/records.jsonl (to_ipopt.py's summarize
 and format_table), results/probe/table2.csv and results/physics/speed_limit/probe/table2.csv (probe_critic.py's
-table2.md format), results/physics/{speed_limit,cart_damping}/<run>/ (results/collect.py's table, computed in a
+table2.md format), results/physics/{speed_limit,cart_damping}/<run>/ (`sweep.py collect`'s table, computed in a
 scratch folder), and results/toy/*.json. README.md holds only the `verdict` block, RESULTS.md every block (BLOCKS
 below); the verdict words (the judgments) are the one hand-written column, kept in VERDICTS below. Bad input (a
 missing record folder, an unknown or unclosed block) is one line on stderr and exit status 2.
 """
 
-import contextlib
 import csv
-import importlib.util
-import io
 import json
 import math
 import os
@@ -219,23 +216,14 @@ def probe_table(rec: Records, *parts) -> str:
     return "\n".join(lines) + "\n"
 
 
-def _collect_module():
-    spec = importlib.util.spec_from_file_location("results_collect", os.path.join(ROOT, "results", "collect.py"))
-    module = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(module)
-    return module
-
-
 def collect_table(rec: Records, folder: str, **filters) -> str:
-    """results/collect.py's table (the physics folders' table.md) of the records in one folder, computed in a
-    scratch folder so that nothing under results/ is written."""
+    """`sweep.py collect`'s table (the physics folders' table.md) of the records in one folder; nothing is
+    copied or written."""
     if not os.path.isdir(rec.path(folder)):
         raise TablesError(f"no records in {rec.path(folder)}")
-    collect = _collect_module()
-    with tempfile.TemporaryDirectory() as tmp, contextlib.redirect_stdout(io.StringIO()):
-        collect.main(collect.Args(runs_dir=(rec.path(folder),), out=tmp, **filters))
-        with open(os.path.join(tmp, "table.md")) as f:
-            return f.read()
+    with tempfile.TemporaryDirectory() as tmp:  # collect_runs copies records into out: a scratch folder
+        args = sweep.Collect(runs_dir=(rec.path(folder),), out=tmp, **filters)
+        return sweep.collect_table(sweep.collect_runs(args))[1]
 
 
 # ----------------------------------------------------------------------------------------------------------------

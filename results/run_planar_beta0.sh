@@ -18,4 +18,4 @@ for task in $tasks; do
 done
 printf '%s\n' "${jobs[@]}" | xargs -P 2 -I{} sh -c \
   'python ppo_stabilize.py {} --sim-threads 1 --torch-threads 1 --no-progress > "runs/log_$(echo {} | tr " -" "__").txt" 2>&1'
-python results/collect.py --runs-dir runs --out results/planar_beta0 --beta 0 --obs full --preset cpu
+python sweep.py collect --runs-dir runs --out results/planar_beta0 --beta 0 --obs full --preset cpu

@@ -1,4 +1,4 @@
-"""results/collect.py: summaries are filtered, copied, and aggregated with the population std."""
+"""sweep.py collect: summaries are filtered, copied, and aggregated with the population std."""
 
 import json
 import os
@@ -42,7 +42,7 @@ def test_collect_table(tmp_path):
     fake_run(runs, "c", "cartpole", 2, 6.0, 0.0, beta=1.0)  # other beta: left out
     out = tmp_path / "res"
     r = subprocess.run(
-        [sys.executable, os.path.join(ROOT, "results", "collect.py"), "--runs-dir", str(runs), "--out", str(out)],
+        [sys.executable, os.path.join(ROOT, "sweep.py"), "collect", "--runs-dir", str(runs), "--out", str(out)],
         capture_output=True,
         text=True,
     )
@@ -67,7 +67,8 @@ def test_collect_filters_and_conditions(tmp_path):
     r = subprocess.run(
         [
             sys.executable,
-            os.path.join(ROOT, "results", "collect.py"),
+            os.path.join(ROOT, "sweep.py"),
+            "collect",
             "--runs-dir",
             str(runs),
             str(records),
@@ -90,7 +91,8 @@ def test_collect_filters_and_conditions(tmp_path):
     r = subprocess.run(
         [
             sys.executable,
-            os.path.join(ROOT, "results", "collect.py"),
+            os.path.join(ROOT, "sweep.py"),
+            "collect",
             "--runs-dir",
             str(tmp_path / "missing"),
             "--out",
