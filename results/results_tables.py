@@ -16,6 +16,7 @@ missing record folder, an unknown or unclosed block) is one line on stderr and e
 """
 
 import csv
+import importlib.util
 import json
 import math
 import os
@@ -41,9 +42,9 @@ class Args:
     results_dir: str = "results"
     """folder holding the committed records (<experiment>/<run name>/, to_ipopt/, probe/, physics/, toy/); relative
     paths are taken from the repository root"""
-    files: Tuple[str, ...] = ("RESULTS.md", "README.md")
-    """markdown files whose generated blocks to rewrite or check (README.md: the verdict block only); relative to the
-    repository root"""
+    files: Tuple[str, ...] = ("RESULTS.md", "README.md", "docs/to_ipopt.md")
+    """markdown files whose generated blocks to rewrite or check (README.md: the verdict block only; to_ipopt.md:
+    its solve-time table); relative to the repository root"""
     print: Optional[Tuple[str, ...]] = None
     """print these blocks' text to stdout and write nothing"""
 
@@ -55,7 +56,9 @@ class TablesError(ValueError):
 PAPER_SEEDS = next(f.default for f in fields(sweep.GridArgs) if f.name == "seeds")  # the paper's five: 0 1 2 3 42
 BEGIN, END = "<!-- BEGIN GENERATED: {} -->", "<!-- END GENERATED: {} -->"
 MARKER = re.compile(r"<!-- (BEGIN|END) GENERATED: ([A-Za-z0-9_.-]+) -->")
-EXPECTED = {"RESULTS.md": None, "README.md": ("verdict",)}  # None: every block
+# the blocks each file must hold; None: every block that has no home of its own elsewhere
+EXPECTED = {"RESULTS.md": None, "README.md": ("verdict",), "to_ipopt.md": ("ipopt-solve-time",)}
+HOMED_ELSEWHERE = ("ipopt-solve-time",)
 
 
 # ----------------------------------------------------------------------------------------------------------------
@@ -224,6 +227,19 @@ def collect_table(rec: Records, folder: str, **filters) -> str:
     with tempfile.TemporaryDirectory() as tmp:  # collect_runs copies records into out: a scratch folder
         args = sweep.Collect(runs_dir=(rec.path(folder),), out=tmp, **filters)
         return sweep.collect_table(sweep.collect_runs(args))[1]
+
+
+def ipopt_solve_time_table(rec: Records) -> str:
+    """benchmarks/ipopt_solve_time.py --report of results/speed/ipopt_solve_time.jsonl (docs/to_ipopt.md, Speed)."""
+    path = rec.path(os.path.join("speed", "ipopt_solve_time.jsonl"))
+    if not os.path.isfile(path):
+        raise TablesError(f"no records in {path}")
+    spec = importlib.util.spec_from_file_location(
+        "ipopt_solve_time", os.path.join(ROOT, "benchmarks", "ipopt_solve_time.py")
+    )
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    return module.report(path) + "\n"
 
 
 # ----------------------------------------------------------------------------------------------------------------
@@ -636,6 +652,7 @@ BLOCKS: Dict[str, Callable[[Records], str]] = {
     ),
     "physics-speed-limit-probe": lambda rec: probe_table(rec, "physics", "speed_limit", "probe"),
     "physics-cart-damping": lambda rec: collect_table(rec, os.path.join("physics", "cart_damping"), obs="any"),
+    "ipopt-solve-time": lambda rec: ipopt_solve_time_table(rec),
 }
 
 
@@ -673,7 +690,8 @@ def update(text: str, path: str, rendered: Dict[str, str]) -> Tuple[str, List[st
     """(new text, blocks that differ, expected blocks missing from the file)."""
     blocks = find_blocks(text, path)
     expected = EXPECTED.get(os.path.basename(path))
-    missing = [b for b in (BLOCKS if expected is None else expected) if b not in blocks]
+    wanted = [b for b in BLOCKS if b not in HOMED_ELSEWHERE] if expected is None else expected
+    missing = [b for b in wanted if b not in blocks]
     differ, out, at = [], [], 0
     for block, (start, end) in sorted(blocks.items(), key=lambda kv: kv[1]):
         new = "\n\n" + rendered[block].strip("\n") + "\n\n"
