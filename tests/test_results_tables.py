@@ -30,8 +30,10 @@ def test_committed_blocks_match_the_records(capsys):
     assert rt.main(["--check"]) == 0, capsys.readouterr().out
     results, readme = (open(p).read() for p in FILES)
     assert block_text(results, "verdict") == block_text(readme, "verdict")  # one table, two copies
-    assert set(re.findall(r"BEGIN GENERATED: (\S+) -->", results)) == set(rt.BLOCKS)
+    assert set(re.findall(r"BEGIN GENERATED: (\S+) -->", results)) == set(rt.BLOCKS) - set(rt.HOMED_ELSEWHERE)
     assert re.findall(r"BEGIN GENERATED: (\S+) -->", readme) == ["verdict"]
+    with open(os.path.join(ROOT, "docs", "to_ipopt.md")) as f:  # the solve-time table's home
+        assert re.findall(r"BEGIN GENERATED: (\S+) -->", f.read()) == ["ipopt-solve-time"]
 
 
 def fake_run(folder, seed, best_dwell, best_success, task="cartpole", beta=0.0):
