@@ -865,7 +865,8 @@ class StabilizeVecEnv(gym.vector.VectorEnv):
         self.action_space = gym.vector.utils.batch_space(self.single_action_space, num_envs)
 
     # --- state views ---
-    def _phys(self) -> PhysState:
+    def physics_state(self) -> PhysState:
+        """Every env's current physics state, as the task formulas take it (views of the env's arrays)."""
         nq, nv = self.model.nq, self.model.nv
         return PhysState(
             self.state[:, 1 : 1 + nq], self.state[:, 1 + nq : 1 + nq + nv], self.sensor, self.goal, self.applied_ctrl
@@ -873,7 +874,7 @@ class StabilizeVecEnv(gym.vector.VectorEnv):
 
     def observe(self) -> np.ndarray:
         """The policy observation of every env's current state (what reset/step returned last, after autoreset)."""
-        return self.task.observe(self._phys(), self.with_velocity).astype(np.float32)
+        return self.task.observe(self.physics_state(), self.with_velocity).astype(np.float32)
 
     def _set_states(self, idx: np.ndarray, qpos: np.ndarray, qvel: np.ndarray, goal: np.ndarray):
         nq, nv = self.model.nq, self.model.nv
@@ -945,7 +946,7 @@ class StabilizeVecEnv(gym.vector.VectorEnv):
         if task.speed_limit is not None:
             qvel = self.state[:, 1 + m.nq : 1 + m.nq + m.nv]
             np.clip(qvel, -task.speed_limit, task.speed_limit, out=qvel)
-        s = self._phys()
+        s = self.physics_state()
         r0, e_v = task.reward_terms(s)
         e_v_used = e_v if self.velocity_cap is None else np.minimum(e_v, self.velocity_cap)
         reward = r0 - self.beta * e_v_used  # Table 1 / eq. 3: r_beta,c = r0 - beta * min(e_v, c)

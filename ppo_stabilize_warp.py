@@ -153,7 +153,7 @@ class WarpVecEnv(gym.vector.VectorEnv):
         # one step from valid states (their own generator: self.rng stays the C backend's stream) compiles, or loads
         # from Warp's kernel cache, every kernel of this model; on a GPU the step is then captured as a CUDA graph
         self._upload(np.arange(num_envs), *task.sample_initial(np.random.default_rng(0), num_envs))
-        self._physics()
+        self.step_physics()
         if self.device.type == "cuda":
             with wp.ScopedDevice(self.wp_device), wp.ScopedCapture(device=self.wp_device) as capture:
                 self._physics_body()
@@ -176,7 +176,8 @@ class WarpVecEnv(gym.vector.VectorEnv):
         for _ in range(self.substeps):
             self._mjw.step(self.warp_model, self.warp_data)
 
-    def _physics(self):
+    def step_physics(self):
+        """One control step of physics for every world (the CUDA graph on a GPU); no clamps, no resets."""
         started = time.perf_counter()
         if self._graph is not None:
             self._wp.capture_launch(self._graph)
@@ -187,12 +188,13 @@ class WarpVecEnv(gym.vector.VectorEnv):
         self.physics_calls += 1
 
     # --- state views ---
-    def _phys(self) -> ps.PhysState:
+    def physics_state(self) -> ps.PhysState:
+        """Every env's current physics state, as the task formulas take it (views of Warp's arrays)."""
         return ps.PhysState(self.qpos, self.qvel, self.sensor, self.goal, self.ctrl)
 
     def observe(self) -> torch.Tensor:
         """The policy observation of every env's current state (what reset/step returned last, after autoreset)."""
-        return self.task.observe(self._phys(), self.with_velocity).to(torch.float32)
+        return self.task.observe(self.physics_state(), self.with_velocity).to(torch.float32)
 
     def _upload(self, idx: np.ndarray, qpos, qvel, goal):
         """Host (numpy) initial states into the worlds idx: time 0, at rest as given, episode clock 0."""
@@ -234,7 +236,7 @@ class WarpVecEnv(gym.vector.VectorEnv):
         actions = torch.as_tensor(actions, dtype=torch.float32, device=self.device).reshape(n, -1)
         torch.clamp(actions, self._ctrl_lo, self._ctrl_hi, out=self.ctrl)  # every actuator is ctrllimited
         prev_qpos, prev_qvel = self.qpos.clone(), self.qvel.clone()
-        self._physics()
+        self.step_physics()
         # divergence (MuJoCo Warp has no mj_checkPos/Vel: emulate them) or a full contact/constraint buffer: the
         # env keeps its pre-step state, which gives this step's reward and final_obs, and is reset
         overflowed = (self._overflow & self._buffer_bits) != 0
@@ -250,7 +252,7 @@ class WarpVecEnv(gym.vector.VectorEnv):
         self.qvel.copy_(torch.where(diverged[:, None], prev_qvel, self.qvel))
         if self._speed_limit is not None:
             torch.clamp(self.qvel, -self._speed_limit, self._speed_limit, out=self.qvel)
-        s = self._phys()
+        s = self.physics_state()
         r0, e_v = task.reward_terms(s)
         e_v_used = e_v if self.velocity_cap is None else torch.clamp(e_v, max=self.velocity_cap)
         reward = r0 - self.beta * e_v_used  # Table 1 / eq. 3: r_beta,c = r0 - beta * min(e_v, c)

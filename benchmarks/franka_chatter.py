@@ -46,7 +46,7 @@ def chatter(ckpt_path: str) -> dict:
             action = action.clamp(-cfg["action_clip"], cfg["action_clip"])
         obs, _, _, truncated, info = env.step(action.numpy())
         assert not truncated.any(), "a trajectory was reset before the time-out"
-        qvel.append(env._phys().qvel.copy())
+        qvel.append(env.physics_state().qvel.copy())
         p_pr.append(info["success_parts"]["P_pR"])
         p_v.append(info["success_parts"]["P_v"])
     env.close()

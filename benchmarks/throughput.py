@@ -218,7 +218,10 @@ def measure_warp(task_name: str, args: Args) -> dict:
     task, N, S = ps.TASKS[task_name], args.num_envs, args.steps
     env = pw.WarpVecEnv(task, N, device=device)
     env.reset(seed=0)
-    wp, mjw, sub = env._wp, env._mjw, env.substeps
+    import mujoco_warp as mjw
+    import warp as wp
+
+    sub = env.substeps
     start_qpos, start_qvel = env.qpos.clone(), env.qvel.clone()
     zeros = torch.zeros((N, env.model.nu), device=device)
 
@@ -245,7 +248,7 @@ def measure_warp(task_name: str, args: Args) -> dict:
         restart()
         t = time.perf_counter()
         for _ in range(S):
-            env._physics()
+            env.step_physics()
         sync()
         return time.perf_counter() - t
 

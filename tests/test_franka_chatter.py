@@ -80,11 +80,11 @@ def test_smoke_on_a_tiny_franka_checkpoint(tmp_path):
     agent = ps.Agent(28, 7, tuple(cfg["hidden"]), cfg["activation"], cfg["init_std"])
     agent.load_state_dict(state["agent"])
     obs, _ = env.reset_to(*ps.eval_bank(task, 4))
-    qvel, p_pr, p_v = [env._phys().qvel.copy()], [None], [None]  # index = control step
+    qvel, p_pr, p_v = [env.physics_state().qvel.copy()], [None], [None]  # index = control step
     with torch.no_grad():
         for _ in range(599):
             obs, _, _, _, info = env.step(agent.act_deterministic(torch.as_tensor(obs)).numpy())
-            qvel.append(env._phys().qvel.copy())
+            qvel.append(env.physics_state().qvel.copy())
             p_pr.append(info["success_parts"]["P_pR"])
             p_v.append(info["success_parts"]["P_v"])
     window = range(300, 600)

@@ -161,7 +161,7 @@ def test_observation_dims_and_no_velocity_drops_exactly_the_velocities():
     full.reset(seed=0)
     for _ in range(5):
         full.step(np.random.default_rng(0).uniform(-1, 1, (3, 21)))
-    s = full._phys()
+    s = full.physics_state()
     o_full, o_blind = HUMANOID.observe(s, True), HUMANOID.observe(s, False)
     assert o_full.shape == (3, 57) and o_blind.shape == (3, 30)
     assert blind.single_observation_space.shape == (30,)

@@ -425,7 +425,7 @@ def test_observation_modes(task):
     np.testing.assert_allclose(o_full[:, :-nv], o_nov)
     np.testing.assert_allclose(o_full[:, -nv:], full.state[:, 1 + full.model.nq :], rtol=1e-6)
     # wrap-safe: angle and angle + 2 pi give the same observation
-    s = full._phys()
+    s = full.physics_state()
     shifted = s.qpos.copy()
     shifted[:, -1] += 2 * np.pi
     o2 = full.task.observe(ps.PhysState(shifted, s.qvel, s.sensor, s.goal), True)

@@ -142,7 +142,7 @@ def test_autoresets_draw_on_the_device_and_time_outs_restart():
 
 
 def test_step_path_has_no_host_sync():
-    source = inspect.getsource(pw.WarpVecEnv.step) + inspect.getsource(pw.WarpVecEnv._physics)
+    source = inspect.getsource(pw.WarpVecEnv.step) + inspect.getsource(pw.WarpVecEnv.step_physics)
     source += inspect.getsource(pw.WarpVecEnv._reset_where) + inspect.getsource(pw.WarpVecEnv._physics_body)
     assert not re.search(r"\.(numpy|cpu|item|tolist)\(|\bbool\(|\bint\(|\bfloat\(|\.any\(\)\s*:", source)
 
