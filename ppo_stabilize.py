@@ -183,16 +183,25 @@ def parse_cli(cls, argv=None, **kwargs):
 Array = Any  # a numpy ndarray or a torch tensor; every formula below takes its namespace from its inputs
 
 
+# On torch, Python-scalar bounds go to clip, never to maximum/minimum: array_api_compat copies a scalar argument of
+# those to the device, a host sync at every step on a GPU.
 def namespace(x: Array):
     """The array namespace of x: numpy itself (array-API compatible since numpy 2) or array_api_compat's torch."""
     return np if isinstance(x, np.ndarray) else array_api_compat.array_namespace(x)
+
+
+_DEVICE_CONSTANTS: Dict[tuple, torch.Tensor] = {}  # each constant copied to a device once, not at every step
 
 
 def constant(x: Array, c) -> Array:
     """The numpy constant c as an array of x's kind, dtype and device (c itself when x is a float64 array)."""
     if isinstance(x, np.ndarray):
         return np.asarray(c, dtype=x.dtype)
-    return torch.as_tensor(c, dtype=x.dtype, device=x.device)
+    value = np.asarray(c)
+    key = (value.tobytes(), value.shape, value.dtype.str, x.dtype, x.device)
+    if key not in _DEVICE_CONSTANTS:
+        _DEVICE_CONSTANTS[key] = torch.as_tensor(value, dtype=x.dtype, device=x.device)
+    return _DEVICE_CONSTANTS[key]
 
 
 def zeros(x: Array, shape) -> Array:
@@ -633,10 +642,10 @@ def humanoid_task(cpu_preset, paper_preset) -> Task:
         of the angle between facing and target direction) and joint positions scaled to [-1, 1] over their ranges."""
         xp, rot = namespace(s.qpos), quat_to_matrix(s.qpos[:, 3:7])
         forward = rot[:, :2, 0]  # torso x axis, horizontal part
-        forward = forward / xp.maximum(xp.linalg.vector_norm(forward, axis=1, keepdims=True), 1e-9)
+        forward = forward / xp.clip(xp.linalg.vector_norm(forward, axis=1, keepdims=True), 1e-9, None)
         to_target = s.goal - s.qpos[:, :2]
         d_xy = xp.linalg.vector_norm(to_target, axis=1)
-        heading_proj = xp.sum(forward * to_target, axis=1) / xp.maximum(d_xy, 1e-9)
+        heading_proj = xp.sum(forward * to_target, axis=1) / xp.clip(d_xy, 1e-9, None)
         lo, hi = constant(s.qpos, joint_lo), constant(s.qpos, joint_hi)
         joint_scaled = 2.0 * (s.qpos[:, 7:] - lo) / (hi - lo) - 1.0
         return rot, forward, to_target, d_xy, heading_proj, joint_scaled
@@ -694,7 +703,7 @@ def humanoid_task(cpu_preset, paper_preset) -> Task:
         up_proj, dtype = rot[:, 2, 2], s.qpos.dtype
         ctrl = s.ctrl if s.ctrl is not None else zeros(s.qpos, (s.qpos.shape[0], len(joint_lo)))
         gate = braking_gate(d_xy)
-        heading = 0.5 * xp.minimum(1.0, heading_proj / 0.8)
+        heading = 0.5 * xp.clip(heading_proj / 0.8, None, 1.0)
         r_default_zo = (
             HUMANOID_ALIVE
             + 0.1 * xp.astype(up_proj > 0.93, dtype)

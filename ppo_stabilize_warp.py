@@ -49,15 +49,29 @@ def import_warp(device: torch.device):
     except ImportError as exc:
         raise ps.ConfigError(f"--sim warp needs mujoco-warp (pip install -r requirements.txt): {exc}") from None
     warp.config.log_level = warp.LOG_WARNING
-    if device.type == "cpu":
-        with silenced_stderr():
-            warp.init()
+    with silenced_stderr() if device.type == "cpu" else contextlib.nullcontext():
+        warp.init()  # before any device lookup (device_from_torch needs Warp's runtime)
     return warp, mujoco_warp
+
+
+def torch_device(device) -> torch.device:
+    """The torch device with its index ('cuda' -> 'cuda:<current>'), so that Warp's device is unambiguous."""
+    device = torch.device(device)
+    if device.type == "cuda" and device.index is None:
+        device = torch.device("cuda", torch.cuda.current_device())
+    return device
+
+
+def device_seed(seed: int) -> int:
+    """The seed of the device-side autoreset stream: a stream of its own (numpy's SeedSequence spawn), so that its
+    draws are not the action noise's or the minibatch order's, which torch draws from `seed` itself."""
+    return int(np.random.SeedSequence(seed).spawn(1)[0].generate_state(1, np.uint64)[0] >> np.uint64(1))
 
 
 def load_model(task: ps.Task, device: torch.device):
     """The task's MjModel and its MuJoCo Warp model on `device`; ConfigError if MuJoCo Warp cannot run it. Called
     by ppo_stabilize.main before anything is written, and by the env."""
+    device = torch_device(device)
     wp, mjw = import_warp(device)
     model = mujoco.MjModel.from_xml_path(os.path.join(ps.ASSETS, task.xml))
     if task.cart_dof is not None:
@@ -109,7 +123,7 @@ class WarpVecEnv(gym.vector.VectorEnv):
     ):
         if autoreset_mode not in (gym.vector.AutoresetMode.SAME_STEP, gym.vector.AutoresetMode.NEXT_STEP):
             raise ValueError(f"autoreset_mode {autoreset_mode}: SAME_STEP or NEXT_STEP")
-        self.device = torch.device(device)
+        self.device = torch_device(device)
         wp, mjw = import_warp(self.device)
         self._wp, self._mjw = wp, mjw
         self.metadata = {**self.metadata, "autoreset_mode": autoreset_mode}
@@ -148,7 +162,7 @@ class WarpVecEnv(gym.vector.VectorEnv):
         self._speed_limit = None if task.speed_limit is None else torch.as_tensor(task.speed_limit, **f32)
         self.physics_s, self.physics_calls = 0.0, 0
         self.rng = np.random.default_rng(seed)  # resets by reset(seed) and the episode clock: the C backend's stream
-        self.device_rng = ps.TorchGenerator(seed, self.device)  # autoresets inside step(): on the device, no sync
+        self.device_rng = ps.TorchGenerator(device_seed(seed), self.device)  # autoresets in step(): no host sync
         self._graph = None
         # one step from valid states (their own generator: self.rng stays the C backend's stream) compiles, or loads
         # from Warp's kernel cache, every kernel of this model; on a GPU the step is then captured as a CUDA graph
@@ -180,7 +194,10 @@ class WarpVecEnv(gym.vector.VectorEnv):
         """One control step of physics for every world (the CUDA graph on a GPU); no clamps, no resets."""
         started = time.perf_counter()
         if self._graph is not None:
-            self._wp.capture_launch(self._graph)
+            # Warp's stream is ordered with torch's default (legacy) stream; under another torch stream, launch there
+            stream = torch.cuda.current_stream(self.device)
+            on = None if stream == torch.cuda.default_stream(self.device) else self._wp.stream_from_torch(stream)
+            self._wp.capture_launch(self._graph, stream=on)
         else:
             with self._wp.ScopedDevice(self.wp_device):
                 self._physics_body()
@@ -216,7 +233,7 @@ class WarpVecEnv(gym.vector.VectorEnv):
     # --- gymnasium VectorEnv API ---
     def reset(self, *, seed=None, options=None):
         if seed is not None:
-            self.rng, self.device_rng = np.random.default_rng(seed), ps.TorchGenerator(seed, self.device)
+            self.rng, self.device_rng = np.random.default_rng(seed), ps.TorchGenerator(device_seed(seed), self.device)
         self._upload(np.arange(self.num_envs), *self.task.sample_initial(self.rng, self.num_envs))
         self._next_step_reset.zero_()
         return self.observe(), {}

@@ -18,6 +18,7 @@ import json, sys, torch, warp, importlib.metadata as md
 device = torch.device(sys.argv[1])
 if device.type != "cuda" or not torch.cuda.is_available():
     sys.exit(f"error: device {sys.argv[1]}: needs a CUDA device and torch's CUDA build")
+warp.config.log_level = warp.LOG_WARNING  # no greeting on stdout, which is this JSON
 warp.init()
 print(json.dumps(dict(
     gpu=torch.cuda.get_device_name(device), torch=torch.__version__, torch_cuda=torch.version.cuda,

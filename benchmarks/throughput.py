@@ -31,10 +31,10 @@ change in machine load hits all of them alike; each figure is the median of the 
 is printed last (and appended to --out).
 
 --sim warp --device D measures the MuJoCo Warp backend (ppo_stabilize_warp.py) the same way: raw_long is
-mujoco_warp.step called for all the substeps in a loop, raw_step the env's physics call once per control step (a
-CUDA graph on a GPU), env WarpVecEnv.step, train ppo_stabilize.py --sim warp --device D; the device is synchronized
-at the ends of every timed section. On a GPU, train_physics_us times only the launches (the training loop never
-waits for the device), so it is left out (NaN) there.
+mujoco_warp.step replayed for all the substeps (a one-substep CUDA graph on a GPU), raw_step the env's physics call
+once per control step (its CUDA graph of all the substeps), env WarpVecEnv.step, train ppo_stabilize.py --sim warp
+--device D; the device is synchronized at the ends of every timed section. On a GPU, train_physics_us times only
+the launches (the training loop never waits for the device), so it is left out (NaN) there.
 
   python benchmarks/throughput.py --all-tasks --sim warp --device cuda --num-envs 4096 --out /tmp/warp.jsonl
 """
@@ -235,12 +235,23 @@ def measure_warp(task_name: str, args: Args) -> dict:
         env.ctrl.zero_()
         sync()
 
+    if device.type == "cuda":  # one substep as a CUDA graph: outside a graph the solver loop syncs every iteration
+        with wp.ScopedDevice(env.wp_device), wp.ScopedCapture(device=env.wp_device) as capture:
+            mjw.step(env.warp_model, env.warp_data)
+
+        def one_substep():
+            wp.capture_launch(capture.graph)
+    else:
+
+        def one_substep():
+            with wp.ScopedDevice(env.wp_device):
+                mjw.step(env.warp_model, env.warp_data)
+
     def raw_long():
         restart()
         t = time.perf_counter()
-        with wp.ScopedDevice(env.wp_device):
-            for _ in range(S * sub):
-                mjw.step(env.warp_model, env.warp_data)
+        for _ in range(S * sub):
+            one_substep()
         sync()
         return time.perf_counter() - t
 

@@ -250,3 +250,11 @@ def test_divergence_resets_the_world_and_is_counted(bad):
     if np.isfinite(bad):  # it ends on its last valid (speed-clamped) state
         pre_step_obs[-2:] = pre_step_obs[-2:].clamp(-20.0, 20.0)
         assert torch.allclose(info["final_obs"][1], pre_step_obs)
+
+
+def test_the_autoreset_stream_is_not_torchs_own():
+    # torch draws the action noise and the minibatch order from the training seed; the device-side resets must not
+    torch.manual_seed(0)
+    noise = torch.rand(5)
+    resets = ps.TorchGenerator(pw.device_seed(0), "cpu").uniform(0.0, 1.0, 5)
+    assert not torch.equal(noise, resets) and pw.device_seed(0) == pw.device_seed(0) != pw.device_seed(1)
