@@ -3,8 +3,9 @@
 # in results/long/ is continued exactly (results/long.py continue), a missing one is started. Finished runs (budget
 # or stopping rule) return at once. Logs: runs/logs/long_<task>_s<seed>.txt.
 #
-#   bash results/long_runs.sh &       # then, before the session ends, right after a checkpoint (every 10 its):
-#   pkill -f "preset cpu-long"; python results/long.py save && python results/long.py report   # and commit results/long/
+#   setsid bash results/long_runs.sh & echo $! > runs/long_runs.pgid
+#   # before the session ends, best right after a checkpoint (every 10 iterations; a kill loses at most the 10 since):
+#   kill -- -$(cat runs/long_runs.pgid); python results/long.py save && python results/long.py report  # commit results/long/
 set -euo pipefail
 cd "$(dirname "$0")/.."
 mkdir -p runs/logs
