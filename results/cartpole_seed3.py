@@ -20,7 +20,7 @@ import os
 import sys
 import tempfile
 from dataclasses import dataclass
-from typing import Tuple
+from typing import Optional, Tuple
 
 import numpy as np
 import torch
@@ -40,6 +40,8 @@ class Args:
     """PPO iterations per seed"""
     threads: int = 1
     """MuJoCo and torch threads"""
+    init_std: Optional[float] = None
+    """ppo_stabilize.py --init-std (None: the preset's 0.7): a pilot of a preset change, on held-out seeds only"""
     out: str = os.path.join(ROOT, "results", "cartpole_seed3")
     """output folder"""
 
@@ -75,6 +77,7 @@ def run_seed(seed: int, args: Args) -> list:
         argv = ["--task", "cartpole", "--beta", "0", "--seed", str(seed), "--iterations", str(args.iterations)]
         argv += ["--runs-dir", tmp, "--run-name", "r", "--no-progress", "--sim-threads", str(args.threads)]
         argv += ["--torch-threads", str(args.threads)]
+        argv += [] if args.init_std is None else ["--init-std", str(args.init_std)]
         ps.collect_rollout = recording_collect  # train() looks the name up at call time
         try:
             with contextlib.redirect_stdout(io.StringIO()):
@@ -138,7 +141,9 @@ def main(argv=None) -> int:
     ]
     lines = [
         f"Cartpole, beta = 0, CPU preset: mean over iterations 0-{args.iterations - 1} per seed "
-        f"(`python results/cartpole_seed3.py --iterations {args.iterations}`, {args.threads} thread(s)).",
+        f"(`python results/cartpole_seed3.py --iterations {args.iterations}`"
+        + ("" if args.init_std is None else f" `--init-std {args.init_std:g}`")
+        + f", {args.threads} thread(s)).",
         "",
         "| seed | " + " | ".join(shown) + " | reproduces the record |",
         "|---" * (len(shown) + 2) + "|",
