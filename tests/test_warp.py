@@ -4,11 +4,16 @@ r0, e_v and success, no overflow over a falling humanoid, the evaluation bank an
 resume on either backend, one PPO iteration per task end to end, and the bad-input errors. The parity figures
 are benchmarks/warp_parity.py's (the same figures that benchmarks/gpu_check.sh records on a GPU).
 
-Parity tolerances, relative to 1 + |value|: float32 has eps 1.2e-7; one control step is at most 4 substeps of a
-solver whose tolerance MuJoCo Warp raises to 1e-6, so 1e-4 per step (state, observation, r0, e_v) leaves a margin of
-about 10x over what float32 rounding explains. Free running, 1e-3: the planar swing-ups are chaotic, so their horizon
-is 30 steps and the humanoid's 10; the others run 100. Every Warp model compiles once per machine (Warp's kernel
-cache, ~/.cache/warp) and loads once per process."""
+Parity tolerances, relative to 1 + |value| (the figures these tests see are committed in
+results/warp/parity_cpu.jsonl, from `python benchmarks/warp_parity.py --num-envs 8 --overflow-steps 600 --out ...`):
+float32 has eps 1.2e-7, and one control step is at most 4 substeps of a solver whose tolerance MuJoCo Warp raises to
+1e-6. Per step, 95 % of world-steps must agree to 1e-5 (seen: 6e-8 to 1.3e-6) and every one to 1e-3 (seen: 1e-6 on
+the planar tasks, 1.4e-5 franka, 8e-5 at the quadcopter's floor impacts); r0 and e_v to 1e-4 (seen: 1.8e-6). The
+falling humanoid has contact events (a state within rounding of a contact's activation makes a contact in one
+backend only: O(1) velocity differences in about 3 % of world-steps), so it is held to its 95 % quantile. Free
+running, 1e-3 (seen: 6e-5 at most): the planar swing-ups are chaotic, so their horizon is 30 steps, the quadcopter's
+20 (random thrust crashes it), the humanoid's 10; franka runs 100. Every Warp model compiles once per machine
+(Warp's kernel cache, ~/.cache/warp) and loads once per process."""
 
 import inspect
 import json
@@ -94,8 +99,9 @@ def test_one_step_parity_from_the_same_states(name):
         assert errors["one_step_state_q95"] < 1e-4 and errors["one_step_state_above_1e-4"] < 0.05, errors
         assert errors["one_step_r0"] < 1e-2, errors
     else:
-        for key in ("one_step_state", "one_step_obs", "one_step_r0", "one_step_e_v"):
-            assert errors[key] < 1e-4, (name, errors)
+        assert errors["one_step_state"] < 1e-3 and errors["one_step_obs"] < 1e-3, (name, errors)
+        assert errors["one_step_state_q95"] < 1e-5, (name, errors)
+        assert errors["one_step_r0"] < 1e-4 and errors["one_step_e_v"] < 1e-4, (name, errors)
     assert errors["one_step_terminated_flips"] == 0, errors
     assert errors["one_step_success_flips"] <= 2, errors  # only states within rounding of a threshold may flip
 
