@@ -458,7 +458,7 @@ def test_ctrl_c_keeps_finished_records_and_stops_running_runs(tmp_path):
     results = tmp_path / "results" / "beta"
     sleeper = wait_for_sleeper_and_record(tmp_path, proc)
     proc.send_signal(signal.SIGINT)
-    out = proc.communicate(timeout=60)[0]
+    out = proc.communicate(timeout=240)[0]  # generous: the suite runs two workers on two cores
     assert proc.returncode == 130, out
     assert "run the same command again" in out
     with pytest.raises(ProcessLookupError):
@@ -491,7 +491,7 @@ def test_ray_backend_two_run_grid(tmp_path):
         env=env,
     )
     try:
-        deadline = time.time() + 60
+        deadline = time.time() + 240  # generous: the suite runs two workers on two cores
         while True:
             try:
                 socket.create_connection(("127.0.0.1", port), timeout=1).close()

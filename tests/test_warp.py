@@ -174,7 +174,12 @@ TINY = [
 ]
 
 
-@pytest.mark.parametrize("name", list(ps.TASKS))
+# CI runs three of the tasks end to end (Euler without contacts, floor contacts, implicitfast with terminations);
+# the others, every one with a 600-step evaluation on Warp's slow CPU device, are marked slow: `-m slow` runs them
+CI_TASKS = ("cartpole", "quadcopter", "humanoid")
+
+
+@pytest.mark.parametrize("name", [t if t in CI_TASKS else pytest.param(t, marks=pytest.mark.slow) for t in ps.TASKS])
 def test_one_ppo_run_per_task_on_warp_writes_a_normal_run_folder(name, tmp_path):
     flags = [*TINY, "--task", name, "--sim", "warp", "--runs-dir", str(tmp_path), "--run-name", "w"]
     assert ps.main(flags) == 0
@@ -225,6 +230,7 @@ def test_bad_sim_input_is_one_line_exit_2_nothing_written(tmp_path, capsys, monk
     assert not runs.exists()
 
 
+@pytest.mark.slow  # a training with a 600-step evaluation on Warp's CPU device
 def test_throughput_benchmark_on_warp_smoke(tmp_path):
     sys.path.insert(0, os.path.join(ROOT, "tests"))
     import test_throughput
