@@ -19,6 +19,13 @@ sys.path.insert(0, ROOT)
 import ppo_stabilize as ps  # noqa: E402
 import sweep  # noqa: E402
 
+
+def ctrl_c_on():
+    # a test run in the background of a non-interactive shell has SIGINT ignored, and children inherit that: the
+    # Ctrl-C tests need it back
+    signal.signal(signal.SIGINT, signal.SIG_DFL)
+
+
 TINY = ["--iterations", "1", "--num-envs", "4", "--num-steps", "8", "--eval-bank-size", "4"]
 # A stand-in for ppo_stabilize.py (sweep.py --script): the real script, except that seed 1 crashes once (mode
 # "once"), always ("always"), or sleeps until interrupted after writing its pid ("sleep"); "plain": none of these.
@@ -454,11 +461,11 @@ def test_ctrl_c_keeps_finished_records_and_stops_running_runs(tmp_path):
         stand_in(tmp_path, "sleep"),
         *dirs(tmp_path),
     ]
-    proc = subprocess.Popen(argv, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+    proc = subprocess.Popen(argv, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True, preexec_fn=ctrl_c_on)
     results = tmp_path / "results" / "beta"
     sleeper = wait_for_sleeper_and_record(tmp_path, proc)
     proc.send_signal(signal.SIGINT)
-    out = proc.communicate(timeout=240)[0]  # generous: the suite runs two workers on two cores
+    out = proc.communicate(timeout=120)[0]
     assert proc.returncode == 130, out
     assert "run the same command again" in out
     with pytest.raises(ProcessLookupError):
@@ -489,9 +496,10 @@ def test_ray_backend_two_run_grid(tmp_path):
         stderr=subprocess.STDOUT,
         start_new_session=True,
         env=env,
+        preexec_fn=ctrl_c_on,
     )
     try:
-        deadline = time.time() + 240  # generous: the suite runs two workers on two cores
+        deadline = time.time() + 120
         while True:
             try:
                 socket.create_connection(("127.0.0.1", port), timeout=1).close()
@@ -521,7 +529,9 @@ def test_ray_backend_two_run_grid(tmp_path):
             *dirs(tmp_path),
         ]
         # first sitting: seed 0 finishes (one CPU: the tasks run one after the other), seed 1 hangs; Ctrl-C
-        proc = subprocess.Popen(argv, env=env, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+        proc = subprocess.Popen(
+            argv, env=env, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True, preexec_fn=ctrl_c_on
+        )
         sleeper = wait_for_sleeper_and_record(tmp_path, proc)
         proc.send_signal(signal.SIGINT)
         out = proc.communicate(timeout=90)[0]
