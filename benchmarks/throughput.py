@@ -190,20 +190,7 @@ def measure(task_name: str, args: Args) -> dict:
     pool.close()
     env.close()
 
-    rec = dict(
-        task=task_name,
-        num_envs=N,
-        threads=threads,
-        substeps=sub,
-        steps=S,
-        repeats=args.repeats,
-        train_num_steps=cfg["num_steps"],
-        train_hidden=cfg["hidden"],
-        train_iterations=args.train_iterations,
-        machine=f"{platform.machine()} {os.cpu_count()} cores",
-        mujoco=mujoco.__version__,
-    )
-    return derived(rec, samples)  # mj_step_us: per thread, no call overhead
+    return derived(record(task_name, N, threads, sub, args, cfg), samples)
 
 
 def measure_warp(task_name: str, args: Args) -> dict:
@@ -282,25 +269,32 @@ def measure_warp(task_name: str, args: Args) -> dict:
         samples["train_sps"].append(sps)
         samples["train_physics_us"].append(physics_s * 1e6 if device.type == "cpu" else math.nan)
     env.close()
-    rec = dict(
-        task=task_name,
+    rec = record(task_name, N, threads, sub, args, cfg)
+    rec.update(
         sim="warp",
         device=str(device),
         device_name=torch.cuda.get_device_name(device) if device.type == "cuda" else platform.processor(),
+        mujoco_warp=importlib.metadata.version("mujoco-warp"),
+        warp=wp.config.version,
+    )
+    return derived(rec, samples)
+
+
+def record(task_name: str, N: int, threads: int, substeps: int, args: Args, cfg: dict) -> dict:
+    """The settings of one measurement, the first fields of its JSON line."""
+    return dict(
+        task=task_name,
         num_envs=N,
         threads=threads,
-        substeps=sub,
-        steps=S,
+        substeps=substeps,
+        steps=args.steps,
         repeats=args.repeats,
         train_num_steps=cfg["num_steps"],
         train_hidden=cfg["hidden"],
         train_iterations=args.train_iterations,
         machine=f"{platform.machine()} {os.cpu_count()} cores",
         mujoco=mujoco.__version__,
-        mujoco_warp=importlib.metadata.version("mujoco-warp"),
-        warp=wp.config.version,
     )
-    return derived(rec, samples)
 
 
 def derived(rec: dict, samples: dict) -> dict:
