@@ -24,6 +24,7 @@ import os
 import re
 import shutil
 import sys
+import threading
 import time
 from dataclasses import dataclass
 from typing import Any, Callable, Dict, Literal, NamedTuple, Optional, Tuple, get_args
@@ -94,7 +95,7 @@ class Args:
     bank states to <run>/videos/{final,best}_it<iteration>.mp4 (play.py, headless EGL; about a minute each) and log
     a filmstrip of each to TensorBoard (video/final, video/best)"""
     sim_threads: Optional[int] = None
-    """MuJoCo rollout threads; None = all CPU cores"""
+    """threads of the MuJoCo physics call (the calling one included); None = all CPU cores"""
     torch_threads: Optional[int] = None
     """torch intra-op threads; None = all CPU cores"""
 
@@ -264,6 +265,9 @@ class Task:
     # named parts of the success predicate whose occupancies evaluation also reports (Fig. 6: P_pR, P_v); when set,
     # the env takes C as their conjunction, which `success` must equal
     success_parts: Optional[Callable[[PhysState], Dict[str, Array]]] = None
+    # (r0, e_v, success parts) in one pass, where reward and success share work (Franka: the hand pose); the same
+    # values as reward_terms and success_parts (None: step_outcome calls those)
+    step_terms: Optional[Callable[[PhysState], Tuple[Array, Array, Dict[str, Array]]]] = None
     # reward of a terminating step per unit of 1 / (1 - gamma): the step's reward is replaced by
     # fall_reward_rate / (1 - gamma), the value of paying fall_reward_rate for ever (see humanoid_task)
     fall_reward_rate: float = 0.0
@@ -271,6 +275,21 @@ class Task:
     hinge_dofs: Tuple[int, ...] = ()  # planar tasks: the dofs whose clamp --speed-limit sets
     cart_dof: Optional[int] = None  # cart tasks: the slider's dof, damped by --cart-damping
     cart_damping: float = 0.0  # viscous damping (N s/m) set on the slider's dof when the env loads the model
+
+
+def step_outcome(task: Task, s: PhysState):
+    """r0 and e_v (Table 1), the success predicate C_{i,t} (Table 4) and its named parts (None for a task without)
+    of post-step states: what both backends' step reports. C of a task with parts is their conjunction."""
+    if task.step_terms is not None:
+        r0, e_v, parts = task.step_terms(s)
+    else:
+        (r0, e_v), parts = task.reward_terms(s), task.success_parts(s) if task.success_parts is not None else None
+    if parts is None:
+        return r0, e_v, task.success(s), None
+    success, *others = parts.values()
+    for part in others:
+        success = success & part
+    return r0, e_v, success, parts
 
 
 def planar_task(
@@ -504,14 +523,12 @@ def panda_hand_pose(q: Array) -> Tuple[Array, Array]:
     """Hand position (N, 3) and rotation (N, 3, 3) in the base frame, for joint angles q (N, 7)."""
     xp, n = namespace(q), q.shape[0]
     rot, pos = xp.tile(constant(q, np.eye(3)[None]), (n, 1, 1)), zeros(q, (n, 3))
+    rot_z = zeros(q, (n, 3, 3))  # RotZ(theta_i), filled per joint (fewer array ops than stacking its rows)
+    rot_z[:, 2, 2] = 1.0
     for i, (a, d, _) in enumerate(PANDA_DH.tolist()):
         theta = q[:, i]
         ct, st = xp.cos(theta), xp.sin(theta)
-        zero, one = xp.zeros_like(ct), xp.ones_like(ct)
-        rot_z = xp.stack(
-            [xp.stack([ct, -st, zero], axis=1), xp.stack([st, ct, zero], axis=1), xp.stack([zero, zero, one], axis=1)],
-            axis=1,
-        )
+        rot_z[:, 0, 0], rot_z[:, 0, 1], rot_z[:, 1, 0], rot_z[:, 1, 1] = ct, -st, st, ct
         pos = pos + rot @ constant(q, [a, 0.0, 0.0])  # TransX(a) after the previous frame
         rot = rot @ constant(q, PANDA_ROT_X[i]) @ rot_z
         pos = pos + rot[:, :, 2] * d  # TransZ(d)
@@ -536,24 +553,28 @@ def franka_task(target: str, cpu_preset) -> Task:
         parts = [s.qpos] + ([s.qvel] if with_velocity else []) + [s.goal[:, 7:14], s.goal[:, :7]]
         return namespace(s.qpos).concat(parts, axis=1)
 
-    def reward_terms(s: PhysState):
+    def reward_terms(s: PhysState, hand_errors=None):
         # Table 1 / eqs. of Fig. 6: Full r0 = 1 - 3 tanh(d_p / 0.8) - 3 e_q, e_q = sqrt(mean_j (q_j - q*_j)^2);
         # Partial r0 = 1 - 3 tanh(d_p / 0.8) - 3 d_R / pi; e_v = ||qdot||^2
-        xp, (d_p, d_rot) = namespace(s.qpos), errors(s)
+        xp, (d_p, d_rot) = namespace(s.qpos), hand_errors or errors(s)
         if target == "full":
             config_error = xp.sqrt(xp.mean(xp.square(s.qpos - s.goal[:, :7]), axis=1))
         else:
             config_error = d_rot / math.pi
         return 1.0 - 3.0 * xp.tanh(d_p / 0.8) - 3.0 * config_error, xp.sum(xp.square(s.qvel), axis=1)
 
-    def success_parts(s: PhysState):
+    def success_parts(s: PhysState, hand_errors=None):
         # Table 4: C_p (d_p < 0.05 m), C_R (d_R < 0.20 rad), C_v (||qdot|| < 0.25 rad/s); Fig. 6: P_pR, P_v
-        d_p, d_rot = errors(s)
+        d_p, d_rot = hand_errors or errors(s)
         return {"P_pR": (d_p < 0.05) & (d_rot < 0.20), "P_v": namespace(d_p).linalg.vector_norm(s.qvel, axis=1) < 0.25}
 
     def success(s: PhysState):
         parts = success_parts(s)
         return parts["P_pR"] & parts["P_v"]
+
+    def step_terms(s: PhysState):
+        hand_errors = errors(s)  # the hand pose once per step, for the reward and for the success parts
+        return (*reward_terms(s, hand_errors), success_parts(s, hand_errors))
 
     def sample_initial(rng, n: int):
         # start: Isaac Lab's reset_joints_by_scale, q = q_default * U(0.5, 1.5) clamped to the limits, at rest.
@@ -583,6 +604,7 @@ def franka_task(target: str, cpu_preset) -> Task:
         speed_limit=PANDA_MAX_SPEED,
         cpu_preset=cpu_preset,
         success_parts=success_parts,
+        step_terms=step_terms,
     )
 
 
@@ -819,6 +841,92 @@ def task_of(cfg: dict) -> Task:
 # (SAME_STEP autoreset, what PPO here uses: a finished env is reset inside step(), its last observation is in
 # info["final_obs"]; NEXT_STEP, for gymnasium's stateful vector wrappers: the step after the last one resets it).
 # ----------------------------------------------------------------------------------------------------------------
+class PhysicsThreads:
+    """mujoco.rollout of every env for one control step, on the calling thread and `threads - 1` helper threads,
+    each running chunks of envs in turn until none is left (each env's physics is independent: the same numbers
+    as one call over all envs, tests/test_ppo_stabilize.py). Why not mujoco.rollout's own thread pool: its workers
+    sleep between calls, and waking them each control step cost about 1.5x the physics of a planar task
+    (docs/ppo_stabilize.md, Speed); here the caller starts at once and a helper that wakes late takes fewer chunks."""
+
+    def __init__(self, model: mujoco.MjModel, num_envs: int, threads: int):
+        self.model, self.num_envs, self.threads = model, num_envs, max(1, min(threads, num_envs))
+        self.chunk = -(-num_envs // (4 * self.threads))  # about 4 chunks per thread: load balance for contacts
+        self._rollouts = [mj_rollout.Rollout(nthread=0) for _ in range(self.threads)]  # 0: the calling thread
+        self.datas = [mujoco.MjData(model) for _ in range(self.threads)]  # scratch, one per thread
+        self._models = [model] * num_envs
+        self._lock, self._next_chunk, self._job, self._errors = threading.Lock(), 0, None, []
+        self._go = [threading.Event() for _ in range(self.threads - 1)]
+        self._done = [threading.Event() for _ in range(self.threads - 1)]
+        self._closed = False
+        self._helpers = [
+            threading.Thread(target=self._helper, args=(k,), daemon=True, name=f"physics-{k + 1}")
+            for k in range(self.threads - 1)
+        ]
+        for thread in self._helpers:
+            thread.start()
+
+    def _run_chunks(self, k: int):
+        state, ctrl, nstep, state_out, sensor_out = self._job
+        while True:
+            with self._lock:
+                start = self._next_chunk
+                self._next_chunk += self.chunk
+            if start >= self.num_envs:
+                return
+            rows = slice(start, min(start + self.chunk, self.num_envs))
+            self._rollouts[k].rollout(
+                self._models[rows],
+                [self.datas[k]],
+                state[rows],
+                ctrl[rows],
+                control_spec=mujoco.mjtState.mjSTATE_CTRL,
+                skip_checks=True,
+                nstep=nstep,
+                state=state_out[rows],
+                sensordata=sensor_out[rows],
+            )
+
+    def _helper(self, k: int):
+        go, done = self._go[k], self._done[k]
+        while True:
+            go.wait()
+            go.clear()
+            if self._closed:
+                return
+            try:
+                self._run_chunks(k + 1)
+            except BaseException as error:  # re-raised on the calling thread
+                self._errors.append(error)
+            done.set()
+
+    def step(self, state, ctrl, nstep: int, state_out, sensor_out):
+        """Physics of `nstep` substeps from `state` (N, nstate) under `ctrl` (N, nstep, nu), into the outputs
+        (N, nstep, ...); arrays C-contiguous, the outputs written in place."""
+        self._job, self._next_chunk = (state, ctrl, nstep, state_out, sensor_out), 0
+        for go in self._go:
+            go.set()
+        try:
+            self._run_chunks(0)
+        finally:
+            for done in self._done:
+                done.wait()
+                done.clear()
+        if self._errors:
+            error, self._errors = self._errors[0], []
+            raise error
+
+    def close(self):
+        if self._closed:
+            return
+        self._closed = True
+        for go in self._go:
+            go.set()
+        for thread in self._helpers:
+            thread.join()
+        for rollout in self._rollouts:
+            rollout.close()
+
+
 class StabilizeVecEnv(gym.vector.VectorEnv):
     metadata = {"autoreset_mode": gym.vector.AutoresetMode.SAME_STEP}  # the default; an instance may choose another
     tensor_io = False  # numpy in and out (the warp backend takes and returns torch tensors)
@@ -851,10 +959,7 @@ class StabilizeVecEnv(gym.vector.VectorEnv):
         self.spec = mujoco.mjtState.mjSTATE_FULLPHYSICS
         self.nstate = mujoco.mj_stateSize(m, self.spec)
         assert self.nstate == 1 + m.nq + m.nv + m.na, "state layout assumed [time, qpos, qvel, act]"
-        nthread = sim_threads or os.cpu_count() or 1
-        self._pool = mj_rollout.Rollout(nthread=nthread)
-        self._datas = [mujoco.MjData(m) for _ in range(nthread)]
-        self._models = [m] * num_envs
+        self._physics = PhysicsThreads(m, num_envs, sim_threads or os.cpu_count() or 1)
         self.state = np.zeros((num_envs, self.nstate))
         self.goal = np.zeros((num_envs, task.goal_dim))
         self.sensor = np.zeros((num_envs, m.nsensordata))
@@ -893,7 +998,7 @@ class StabilizeVecEnv(gym.vector.VectorEnv):
         self.goal[idx] = goal
         self.episode_step[idx] = 0
         if self.model.nsensordata:  # sensors of reset states (only on resets: a Python loop over reset envs)
-            data = self._datas[0]
+            data = self._physics.datas[0]
             for i in np.atleast_1d(idx):
                 mujoco.mj_setState(self.model, data, self.state[i], self.spec)
                 mujoco.mj_forward(self.model, data)
@@ -930,17 +1035,7 @@ class StabilizeVecEnv(gym.vector.VectorEnv):
         )  # what MuJoCo applies (every actuator is ctrllimited)
         self._ctrl[:] = self.applied_ctrl[:, None, :]
         started = time.perf_counter()
-        self._pool.rollout(
-            self._models,
-            self._datas,
-            self.state,
-            self._ctrl,
-            control_spec=mujoco.mjtState.mjSTATE_CTRL,
-            skip_checks=True,
-            nstep=self.substeps,
-            state=self._out,
-            sensordata=self._sens_out,
-        )
+        self._physics.step(self.state, self._ctrl, self.substeps, self._out, self._sens_out)
         self.physics_s += time.perf_counter() - started
         self.physics_calls += 1
         new_state, new_sensor = self._out[:, -1], self._sens_out[:, -1]
@@ -956,14 +1051,11 @@ class StabilizeVecEnv(gym.vector.VectorEnv):
             qvel = self.state[:, 1 + m.nq : 1 + m.nq + m.nv]
             np.clip(qvel, -task.speed_limit, task.speed_limit, out=qvel)
         s = self.physics_state()
-        r0, e_v = task.reward_terms(s)
+        r0, e_v, success, parts = step_outcome(task, s)
         e_v_used = e_v if self.velocity_cap is None else np.minimum(e_v, self.velocity_cap)
         reward = r0 - self.beta * e_v_used  # Table 1 / eq. 3: r_beta,c = r0 - beta * min(e_v, c)
         if diverged.any():  # only a non-finite state given to step() can leave non-finite values here
             reward, r0, e_v = (np.nan_to_num(x, nan=0.0, posinf=0.0, neginf=0.0) for x in (reward, r0, e_v))
-        parts = task.success_parts(s) if task.success_parts is not None else None
-        # a task with parts has C = the conjunction of its parts (Table 4), so the pose is evaluated once per step
-        success = np.logical_and.reduce(list(parts.values())) if parts is not None else task.success(s)
         terminated = task.terminated(s) if task.terminated is not None else np.zeros(self.num_envs, dtype=bool)
         self.episode_step += 1
         truncated = (self.episode_step >= task.episode_steps) | diverged
@@ -1002,7 +1094,7 @@ class StabilizeVecEnv(gym.vector.VectorEnv):
         return obs, reward.astype(np.float32), terminated, truncated, info
 
     def close(self, **kwargs):
-        self._pool.close()
+        self._physics.close()
 
     # --- snapshots for exact resume ---
     def snapshot(self) -> dict:

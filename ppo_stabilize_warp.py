@@ -270,12 +270,10 @@ class WarpVecEnv(gym.vector.VectorEnv):
         if self._speed_limit is not None:
             torch.clamp(self.qvel, -self._speed_limit, self._speed_limit, out=self.qvel)
         s = self.physics_state()
-        r0, e_v = task.reward_terms(s)
+        r0, e_v, success, parts = ps.step_outcome(task, s)
         e_v_used = e_v if self.velocity_cap is None else torch.clamp(e_v, max=self.velocity_cap)
         reward = r0 - self.beta * e_v_used  # Table 1 / eq. 3: r_beta,c = r0 - beta * min(e_v, c)
         reward, r0, e_v = (torch.nan_to_num(x, nan=0.0, posinf=0.0, neginf=0.0) for x in (reward, r0, e_v))
-        parts = task.success_parts(s) if task.success_parts is not None else None
-        success = task.success(s) if parts is None else torch.stack(list(parts.values())).all(0)
         if task.terminated is not None:
             terminated = task.terminated(s) & ~diverged
         else:

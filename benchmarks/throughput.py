@@ -23,12 +23,16 @@ Figures, in control steps per second (one control step = the task's physics subs
   train      end-to-end PPO SPS of ppo_stabilize.py (rollout with the policy + GAE + update), its own SPS column
 and, in microseconds per control step of all envs, the MuJoCo call inside training (train_physics_us, the training
 env's own timer over the timed iterations) beside raw_step's call (raw_step_us). Training's policy moves the bodies,
-so its physics may legitimately cost more than zero control (a cart at its rail limit adds a constraint).
+so its physics may legitimately cost more than zero control (a cart at its rail limit adds a constraint). raw_step
+calls mujoco.rollout's own thread pool back to back; the env's PhysicsThreads (ppo_stabilize.py) is another way to
+make the same call. update_s is ppo_update's time per training iteration, and train_over_env_bound = (one
+iteration's env steps at env_sps) / (those + update_s): the train/env ratio training would have if its rollout cost
+nothing but the env's steps, the ceiling the update alone sets.
 
 The four measurements are interleaved, raw_long, raw_step, env, train, raw_long, ..., --repeats times, so that a
 change in machine load hits all of them alike; each figure is the median of the repeats, with its spread
-(max - min) / median. Ratios: env/raw_step, env/raw_long, train/env, train_physics/raw_step. One JSON line per task
-is printed last (and appended to --out).
+(max - min) / median. Ratios: env/raw_step, env/raw_long, train/env, train_physics/raw_step, train/env bound. One
+JSON line per task is printed last (and appended to --out).
 
 --sim warp --device D measures the MuJoCo Warp backend (ppo_stabilize_warp.py) the same way: raw_long is
 mujoco_warp.step replayed for all the substeps (a one-substep CUDA graph on a GPU), raw_step the env's physics call
@@ -91,15 +95,21 @@ class Args:
 
 
 def train_once(task: str, num_envs: int, threads: int, iterations: int, backend=("--sim", "mujoco"), num_steps=None):
-    """ppo_stabilize's own training loop in this process: (mean SPS column, MuJoCo call seconds per control step),
-    both over the iterations after the first."""
-    physics = []  # the training env's seconds inside MuJoCo, per rollout
-    collect = ps.collect_rollout
+    """ppo_stabilize's own training loop in this process: (mean SPS column, MuJoCo call seconds per control step,
+    ppo_update seconds per iteration, the config), over the iterations after the first."""
+    physics, update_s = [], []  # the training env's seconds inside MuJoCo per rollout; ppo_update's per iteration
+    collect, update = ps.collect_rollout, ps.ppo_update
 
     def timed_collect(agent, env, *rest):
         before = getattr(env, "physics_s", math.nan)  # NaN: an older ppo_stabilize without the env's timer
         out = collect(agent, env, *rest)
         physics.append(getattr(env, "physics_s", math.nan) - before)
+        return out
+
+    def timed_update(*args, **kwargs):
+        started = time.perf_counter()
+        out = update(*args, **kwargs)
+        update_s.append(time.perf_counter() - started)
         return out
 
     with tempfile.TemporaryDirectory() as tmp:
@@ -126,17 +136,17 @@ def train_once(task: str, num_envs: int, threads: int, iterations: int, backend=
         train_args = tyro.cli(ps.Args, args=argv)
         cfg = ps.resolve_config(train_args)
         run_dir, _, _ = ps.prepare_run(train_args, cfg)
-        ps.collect_rollout = timed_collect  # train() looks the name up at call time
+        ps.collect_rollout, ps.ppo_update = timed_collect, timed_update  # train() looks the names up at call time
         try:
             with contextlib.redirect_stdout(io.StringIO()):
                 ps.train(train_args, cfg, run_dir, None)
         finally:
-            ps.collect_rollout = collect
+            ps.collect_rollout, ps.ppo_update = collect, update
         with open(os.path.join(run_dir, "metrics.csv")) as f:
             rows = list(csv.DictReader(f))
     sps = float(np.mean([float(r["sps"]) for r in rows[1:]]))
     physics_per_step = float(np.mean(physics[1:])) / cfg["num_steps"]
-    return sps, physics_per_step, cfg
+    return sps, physics_per_step, float(np.mean(update_s[1:])), cfg
 
 
 def measure(task_name: str, args: Args) -> dict:
@@ -179,14 +189,17 @@ def measure(task_name: str, args: Args) -> dict:
             env.step(zeros)
         return time.perf_counter() - t
 
-    samples = {k: [] for k in ("raw_long_sps", "raw_step_sps", "env_sps", "train_sps", "train_physics_us")}
+    samples = {k: [] for k in ("raw_long_sps", "raw_step_sps", "env_sps", "train_sps", "train_physics_us", "update_s")}
     for _ in range(args.repeats):  # interleaved: a load change hits every figure alike
         samples["raw_long_sps"].append(N * S / raw_long())
         samples["raw_step_sps"].append(N * S / raw_step())
         samples["env_sps"].append(N * S / env_step())
-        sps, physics_s, cfg = train_once(task_name, N, threads, args.train_iterations, num_steps=args.train_num_steps)
+        sps, physics_s, update_s, cfg = train_once(
+            task_name, N, threads, args.train_iterations, num_steps=args.train_num_steps
+        )
         samples["train_sps"].append(sps)
         samples["train_physics_us"].append(physics_s * 1e6)
+        samples["update_s"].append(update_s)
     pool.close()
     env.close()
 
@@ -259,15 +272,18 @@ def measure_warp(task_name: str, args: Args) -> dict:
         sync()
         return time.perf_counter() - t
 
-    samples = {k: [] for k in ("raw_long_sps", "raw_step_sps", "env_sps", "train_sps", "train_physics_us")}
+    samples = {k: [] for k in ("raw_long_sps", "raw_step_sps", "env_sps", "train_sps", "train_physics_us", "update_s")}
     backend = ("--sim", "warp", "--device", args.device)
     for _ in range(args.repeats):
         samples["raw_long_sps"].append(N * S / raw_long())
         samples["raw_step_sps"].append(N * S / raw_step())
         samples["env_sps"].append(N * S / env_step())
-        sps, physics_s, cfg = train_once(task_name, N, threads, args.train_iterations, backend, args.train_num_steps)
+        sps, physics_s, update_s, cfg = train_once(
+            task_name, N, threads, args.train_iterations, backend, args.train_num_steps
+        )
         samples["train_sps"].append(sps)
         samples["train_physics_us"].append(physics_s * 1e6 if device.type == "cpu" else math.nan)
+        samples["update_s"].append(update_s)
     env.close()
     rec = record(task_name, N, threads, sub, args, cfg)
     rec.update(
@@ -302,13 +318,17 @@ def derived(rec: dict, samples: dict) -> dict:
     N, S, sub = rec["num_envs"], rec["steps"], rec["substeps"]
     for key, values in samples.items():
         rec[key] = float(np.median(values))
-        rec[key.replace("_sps", "").replace("_us", "") + "_spread"] = float((max(values) - min(values)) / rec[key])
+        name = key.rsplit("_", 1)[0]  # raw_step_sps -> raw_step, train_physics_us -> train_physics, update_s -> update
+        rec[name + "_spread"] = float((max(values) - min(values)) / rec[key])
     rec["mj_step_us"] = N * S / rec["raw_long_sps"] / (N * S * sub) * 1e6 * rec["threads"]
     rec["raw_step_us"] = 1e6 / rec["raw_step_sps"] * N  # one per-step call of all N envs
     rec["env_over_raw_step"] = rec["env_sps"] / rec["raw_step_sps"]
     rec["env_over_raw_long"] = rec["env_sps"] / rec["raw_long_sps"]
     rec["train_over_env"] = rec["train_sps"] / rec["env_sps"]
     rec["train_physics_over_raw_step"] = rec["train_physics_us"] / rec["raw_step_us"]
+    # the ceiling of train/env that the update alone leaves: one iteration's env steps over those plus the update
+    env_s = N * rec["train_num_steps"] / rec["env_sps"]
+    rec["train_over_env_bound"] = env_s / (env_s + rec["update_s"])
     return rec
 
 
@@ -326,6 +346,10 @@ def report(rec: dict):
     print(
         f"  env/raw_step {rec['env_over_raw_step']:.2f}   env/raw_long {rec['env_over_raw_long']:.2f}   "
         f"train/env {rec['train_over_env']:.2f}   train physics/raw_step {rec['train_physics_over_raw_step']:.2f}"
+    )
+    print(
+        f"  ppo_update {rec['update_s']:.2f} s per iteration ({rec['update_spread']:.0%}): train/env could reach at "
+        f"most {rec['train_over_env_bound']:.2f} even if the rollout cost nothing but the env's steps"
     )
 
 

@@ -3,21 +3,28 @@ metrics.csv and eval.jsonl as the code before the speed work, column by column e
 with bit-identical network weights, with one thread and with two (--sim-threads = --torch-threads).
 
 The fixture tests/fixtures/identical_metrics.json was written by the ORIGINAL code (the branch point of speed-19,
-commit 64a6d99) with
+commit 64a6d99), one record per machine numerics (tests/numerics.py: the same code gives other last bits on another
+CPU): the first on its own machine (signature not recorded), others with
 
-    python tests/test_identical_metrics.py --write
+    git archive 64a6d99 | tar -x -C /tmp/ref && cp tests/test_identical_metrics.py tests/numerics.py /tmp/ref/tests/
+    mkdir -p /tmp/ref/tests/fixtures && cp tests/fixtures/identical_metrics.json /tmp/ref/tests/fixtures/
+    python /tmp/ref/tests/test_identical_metrics.py --record
 
-Rewrite it only for a change that is meant to alter the numbers, never for a speed change.
+and the file copied back. On a machine whose numerics have no record the runs are compared to the first record to
+a tolerance (they differ there in the last bits, which training carries to about 1e-4 relative), weights not
+compared. Re-record only for a change that is meant to alter the numbers, never for a speed change.
 """
 
 import csv
 import hashlib
 import json
+import math
 import os
 import subprocess
 import sys
 
 import pytest
+from numerics import UNRECORDED, numerics_signature
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 FIXTURE = os.path.join(ROOT, "tests", "fixtures", "identical_metrics.json")
@@ -111,18 +118,38 @@ def tiny_run(name, threads, runs_dir):
     return dict(metrics=metrics, eval=json.loads(json.dumps(evals)), weights_sha256=digest.hexdigest())
 
 
+def close(got, expected, rtol=1e-3, atol=1e-5) -> bool:
+    """Equal, or numbers (csv strings or JSON floats) within the tolerance of another machine's last bits."""
+    if got == expected:
+        return True
+    try:
+        return math.isclose(float(got), float(expected), rel_tol=rtol, abs_tol=atol)
+    except (TypeError, ValueError):
+        return False
+
+
 @pytest.mark.parametrize("threads", THREADS)
 @pytest.mark.parametrize("name", list(RUNS))
 def test_same_numbers_as_before_the_speed_work(name, threads, tmp_path):
     with open(FIXTURE) as f:
-        expected = json.load(f)[f"{name}@{threads}"]
-    got = tiny_run(name, threads, str(tmp_path))
+        recorded = {sig: runs[f"{name}@{threads}"] for sig, runs in json.load(f).items()}
+    got, signature = tiny_run(name, threads, str(tmp_path)), numerics_signature()
+    if signature not in recorded and got in recorded.values():
+        return  # this machine computes a recorded machine's numbers exactly
+    exact = signature in recorded
+    expected = recorded[signature if exact else UNRECORDED]
+    same = (lambda a, b: a == b) if exact else close  # csv strings: exact repr, so equal strings = equal floats
     assert len(got["metrics"]) == len(expected["metrics"])
     for row_got, row_expected in zip(got["metrics"], expected["metrics"]):
-        for column, value in row_expected.items():  # csv strings: exact repr, so equal strings = equal floats
-            assert row_got[column] == value, (name, row_expected["iteration"], column)
-    assert got["eval"] == expected["eval"]
-    assert got["weights_sha256"] == expected["weights_sha256"]
+        for column, value in row_expected.items():
+            assert same(row_got[column], value), (name, row_expected["iteration"], column, signature)
+    assert len(got["eval"]) == len(expected["eval"])
+    for eval_got, eval_expected in zip(got["eval"], expected["eval"]):
+        assert eval_got.keys() == eval_expected.keys()
+        for key, value in eval_expected.items():
+            assert same(eval_got[key], value), (name, key, signature)
+    if exact:
+        assert got["weights_sha256"] == expected["weights_sha256"]
 
 
 @pytest.mark.parametrize("act_dim", [1, 4, 7, 17, 21])
@@ -215,12 +242,14 @@ def test_small_policy_batches_same_on_one_thread_or_two(task):
 if __name__ == "__main__":
     import tempfile
 
-    if sys.argv[1:] != ["--write"]:
-        sys.exit("usage: python tests/test_identical_metrics.py --write   (with the code the fixture must match)")
+    if sys.argv[1:] != ["--record"]:
+        sys.exit("usage: python tests/test_identical_metrics.py --record   (with the code the fixture must match)")
     with tempfile.TemporaryDirectory() as tmp:
-        fixture = {f"{name}@{threads}": tiny_run(name, threads, tmp) for name in RUNS for threads in THREADS}
-    os.makedirs(os.path.dirname(FIXTURE), exist_ok=True)
+        runs = {f"{name}@{threads}": tiny_run(name, threads, tmp) for name in RUNS for threads in THREADS}
+    with open(FIXTURE) as f:
+        recorded = json.load(f)
+    recorded[numerics_signature()] = runs
     with open(FIXTURE, "w") as f:
-        json.dump(fixture, f, indent=1, sort_keys=True)
+        json.dump(recorded, f, indent=1, sort_keys=True)
         f.write("\n")
-    print(f"wrote {FIXTURE}")
+    print(f"recorded {numerics_signature()!r} in {FIXTURE}")

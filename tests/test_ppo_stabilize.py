@@ -518,6 +518,67 @@ def test_env_matches_plain_mujoco_stepping():
         np.testing.assert_allclose(env.state[i, 1:], np.concatenate([d.qpos, d.qvel]), rtol=1e-12, atol=1e-12)
 
 
+@pytest.mark.parametrize("task", ["cartpole", "quadcopter", "humanoid"])
+def test_physics_threads_give_the_numbers_of_one_call_over_all_envs(task):
+    # PhysicsThreads splits the envs into chunks run by the calling thread and helpers: every split gives the same
+    # bits as one mujoco.rollout over all envs (each env's physics is independent); contacts (humanoid) included
+    envs = [ps.StabilizeVecEnv(ps.TASKS[task], 13, sim_threads=threads) for threads in (1, 2, 3, 5)]
+    assert [env._physics.threads for env in envs] == [1, 2, 3, 5]
+    rng = np.random.default_rng(0)
+    for env in envs:
+        env.reset(seed=1)
+    for _ in range(20):
+        actions = rng.uniform(-1, 1, (13, envs[0].model.nu))
+        outputs = [env.step(actions) for env in envs]
+        for env, (obs, reward, *_rest) in zip(envs[1:], outputs[1:]):
+            assert np.array_equal(env.state, envs[0].state) and np.array_equal(env.sensor, envs[0].sensor)
+            assert np.array_equal(obs, outputs[0][0]) and np.array_equal(reward, outputs[0][1])
+    pool = mujoco.rollout.Rollout(nthread=0)  # the same step as one plain call
+    state, ctrl = envs[0].state.copy(), np.repeat(rng.uniform(-1, 1, (13, 1, envs[0].model.nu)), envs[0].substeps, 1)
+    out, sensors = (
+        np.zeros((13, envs[0].substeps, envs[0].nstate)),
+        np.zeros((13, envs[0].substeps, envs[0].model.nsensordata)),
+    )
+    pool.rollout(
+        [envs[0].model] * 13,
+        [mujoco.MjData(envs[0].model)],
+        state,
+        ctrl,
+        control_spec=mujoco.mjtState.mjSTATE_CTRL,
+        nstep=envs[0].substeps,
+        state=out,
+        sensordata=sensors,
+    )
+    for env in envs:
+        got = np.zeros_like(out)
+        env._physics.step(state, ctrl, env.substeps, got, np.zeros_like(sensors))
+        assert np.array_equal(got, out)
+        helpers = list(env._physics._helpers)
+        env.close()
+        env.close()  # closing twice is harmless
+        assert not any(thread.is_alive() for thread in helpers)
+
+
+def test_franka_step_terms_equal_reward_terms_and_success_parts():
+    # step_terms computes the hand pose once for the reward and the success parts: the same values as the two
+    for task in (ps.TASKS["franka"], ps.FRANKA_TARGETS["partial"]):
+        rng = np.random.default_rng(4)
+        qpos, qvel, goal = task.sample_initial(rng, 64)
+        s = ps.PhysState(
+            qpos + rng.normal(scale=0.3, size=qpos.shape),
+            rng.normal(scale=0.2, size=qvel.shape),
+            np.zeros((64, 0)),
+            goal,
+            rng.uniform(-1, 1, (64, 7)),
+        )
+        r0, e_v, success, parts = ps.step_outcome(task, s)
+        r0_ref, e_v_ref = task.reward_terms(s)
+        parts_ref = task.success_parts(s)
+        assert np.array_equal(r0, r0_ref) and np.array_equal(e_v, e_v_ref)
+        assert parts.keys() == parts_ref.keys() and all(np.array_equal(parts[k], parts_ref[k]) for k in parts)
+        assert np.array_equal(success, task.success(s))
+
+
 # --- CLI ---
 @pytest.mark.parametrize("task", PLANAR)
 def test_cli_smoke_per_task(task, tmp_path):

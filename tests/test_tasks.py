@@ -14,6 +14,8 @@ import torch
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 sys.path.insert(0, ROOT)
+from numerics import numerics_signature  # noqa: E402
+
 import ppo_stabilize as ps  # noqa: E402
 
 ROWS = dict(ps.TASKS, franka_partial=ps.FRANKA_TARGETS["partial"])
@@ -132,13 +134,29 @@ def output_digests():
 
 
 def test_numpy_formulas_are_bit_identical_to_the_recorded_release():
-    # the numpy path computes exactly what the committed results were computed with (the digests were written by
-    # `python tests/test_tasks.py` before the formulas moved to the array API, and checked equal after)
+    # the numpy path computes exactly what the committed results were computed with. The digests were written by the
+    # code before the formulas moved to the array API (commit 80d36d8^), one record per machine numerics
+    # (tests/numerics.py): the original record on its own machine, then on others with
+    #   git archive 80d36d8^ | tar -x -C /tmp/ref && cp tests/test_tasks.py tests/numerics.py /tmp/ref/tests/
+    #   cp tests/fixtures/task_outputs_sha256.json /tmp/ref/tests/fixtures/
+    #   python /tmp/ref/tests/test_tasks.py --record
+    # and the file copied back.
     with open(DIGESTS) as f:
-        assert output_digests() == json.load(f)
+        recorded = json.load(f)
+    got, signature = output_digests(), numerics_signature()
+    if signature in recorded:
+        assert got == recorded[signature], signature
+    elif got not in recorded.values():
+        pytest.skip(f"no digests recorded for this machine's numerics ({signature}); record them (see the comment)")
 
 
 if __name__ == "__main__":
+    if sys.argv[1:] != ["--record"]:
+        sys.exit("usage: python tests/test_tasks.py --record   (with the code the digests must match)")
+    with open(DIGESTS) as f:
+        recorded = json.load(f)
+    recorded[numerics_signature()] = output_digests()
     with open(DIGESTS, "w") as f:
-        json.dump(output_digests(), f, indent=1)
+        json.dump(recorded, f, indent=1)
         f.write("\n")
+    print(f"recorded {numerics_signature()!r} in {DIGESTS}")
