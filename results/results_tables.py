@@ -10,13 +10,17 @@ results/<experiment>/<run name>/{config.json, summary.json, curves.csv} (through
 and markdown_table, the code of `python sweep.py report`), results/to_ipopt/records.jsonl (to_ipopt.py's summarize
 and format_table), results/probe/table2.csv and results/physics/speed_limit/probe/table2.csv (probe_critic.py's
 table2.md format), results/physics/{speed_limit,cart_damping}/<run>/ (`sweep.py collect`'s table, computed in a
-scratch folder), and results/toy/*.json. README.md holds only the `verdict` block, RESULTS.md every block (BLOCKS
-below); the verdict words (the judgments) are the one hand-written column, kept in VERDICTS below. Bad input (a
-missing record folder, an unknown or unclosed block) is one line on stderr and exit status 2.
+scratch folder), results/toy/*.json, and results/speed/ (benchmarks' records, through their own report code).
+README.md holds only the `verdict` block, docs/to_ipopt.md and docs/ppo_stabilize.md their speed tables, RESULTS.md
+every other block (BLOCKS below); the verdict words (the judgments) are the one hand-written column, kept in
+VERDICTS below. Bad input (a missing record folder, an unknown or unclosed block) is one line on stderr and exit
+status 2.
 """
 
+import contextlib
 import csv
 import importlib.util
+import io
 import json
 import math
 import os
@@ -42,9 +46,9 @@ class Args:
     results_dir: str = "results"
     """folder holding the committed records (<experiment>/<run name>/, to_ipopt/, probe/, physics/, toy/); relative
     paths are taken from the repository root"""
-    files: Tuple[str, ...] = ("RESULTS.md", "README.md", "docs/to_ipopt.md")
+    files: Tuple[str, ...] = ("RESULTS.md", "README.md", "docs/to_ipopt.md", "docs/ppo_stabilize.md")
     """markdown files whose generated blocks to rewrite or check (README.md: the verdict block only; to_ipopt.md:
-    its solve-time table); relative to the repository root"""
+    its solve-time table; ppo_stabilize.md: its speed tables); relative to the repository root"""
     print: Optional[Tuple[str, ...]] = None
     """print these blocks' text to stdout and write nothing"""
 
@@ -57,8 +61,14 @@ PAPER_SEEDS = next(f.default for f in fields(sweep.GridArgs) if f.name == "seeds
 BEGIN, END = "<!-- BEGIN GENERATED: {} -->", "<!-- END GENERATED: {} -->"
 MARKER = re.compile(r"<!-- (BEGIN|END) GENERATED: ([A-Za-z0-9_.-]+) -->")
 # the blocks each file must hold; None: every block that has no home of its own elsewhere
-EXPECTED = {"RESULTS.md": None, "README.md": ("verdict",), "to_ipopt.md": ("ipopt-solve-time",)}
-HOMED_ELSEWHERE = ("ipopt-solve-time",)
+SPEED_BLOCKS = ("speed-round1", "speed-round2-run1", "speed-round2-run2")
+EXPECTED = {
+    "RESULTS.md": None,
+    "README.md": ("verdict",),
+    "to_ipopt.md": ("ipopt-solve-time",),
+    "ppo_stabilize.md": SPEED_BLOCKS,
+}
+HOMED_ELSEWHERE = ("ipopt-solve-time", *SPEED_BLOCKS)
 
 
 # ----------------------------------------------------------------------------------------------------------------
@@ -240,6 +250,22 @@ def ipopt_solve_time_table(rec: Records) -> str:
     module = importlib.util.module_from_spec(spec)
     spec.loader.exec_module(module)
     return module.report(path) + "\n"
+
+
+def speed_table(rec: Records, before: str, after: str) -> str:
+    """benchmarks/compare.py's before/after table of two benchmarks/throughput.py records (docs/ppo_stabilize.md,
+    Speed)."""
+    paths = [rec.path(os.path.join("speed", name)) for name in (before, after)]
+    for path in paths:
+        if not os.path.isfile(path):
+            raise TablesError(f"no records in {path}")
+    spec = importlib.util.spec_from_file_location("compare", os.path.join(ROOT, "benchmarks", "compare.py"))
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    out = io.StringIO()
+    with contextlib.redirect_stdout(out):
+        module.main(*paths)
+    return out.getvalue()
 
 
 # ----------------------------------------------------------------------------------------------------------------
@@ -653,6 +679,9 @@ BLOCKS: Dict[str, Callable[[Records], str]] = {
     "physics-speed-limit-probe": lambda rec: probe_table(rec, "physics", "speed_limit", "probe"),
     "physics-cart-damping": lambda rec: collect_table(rec, os.path.join("physics", "cart_damping"), obs="any"),
     "ipopt-solve-time": lambda rec: ipopt_solve_time_table(rec),
+    "speed-round1": lambda rec: speed_table(rec, "before.jsonl", "after.jsonl"),
+    "speed-round2-run1": lambda rec: speed_table(rec, "round2/run1_before.jsonl", "round2/run1_after.jsonl"),
+    "speed-round2-run2": lambda rec: speed_table(rec, "round2/run2_before.jsonl", "round2/run2_after.jsonl"),
 }
 
 

@@ -20,6 +20,10 @@ def check_record(rec: dict, task: str, repeats: int):
         assert rec[key] > 0 and rec[key.replace("_sps", "_spread")] >= 0, key
     assert rec["env_over_raw_step"] == rec["env_sps"] / rec["raw_step_sps"]
     assert rec["train_over_env"] == rec["train_sps"] / rec["env_sps"]
+    # the ceiling the update sets: one iteration's env steps (2 envs x 8) at env_sps, over those plus the update
+    env_s = 2 * 8 / rec["env_sps"]
+    assert rec["update_s"] > 0 and rec["update_spread"] >= 0
+    assert abs(rec["train_over_env_bound"] - env_s / (env_s + rec["update_s"])) < 1e-12
 
 
 def test_throughput_benchmark_smoke(tmp_path, capsys):
@@ -33,3 +37,18 @@ def test_throughput_benchmark_smoke(tmp_path, capsys):
     check_record(rec, "pendubot", repeats=2)
     assert rec["train_physics_us"] > 0
     assert "env/raw_step" in capsys.readouterr().out
+
+
+def test_physics_call_benchmark_smoke(tmp_path, capsys):
+    # benchmarks/physics_call.py: both ways of the physics call, back to back and with a gap, as JSON lines
+    import physics_call
+
+    out = tmp_path / "p.jsonl"
+    argv = ["--task", "pendubot", "--num-envs", "4", "--gaps-us", "0", "50", "--block", "3", "--blocks", "2"]
+    physics_call.main(tyro.cli(physics_call.Args, args=[*argv, "--out", str(out)]))
+    recs = [json.loads(line) for line in out.read_text().splitlines()]
+    assert [r["gap_us"] for r in recs] == [0, 50]
+    for r in recs:
+        assert r["rollout_pool_us"] > 0 and r["physics_threads_us"] > 0
+        assert r["threads_over_pool"] == r["physics_threads_us"] / r["rollout_pool_us"]
+    assert "PhysicsThreads" in capsys.readouterr().out
