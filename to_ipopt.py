@@ -252,7 +252,16 @@ class SwingUpNLP:
     """Decision vector w = [s_0, a_0, s_1, a_1, ..., s_T] (Appendix B's ordering), a_t = the actuated joint's torque.
     Constraints g_t = step(s_t, a_t) - s_{t+1} = 0, t = 0..T-1; s_0 fixed by bounds."""
 
-    def __init__(self, plant: Plant, horizon: int, speed_bound: float, max_iter: int, tol: float, jit: bool = False):
+    def __init__(
+        self,
+        plant: Plant,
+        horizon: int,
+        speed_bound: float,
+        max_iter: int,
+        tol: float,
+        jit: bool = False,
+        ipopt_options: Optional[dict] = None,
+    ):
         self.plant, self.T = plant, horizon
         self.actuated = int(np.flatnonzero(plant.tau_max)[0])
         n = 4 * (horizon + 1) + horizon
@@ -278,6 +287,7 @@ class SwingUpNLP:
             "ipopt.sb": "yes",
             "print_time": False,
             "ipopt.hessian_approximation": "exact",
+            **{f"ipopt.{key}": value for key, value in (ipopt_options or {}).items()},  # benchmarks only
         }
         if jit:  # compile the NLP's functions with the system C compiler (same functions, ~5x faster solves)
             build, cwd = tempfile.mkdtemp(prefix="to_ipopt_jit_"), os.getcwd()

@@ -35,6 +35,11 @@ class Args:
     """control steps (the protocol's 600)"""
     max_iter: int = 1000
     """IPOPT iteration limit (the protocol's 1000)"""
+    ipopt_option: Tuple[str, ...] = ()
+    """extra IPOPT options NAME=VALUE for a trial (e.g. mu_strategy=adaptive; a number stays a number), recorded in
+    each line; the protocol's own solves use none"""
+    jit_only: bool = False
+    """solve only with --jit (no interpreted solve beside it: its no_jit_* fields are null)"""
     out: Optional[str] = None
     """also append the JSON lines to this file"""
     report: Optional[str] = None
@@ -53,12 +58,16 @@ def report(path: str) -> str:
     for task, beta in sorted({(r["task"], r["beta"]) for r in rows}):
         group = [r for r in rows if r["task"] == task and r["beta"] == beta]
         ok = [r for r in group if r["jit_status"] == "Solve_Succeeded"]
-        mean = lambda xs: f"{sum(xs) / len(xs):.1f}" if xs else "–"  # noqa: E731
+
+        def mean(xs):  # over the lines that have the figure (a --jit-only line has no interpreted solve)
+            xs = [x for x in xs if x is not None]
+            return f"{sum(xs) / len(xs):.1f}" if xs else "–"
+
         out.append(
             f"| {task} | {beta:g} | {' '.join(str(r['start']) for r in group)} | {len(ok)} of {len(group)} | "
             f"{mean([r['jit_iterations'] for r in group])} | {mean([r['jit_wall_s'] for r in ok])} | "
             f"{mean([r['jit_wall_s'] for r in group])} | {mean([r['no_jit_wall_s'] for r in group])} | "
-            f"{mean([r['speedup'] for r in group])} |"
+            f"{mean([r.get('speedup') for r in group])} |"
         )
     return "\n".join(out)
 
@@ -75,21 +84,39 @@ def main(argv=None) -> int:
             file=sys.stderr,
         )
         return 2
+    options = {}
+    for item in args.ipopt_option:
+        name, sep, value = item.partition("=")
+        if not sep or not name:
+            print(f"error: --ipopt-option {item!r}: NAME=VALUE, e.g. mu_strategy=adaptive", file=sys.stderr)
+            return 2
+        try:
+            options[name] = int(value)
+        except ValueError:
+            try:
+                options[name] = float(value)
+            except ValueError:
+                options[name] = value
     # to_ipopt's default bank (its size fixes every start: the speeds are drawn after all the angles)
     bank = to.hanging_bank(max(to.Args.bank_size, max(args.starts) + 1), 0)
     for task in args.tasks:
         plant = to.load_plant(task)
         nlps = {}
-        for jit in (True, False):
+        for jit in (True,) if args.jit_only else (True, False):
             started = time.perf_counter()
-            nlps[jit] = to.SwingUpNLP(plant, args.horizon, 20.0, args.max_iter, 1e-8, jit=jit)
+            nlps[jit] = to.SwingUpNLP(plant, args.horizon, 20.0, args.max_iter, 1e-8, jit=jit, ipopt_options=options)
             nlps[jit].build_s = time.perf_counter() - started
         for beta in args.betas:
             for start in args.starts:
                 s0 = bank[start]
                 solved = {jit: nlp.solve(s0, beta, nlp.initial_guess(s0)) for jit, nlp in nlps.items()}
                 row = dict(task=task, beta=beta, start=start, horizon=args.horizon)
+                if options:
+                    row["ipopt_options"] = options
                 for jit, name in ((True, "jit"), (False, "no_jit")):
+                    if jit not in solved:
+                        row.update({f"{name}_{k}": None for k in ("iterations", "status", "wall_s", "objective")})
+                        continue
                     r = solved[jit]
                     row.update(
                         {
@@ -100,7 +127,8 @@ def main(argv=None) -> int:
                             f"{name}_build_s": round(nlps[jit].build_s, 2),
                         }
                     )
-                row["speedup"] = round(row["no_jit_wall_s"] / max(row["jit_wall_s"], 1e-9), 2)
+                if not args.jit_only:
+                    row["speedup"] = round(row["no_jit_wall_s"] / max(row["jit_wall_s"], 1e-9), 2)
                 line = json.dumps(row)
                 print(line, flush=True)
                 if args.out:

@@ -353,3 +353,25 @@ def test_solve_time_benchmark_smoke(tmp_path, capsys):
     assert len(table) == 3 and table[2].startswith("| acrobot | 1 | 0 | 1 of 1 |"), table
     assert ipopt_solve_time.main(["--tasks", "cartpole"]) == 2
     assert capsys.readouterr().err.strip().splitlines()[-1].startswith("error: --tasks cartpole")
+
+
+def test_solve_time_benchmark_passes_ipopt_options_and_jit_only(tmp_path, capsys):
+    # --ipopt-option reaches IPOPT (a 1-iteration limit stops the solve there) and is recorded; --jit-only leaves the
+    # interpreted solve out; a malformed option is a one-line error with exit status 2
+    import sys
+
+    sys.path.insert(0, os.path.join(os.path.dirname(os.path.dirname(os.path.abspath(__file__))), "benchmarks"))
+    import ipopt_solve_time
+
+    out = tmp_path / "t.jsonl"
+    argv = ["--tasks", "acrobot", "--betas", "1", "--horizon", "20", "--jit-only", "--out", str(out)]
+    assert ipopt_solve_time.main([*argv, "--ipopt-option", "max_iter=1", "mu_strategy=adaptive"]) == 0
+    (row,) = [json.loads(line) for line in out.read_text().splitlines()]
+    assert row["ipopt_options"] == {"max_iter": 1, "mu_strategy": "adaptive"}
+    assert row["jit_iterations"] == 1 and row["jit_status"] == "Maximum_Iterations_Exceeded"
+    assert row["no_jit_status"] is None and "speedup" not in row
+    capsys.readouterr()
+    assert ipopt_solve_time.main(["--report", str(out)]) == 0
+    assert capsys.readouterr().out.splitlines()[2].endswith("| – | – |")
+    assert ipopt_solve_time.main(["--ipopt-option", "max_iter"]) == 2
+    assert "NAME=VALUE" in capsys.readouterr().err
