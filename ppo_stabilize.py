@@ -1612,6 +1612,22 @@ def output_dir_problem(path: str) -> Optional[str]:
     return None
 
 
+def numerics_signature() -> str:
+    """What decides the last bits of this machine's float results: CPU vendor, numpy's enabled AVX512 extensions and
+    torch's CPU capability ('AuthenticAMD numpy:- torch:AVX2'). numpy and torch pick their SIMD kernels at run time,
+    so the same code and seed give other last bits on another kind of CPU: an exact resume, or a bit-identical
+    comparison with recorded numbers, holds between machines of one signature (tests/numerics.py, results/long.py)."""
+    vendor = "unknown"
+    try:
+        with open("/proc/cpuinfo") as f:
+            vendor = next((line.split(":", 1)[1].strip() for line in f if line.startswith("vendor_id")), vendor)
+    except OSError:
+        pass
+    features = np._core._multiarray_umath.__cpu_features__
+    avx512 = ",".join(sorted(k for k, on in features.items() if on and k.startswith("AVX512"))) or "-"
+    return f"{vendor} numpy:{avx512} torch:{torch.backends.cpu.get_cpu_capability()}"
+
+
 def latest_checkpoint(run_dir: str) -> Optional[str]:
     ckpt_dir = os.path.join(run_dir, "checkpoints")
     if not os.path.isdir(ckpt_dir):

@@ -6,14 +6,15 @@ continue it exactly on any machine, also a fresh one without runs/.
   python results/long.py continue RUN          # results/long/RUN -> runs/RUN if that is newer, then train on
   python results/long.py report                # results/long/<task>.png (success, dwell vs env steps) + table.md
 
-results/long/<run>/ holds config.json, metrics.csv, eval.jsonl, summary.json (once finished) and
-checkpoints/{best.pt, model_<it>.pt} with only the latest model_<it>.pt (each about 150 kB for the CPU preset's
-[64, 64] nets and 128 envs; metrics.csv grows by about 0.24 kB per iteration). `continue` copies it back and runs
+results/long/<run>/ holds config.json, metrics.csv, eval.jsonl, summary.json (once finished), segments.jsonl
+(which machine trained which iterations: one line per save, see save_run) and checkpoints/{best.pt, model_<it>.pt}
+with only the latest model_<it>.pt (each about 150 kB for the CPU preset's [64, 64] nets and 128 envs; metrics.csv
+grows by about 0.24 kB per iteration). `continue` copies it back and runs
 `python ppo_stabilize.py <the run's config as flags> --resume runs/<run>`: the checkpoint holds the networks,
 optimizer, env state and every RNG, so the run continues exactly as if it had never stopped on a machine with the
-same CPU type and thread count (tests/test_long.py); with another thread count or CPU, torch's reductions may round
-differently, so it continues from the same state but its numbers drift apart from an uninterrupted run's at
-rounding level.
+same numerics signature (ppo_stabilize.numerics_signature: CPU vendor and SIMD kernels) and thread count
+(tests/test_long.py); with another thread count or kind of CPU, numpy's and torch's kernels may round differently,
+so it continues from the same state but its numbers drift apart from an uninterrupted run's at rounding level.
 Nothing is lost: save never replaces a record with an older one, and continue sets an older runs/<run> aside.
 """
 
@@ -33,6 +34,7 @@ sys.path.insert(0, ROOT)
 import ppo_stabilize as ps  # noqa: E402
 
 RECORDS = ("config.json", "metrics.csv", "eval.jsonl", "summary.json")
+SEGMENTS = "segments.jsonl"
 
 
 @dataclass
@@ -84,20 +86,50 @@ def latest_iteration(run_dir: str) -> int:
     return -1 if path is None else int(os.path.basename(path)[6:-3])
 
 
+def segments_after_save(dest: str, saved_until: int, run_until: int) -> list:
+    """dest's segments.jsonl lines plus the iterations this save adds (saved_until + 1 .. run_until), trained, as
+    the documented workflow has it, on the machine that saves them: its numerics signature (an exact continuation
+    holds between machines of one signature) and CPU model. Iterations saved before segments were kept get one line
+    without a machine."""
+    lines = []
+    if os.path.exists(os.path.join(dest, SEGMENTS)):
+        with open(os.path.join(dest, SEGMENTS)) as f:
+            lines = [json.loads(line) for line in f if line.strip()]
+    elif saved_until >= 0:
+        lines.append(dict(iterations=[0, saved_until], machine="not recorded"))
+    if run_until > saved_until:
+        cpu = "unknown"
+        if os.path.exists("/proc/cpuinfo"):
+            with open("/proc/cpuinfo") as f:
+                cpu = next((line.split(":", 1)[1].strip() for line in f if line.startswith("model name")), cpu)
+        lines.append(
+            dict(
+                iterations=[saved_until + 1, run_until],
+                machine=ps.numerics_signature(),
+                cpu=cpu,
+                saved=time.strftime("%Y-%m-%d %H:%M:%S UTC", time.gmtime()),
+            )
+        )
+    return lines
+
+
 def save_run(run_dir: str, dest: str) -> str:
     """Copy one run's records and its best and latest checkpoints to dest, atomically (a temporary folder renamed
-    over the old copy), unless dest already holds a later checkpoint."""
+    over the old copy), unless dest already holds a later checkpoint; segments.jsonl gains the iterations saved."""
     latest = ps.latest_checkpoint(run_dir)
     if latest is None:
         return f"{os.path.basename(run_dir)}: no checkpoint yet, not saved"
     if latest_iteration(dest) > latest_iteration(run_dir):
         return f"{os.path.basename(run_dir)}: {dest} holds a later checkpoint, left as it is"
+    segments = segments_after_save(dest, latest_iteration(dest), latest_iteration(run_dir))
     tmp = dest + ".saving"
     shutil.rmtree(tmp, ignore_errors=True)
     os.makedirs(os.path.join(tmp, "checkpoints"))
     for name in RECORDS:
         if os.path.exists(os.path.join(run_dir, name)):
             shutil.copy2(os.path.join(run_dir, name), tmp)
+    with open(os.path.join(tmp, SEGMENTS), "w") as f:
+        f.writelines(json.dumps(line) + "\n" for line in segments)
     for path in (latest, os.path.join(run_dir, "checkpoints", "best.pt")):
         if os.path.exists(path):
             shutil.copy2(path, os.path.join(tmp, "checkpoints"))

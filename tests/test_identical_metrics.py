@@ -6,13 +6,13 @@ The fixture tests/fixtures/identical_metrics.json was written by the ORIGINAL co
 commit 64a6d99), one record per machine numerics (tests/numerics.py: the same code gives other last bits on another
 CPU): the first on its own machine (signature not recorded), others with
 
-    git archive 64a6d99 | tar -x -C /tmp/ref && cp tests/test_identical_metrics.py tests/numerics.py /tmp/ref/tests/
-    mkdir -p /tmp/ref/tests/fixtures && cp tests/fixtures/identical_metrics.json /tmp/ref/tests/fixtures/
-    python /tmp/ref/tests/test_identical_metrics.py --record
+    mkdir /tmp/ref && git archive 64a6d99 | tar -x -C /tmp/ref
+    python tests/test_identical_metrics.py --record /tmp/ref
 
-and the file copied back. On a machine whose numerics have no record the runs are compared to the first record to
-a tolerance (they differ there in the last bits, which training carries to about 1e-4 relative), weights not
-compared. Re-record only for a change that is meant to alter the numbers, never for a speed change.
+(the reference folder's ppo_stabilize.py runs; the record goes into this checkout's fixture). On a machine whose
+numerics have no record the runs are compared to the first record to a tolerance (they differ there in the last
+bits, which training carries to about 1e-4 relative), weights not compared. Re-record only for a change that is
+meant to alter the numbers, never for a speed change.
 """
 
 import csv
@@ -242,8 +242,10 @@ def test_small_policy_batches_same_on_one_thread_or_two(task):
 if __name__ == "__main__":
     import tempfile
 
-    if sys.argv[1:] != ["--record"]:
-        sys.exit("usage: python tests/test_identical_metrics.py --record   (with the code the fixture must match)")
+    # --record REFERENCE_ROOT: this machine's runs of the ppo_stabilize.py in REFERENCE_ROOT (the reference code)
+    if len(sys.argv) != 3 or sys.argv[1] != "--record":
+        sys.exit("usage: python tests/test_identical_metrics.py --record REFERENCE_ROOT   (the reference code)")
+    ROOT = sys.argv[2]  # tiny_run starts ROOT's ppo_stabilize.py
     with tempfile.TemporaryDirectory() as tmp:
         runs = {f"{name}@{threads}": tiny_run(name, threads, tmp) for name in RUNS for threads in THREADS}
     with open(FIXTURE) as f:

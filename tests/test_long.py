@@ -96,10 +96,17 @@ def test_save_then_continue_on_a_fresh_machine_reproduces_the_uninterrupted_run(
     # save never replaces a later checkpoint by an older one; continue sets an older runs/ copy aside
     assert long_runs.main(["save", "--runs-dir", runs, "--long-dir", saved]) == 0
     assert "model_3.pt" in os.listdir(os.path.join(saved, name, "checkpoints"))
+    # segments.jsonl: which machine trained which iterations, one line per save that added iterations
+    with open(os.path.join(saved, name, "segments.jsonl")) as f:
+        segments = [json.loads(line) for line in f]
+    assert [s["iterations"] for s in segments] == [[0, 1], [2, 3]]
+    assert all(s["machine"] == ps.numerics_signature() and s["cpu"] for s in segments)
     os.remove(os.path.join(runs, name, "checkpoints", "model_3.pt"))
     capsys.readouterr()
     assert long_runs.main(["save", "--runs-dir", runs, "--long-dir", saved]) == 0
     assert "later checkpoint, left as it is" in capsys.readouterr().out
+    with open(os.path.join(saved, name, "segments.jsonl")) as f:
+        assert len(f.readlines()) == 2  # nothing saved, nothing added
     assert long_runs.main(["continue", name, "--runs-dir", runs, "--long-dir", saved]) == 0
     assert any(n.startswith(name + ".older_") for n in os.listdir(runs))
     assert long_runs.main(["report", "--long-dir", saved]) == 0

@@ -137,10 +137,7 @@ def test_numpy_formulas_are_bit_identical_to_the_recorded_release():
     # the numpy path computes exactly what the committed results were computed with. The digests were written by the
     # code before the formulas moved to the array API (commit 80d36d8^), one record per machine numerics
     # (tests/numerics.py): the original record on its own machine, then on others with
-    #   git archive 80d36d8^ | tar -x -C /tmp/ref && cp tests/test_tasks.py tests/numerics.py /tmp/ref/tests/
-    #   cp tests/fixtures/task_outputs_sha256.json /tmp/ref/tests/fixtures/
-    #   python /tmp/ref/tests/test_tasks.py --record
-    # and the file copied back.
+    #   mkdir /tmp/ref && git archive 80d36d8^ | tar -x -C /tmp/ref && python tests/test_tasks.py --record /tmp/ref
     with open(DIGESTS) as f:
         recorded = json.load(f)
     got, signature = output_digests(), numerics_signature()
@@ -151,8 +148,15 @@ def test_numpy_formulas_are_bit_identical_to_the_recorded_release():
 
 
 if __name__ == "__main__":
-    if sys.argv[1:] != ["--record"]:
-        sys.exit("usage: python tests/test_tasks.py --record   (with the code the digests must match)")
+    # --record REFERENCE_ROOT: this machine's digests of the ppo_stabilize.py in REFERENCE_ROOT (the reference code)
+    if len(sys.argv) != 3 or sys.argv[1] != "--record":
+        sys.exit("usage: python tests/test_tasks.py --record REFERENCE_ROOT   (a folder with the reference code)")
+    import importlib.util
+
+    spec = importlib.util.spec_from_file_location("reference", os.path.join(sys.argv[2], "ppo_stabilize.py"))
+    ps = importlib.util.module_from_spec(spec)  # the module-level names that outputs and states look up
+    spec.loader.exec_module(ps)
+    ROWS = dict(ps.TASKS, franka_partial=ps.FRANKA_TARGETS["partial"])
     with open(DIGESTS) as f:
         recorded = json.load(f)
     recorded[numerics_signature()] = output_digests()
