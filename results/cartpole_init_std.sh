@@ -1,0 +1,22 @@
+#!/usr/bin/env bash
+# Issue 22, Cartpole seed 3 (it never leaves the bottom at any beta): does a larger initial action std avoid such a
+# start? Held-out seeds 100-109 only (never the reported 0 1 2 3 42), full CPU-preset runs at beta = 0 with
+# --init-std 0.7 (the preset's value) and 1.0, two at a time (one core each); each std in a runs folder of its own,
+# then one `sweep.py collect` table per std (results/cartpole_init_std/std<value>/table.md). About 80 min on 2 cores.
+#   bash results/cartpole_init_std.sh
+#   SEEDS="100 101" EXTRA="--iterations 2 --num-steps 16" RUNS=/tmp/r OUT=/tmp/o bash results/cartpole_init_std.sh
+set -euo pipefail
+cd "$(dirname "$0")/.."
+SEEDS=${SEEDS:-"100 101 102 103 104 105 106 107 108 109"}
+STDS=${STDS:-"0.7 1.0"}
+RUNS=${RUNS:-runs/cartpole_init_std}
+OUT=${OUT:-results/cartpole_init_std}
+export EXTRA=${EXTRA:-} RUNS OMP_NUM_THREADS=1
+for std in $STDS; do mkdir -p "$RUNS/std$std"; done
+for std in $STDS; do for seed in $SEEDS; do echo "$std $seed"; done; done | xargs -P 2 -L 1 sh -c \
+  'python ppo_stabilize.py --task cartpole --seed "$1" --init-std "$0" $EXTRA --runs-dir "$RUNS/std$0" \
+     --sim-threads 1 --torch-threads 1 --no-progress > "$RUNS/std$0/log_s$1.txt" 2>&1'
+for std in $STDS; do
+  # shellcheck disable=SC2086
+  python sweep.py collect --runs-dir "$RUNS/std$std" --out "$OUT/std$std" --seeds $SEEDS
+done
