@@ -841,41 +841,32 @@ def task_of(cfg: dict) -> Task:
 # (SAME_STEP autoreset, what PPO here uses: a finished env is reset inside step(), its last observation is in
 # info["final_obs"]; NEXT_STEP, for gymnasium's stateful vector wrappers: the step after the last one resets it).
 # ----------------------------------------------------------------------------------------------------------------
-class PhysicsThreads:
-    """mujoco.rollout of every env for one control step, on the calling thread and `threads - 1` helper threads,
-    each running chunks of envs in turn until none is left (each env's physics is independent: the same numbers
-    as one call over all envs, tests/test_ppo_stabilize.py). Why not mujoco.rollout's own thread pool: its workers
-    sleep between calls, and waking them each control step cost about 1.5x the physics of a planar task
-    (docs/ppo_stabilize.md, Speed); here the caller starts at once and a helper that wakes late takes fewer chunks."""
+class _ChunkWork:
+    """What the threads of one PhysicsThreads share (and all they hold, so that an unclosed PhysicsThreads can still
+    be garbage-collected): a mujoco.rollout and an MjData per thread, the current job and the next chunk's row."""
 
     def __init__(self, model: mujoco.MjModel, num_envs: int, threads: int):
-        self.model, self.num_envs, self.threads = model, num_envs, max(1, min(threads, num_envs))
-        self.chunk = -(-num_envs // (4 * self.threads))  # about 4 chunks per thread: load balance for contacts
-        self._rollouts = [mj_rollout.Rollout(nthread=0) for _ in range(self.threads)]  # 0: the calling thread
-        self.datas = [mujoco.MjData(model) for _ in range(self.threads)]  # scratch, one per thread
-        self._models = [model] * num_envs
-        self._lock, self._next_chunk, self._job, self._errors = threading.Lock(), 0, None, []
-        self._go = [threading.Event() for _ in range(self.threads - 1)]
-        self._done = [threading.Event() for _ in range(self.threads - 1)]
-        self._closed = False
-        self._helpers = [
-            threading.Thread(target=self._helper, args=(k,), daemon=True, name=f"physics-{k + 1}")
-            for k in range(self.threads - 1)
-        ]
-        for thread in self._helpers:
-            thread.start()
+        self.num_envs = num_envs
+        self.chunk = -(-num_envs // (4 * threads))  # about 4 chunks per thread: load balance for contacts
+        self.rollouts = [mj_rollout.Rollout(nthread=0) for _ in range(threads)]  # 0: on the calling thread
+        self.datas = [mujoco.MjData(model) for _ in range(threads)]  # scratch, one per thread
+        self.models = [model] * num_envs
+        self.lock, self.next_row, self.job, self.errors, self.closed = threading.Lock(), 0, None, [], False
+        self.go = [threading.Event() for _ in range(threads - 1)]
+        self.done = [threading.Event() for _ in range(threads - 1)]
 
-    def _run_chunks(self, k: int):
-        state, ctrl, nstep, state_out, sensor_out = self._job
+    def run_chunks(self, k: int):
+        """Thread k takes the next chunk of envs until none is left."""
+        state, ctrl, nstep, state_out, sensor_out = self.job
         while True:
-            with self._lock:
-                start = self._next_chunk
-                self._next_chunk += self.chunk
+            with self.lock:
+                start = self.next_row
+                self.next_row += self.chunk
             if start >= self.num_envs:
                 return
             rows = slice(start, min(start + self.chunk, self.num_envs))
-            self._rollouts[k].rollout(
-                self._models[rows],
+            self.rollouts[k].rollout(
+                self.models[rows],
                 [self.datas[k]],
                 state[rows],
                 ctrl[rows],
@@ -886,45 +877,73 @@ class PhysicsThreads:
                 sensordata=sensor_out[rows],
             )
 
-    def _helper(self, k: int):
-        go, done = self._go[k], self._done[k]
+    def helper(self, k: int):
+        """Helper thread k (threads 1..): one job per `go`, until closed."""
+        go, done = self.go[k - 1], self.done[k - 1]
         while True:
             go.wait()
             go.clear()
-            if self._closed:
+            if self.closed:
                 return
             try:
-                self._run_chunks(k + 1)
+                self.run_chunks(k)
             except BaseException as error:  # re-raised on the calling thread
-                self._errors.append(error)
+                self.errors.append(error)
             done.set()
+
+    def stop_helpers(self):
+        self.closed = True
+        for go in self.go:
+            go.set()
+
+
+class PhysicsThreads:
+    """mujoco.rollout of every env for one control step, on the calling thread and `threads - 1` helper threads,
+    each running chunks of envs in turn until none is left (each env's physics is independent: the same numbers
+    as one call over all envs, tests/test_ppo_stabilize.py). Why not mujoco.rollout's own thread pool: its workers
+    sleep between calls, and waking them each control step cost about 1.5x the physics of a planar task
+    (docs/ppo_stabilize.md, Speed); here the caller starts at once and a helper that wakes late takes fewer chunks."""
+
+    def __init__(self, model: mujoco.MjModel, num_envs: int, threads: int):
+        self.threads = max(1, min(threads, num_envs))
+        self._work = _ChunkWork(model, num_envs, self.threads)
+        self.datas = self._work.datas
+        self._helpers = [
+            threading.Thread(target=self._work.helper, args=(k,), daemon=True, name=f"physics-{k}")
+            for k in range(1, self.threads)
+        ]
+        for thread in self._helpers:
+            thread.start()
 
     def step(self, state, ctrl, nstep: int, state_out, sensor_out):
         """Physics of `nstep` substeps from `state` (N, nstate) under `ctrl` (N, nstep, nu), into the outputs
         (N, nstep, ...); arrays C-contiguous, the outputs written in place."""
-        self._job, self._next_chunk = (state, ctrl, nstep, state_out, sensor_out), 0
-        for go in self._go:
+        work = self._work
+        work.job, work.next_row = (state, ctrl, nstep, state_out, sensor_out), 0
+        for go in work.go:
             go.set()
         try:
-            self._run_chunks(0)
+            work.run_chunks(0)
         finally:
-            for done in self._done:
+            for done in work.done:
                 done.wait()
                 done.clear()
-        if self._errors:
-            error, self._errors = self._errors[0], []
+        if work.errors:
+            error, work.errors = work.errors[0], []
             raise error
 
     def close(self):
-        if self._closed:
+        if self._work.closed:
             return
-        self._closed = True
-        for go in self._go:
-            go.set()
+        self._work.stop_helpers()
         for thread in self._helpers:
             thread.join()
-        for rollout in self._rollouts:
+        for rollout in self._work.rollouts:
             rollout.close()
+
+    def __del__(self):  # an env never closed: its helpers end with it
+        if hasattr(self, "_work"):
+            self._work.stop_helpers()
 
 
 class StabilizeVecEnv(gym.vector.VectorEnv):

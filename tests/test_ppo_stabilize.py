@@ -1200,3 +1200,21 @@ def test_next_step_autoreset_and_a_cleanrl_style_wrapper_stack():
             lengths += info["episode"]["l"][info["_episode"]].tolist()
     assert lengths == [task.episode_steps] * 4  # every env's time-out, recorded once
     wrapped.close()
+
+
+def test_an_unclosed_env_leaves_no_physics_thread_behind():
+    # the helper threads hold only the shared work, not the env: an env dropped without close() ends its helpers
+    import gc
+    import threading
+
+    env = ps.StabilizeVecEnv(ps.TASKS["cartpole"], 8, sim_threads=3)
+    env.reset(seed=0)
+    env.step(np.zeros((8, 1)))
+    helpers = list(env._physics._helpers)
+    assert len(helpers) == 2 and all(t.is_alive() for t in helpers)
+    del env
+    gc.collect()
+    for thread in helpers:
+        thread.join(timeout=10)
+    assert not any(t.is_alive() for t in helpers)
+    assert not [t for t in threading.enumerate() if t in helpers]
