@@ -266,7 +266,8 @@ class Task:
     # the env takes C as their conjunction, which `success` must equal
     success_parts: Optional[Callable[[PhysState], Dict[str, Array]]] = None
     # (r0, e_v, success parts) in one pass, where reward and success share work (Franka: the hand pose); the same
-    # values as reward_terms and success_parts (None: step_outcome calls those)
+    # values as reward_terms and success_parts, so a variant that replaces those replaces it too (None: step_outcome
+    # calls those)
     step_terms: Optional[Callable[[PhysState], Tuple[Array, Array, Dict[str, Array]]]] = None
     # reward of a terminating step per unit of 1 / (1 - gamma): the step's reward is replaced by
     # fall_reward_rate / (1 - gamma), the value of paying fall_reward_rate for ever (see humanoid_task)
@@ -523,7 +524,7 @@ def panda_hand_pose(q: Array) -> Tuple[Array, Array]:
     """Hand position (N, 3) and rotation (N, 3, 3) in the base frame, for joint angles q (N, 7)."""
     xp, n = namespace(q), q.shape[0]
     rot, pos = xp.tile(constant(q, np.eye(3)[None]), (n, 1, 1)), zeros(q, (n, 3))
-    rot_z = zeros(q, (n, 3, 3))  # RotZ(theta_i), filled per joint (fewer array ops than stacking its rows)
+    rot_z = zeros(q, (n, 3, 3))  # RotZ(theta_i), filled in place per joint (fewer ops than stacking; no autograd)
     rot_z[:, 2, 2] = 1.0
     for i, (a, d, _) in enumerate(PANDA_DH.tolist()):
         theta = q[:, i]
@@ -889,7 +890,8 @@ class _ChunkWork:
                 self.run_chunks(k)
             except BaseException as error:  # re-raised on the calling thread
                 self.errors.append(error)
-            done.set()
+            finally:
+                done.set()
 
     def stop_helpers(self):
         self.closed = True
@@ -919,18 +921,28 @@ class PhysicsThreads:
         """Physics of `nstep` substeps from `state` (N, nstate) under `ctrl` (N, nstep, nu), into the outputs
         (N, nstep, ...); arrays C-contiguous, the outputs written in place."""
         work = self._work
-        work.job, work.next_row = (state, ctrl, nstep, state_out, sensor_out), 0
+        if work.closed:
+            raise RuntimeError("PhysicsThreads.step after close()")
+        if not (state_out.flags.c_contiguous and sensor_out.flags.c_contiguous):
+            raise ValueError("PhysicsThreads.step: the outputs must be C-contiguous (they are written in place)")
+        work.job, work.next_row, work.errors = (state, ctrl, nstep, state_out, sensor_out), 0, []
         for go in work.go:
             go.set()
         try:
             work.run_chunks(0)
-        finally:
+        finally:  # every helper has finished its chunks before step returns or raises, even on Ctrl-C
+            interrupted = None
             for done in work.done:
-                done.wait()
+                while not done.is_set():
+                    try:
+                        done.wait()
+                    except KeyboardInterrupt as error:
+                        interrupted = error
                 done.clear()
+            if interrupted is not None:
+                raise interrupted
         if work.errors:
-            error, work.errors = work.errors[0], []
-            raise error
+            raise work.errors[0]
 
     def close(self):
         if self._work.closed:

@@ -55,8 +55,9 @@ def report(path: str) -> str:
         "no jit: mean s, all | no jit / jit |",
         "|---|---|---|---|---|---|---|---|---|",
     ]
-    for task, beta in sorted({(r["task"], r["beta"]) for r in rows}):
-        group = [r for r in rows if r["task"] == task and r["beta"] == beta]
+    options = lambda r: json.dumps(r.get("ipopt_options", {}), sort_keys=True)  # noqa: E731
+    for task, beta, extra in sorted({(r["task"], r["beta"], options(r)) for r in rows}):
+        group = [r for r in rows if r["task"] == task and r["beta"] == beta and options(r) == extra]
         ok = [r for r in group if r["jit_status"] == "Solve_Succeeded"]
 
         def mean(xs):  # over the lines that have the figure (a --jit-only line has no interpreted solve)
@@ -64,7 +65,8 @@ def report(path: str) -> str:
             return f"{sum(xs) / len(xs):.1f}" if xs else "–"
 
         out.append(
-            f"| {task} | {beta:g} | {' '.join(str(r['start']) for r in group)} | {len(ok)} of {len(group)} | "
+            f"| {task}{'' if extra == '{}' else ' ' + extra} | {beta:g} | "
+            f"{' '.join(str(r['start']) for r in group)} | {len(ok)} of {len(group)} | "
             f"{mean([r['jit_iterations'] for r in group])} | {mean([r['jit_wall_s'] for r in ok])} | "
             f"{mean([r['jit_wall_s'] for r in group])} | {mean([r['no_jit_wall_s'] for r in group])} | "
             f"{mean([r.get('speedup') for r in group])} |"

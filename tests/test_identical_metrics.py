@@ -22,6 +22,7 @@ import math
 import os
 import subprocess
 import sys
+import warnings
 
 import pytest
 from numerics import UNRECORDED, numerics_signature
@@ -137,6 +138,11 @@ def test_same_numbers_as_before_the_speed_work(name, threads, tmp_path):
     if signature not in recorded and got in recorded.values():
         return  # this machine computes a recorded machine's numbers exactly
     exact = signature in recorded
+    if not exact:  # a regression smaller than the tolerance would pass here: say so in pytest's summary
+        warnings.warn(
+            f"identical metrics: no record for this machine's numerics ({signature}); compared to the first record "
+            "to a tolerance, weights not compared. Record this machine (module docstring) for an exact check."
+        )
     expected = recorded[signature if exact else UNRECORDED]
     same = (lambda a, b: a == b) if exact else close  # csv strings: exact repr, so equal strings = equal floats
     assert len(got["metrics"]) == len(expected["metrics"])

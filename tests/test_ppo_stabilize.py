@@ -1218,3 +1218,34 @@ def test_an_unclosed_env_leaves_no_physics_thread_behind():
         thread.join(timeout=10)
     assert not any(t.is_alive() for t in helpers)
     assert not [t for t in threading.enumerate() if t in helpers]
+
+
+def test_physics_threads_failure_paths():
+    # a helper's error is raised by the step it happened in and not by the next one; a step after close() raises
+    # (and does not wait for helpers that are gone); outputs that are not C-contiguous are refused
+    env = ps.StabilizeVecEnv(ps.TASKS["cartpole"], 8, sim_threads=2)
+    env.reset(seed=0)
+    physics, work = env._physics, env._physics._work
+    rollout = work.rollouts[1]
+
+    class Failing:
+        def rollout(self, *args, **kwargs):
+            raise RuntimeError("helper failed")
+
+    class Slow:  # the caller's chunks take 5 ms each: the helper is awake before they run out
+        def rollout(self, *args, **kwargs):
+            time.sleep(0.005)
+            return caller.rollout(*args, **kwargs)
+
+    caller, work.chunk = work.rollouts[0], 1
+    work.rollouts[0], work.rollouts[1] = Slow(), Failing()
+    with pytest.raises(RuntimeError, match="helper failed"):
+        env.step(np.zeros((8, 1)))
+    work.rollouts[0], work.rollouts[1] = caller, rollout
+    env.step(np.zeros((8, 1)))  # the old error is not raised again
+    out = np.zeros((8, env.substeps, env.nstate))[:, ::1]
+    with pytest.raises(ValueError, match="C-contiguous"):
+        physics.step(env.state, env._ctrl, env.substeps, np.asfortranarray(out), np.zeros((8, env.substeps, 0)))
+    env.close()
+    with pytest.raises(RuntimeError, match="after close"):
+        physics.step(env.state, env._ctrl, env.substeps, out, np.zeros((8, env.substeps, 0)))
