@@ -903,8 +903,9 @@ class PhysicsThreads:
     """mujoco.rollout of every env for one control step, on the calling thread and `threads - 1` helper threads,
     each running chunks of envs in turn until none is left (each env's physics is independent: the same numbers
     as one call over all envs, tests/test_ppo_stabilize.py). Why not mujoco.rollout's own thread pool: its workers
-    sleep between calls, and waking them each control step cost about 1.5x the physics of a planar task
-    (docs/ppo_stabilize.md, Speed); here the caller starts at once and a helper that wakes late takes fewer chunks."""
+    sleep between calls and each call wakes them, which costs more the longer the loop works between calls
+    (docs/ppo_stabilize.md, Speed); here the caller starts at once and a helper that wakes late takes fewer chunks
+    (each step still waits for every helper to report done)."""
 
     def __init__(self, model: mujoco.MjModel, num_envs: int, threads: int):
         self.threads = max(1, min(threads, num_envs))
