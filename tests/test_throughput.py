@@ -52,3 +52,12 @@ def test_physics_call_benchmark_smoke(tmp_path, capsys):
         assert r["rollout_pool_us"] > 0 and r["physics_threads_us"] > 0
         assert r["threads_over_pool"] == r["physics_threads_us"] / r["rollout_pool_us"]
     assert "PhysicsThreads" in capsys.readouterr().out
+
+
+def test_profile_update_benchmark_smoke(capsys):
+    # benchmarks/profile_update.py: the timed updates and the profiler's table by operator
+    import profile_update
+
+    profile_update.main(tyro.cli(profile_update.Args, args=["--rows", "256", "--repeats", "1", "--threads", "1"]))
+    out = capsys.readouterr().out
+    assert "ppo_update, 256 rows, 1 threads:" in out and "aten::mm" in out
