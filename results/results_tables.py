@@ -531,6 +531,40 @@ def toy_numbers(rec):
     return text, f"{pair['config']['seed']} (chains {seeds})"
 
 
+def long_numbers(rec):
+    """results/long/<run>/ (results/long.py): per cpu-long run, its best evaluation and the env steps so far."""
+    folder = rec.path("long")
+    if not os.path.isdir(folder):
+        raise TablesError(f"no records in {folder}")
+    parts, seeds = [], {}
+    for name in sorted(os.listdir(folder)):
+        run = os.path.join(folder, name)
+        if not os.path.isfile(os.path.join(run, "config.json")):
+            continue
+        with open(os.path.join(run, "config.json")) as f:
+            cfg = json.load(f)
+        with open(os.path.join(run, "eval.jsonl")) as f:
+            evals = [json.loads(line) for line in f if line.strip()]
+        best = None
+        for e in evals:
+            best = e if ppo_stabilize.better_evaluation(e, best) else best
+        steps = evals[-1]["env_steps"] if evals else 0
+        done = os.path.isfile(os.path.join(run, "summary.json"))
+        stopped = best is not None and ppo_stabilize.stop_rule_met(cfg, best)
+        state = "stopping rule met" if stopped else ("budget spent" if done else "in progress")
+        parts.append(
+            f"{cfg['task']} seed {cfg['seed']}: {best['success_rate']:.3f} / {best['dwell']:.2f} s at "
+            f"{best['env_steps'] / 1e6:.1f}M of {steps / 1e6:.1f}M steps ({state})"
+        )
+        seeds.setdefault(cfg["task"], []).append(cfg["seed"])
+    return (
+        "best success / dwell, at the env steps of that evaluation, of the steps run so far: "
+        + "; ".join(parts)
+        + " (paper: acrobot 1.00 / 8.13 s, double cart 1.00 / 8.88 s)",
+        "; ".join(f"{task} {span(s)}" for task, s in seeds.items()),
+    )
+
+
 @dataclass(frozen=True)
 class Claim:
     claim: str  # the paper's claim
@@ -563,6 +597,14 @@ VERDICTS = (
         "**not shown** at this budget, which does not refute it either",
         beta0_numbers(("acrobot", "double_cartpole")),
         "results/beta/fig2_beta.png",
+    ),
+    Claim(
+        "... Acrobot, double cart pendulum, with a longer budget (`--preset cpu-long`: 3·10⁸ steps, or until the "
+        "best evaluation has success ≥ 0.9 and dwell ≥ 5 s)",
+        "**double cart: yes in seed 0** (the stopping rule met at 1.3·10⁸ steps); **acrobot: not shown yet** (seed 0 "
+        "near the end of its budget without meeting the rule, seed 1 running); the other seeds not run",
+        long_numbers,
+        "results/long/double_cartpole.png",
     ),
     Claim(
         "A velocity penalty hurts as β grows (Fig. 2): Cartpole, Pendubot, Acrobot",
