@@ -848,7 +848,8 @@ class _ChunkWork:
 
     def __init__(self, model: mujoco.MjModel, num_envs: int, threads: int):
         self.num_envs = num_envs
-        self.chunk = -(-num_envs // (4 * threads))  # about 4 chunks per thread: load balance for contacts
+        # about 4 chunks per thread (load balance for contacts); one thread: one call over all envs
+        self.chunk = num_envs if threads == 1 else -(-num_envs // (4 * threads))
         self.rollouts = [mj_rollout.Rollout(nthread=0) for _ in range(threads)]  # 0: on the calling thread
         self.datas = [mujoco.MjData(model) for _ in range(threads)]  # scratch, one per thread
         self.models = [model] * num_envs
@@ -1644,17 +1645,21 @@ def output_dir_problem(path: str) -> Optional[str]:
     return None
 
 
+def cpu_info(field: str) -> str:
+    """One field of /proc/cpuinfo's first processor ('vendor_id', 'model name'); 'unknown' where there is none."""
+    try:
+        with open("/proc/cpuinfo") as f:
+            return next((line.split(":", 1)[1].strip() for line in f if line.split(":")[0].strip() == field), "unknown")
+    except OSError:
+        return "unknown"
+
+
 def numerics_signature() -> str:
     """What decides the last bits of this machine's float results: CPU vendor, numpy's enabled AVX512 extensions and
     torch's CPU capability ('AuthenticAMD numpy:- torch:AVX2'). numpy and torch pick their SIMD kernels at run time,
     so the same code and seed give other last bits on another kind of CPU: an exact resume, or a bit-identical
     comparison with recorded numbers, holds between machines of one signature (tests/numerics.py, results/long.py)."""
-    vendor = "unknown"
-    try:
-        with open("/proc/cpuinfo") as f:
-            vendor = next((line.split(":", 1)[1].strip() for line in f if line.startswith("vendor_id")), vendor)
-    except OSError:
-        pass
+    vendor = cpu_info("vendor_id")
     features = np._core._multiarray_umath.__cpu_features__
     avx512 = ",".join(sorted(k for k, on in features.items() if on and k.startswith("AVX512"))) or "-"
     return f"{vendor} numpy:{avx512} torch:{torch.backends.cpu.get_cpu_capability()}"

@@ -98,15 +98,11 @@ def segments_after_save(dest: str, saved_until: int, run_until: int) -> list:
     elif saved_until >= 0:
         lines.append(dict(iterations=[0, saved_until], machine="not recorded"))
     if run_until > saved_until:
-        cpu = "unknown"
-        if os.path.exists("/proc/cpuinfo"):
-            with open("/proc/cpuinfo") as f:
-                cpu = next((line.split(":", 1)[1].strip() for line in f if line.startswith("model name")), cpu)
         lines.append(
             dict(
                 iterations=[saved_until + 1, run_until],
                 machine=ps.numerics_signature(),
-                cpu=cpu,
+                cpu=ps.cpu_info("model name"),
                 saved=time.strftime("%Y-%m-%d %H:%M:%S UTC", time.gmtime()),
             )
         )
