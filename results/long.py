@@ -221,15 +221,17 @@ def cmd_report(args: Report) -> int:
     import matplotlib.pyplot as plt
 
     lines = [
-        "| run | seed | β | iterations done / budget | env steps | wall-clock (h) | best success | best dwell (s) "
-        "| stopping rule met |",
-        "|---|---|---|---|---|---|---|---|---|",
+        "| run | seed | β | observation | iterations done / budget | env steps | wall-clock (h) | best success "
+        "| best dwell (s) | stopping rule met |",
+        "|---|---|---|---|---|---|---|---|---|---|",
     ]
     for task in dict.fromkeys(r["cfg"]["task"] for r in runs):
         fig, axes = plt.subplots(1, 2, figsize=(9, 3.2))
         for r in (r for r in runs if r["cfg"]["task"] == task):
             steps = [e["env_steps"] for e in r["evals"]]
-            label = f"seed {r['cfg']['seed']}, β {r['cfg']['beta']:g}"
+            label = f"seed {r['cfg']['seed']}, β {r['cfg']['beta']:g}" + (
+                "" if r["cfg"]["obs"] == "full" else f", {r['cfg']['obs']}"
+            )
             axes[0].plot(steps, [e["success_rate"] for e in r["evals"]], label=label)
             axes[1].plot(steps, [e["dwell"] for e in r["evals"]], label=label)
             best = None
@@ -238,7 +240,8 @@ def cmd_report(args: Report) -> int:
             done = r["evals"][-1]["iteration"] + 1 if r["evals"] else 0
             met = ps.stop_rule_met(r["cfg"], best) if best else False
             lines.append(
-                f"| {r['name']} | {r['cfg']['seed']} | {r['cfg']['beta']:g} | {done} / {r['cfg']['iterations']} | "
+                f"| {r['name']} | {r['cfg']['seed']} | {r['cfg']['beta']:g} | {r['cfg']['obs']} | "
+                f"{done} / {r['cfg']['iterations']} | "
                 f"{(r['evals'][-1]['env_steps'] if r['evals'] else 0) / 1e6:.1f}M | {r['wall_s'] / 3600:.2f} | "
                 f"{best['success_rate'] if best else float('nan'):.3f} | {best['dwell'] if best else float('nan'):.2f} "
                 f"| {'yes' if met else 'no'} |"

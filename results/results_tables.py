@@ -531,18 +531,26 @@ def toy_numbers(rec):
     return text, f"{pair['config']['seed']} (chains {seeds})"
 
 
-def long_numbers(rec):
-    """results/long/<run>/ (results/long.py): per cpu-long run, its best evaluation and the env steps so far."""
+def long_runs(rec, contrast: bool):
+    """results/long/<run>/ (results/long.py): the (folder, config) of each cpu-long run at beta = 0 with the full
+    observation (contrast False) or of each other one (contrast True: Fig. 2's beta and Fig. 3's no-velocity)."""
     folder = rec.path("long")
     if not os.path.isdir(folder):
         raise TablesError(f"no records in {folder}")
-    parts, seeds = [], {}
+    runs = []
     for name in sorted(os.listdir(folder)):
-        run = os.path.join(folder, name)
-        if not os.path.isfile(os.path.join(run, "config.json")):
-            continue
-        with open(os.path.join(run, "config.json")) as f:
-            cfg = json.load(f)
+        if os.path.isfile(os.path.join(folder, name, "config.json")):
+            with open(os.path.join(folder, name, "config.json")) as f:
+                cfg = json.load(f)
+            if (cfg["beta"] != 0 or cfg["obs"] != "full") == contrast:
+                runs.append((os.path.join(folder, name), cfg))
+    return runs
+
+
+def long_numbers(rec):
+    """Per cpu-long run at beta = 0 (full observation): its best evaluation and the env steps so far."""
+    parts, seeds = [], {}
+    for run, cfg in long_runs(rec, contrast=False):
         with open(os.path.join(run, "eval.jsonl")) as f:
             evals = [json.loads(line) for line in f if line.strip()]
         best = None
