@@ -221,17 +221,17 @@ def cmd_report(args: Report) -> int:
     import matplotlib.pyplot as plt
 
     lines = [
-        "| run | seed | β | observation | iterations done / budget | env steps | wall-clock (h) | best success "
+        "| run | seed | β | cap | observation | iterations done / budget | env steps | wall-clock (h) | best success "
         "| best dwell (s) | stopping rule met |",
-        "|---|---|---|---|---|---|---|---|---|---|",
+        "|---|---|---|---|---|---|---|---|---|---|---|",
     ]
     for task in dict.fromkeys(r["cfg"]["task"] for r in runs):
         fig, axes = plt.subplots(1, 2, figsize=(9, 3.2))
         for r in (r for r in runs if r["cfg"]["task"] == task):
             steps = [e["env_steps"] for e in r["evals"]]
-            label = f"seed {r['cfg']['seed']}, β {r['cfg']['beta']:g}" + (
-                "" if r["cfg"]["obs"] == "full" else f", {r['cfg']['obs']}"
-            )
+            label = f"seed {r['cfg']['seed']}, β {r['cfg']['beta']:g}"
+            label += "" if r["cfg"]["velocity_cap"] is None else f", cap {r['cfg']['velocity_cap']:g}"
+            label += "" if r["cfg"]["obs"] == "full" else f", {r['cfg']['obs']}"
             axes[0].plot(steps, [e["success_rate"] for e in r["evals"]], label=label)
             axes[1].plot(steps, [e["dwell"] for e in r["evals"]], label=label)
             best = None
@@ -239,8 +239,9 @@ def cmd_report(args: Report) -> int:
                 best = e if ps.better_evaluation(e, best) else best
             done = r["evals"][-1]["iteration"] + 1 if r["evals"] else 0
             met = ps.stop_rule_met(r["cfg"], best) if best else False
+            cap = "-" if r["cfg"]["velocity_cap"] is None else f"{r['cfg']['velocity_cap']:g}"
             lines.append(
-                f"| {r['name']} | {r['cfg']['seed']} | {r['cfg']['beta']:g} | {r['cfg']['obs']} | "
+                f"| {r['name']} | {r['cfg']['seed']} | {r['cfg']['beta']:g} | {cap} | {r['cfg']['obs']} | "
                 f"{done} / {r['cfg']['iterations']} | "
                 f"{(r['evals'][-1]['env_steps'] if r['evals'] else 0) / 1e6:.1f}M | {r['wall_s'] / 3600:.2f} | "
                 f"{best['success_rate'] if best else float('nan'):.3f} | {best['dwell'] if best else float('nan'):.2f} "
