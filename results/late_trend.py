@@ -165,6 +165,18 @@ def coverage(series: int, seed: int = 0):
     return lines
 
 
+def command_line(args: Args) -> str:
+    """The command that writes these tables (the defaults left out)."""
+    parts = ["python results/late_trend.py"]
+    if args.experiments != Args().experiments:
+        parts.append("--experiments " + " ".join(args.experiments))
+    if args.last != Args().last:
+        parts.append(f"--last {args.last}")
+    if args.out != Args().out:
+        parts.append(f"--out {args.out}")
+    return " ".join(parts)
+
+
 def main(args: Args):
     if args.check_coverage > 0:
         lines = coverage(args.check_coverage)
@@ -242,10 +254,10 @@ def main(args: Args):
     if args.out:
         with open(args.out + ".md", "w") as f:
             f.write(
-                f"Late-training trend, last {args.last} iterations of each run (`python results/late_trend.py`; "
+                f"Late-training trend, last {args.last} iterations of each run (`{command_line(args)}`; "
                 'least-squares line, SE widened for AR(1) residuals, 95 % t interval; "flat" = the interval '
                 "contains 0). r0 = training rollout mean r0 per step; eval dwell = the deterministic "
-                "evaluation's dwell, one point per evaluation in the window (6-11 points, rho from the r0 "
+                "evaluation's dwell, one point per evaluation in the window (their count: evals; rho from the r0 "
                 "residuals at the evaluation spacing; coverage check: `results/late_trend_coverage.txt`). "
                 "A verdict on a slope of order 1e-4 or less (written in e-notation) is about a curve that "
                 "is constant to 3 decimals, e.g. a "
