@@ -5,6 +5,7 @@ import json
 import os
 import sys
 
+import torch
 import tyro
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
@@ -61,3 +62,20 @@ def test_profile_update_benchmark_smoke(capsys):
     profile_update.main(tyro.cli(profile_update.Args, args=["--rows", "256", "--repeats", "1", "--threads", "1"]))
     out = capsys.readouterr().out
     assert "ppo_update, 256 rows, 1 threads:" in out and "aten::mm" in out
+
+
+def test_profile_update_levers_smoke(capsys):
+    # --levers: eager vs torch.compile'd update and the exp-based ELU, whose values and gradient are ELU's
+    import profile_update
+
+    profile_update.main(
+        tyro.cli(profile_update.Args, args=["--rows", "256", "--repeats", "1", "--threads", "1", "--levers"])
+    )
+    out = capsys.readouterr().out
+    assert "compiled / eager:" in out and "largest |torch elu - ExpELU|:" in out
+    x = torch.linspace(-4, 4, 101, dtype=torch.float64, requires_grad=True)
+    y = profile_update.ExpELU.apply(x)
+    y.sum().backward()
+    expected = torch.where(x > 0, x, torch.expm1(x))
+    assert torch.allclose(y, expected, atol=1e-12)
+    assert torch.allclose(x.grad, torch.where(x > 0, torch.ones_like(x), torch.exp(x)), atol=1e-12)
