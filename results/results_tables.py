@@ -531,46 +531,62 @@ def toy_numbers(rec):
     return text, f"{pair['config']['seed']} (chains {seeds})"
 
 
-def long_runs(rec, contrast: bool):
-    """results/long/<run>/ (results/long.py): the (folder, config) of each cpu-long run at beta = 0 with the full
-    observation (contrast False) or of each other one (contrast True: Fig. 2's beta and Fig. 3's no-velocity)."""
-    folder = rec.path("long")
-    if not os.path.isdir(folder):
-        raise TablesError(f"no records in {folder}")
-    runs = []
-    for name in sorted(os.listdir(folder)):
-        if os.path.isfile(os.path.join(folder, name, "config.json")):
-            with open(os.path.join(folder, name, "config.json")) as f:
+def long_run_label(cfg: dict) -> str:
+    """A cpu-long run in a verdict's numbers: task and seed, then what differs from beta = 0 with full observation."""
+    label = f"{cfg['task']} seed {cfg['seed']}"
+    label += f" β {cfg['beta']:g}" if cfg["beta"] != 0 else ""
+    label += f" cap {cfg['velocity_cap']:g}" if cfg["velocity_cap"] is not None else ""
+    return label + (f", {cfg['obs']}" if cfg["obs"] != "full" else "")
+
+
+def long_numbers_of(select: Callable[[dict], bool], paper: str) -> Callable[[Records], Tuple[str, str]]:
+    """results/long/<run>/ (results/long.py): for each cpu-long run whose config `select` takes, its best
+    evaluation, at the env steps of that evaluation, of the steps run so far, and where the run stands."""
+
+    def numbers(rec):
+        folder = rec.path("long")
+        if not os.path.isdir(folder):
+            raise TablesError(f"no records in {folder}")
+        parts, seeds = [], {}
+        for name in sorted(os.listdir(folder)):
+            run = os.path.join(folder, name)
+            if not os.path.isfile(os.path.join(run, "config.json")):
+                continue
+            with open(os.path.join(run, "config.json")) as f:
                 cfg = json.load(f)
-            if (cfg["beta"] != 0 or cfg["obs"] != "full") == contrast:
-                runs.append((os.path.join(folder, name), cfg))
-    return runs
-
-
-def long_numbers(rec):
-    """Per cpu-long run at beta = 0 (full observation): its best evaluation and the env steps so far."""
-    parts, seeds = [], {}
-    for run, cfg in long_runs(rec, contrast=False):
-        with open(os.path.join(run, "eval.jsonl")) as f:
-            evals = [json.loads(line) for line in f if line.strip()]
-        best = None
-        for e in evals:
-            best = e if ppo_stabilize.better_evaluation(e, best) else best
-        steps = evals[-1]["env_steps"] if evals else 0
-        done = os.path.isfile(os.path.join(run, "summary.json"))
-        stopped = best is not None and ppo_stabilize.stop_rule_met(cfg, best)
-        state = "stopping rule met" if stopped else ("budget spent" if done else "in progress")
-        parts.append(
-            f"{cfg['task']} seed {cfg['seed']}: {best['success_rate']:.3f} / {best['dwell']:.2f} s at "
-            f"{best['env_steps'] / 1e6:.1f}M of {steps / 1e6:.1f}M steps ({state})"
+            if not select(cfg):
+                continue
+            with open(os.path.join(run, "eval.jsonl")) as f:
+                evals = [json.loads(line) for line in f if line.strip()]
+            best = None
+            for e in evals:
+                best = e if ppo_stabilize.better_evaluation(e, best) else best
+            steps = evals[-1]["env_steps"] if evals else 0
+            done = os.path.isfile(os.path.join(run, "summary.json"))
+            stopped = best is not None and ppo_stabilize.stop_rule_met(cfg, best)
+            state = "stopping rule met" if stopped else ("budget spent" if done else "in progress")
+            parts.append(
+                f"{long_run_label(cfg)}: {best['success_rate']:.3f} / {best['dwell']:.2f} s at "
+                f"{best['env_steps'] / 1e6:.1f}M of {steps / 1e6:.1f}M steps ({state})"
+            )
+            seeds.setdefault(cfg["task"], []).append(cfg["seed"])
+        if not parts:
+            raise TablesError(f"no cpu-long run in {folder} for this verdict")
+        return (
+            "best success / dwell, at the env steps of that evaluation, of the steps run so far: "
+            + "; ".join(parts)
+            + f" ({paper})",
+            "; ".join(f"{task} {span(sorted(set(s)))}" for task, s in seeds.items()),
         )
-        seeds.setdefault(cfg["task"], []).append(cfg["seed"])
-    return (
-        "best success / dwell, at the env steps of that evaluation, of the steps run so far: "
-        + "; ".join(parts)
-        + " (paper: acrobot 1.00 / 8.13 s, double cart 1.00 / 8.88 s)",
-        "; ".join(f"{task} {span(s)}" for task, s in seeds.items()),
-    )
+
+    return numbers
+
+
+HARD_TASKS = ("acrobot", "double_cartpole")  # the two that need a longer budget at beta = 0 (issue 22)
+long_numbers = long_numbers_of(
+    lambda cfg: cfg["task"] in HARD_TASKS and cfg["beta"] == 0 and cfg["obs"] == "full",
+    "paper: acrobot 1.00 / 8.13 s, double cart 1.00 / 8.88 s",
+)
 
 
 @dataclass(frozen=True)
