@@ -5,7 +5,7 @@
 # Run on an idle machine (one core is used):  bash results/speed/round3/ipopt_timing.sh > results/speed/round3/ipopt_timing.txt
 set -euo pipefail
 cd "$(dirname "$0")/../../.."
-export OMP_CANCELLATION=TRUE OMP_PROC_BIND=TRUE OMP_NUM_THREADS=1  # SPRAL's requirements; MUMPS here is serial
+export OMP_CANCELLATION=TRUE OMP_PROC_BIND=TRUE OMP_NUM_THREADS=1  # SPRAL needs the first two; one thread for both solvers
 for case in "pendubot 1 mumps" "acrobot 0 mumps" "pendubot 1 spral"; do
   read -r task beta solver <<< "$case"
   echo "## $task, beta $beta, start 0, linear solver $solver"
