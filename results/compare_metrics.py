@@ -1,9 +1,10 @@
-"""Where two runs' training curves part: one metrics.csv column of both runs, side by side at chosen iterations, and
-the first iteration at which they differ by more than a relative tolerance.
+"""Where two runs' training curves part: one metrics.csv (or curves.csv) column of both runs, side by side at chosen
+iterations, and the first iteration at which they differ by more than a relative tolerance.
 
   python results/compare_metrics.py RUN_A RUN_B --column mean_return --iterations 0 1 2 4 9 19 39 59
 
-RUN_A, RUN_B: run folders holding metrics.csv (runs/<run> or a committed record). For two runs of one config on
+RUN_A, RUN_B: run folders holding metrics.csv (runs/<run> or a committed record) or curves.csv (a record of
+`sweep.py collect`, whose values are rounded to 6 significant digits). For two runs of one config on
 different machines or thread counts, iteration 0 agrees to rounding and the first large difference says when the
 rounding has grown into another trajectory.
 """
@@ -32,13 +33,16 @@ class Args:
 
 
 def read_column(run: str, column: str) -> dict:
+    """One column by iteration, from metrics.csv or else from curves.csv (a `sweep.py collect` record, rounded)."""
     path = os.path.join(run, "metrics.csv")
     if not os.path.isfile(path):
-        raise ValueError(f"{run}: no metrics.csv")
+        path = os.path.join(run, "curves.csv")
+    if not os.path.isfile(path):
+        raise ValueError(f"{run}: no metrics.csv or curves.csv")
     with open(path) as f:
         rows = list(csv.DictReader(f))
     if rows and column not in rows[0]:
-        raise ValueError(f"--column {column!r}: not a metrics.csv column; choose one of: {', '.join(rows[0])}")
+        raise ValueError(f"--column {column!r}: not a column of {path}; choose one of: {', '.join(rows[0])}")
     return {int(r["iteration"]): float(r[column]) for r in rows}
 
 

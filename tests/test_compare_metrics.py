@@ -29,7 +29,7 @@ def test_first_parting_and_table(tmp_path, capsys):
 def test_bad_input_exits_2(tmp_path, capsys):
     a = write_run(tmp_path / "a", [1.0])
     assert compare_metrics.main([a, str(tmp_path), "--column", "mean_return"]) == 2
-    assert "no metrics.csv" in capsys.readouterr().err
+    assert "no metrics.csv or curves.csv" in capsys.readouterr().err
     assert compare_metrics.main([a, a, "--column", "nope"]) == 2
-    assert "not a metrics.csv column" in capsys.readouterr().err
+    assert "not a column of" in capsys.readouterr().err
     assert compare_metrics.main([a, a, "--rtol", "-1"]) == 2
