@@ -600,7 +600,8 @@ class Claim:
 VERDICTS = (
     Claim(
         "PPO with the zeroth-order reward r0 alone stabilizes the task (Fig. 2, β = 0): Cartpole, Pendubot, Quadcopter",
-        "**yes** (Cartpole in 4 seeds of 5: seed 3 never leaves the bottom)",
+        "**yes** (Cartpole in 4 seeds of 5: seed 3 never leaves the bottom; with init std 1.0, chosen on held-out "
+        "seeds, it reaches the set)",
         beta0_numbers(("cartpole", "pendubot", "quadcopter")),
         "results/beta/fig2_beta.png",
     ),
