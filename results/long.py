@@ -188,6 +188,14 @@ def cmd_continue(args: Continue) -> int:
     return ps.main(argv)
 
 
+def run_label(cfg: dict) -> str:
+    """A run among the long runs of one task: its seed and beta, and its cap and observation where they are not
+    the defaults (raw e_v, full)."""
+    label = f"seed {cfg['seed']}, β {cfg['beta']:g}"
+    label += "" if cfg["velocity_cap"] is None else f", cap {cfg['velocity_cap']:g}"
+    return label + ("" if cfg["obs"] == "full" else f", {cfg['obs']}")
+
+
 def read_run(folder: str) -> dict:
     with open(os.path.join(folder, "config.json")) as f:
         cfg = json.load(f)
@@ -229,9 +237,7 @@ def cmd_report(args: Report) -> int:
         fig, axes = plt.subplots(1, 2, figsize=(9, 3.2))
         for r in (r for r in runs if r["cfg"]["task"] == task):
             steps = [e["env_steps"] for e in r["evals"]]
-            label = f"seed {r['cfg']['seed']}, β {r['cfg']['beta']:g}"
-            label += "" if r["cfg"]["velocity_cap"] is None else f", cap {r['cfg']['velocity_cap']:g}"
-            label += "" if r["cfg"]["obs"] == "full" else f", {r['cfg']['obs']}"
+            label = run_label(r["cfg"])
             axes[0].plot(steps, [e["success_rate"] for e in r["evals"]], label=label)
             axes[1].plot(steps, [e["dwell"] for e in r["evals"]], label=label)
             best = None

@@ -38,6 +38,9 @@ sys.path.insert(0, ROOT)
 import ppo_stabilize  # noqa: E402
 import sweep  # noqa: E402
 
+sys.path.insert(0, os.path.join(ROOT, "results"))
+import long as long_runs  # noqa: E402
+
 
 @dataclass
 class Args:
@@ -531,14 +534,6 @@ def toy_numbers(rec):
     return text, f"{pair['config']['seed']} (chains {seeds})"
 
 
-def long_run_label(cfg: dict) -> str:
-    """A cpu-long run in a verdict's numbers: task and seed, then what differs from beta = 0 with full observation."""
-    label = f"{cfg['task']} seed {cfg['seed']}"
-    label += f" β {cfg['beta']:g}" if cfg["beta"] != 0 else ""
-    label += f" cap {cfg['velocity_cap']:g}" if cfg["velocity_cap"] is not None else ""
-    return label + (f", {cfg['obs']}" if cfg["obs"] != "full" else "")
-
-
 def long_numbers_of(select: Callable[[dict], bool], paper: str) -> Callable[[Records], Tuple[str, str]]:
     """results/long/<run>/ (results/long.py): for each cpu-long run whose config `select` takes, its best
     evaluation, at the env steps of that evaluation, of the steps run so far, and where the run stands."""
@@ -566,7 +561,7 @@ def long_numbers_of(select: Callable[[dict], bool], paper: str) -> Callable[[Rec
             stopped = best is not None and ppo_stabilize.stop_rule_met(cfg, best)
             state = "stopping rule met" if stopped else ("budget spent" if done else "in progress")
             parts.append(
-                f"{long_run_label(cfg)}: {best['success_rate']:.3f} / {best['dwell']:.2f} s at "
+                f"{cfg['task']} {long_runs.run_label(cfg)}: {best['success_rate']:.3f} / {best['dwell']:.2f} s at "
                 f"{best['env_steps'] / 1e6:.1f}M of {steps / 1e6:.1f}M steps ({state})"
             )
             seeds.setdefault(cfg["task"], []).append(cfg["seed"])
