@@ -2032,7 +2032,7 @@ def train(args: Args, cfg: dict, run_dir: str, ckpt: Optional[dict]) -> dict:
         writer.add_text("config", "|key|value|\n|-|-|\n" + "\n".join(f"|{k}|{v}|" for k, v in cfg.items()))
     new_csv = not os.path.exists(os.path.join(run_dir, "metrics.csv"))
     metrics_file = open(os.path.join(run_dir, "metrics.csv"), "a", newline="")
-    metrics_csv = csv.DictWriter(metrics_file, fieldnames=METRIC_FIELDS)
+    metrics_csv = csv.DictWriter(metrics_file, fieldnames=METRIC_FIELDS, lineterminator="\n")  # as truncate_log writes
     if new_csv:
         metrics_csv.writeheader()
 

@@ -627,6 +627,18 @@ VERDICTS = (
         "results/long/double_cartpole.png",
     ),
     Claim(
+        "... the same seed with a velocity penalty (Fig. 2, β = 0.01) or without velocities in the observation "
+        "(Fig. 3), to the budget at which its β = 0 run met the stopping rule (double cart seed 0: 1.33·10⁸ steps)",
+        "**double cart seed 0: β = 0.01 also meets the stopping rule, in fewer steps than β = 0** (no penalty "
+        "harm seen in this seed); the no-velocity run is in progress",
+        long_numbers_of(
+            lambda cfg: cfg["task"] in HARD_TASKS and (cfg["beta"] != 0 or cfg["obs"] != "full"),
+            "β = 0 of the same seed: the row above; paper, no-velocity: double cart %.3f / %.3f s"
+            % sweep.PAPER_TEXT[("no-velocity", "no-velocity", 0.0)]["double_cartpole"],
+        ),
+        "results/long/double_cartpole.png",
+    ),
+    Claim(
         "A velocity penalty hurts as β grows (Fig. 2): Cartpole, Pendubot, Acrobot",
         "**yes**: on Cartpole dwell falls monotonically with β; Pendubot fails in one seed of three at β = 0.01 "
         "and in every seed at β ≥ 0.1; Acrobot gives 0 at every β > 0 (but barely succeeds at β = 0)",

@@ -93,6 +93,8 @@ def test_save_then_continue_on_a_fresh_machine_reproduces_the_uninterrupted_run(
     assert metrics_without_clock(os.path.join(runs, name)) == metrics_without_clock(
         os.path.join(whole, os.listdir(whole)[0])
     )
+    with open(os.path.join(runs, name, "metrics.csv"), "rb") as f:  # one line ending, resumed or not
+        assert b"\r" not in f.read()
     # save never replaces a later checkpoint by an older one; continue sets an older runs/ copy aside
     assert long_runs.main(["save", "--runs-dir", runs, "--long-dir", saved]) == 0
     assert "model_3.pt" in os.listdir(os.path.join(saved, name, "checkpoints"))
