@@ -212,7 +212,17 @@ def read_run(folder: str) -> dict:
     if os.path.exists(os.path.join(folder, "summary.json")):
         with open(os.path.join(folder, "summary.json")) as f:
             summary = json.load(f)
-    return dict(name=os.path.basename(folder), cfg=cfg, evals=evals, wall_s=wall, summary=summary)
+    best = None
+    for e in evals:  # the run's own choice of its best evaluation
+        best = e if ps.better_evaluation(e, best) else best
+    return dict(name=os.path.basename(folder), cfg=cfg, evals=evals, wall_s=wall, summary=summary, best=best)
+
+
+def standing(run: dict) -> str:
+    """Where a run (read_run) stands: 'stopping rule met', 'budget spent' (finished without it) or 'in progress'."""
+    if run["best"] is not None and ps.stop_rule_met(run["cfg"], run["best"]):
+        return "stopping rule met"
+    return "budget spent" if run["summary"] is not None else "in progress"
 
 
 def cmd_report(args: Report) -> int:
@@ -240,11 +250,9 @@ def cmd_report(args: Report) -> int:
             label = run_label(r["cfg"])
             axes[0].plot(steps, [e["success_rate"] for e in r["evals"]], label=label)
             axes[1].plot(steps, [e["dwell"] for e in r["evals"]], label=label)
-            best = None
-            for e in r["evals"]:  # the run's own choice of its best evaluation
-                best = e if ps.better_evaluation(e, best) else best
+            best = r["best"]
             done = r["evals"][-1]["iteration"] + 1 if r["evals"] else 0
-            met = ps.stop_rule_met(r["cfg"], best) if best else False
+            met = standing(r) == "stopping rule met"
             cap = "-" if r["cfg"]["velocity_cap"] is None else f"{r['cfg']['velocity_cap']:g}"
             lines.append(
                 f"| {r['name']} | {r['cfg']['seed']} | {r['cfg']['beta']:g} | {cap} | {r['cfg']['obs']} | "

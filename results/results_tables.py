@@ -544,25 +544,16 @@ def long_numbers_of(select: Callable[[dict], bool], paper: str) -> Callable[[Rec
             raise TablesError(f"no records in {folder}")
         parts, seeds = [], {}
         for name in sorted(os.listdir(folder)):
-            run = os.path.join(folder, name)
-            if not os.path.isfile(os.path.join(run, "config.json")):
+            if not os.path.isfile(os.path.join(folder, name, "config.json")):
                 continue
-            with open(os.path.join(run, "config.json")) as f:
-                cfg = json.load(f)
+            run = long_runs.read_run(os.path.join(folder, name))
+            cfg, best = run["cfg"], run["best"]
             if not select(cfg):
                 continue
-            with open(os.path.join(run, "eval.jsonl")) as f:
-                evals = [json.loads(line) for line in f if line.strip()]
-            best = None
-            for e in evals:
-                best = e if ppo_stabilize.better_evaluation(e, best) else best
-            steps = evals[-1]["env_steps"] if evals else 0
-            done = os.path.isfile(os.path.join(run, "summary.json"))
-            stopped = best is not None and ppo_stabilize.stop_rule_met(cfg, best)
-            state = "stopping rule met" if stopped else ("budget spent" if done else "in progress")
+            steps = run["evals"][-1]["env_steps"] if run["evals"] else 0
             parts.append(
                 f"{cfg['task']} {long_runs.run_label(cfg)}: {best['success_rate']:.3f} / {best['dwell']:.2f} s at "
-                f"{best['env_steps'] / 1e6:.1f}M of {steps / 1e6:.1f}M steps ({state})"
+                f"{best['env_steps'] / 1e6:.1f}M of {steps / 1e6:.1f}M steps ({long_runs.standing(run)})"
             )
             seeds.setdefault(cfg["task"], []).append(cfg["seed"])
         if not parts:
