@@ -2,11 +2,13 @@
 # Issue 22's long runs (--preset cpu-long), two at a time (one per core), in priority order: a run saved in
 # results/long/ is continued exactly (results/long.py continue), a missing one is started. Finished runs (budget or
 # stopping rule) return at once. Logs: runs/logs/long_<task>_s<seed>_beta<beta>_cap<cap>_<obs>.txt.
-# Each line of the queue: task seed beta obs cap iterations (cap "none": raw e_v; iterations "-": the preset's
-# 3e8-step budget). The contrasts of Fig. 2 (beta 0.01) and Fig. 3 (no-velocity) run to the budget at which beta = 0
-# met the stopping rule in that seed (double cart seed 0: 1731 iterations, 1.33e8 steps), with the same stopping
-# rule. Fig. 4's repair (pendubot, beta 1, raw and capped at c = 4) runs 1200 iterations (9.2e7 steps, 3x the CPU
-# preset, within whose 400 iterations the beta = 0 runs reach best dwell 5.52 +- 2.88 s: results/beta/table.md).
+# Each line of the queue: task seed beta obs cap iterations [preset] (cap "none": raw e_v; iterations "-": the
+# preset's budget, cpu-long's 3e8 steps; preset: cpu-long unless given). The contrasts of Fig. 2 (beta 0.01) and
+# Fig. 3 (no-velocity) run to the budget at which beta = 0 met the stopping rule in that seed (double cart seed 0:
+# 1731 iterations, 1.33e8 steps), with the same stopping rule. Fig. 4's repair (pendubot, beta 1, raw and capped at
+# c = 4) runs 1200 iterations (9.2e7 steps, 3x the CPU preset, within whose 400 iterations the beta = 0 runs reach
+# best dwell 5.52 +- 2.88 s: results/beta/table.md). Humanoid's no-velocity ablation (seed 0) runs at the CPU preset,
+# the budget of its beta = 0 run in results/beta/.
 #
 #   setsid bash results/long_runs.sh & echo $! > runs/long_runs.pgid
 #   # before the session ends, best right after a checkpoint (every 10 iterations; a kill loses at most the 10 since):
@@ -18,6 +20,7 @@ QUEUE=${QUEUE:-"acrobot 0 0 full none -
 double_cartpole 0 0 full none -
 acrobot 1 0 full none -
 double_cartpole 0 0.01 full none 1731
+humanoid 0 0 no-velocity none - cpu
 double_cartpole 0 0 no-velocity none 1731
 double_cartpole 1 0 full none -
 acrobot 2 0 full none -
@@ -29,15 +32,16 @@ pendubot 1 1 full 4 1200
 pendubot 2 1 full none 1200
 pendubot 2 1 full 4 1200"}
 jobs=()
-while read -r task seed beta obs cap iterations; do
+while read -r task seed beta obs cap iterations preset; do
+  preset=${preset:-cpu-long}
   log="runs/logs/long_${task}_s${seed}_beta${beta}_cap${cap}_${obs}.txt"
-  saved=$(ls -d results/long/${task}__beta${beta}__cap${cap}__${obs}__cpu-long__s${seed}__* 2>/dev/null | head -n 1 || true)
+  saved=$(ls -d results/long/${task}__beta${beta}__cap${cap}__${obs}__${preset}__s${seed}__* 2>/dev/null | head -n 1 || true)
   if [ -n "$saved" ]; then
     jobs+=("python results/long.py continue $(basename "$saved") --no-progress > $log 2>&1")
   else
     budget=""; [ "$iterations" != "-" ] && budget="--iterations $iterations"
     [ "$cap" != "none" ] && budget="$budget --velocity-cap $cap"
-    jobs+=("python ppo_stabilize.py --task $task --preset cpu-long --seed $seed --beta $beta --obs $obs $budget \
+    jobs+=("python ppo_stabilize.py --task $task --preset $preset --seed $seed --beta $beta --obs $obs $budget \
 --sim-threads 1 --torch-threads 1 --no-progress > $log 2>&1")
   fi
 done <<< "$QUEUE"
