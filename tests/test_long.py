@@ -115,6 +115,66 @@ def test_save_then_continue_on_a_fresh_machine_reproduces_the_uninterrupted_run(
     assert os.path.exists(os.path.join(saved, "pendubot.png")) and os.path.exists(os.path.join(saved, "table.md"))
 
 
+FIXTURE = os.path.join(ROOT, "tests", "fixtures", "long_tiny")  # a tiny saved run: python tests/test_long.py --record
+TINY_FLAGS = ["--task", "pendubot", "--preset", "cpu-long", *TINY]
+
+
+def record_tiny_fixture():
+    """A tiny cpu-long run trained 4 iterations without a stop (its metrics.csv and eval.jsonl kept as
+    uninterrupted_*) and the same run stopped after 2 and saved by `long.py save` into FIXTURE/<run>/."""
+    import tempfile
+
+    shutil.rmtree(FIXTURE, ignore_errors=True)
+    os.makedirs(FIXTURE)
+    with tempfile.TemporaryDirectory() as tmp:
+        whole, part = os.path.join(tmp, "whole"), os.path.join(tmp, "part")
+        assert ps.main([*TINY_FLAGS, "--iterations", "4", "--runs-dir", whole]) == 0
+        assert ps.main([*TINY_FLAGS, "--iterations", "2", "--runs-dir", part]) == 0
+        (name,) = os.listdir(whole)
+        for record in ("metrics.csv", "eval.jsonl"):
+            shutil.copy(os.path.join(whole, name, record), os.path.join(FIXTURE, f"uninterrupted_{record}"))
+        assert long_runs.main(["save", "--runs-dir", part, "--long-dir", FIXTURE]) == 0
+    print(f"recorded {name} ({ps.numerics_signature()}) in {FIXTURE}")
+
+
+def test_a_committed_run_continued_in_a_fresh_clone_equals_the_uninterrupted_run(tmp_path):
+    # Only the files git tracks travel (a fresh clone), the run was saved on the machine its segments.jsonl names,
+    # and is continued here by the documented command. Same numerics signature: equal to the last bit; another one:
+    # equal to rounding carried through training (tests/test_identical_metrics.py's tolerance).
+    import subprocess
+
+    listed = subprocess.run(["git", "ls-files", "-z", FIXTURE], cwd=ROOT, capture_output=True)
+    files = [f for f in listed.stdout.decode().split("\0") if f] if listed.returncode == 0 else []
+    if not files:
+        pytest.skip("not a git checkout with the fixture committed")
+    fixture = os.path.relpath(FIXTURE, ROOT)
+    clone = tmp_path / "clone"
+    for path in files:
+        os.makedirs(clone / os.path.dirname(os.path.relpath(path, fixture)), exist_ok=True)
+        shutil.copy(os.path.join(ROOT, path), clone / os.path.relpath(path, fixture))
+    (name,) = [d for d in os.listdir(clone) if os.path.isdir(clone / d)]
+    runs = str(tmp_path / "runs")
+    assert long_runs.main(["continue", name, "--iterations", "4", "--runs-dir", runs, "--long-dir", str(clone)]) == 0
+    with open(clone / name / "segments.jsonl") as f:
+        recorded_on = json.loads(f.readline())["machine"]
+    with open(clone / "uninterrupted_metrics.csv") as f:
+        expected = [{k: v for k, v in r.items() if k not in ("wall_s", "sps")} for r in csv.DictReader(f)]
+    got = metrics_without_clock(os.path.join(runs, name))
+    with open(clone / "uninterrupted_eval.jsonl") as f:
+        expected += [{k: v for k, v in json.loads(line).items() if k != "wall_s"} for line in f]
+    with open(os.path.join(runs, name, "eval.jsonl")) as f:
+        got += [{k: v for k, v in json.loads(line).items() if k != "wall_s"} for line in f]
+    assert [r["iteration"] for r in got] == ["0", "1", "2", "3", 0, 1, 2, 3]
+    if ps.numerics_signature() == recorded_on:
+        assert got == expected
+    else:
+        for g, e in zip(got, expected):
+            assert g.keys() == e.keys()
+            for k in g:
+                a, b = float(g[k]), float(e[k])
+                assert (math.isnan(a) and math.isnan(b)) or math.isclose(a, b, rel_tol=1e-3, abs_tol=1e-6), (k, a, b)
+
+
 def test_bad_input_is_one_line(tmp_path, capsys):
     assert long_runs.main(["continue", "nope", "--long-dir", str(tmp_path)]) == 2
     err = capsys.readouterr().err
@@ -135,3 +195,9 @@ def test_saved_checkpoints_are_not_ignored_by_git():
         not ignored
         and subprocess.run(["git", "check-ignore", "-q", "runs/x/checkpoints/model_1.pt"], cwd=ROOT).returncode == 0
     )
+
+
+if __name__ == "__main__":
+    if sys.argv[1:] != ["--record"]:
+        sys.exit("usage: python tests/test_long.py --record   (rewrites tests/fixtures/long_tiny)")
+    record_tiny_fixture()
