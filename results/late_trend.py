@@ -5,7 +5,7 @@
 For each run folder under the given experiment folders (default: results/beta, results/no-velocity, results/cap,
 results/completeness; a run recorded in several is listed once) it reads the committed per-iteration curve
 (`curves.csv`, or `metrics.csv` + `eval.jsonl` for records made by `sweep.py collect`) and fits a least-squares
-line over the last `--last` iterations (default 100) to
+line over the last `--last` iterations (default 100; all of a shorter run) to
 
 - mean r0: the training rollout's mean zeroth-order reward per step (`mean_r0`, one value per iteration);
 - eval dwell: the deterministic evaluation's dwell (`eval_dwell`, one value per evaluation in the window).
@@ -197,7 +197,7 @@ def main(args: Args):
     for name, (d, m) in runs.items():
         it, r0, ev_it, ev_d = read_curve(d)
         last_it = int(it.max())
-        w0 = last_it - args.last + 1
+        w0 = max(last_it - args.last + 1, int(it.min()))  # a run shorter than the window: all of it
         sel = it >= w0
         r = trend(it[sel], r0[sel])
         esel = ev_it >= w0

@@ -2,7 +2,7 @@
 continue it exactly on any machine, also a fresh one without runs/.
 
   python results/long.py save                  # every cpu-long run in runs/ -> results/long/<run>/ (commit it)
-  python results/long.py save --runs RUN ...   # only these runs
+  python results/long.py save --runs RUN ...   # only these runs (any preset)
   python results/long.py continue RUN          # results/long/RUN -> runs/RUN if that is newer, then train on
   python results/long.py report                # results/long/<task>.png (success, dwell vs env steps) + table.md
 
@@ -268,7 +268,8 @@ def cmd_report(args: Report) -> int:
             ax.set_ylim(bottom=0)
             ax.legend(fontsize=7)
         axes[0].set_ylim(0, 1.02)
-        fig.suptitle(f"{task}, cpu-long: evaluation at every checkpoint", fontsize=10)
+        presets = ", ".join(dict.fromkeys(r["cfg"]["preset"] for r in runs if r["cfg"]["task"] == task))
+        fig.suptitle(f"{task}, {presets}: evaluation at every checkpoint", fontsize=10)
         fig.tight_layout()
         fig.savefig(os.path.join(args.long_dir, f"{task}.png"), dpi=110)
         plt.close(fig)

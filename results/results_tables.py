@@ -613,7 +613,8 @@ VERDICTS = (
         "... Acrobot, double cart pendulum, with a longer budget (`--preset cpu-long`: 3·10⁸ steps, or until the "
         "best evaluation has success ≥ 0.9 and dwell ≥ 5 s)",
         "**double cart: yes in seed 0** (the stopping rule met at 1.3·10⁸ steps); **acrobot: does not reproduce at "
-        "3·10⁸ steps in seed 0** (success 1.000 but dwell under 5 s), seed 1 in progress; the other seeds not run",
+        "3·10⁸ steps in seeds 0 and 1** (seed 0 success 1.000 but dwell under 5 s, seed 1 under 1 s); the other "
+        "seeds not run yet",
         long_numbers,
         "results/long/double_cartpole.png",
     ),

@@ -48,3 +48,6 @@ def test_table_from_committed_style_records(tmp_path):
     row = open(out + ".csv").read().splitlines()[1].split(",")
     assert row[14] == "rising" and float(row[10]) == pytest.approx(1.0, abs=1e-3)  # r0 +0.01 per iteration
     assert row[19] == "rising" and float(row[15]) == pytest.approx(2.0, abs=1e-3) and row[20] == "10"
+    # a run shorter than the window is fitted over all of it, and its window says so
+    lt.main(lt.Args(experiments=[str(tmp_path / "beta")], last=1000, out=out))
+    assert "| cartpole | full | none | 0 | 0 | 0-149 |" in open(out + ".md").read()
