@@ -1,7 +1,8 @@
 #!/usr/bin/env bash
 # Issue 22's long runs (--preset cpu-long), two at a time (one per core), in priority order: a run saved in
 # results/long/ is continued exactly (results/long.py continue), a missing one is started. Finished runs (budget or
-# stopping rule) return at once. Logs: runs/logs/long_<task>_s<seed>_beta<beta>_cap<cap>_<obs>.txt.
+# stopping rule) return at once; a run finished and recorded by sweep.py in another results/ folder is skipped.
+# Logs: runs/logs/long_<task>_s<seed>_beta<beta>_cap<cap>_<obs>.txt.
 # Each line of the queue: task seed beta obs cap iterations [preset] (cap "none": raw e_v; iterations "-": the
 # preset's budget, cpu-long's 3e8 steps; preset: cpu-long unless given). The contrasts of Fig. 2 (beta 0.01) and
 # Fig. 3 (no-velocity) run to the budget at which beta = 0 met the stopping rule in that seed (double cart seed 0:
@@ -35,8 +36,12 @@ jobs=()
 while read -r task seed beta obs cap iterations preset; do
   preset=${preset:-cpu-long}
   log="runs/logs/long_${task}_s${seed}_beta${beta}_cap${cap}_${obs}.txt"
-  saved=$(ls -d results/long/${task}__beta${beta}__cap${cap}__${obs}__${preset}__s${seed}__* 2>/dev/null | head -n 1 || true)
-  if [ -n "$saved" ]; then
+  run="${task}__beta${beta}__cap${cap}__${obs}__${preset}__s${seed}__*"
+  saved=$(ls -d results/long/$run 2>/dev/null | head -n 1 || true)
+  recorded=$(ls results/*/$run/summary.json 2>/dev/null | grep -v '^results/long/' | head -n 1 || true)
+  if [ -z "$saved" ] && [ -n "$recorded" ]; then  # finished and recorded by sweep.py (e.g. results/no-velocity/)
+    echo "$task seed $seed beta $beta $obs cap $cap $preset: recorded in $(dirname "$recorded")"
+  elif [ -n "$saved" ]; then
     jobs+=("python results/long.py continue $(basename "$saved") --no-progress > $log 2>&1")
   else
     budget=""; [ "$iterations" != "-" ] && budget="--iterations $iterations"
