@@ -622,7 +622,8 @@ VERDICTS = (
         "... the same seed with a velocity penalty (Fig. 2, β = 0.01) or without velocities in the observation "
         "(Fig. 3), to the budget at which its β = 0 run met the stopping rule (double cart seed 0: 1.33·10⁸ steps)",
         "**double cart seed 0: β = 0.01 also meets the stopping rule, in fewer steps than β = 0** (no penalty "
-        "harm seen in this seed); the no-velocity run is in progress",
+        "harm seen in this seed); **without velocities it never holds the set** in the same budget (dwell 0, as "
+        "in the paper; but it reaches the set from almost no start, where the paper's does from nearly all)",
         long_numbers_of(
             lambda cfg: cfg["task"] in HARD_TASKS and (cfg["beta"] != 0 or cfg["obs"] != "full"),
             "β = 0 of the same seed: the row above; paper, no-velocity: double cart %.3f / %.3f s"
