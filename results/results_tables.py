@@ -676,7 +676,9 @@ VERDICTS = (
     Claim(
         "Velocity must be in the observation (Fig. 3)",
         "**yes** on Cartpole, Pendubot and the Quadcopter (and the double integrator); Franka degrades modestly, "
-        "as in the paper; Acrobot and the double cart say little (they barely succeed with velocities)",
+        "as in the paper; the Humanoid (one seed) far more than in the paper, both runs unconverged; Acrobot and "
+        "the double cart say little at this budget (they barely succeed with velocities; the double cart's "
+        "longer-budget contrast is above)",
         no_velocity_numbers,
         "results/no-velocity/fig3_no_velocity.png",
     ),
