@@ -6,7 +6,7 @@
 # Each line of the queue: task seed beta obs cap iterations [preset] (cap "none": raw e_v; iterations "-": the
 # preset's budget, cpu-long's 3e8 steps; preset: cpu-long unless given). The contrasts of Fig. 2 (beta 0.01) and
 # Fig. 3 (no-velocity) run to the budget at which beta = 0 met the stopping rule in that seed (double cart seed 0:
-# 1731 iterations, 1.33e8 steps), with the same stopping rule. Fig. 4's repair (pendubot, beta 1, raw and capped at
+# 1731 iterations, 1.33e8 steps; seed 1: 2091, 1.61e8), with the same stopping rule. Fig. 4's repair (pendubot, beta 1, raw and capped at
 # c = 4) runs 1200 iterations (9.2e7 steps, 3x the CPU preset, within whose 400 iterations the beta = 0 runs reach
 # best dwell 5.52 +- 2.88 s: results/beta/table.md). Humanoid's no-velocity ablation (seed 0) runs at the CPU preset,
 # the budget of its beta = 0 run in results/beta/.
@@ -26,6 +26,8 @@ double_cartpole 0 0 no-velocity none 1731
 double_cartpole 1 0 full none -
 acrobot 2 0 full none -
 double_cartpole 2 0 full none -
+double_cartpole 1 0.01 full none 2091
+double_cartpole 1 0 no-velocity none 2091
 pendubot 0 1 full none 1200
 pendubot 0 1 full 4 1200
 pendubot 1 1 full none 1200
