@@ -245,7 +245,8 @@ def cmd_report(args: Report) -> int:
     ]
     for task in dict.fromkeys(r["cfg"]["task"] for r in runs):
         fig, axes = plt.subplots(1, 2, figsize=(9, 3.2))
-        for r in (r for r in runs if r["cfg"]["task"] == task):
+        task_runs = [r for r in runs if r["cfg"]["task"] == task]
+        for r in task_runs:
             steps = [e["env_steps"] for e in r["evals"]]
             label = run_label(r["cfg"])
             axes[0].plot(steps, [e["success_rate"] for e in r["evals"]], label=label)
@@ -268,7 +269,7 @@ def cmd_report(args: Report) -> int:
             ax.set_ylim(bottom=0)
             ax.legend(fontsize=7)
         axes[0].set_ylim(0, 1.02)
-        presets = ", ".join(dict.fromkeys(r["cfg"]["preset"] for r in runs if r["cfg"]["task"] == task))
+        presets = ", ".join(dict.fromkeys(r["cfg"]["preset"] for r in task_runs))
         fig.suptitle(f"{task}, {presets}: evaluation at every checkpoint", fontsize=10)
         fig.tight_layout()
         fig.savefig(os.path.join(args.long_dir, f"{task}.png"), dpi=110)

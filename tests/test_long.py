@@ -73,9 +73,18 @@ def test_a_met_stopping_rule_ends_the_run_after_its_evaluation(tmp_path, monkeyp
         assert [r["iteration"] for r in csv.DictReader(f)] == ["0"]
 
 
+def records_without_clock(metrics_csv, eval_jsonl=None):
+    """metrics.csv rows, then eval.jsonl lines if given, without the columns that measure time."""
+    with open(metrics_csv) as f:
+        rows = [{k: v for k, v in r.items() if k not in ("wall_s", "sps")} for r in csv.DictReader(f)]
+    if eval_jsonl is not None:
+        with open(eval_jsonl) as f:
+            rows += [{k: v for k, v in json.loads(line).items() if k != "wall_s"} for line in f]
+    return rows
+
+
 def metrics_without_clock(run_dir):
-    with open(os.path.join(run_dir, "metrics.csv")) as f:
-        return [{k: v for k, v in r.items() if k not in ("wall_s", "sps")} for r in csv.DictReader(f)]
+    return records_without_clock(os.path.join(run_dir, "metrics.csv"))
 
 
 def test_save_then_continue_on_a_fresh_machine_reproduces_the_uninterrupted_run(tmp_path, capsys):
@@ -157,13 +166,8 @@ def test_a_committed_run_continued_in_a_fresh_clone_equals_the_uninterrupted_run
     assert long_runs.main(["continue", name, "--iterations", "4", "--runs-dir", runs, "--long-dir", str(clone)]) == 0
     with open(clone / name / "segments.jsonl") as f:
         recorded_on = json.loads(f.readline())["machine"]
-    with open(clone / "uninterrupted_metrics.csv") as f:
-        expected = [{k: v for k, v in r.items() if k not in ("wall_s", "sps")} for r in csv.DictReader(f)]
-    got = metrics_without_clock(os.path.join(runs, name))
-    with open(clone / "uninterrupted_eval.jsonl") as f:
-        expected += [{k: v for k, v in json.loads(line).items() if k != "wall_s"} for line in f]
-    with open(os.path.join(runs, name, "eval.jsonl")) as f:
-        got += [{k: v for k, v in json.loads(line).items() if k != "wall_s"} for line in f]
+    expected = records_without_clock(clone / "uninterrupted_metrics.csv", clone / "uninterrupted_eval.jsonl")
+    got = records_without_clock(os.path.join(runs, name, "metrics.csv"), os.path.join(runs, name, "eval.jsonl"))
     assert [r["iteration"] for r in got] == ["0", "1", "2", "3", 0, 1, 2, 3]
     if ps.numerics_signature() == recorded_on:
         assert got == expected
