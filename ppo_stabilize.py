@@ -293,6 +293,19 @@ def step_outcome(task: Task, s: PhysState):
     return r0, e_v, success, parts
 
 
+def planar_absolute_angles(qpos: Array, first_hinge: int, n_links: int) -> Array:
+    """(N, n_links) absolute link angles of a planar task: theta1, theta2a = theta1 + theta2, ... (0 upright)."""
+    return namespace(qpos).cumulative_sum(qpos[:, first_hinge : first_hinge + n_links], axis=1)
+
+
+def planar_conditions(s: PhysState, first_hinge: int, n_links: int) -> Tuple[Array, Array]:
+    """Table 4's conditions of a planar task: (N, n_links) absolute angles within 0.15 rad of upright, (N, nv) joint
+    speeds (cart included) under 0.5; C is the conjunction of all of them (results/hold_diagnosis.py splits it)."""
+    xp = namespace(s.qpos)
+    angles_ok = xp.abs(wrap_angle(planar_absolute_angles(s.qpos, first_hinge, n_links))) < 0.15
+    return angles_ok, xp.abs(s.qvel) < 0.5
+
+
 def planar_task(
     name,
     xml,
@@ -311,9 +324,6 @@ def planar_task(
     dissipation near the target (the paper's Assumption 1)."""
     first_hinge = 1 if cart else 0
 
-    def absolute_angles(qpos):  # theta1, theta2a = theta1 + theta2, ...
-        return namespace(qpos).cumulative_sum(qpos[:, first_hinge : first_hinge + n_links], axis=1)
-
     def observe(s: PhysState, with_velocity: bool):
         xp, hinge = namespace(s.qpos), s.qpos[:, first_hinge:]
         parts = ([s.qpos[:, :1]] if cart else []) + [xp.cos(hinge), xp.sin(hinge)]  # wrap-safe angles
@@ -325,15 +335,14 @@ def planar_task(
         # Table 1: r0 = offset - 3 * sum_i e_c(absolute angle i); e_v = sum of squared joint velocities
         # (acrobot/pendubot: th1'^2 + th2'^2; cartpole: v_c^2 + th'^2; double cart: v_c^2 + th1'^2 + th2'^2)
         xp = namespace(s.qpos)
-        r0 = r0_offset - 3.0 * xp.sum(e_c(absolute_angles(s.qpos)), axis=1)
+        r0 = r0_offset - 3.0 * xp.sum(e_c(planar_absolute_angles(s.qpos, first_hinge, n_links)), axis=1)
         e_v = xp.sum(xp.square(s.qvel), axis=1)
         return r0, e_v
 
     def success(s: PhysState):
-        # Table 4: every absolute angle within 0.15 rad of upright and every joint speed (cart included) < 0.5
         xp = namespace(s.qpos)
-        angles_ok = xp.all(xp.abs(wrap_angle(absolute_angles(s.qpos))) < 0.15, axis=1)
-        return angles_ok & xp.all(xp.abs(s.qvel) < 0.5, axis=1)
+        angles_ok, speeds_ok = planar_conditions(s, first_hinge, n_links)  # Table 4
+        return xp.all(angles_ok, axis=1) & xp.all(speeds_ok, axis=1)
 
     def sample_initial(rng, n: int):
         # swing-up starts: near hanging down (theta1 = pi), randomized angles and velocities

@@ -36,7 +36,6 @@ ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 sys.path.insert(0, ROOT)
 import ppo_stabilize as ps  # noqa: E402
 
-ANGLE_BOUND, SPEED_BOUND = 0.15, 0.5  # Table 4, planar tasks
 PLANAR_TASKS = ("acrobot", "pendubot", "cartpole", "double_cartpole")
 
 
@@ -59,10 +58,11 @@ def condition_names(task: ps.Task) -> List[str]:
 
 
 def condition_table(task: ps.Task, qpos: np.ndarray, qvel: np.ndarray) -> np.ndarray:
-    """Which of Table 4's conditions hold, (..., conditions) booleans from qpos (..., nq) and qvel (..., nv):
-    |wrapped absolute angle| < 0.15 for each link, then |qvel| < 0.5 for each dof."""
-    absolute = np.cumsum(qpos[..., list(task.hinge_dofs)], axis=-1)  # theta1, theta1 + theta2
-    return np.concatenate([np.abs(ps.wrap_angle(absolute)) < ANGLE_BOUND, np.abs(qvel) < SPEED_BOUND], axis=-1)
+    """Which of Table 4's conditions hold (ppo_stabilize.planar_conditions), (..., conditions) booleans from qpos
+    (..., nq) and qvel (..., nv), in condition_names' order."""
+    flat = ps.PhysState(qpos.reshape(-1, qpos.shape[-1]), qvel.reshape(-1, qvel.shape[-1]), None, None)
+    angles_ok, speeds_ok = ps.planar_conditions(flat, task.hinge_dofs[0], len(task.hinge_dofs))
+    return np.concatenate([angles_ok, speeds_ok], axis=-1).reshape(*qpos.shape[:-1], -1)
 
 
 def visits(inside: np.ndarray) -> Tuple[np.ndarray, np.ndarray, np.ndarray]:
