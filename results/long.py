@@ -111,19 +111,25 @@ def segments_after_save(dest: str, saved_until: int, run_until: int) -> list:
 
 def save_run(run_dir: str, dest: str) -> str:
     """Copy one run's records and its best and latest checkpoints to dest, atomically (a temporary folder renamed
-    over the old copy), unless dest already holds a later checkpoint; segments.jsonl gains the iterations saved."""
+    over the old copy), unless dest already holds a later checkpoint, or the same one with every record file the run
+    has; segments.jsonl gains the iterations saved."""
     latest = ps.latest_checkpoint(run_dir)
     if latest is None:
         return f"{os.path.basename(run_dir)}: no checkpoint yet, not saved"
     if latest_iteration(dest) > latest_iteration(run_dir):
         return f"{os.path.basename(run_dir)}: {dest} holds a later checkpoint, left as it is"
+    records = [n for n in RECORDS if os.path.exists(os.path.join(run_dir, n))]
+    if latest_iteration(dest) == latest_iteration(run_dir) and all(
+        os.path.exists(os.path.join(dest, n)) for n in records
+    ):
+        # nothing new to continue from (a finished run that a session's queue touched rewrites only its clock)
+        return f"{os.path.basename(run_dir)}: {dest} holds iteration {latest_iteration(dest)} already, left as it is"
     segments = segments_after_save(dest, latest_iteration(dest), latest_iteration(run_dir))
     tmp = dest + ".saving"
     shutil.rmtree(tmp, ignore_errors=True)
     os.makedirs(os.path.join(tmp, "checkpoints"))
-    for name in RECORDS:
-        if os.path.exists(os.path.join(run_dir, name)):
-            shutil.copy2(os.path.join(run_dir, name), tmp)
+    for name in records:
+        shutil.copy2(os.path.join(run_dir, name), tmp)
     with open(os.path.join(tmp, SEGMENTS), "w") as f:
         f.writelines(json.dumps(line) + "\n" for line in segments)
     for path in (latest, os.path.join(run_dir, "checkpoints", "best.pt")):

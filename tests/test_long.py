@@ -96,6 +96,13 @@ def test_save_then_continue_on_a_fresh_machine_reproduces_the_uninterrupted_run(
     assert long_runs.main(["save", "--runs-dir", runs, "--long-dir", saved]) == 0
     kept = sorted(os.listdir(os.path.join(saved, name, "checkpoints")))
     assert kept == ["best.pt", "model_1.pt"]  # only the latest and the best checkpoint
+    with open(os.path.join(runs, name, "summary.json"), "a") as f:  # a finished run touched again: its clock only
+        f.write(" ")
+    capsys.readouterr()
+    assert long_runs.main(["save", "--runs-dir", runs, "--long-dir", saved]) == 0
+    assert "holds iteration 1 already, left as it is" in capsys.readouterr().out
+    with open(os.path.join(saved, name, "summary.json")) as f:
+        assert not f.read().endswith(" ")
     assert not os.path.exists(os.path.join(saved, name, ".lock"))
     shutil.rmtree(runs)  # a fresh machine: no runs/
     assert long_runs.main(["continue", name, "--iterations", "4", "--runs-dir", runs, "--long-dir", saved]) == 0
