@@ -5,11 +5,11 @@
 # Logs: runs/logs/long_<task>_s<seed>_beta<beta>_cap<cap>_<obs>.txt.
 # Each line of the queue: task seed beta obs cap iterations [preset] (cap "none": raw e_v; iterations "-": the
 # preset's budget, cpu-long's 3e8 steps; preset: cpu-long unless given). The contrasts of Fig. 2 (beta 0.01) and
-# Fig. 3 (no-velocity) run to the budget at which beta = 0 met the stopping rule in that seed (double cart seed 0:
-# 1731 iterations, 1.33e8 steps; seed 1: 2091, 1.61e8), with the same stopping rule. Fig. 4's repair (pendubot, beta 1, raw and capped at
-# c = 4) runs 1200 iterations (9.2e7 steps, 3x the CPU preset, within whose 400 iterations the beta = 0 runs reach
-# best dwell 5.52 +- 2.88 s: results/beta/table.md). Humanoid's no-velocity ablation (seed 0) runs at the CPU preset,
-# the budget of its beta = 0 run in results/beta/.
+# Fig. 3 (no-velocity) run to the budget at which beta = 0 met the stopping rule in that seed (double cart seed 0: 1731
+# iterations, 1.33e8 steps; seed 1: 2091, 1.61e8; seed 2: 1391, 1.07e8), with the same stopping rule. Fig. 4's repair
+# (pendubot, beta 1, raw and capped at c = 4) runs 1200 iterations (9.2e7 steps, 3x the CPU preset, within whose 400
+# iterations the beta = 0 runs reach best dwell 5.52 +- 2.88 s: results/beta/table.md). Humanoid's no-velocity
+# ablation (seed 0) runs at the CPU preset, the budget of its beta = 0 run in results/beta/.
 #
 #   setsid bash results/long_runs.sh & echo $! > runs/long_runs.pgid
 #   # before the session ends, best right after a checkpoint (every 10 iterations; a kill loses at most the 10 since):
@@ -28,6 +28,8 @@ acrobot 2 0 full none -
 double_cartpole 2 0 full none -
 double_cartpole 1 0.01 full none 2091
 double_cartpole 1 0 no-velocity none 2091
+double_cartpole 2 0.01 full none 1391
+double_cartpole 2 0 no-velocity none 1391
 pendubot 0 1 full none 1200
 pendubot 0 1 full 4 1200
 pendubot 1 1 full none 1200
