@@ -612,9 +612,9 @@ VERDICTS = (
     Claim(
         "... Acrobot, double cart pendulum, with a longer budget (`--preset cpu-long`: 3·10⁸ steps, or until the "
         "best evaluation has success ≥ 0.9 and dwell ≥ 5 s)",
-        "**double cart: yes in seeds 0 and 1** (the stopping rule met at 1.3·10⁸ and 1.6·10⁸ steps); **acrobot: "
-        "does not reproduce at 3·10⁸ steps in seeds 0 and 1** (seed 0 success 1.000 but dwell under 5 s, seed 1 "
-        "under 1 s); acrobot seed 2 in progress, double cart seed 2 not started",
+        "**double cart: yes in seeds 0, 1 and 2** (the stopping rule met at 1.3·10⁸, 1.6·10⁸ and 1.1·10⁸ steps); "
+        "**acrobot: does not reproduce at 3·10⁸ steps in seeds 0 and 1** (seed 0 success 1.000 but dwell under "
+        "5 s, seed 1 under 1 s); acrobot seed 2 in progress",
         long_numbers,
         "results/long/double_cartpole.png",
     ),
