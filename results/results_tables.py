@@ -613,17 +613,19 @@ VERDICTS = (
         "... Acrobot, double cart pendulum, with a longer budget (`--preset cpu-long`: 3·10⁸ steps, or until the "
         "best evaluation has success ≥ 0.9 and dwell ≥ 5 s)",
         "**double cart: yes in seeds 0, 1 and 2** (the stopping rule met at 1.3·10⁸, 1.6·10⁸ and 1.1·10⁸ steps); "
-        "**acrobot: does not reproduce at 3·10⁸ steps in seeds 0 and 1** (seed 0 success 1.000 but dwell under "
-        "5 s, seed 1 under 1 s); acrobot seed 2 in progress",
+        "**acrobot: does not reproduce at 3·10⁸ steps in seeds 0, 1 and 2** (each spent its whole budget; best "
+        "success 0.945-1.000 but best dwell 4.26, 0.79 and 1.61 s)",
         long_numbers,
         "results/long/double_cartpole.png",
     ),
     Claim(
         "... the same seed with a velocity penalty (Fig. 2, β = 0.01) or without velocities in the observation "
-        "(Fig. 3), to the budget at which its β = 0 run met the stopping rule (double cart seed 0: 1.33·10⁸ steps)",
+        "(Fig. 3), to the budget at which its β = 0 run met the stopping rule (double cart seeds 0, 1, 2: 1.33, "
+        "1.61 and 1.07·10⁸ steps)",
         "**double cart seed 0: β = 0.01 also meets the stopping rule, in fewer steps than β = 0** (no penalty "
         "harm seen in this seed); **without velocities it never holds the set** in the same budget (dwell 0, as "
-        "in the paper; but it reaches the set from almost no start, where the paper's does from nearly all)",
+        "in the paper; but it reaches the set from almost no start, where the paper's does from nearly all); "
+        "seed 1's contrasts in progress, seed 2's queued",
         long_numbers_of(
             lambda cfg: cfg["task"] in HARD_TASKS and (cfg["beta"] != 0 or cfg["obs"] != "full"),
             "β = 0 of the same seed: the row above; paper, no-velocity: double cart %.3f / %.3f s"
