@@ -129,10 +129,10 @@ def diagnose(task: ps.Task, qpos, qvel, success, counted, dt: float) -> dict:
     names = condition_names(task)
     holds = condition_table(task, qpos, qvel)  # (T, N, conditions)
     links = len(task.hinge_dofs)
-    inside = holds.all(axis=-1)
-    if not np.array_equal(inside & counted, success.astype(bool) & counted):
+    inside = success.astype(bool) & counted  # eq. 7's C, as evaluate counts it
+    # the conditions must give the env's C; the last step's state is float32 (read back from its observation)
+    if not np.array_equal((holds.all(axis=-1) & counted)[:-1], inside[:-1]):
         raise AssertionError("the conditions' conjunction differs from the env's C")
-    inside &= counted
     upright = holds[..., :links].all(axis=-1) & counted
     entered = inside.any(axis=0)
     trajectory, start, length = visits(inside)
