@@ -27,13 +27,14 @@ import math
 import os
 import sys
 from dataclasses import dataclass, field
-from typing import List, Optional, Tuple
+from typing import List, Tuple
 
 import numpy as np
 import torch
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 sys.path.insert(0, ROOT)
+import play  # noqa: E402
 import ppo_stabilize as ps  # noqa: E402
 
 PLANAR_TASKS = ("acrobot", "pendubot", "cartpole", "double_cartpole")
@@ -92,33 +93,36 @@ def state_of_observation(task: ps.Task, obs: np.ndarray) -> Tuple[np.ndarray, np
 
 
 def replay(cfg: dict, ckpt: dict, threads: int) -> Tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
-    """(qpos (T, N, nq), qvel (T, N, nv), C (T, N) as the env reported it, counted (T, N)) of the deterministic
-    policy from every bank state, after each control step; counted is False from a trajectory's divergence on. The
-    last step's state is read back from its observation (float32), which the full observation allows."""
+    """(qpos (T, N, nq), qvel (T, N, nv), C (T, N) as the env reported it, counted (T, N)) after each control step
+    of ppo_stabilize.evaluate's own episode (deterministic policy, every bank state), read off its env.step; counted
+    is False from a trajectory's divergence on. The last step's state is read back from its observation (float32),
+    which the full observation allows."""
     task = ps.task_of(cfg)
     agent = ps.agent_from_checkpoint(ckpt, cfg)
     torch.set_num_threads(threads)
     env = ps.env_for(cfg, cfg["eval_bank_size"], threads, sim="mujoco")
     qpos, qvel, success, counted = [], [], [], []
     diverged = np.zeros(env.num_envs, dtype=bool)
+    env_step = env.step
+
+    def recording_step(actions):
+        nonlocal diverged
+        out = env_step(actions)
+        info, s = out[4], env.physics_state()
+        q, v = s.qpos.copy(), s.qvel.copy()
+        if "final_obs" in info:  # the env restarted these at their episode's end: take the state it ended in
+            ended = info["_final_obs"]
+            q[ended], v[ended] = state_of_observation(task, info["final_obs"][ended])
+        qpos.append(q)
+        qvel.append(v)
+        counted.append(~diverged & ~info["diverged"])
+        diverged = diverged | info["diverged"]
+        success.append(info["success"].copy())
+        return out
+
+    env.step = recording_step
     try:
-        obs, _ = env.reset_to(*ps.eval_bank(task, cfg["eval_bank_size"]))
-        with torch.no_grad():
-            for _ in range(task.episode_steps):
-                action = agent.act_deterministic(torch.as_tensor(obs))
-                if cfg["action_clip"] is not None:
-                    action = action.clamp(-cfg["action_clip"], cfg["action_clip"])
-                obs, _, _, _, info = env.step(ps.env_actions(env, action))
-                s = env.physics_state()
-                q, v = s.qpos.copy(), s.qvel.copy()
-                if "final_obs" in info:  # the env restarted these at their episode's end: take the state it ended in
-                    ended = info["_final_obs"]
-                    q[ended], v[ended] = state_of_observation(task, info["final_obs"][ended])
-                qpos.append(q)
-                qvel.append(v)
-                counted.append(~diverged & ~info["diverged"])
-                diverged |= info["diverged"]
-                success.append(info["success"].copy())
+        ps.evaluate(agent, env, ps.eval_bank(task, cfg["eval_bank_size"]), torch.device("cpu"), cfg["action_clip"])
     finally:
         env.close()
     return np.stack(qpos), np.stack(qvel), np.stack(success), np.stack(counted)
@@ -172,12 +176,6 @@ def checkpoints_of(run_dir: str) -> List[str]:
     """best.pt (if any) and the latest model_<it>.pt of a run folder (main replays an iteration once)."""
     best = os.path.join(run_dir, "checkpoints", "best.pt")
     return [p for p in (best if os.path.isfile(best) else None, ps.latest_checkpoint(run_dir)) if p]
-
-
-def recorded_line(run_dir: str, iteration: int) -> Optional[dict]:
-    with open(os.path.join(run_dir, "eval.jsonl")) as f:
-        lines = [json.loads(line) for line in f if line.strip()]
-    return next((x for x in lines if x["iteration"] == iteration), None)
 
 
 def default_runs() -> List[str]:
@@ -276,7 +274,7 @@ def main(argv=None) -> int:
             replayed.add((run_dir, ckpt["iteration"]))
             qpos, qvel, success, counted = replay(cfg, ckpt, args.threads)
             diagnosis = diagnose(task, qpos, qvel, success, counted, 1.0 / task.control_hz)
-            recorded = recorded_line(run_dir, ckpt["iteration"])
+            recorded = play.recorded_evaluation(run_dir, ckpt["iteration"])
             same = recorded is not None and all(recorded[k] == diagnosis[k] for k in ("success_rate", "dwell"))
             rows.append(
                 dict(

@@ -116,15 +116,14 @@ def save_run(run_dir: str, dest: str) -> str:
     latest = ps.latest_checkpoint(run_dir)
     if latest is None:
         return f"{os.path.basename(run_dir)}: no checkpoint yet, not saved"
-    if latest_iteration(dest) > latest_iteration(run_dir):
+    saved_until, run_until = latest_iteration(dest), latest_iteration(run_dir)
+    if saved_until > run_until:
         return f"{os.path.basename(run_dir)}: {dest} holds a later checkpoint, left as it is"
     records = [n for n in RECORDS if os.path.exists(os.path.join(run_dir, n))]
-    if latest_iteration(dest) == latest_iteration(run_dir) and all(
-        os.path.exists(os.path.join(dest, n)) for n in records
-    ):
+    if saved_until == run_until and all(os.path.exists(os.path.join(dest, n)) for n in records):
         # nothing new to continue from (a finished run that a session's queue touched rewrites only its clock)
-        return f"{os.path.basename(run_dir)}: {dest} holds iteration {latest_iteration(dest)} already, left as it is"
-    segments = segments_after_save(dest, latest_iteration(dest), latest_iteration(run_dir))
+        return f"{os.path.basename(run_dir)}: {dest} holds iteration {saved_until} already, left as it is"
+    segments = segments_after_save(dest, saved_until, run_until)
     tmp = dest + ".saving"
     shutil.rmtree(tmp, ignore_errors=True)
     os.makedirs(os.path.join(tmp, "checkpoints"))
@@ -140,7 +139,7 @@ def save_run(run_dir: str, dest: str) -> str:
         os.replace(dest, old)
     os.replace(tmp, dest)
     shutil.rmtree(old, ignore_errors=True)
-    return f"{os.path.basename(run_dir)}: saved iteration {latest_iteration(dest)} to {dest}"
+    return f"{os.path.basename(run_dir)}: saved iteration {run_until} to {dest}"
 
 
 def cmd_save(args: Save) -> int:
