@@ -201,6 +201,20 @@ def run_label(cfg: dict) -> str:
     return label + ("" if cfg["obs"] == "full" else f", {cfg['obs']}")
 
 
+LINE_STYLES = ("-", "--", ":", "-.")
+
+
+def condition_of(cfg: dict) -> tuple:
+    """What a long run varies besides its seed."""
+    return cfg["beta"], cfg["velocity_cap"], cfg["obs"]
+
+
+def condition_order(condition: tuple) -> tuple:
+    """The plain condition (full observation, raw e_v, smallest beta) first: it gets the solid line."""
+    beta, cap, obs = condition
+    return obs != "full", cap is not None, cap or 0, beta
+
+
 def read_run(folder: str) -> dict:
     with open(os.path.join(folder, "config.json")) as f:
         cfg = json.load(f)
@@ -251,11 +265,19 @@ def cmd_report(args: Report) -> int:
     for task in dict.fromkeys(r["cfg"]["task"] for r in runs):
         fig, axes = plt.subplots(1, 2, figsize=(9, 3.2))
         task_runs = [r for r in runs if r["cfg"]["task"] == task]
+        # colour by seed, line style by condition (beta, cap, observation), so seeds and conditions read apart
+        seeds = list(dict.fromkeys(sorted(r["cfg"]["seed"] for r in task_runs)))
+        conditions = sorted({condition_of(r["cfg"]) for r in task_runs}, key=condition_order)
         for r in task_runs:
             steps = [e["env_steps"] for e in r["evals"]]
-            label = run_label(r["cfg"])
-            axes[0].plot(steps, [e["success_rate"] for e in r["evals"]], label=label)
-            axes[1].plot(steps, [e["dwell"] for e in r["evals"]], label=label)
+            style = dict(
+                label=run_label(r["cfg"]),
+                color=f"C{seeds.index(r['cfg']['seed']) % 10}",
+                linestyle=LINE_STYLES[conditions.index(condition_of(r["cfg"])) % len(LINE_STYLES)],
+                linewidth=1.2,
+            )
+            axes[0].plot(steps, [e["success_rate"] for e in r["evals"]], **style)
+            axes[1].plot(steps, [e["dwell"] for e in r["evals"]], **style)
             best = r["best"]
             done = r["evals"][-1]["iteration"] + 1 if r["evals"] else 0
             met = standing(r) == "stopping rule met"

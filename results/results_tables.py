@@ -670,6 +670,18 @@ VERDICTS = (
         "results/cap/fig4_cap.png",
     ),
     Claim(
+        "... Pendubot at β = 1 with 3× the budget (`--preset cpu-long --iterations 1200`, 9.2·10⁷ steps, "
+        "against the CPU preset's 400)",
+        "**in progress**: seed 0 raw at 791 of 1200 iterations still holds still (dwell 0); the capped run and "
+        "seeds 1-2 queued",
+        long_numbers_of(
+            lambda cfg: cfg["task"] == "pendubot",
+            "paper, seed 42 at β = 1: capped %g s vs raw %g s"
+            % (TABLE2_PAPER["pendubot"][3], TABLE2_PAPER["pendubot"][2]),
+        ),
+        "results/long/pendubot.png",
+    ),
+    Claim(
         "Uncapped, the critic regresses on heavy-tailed return targets (Table 2, Fig. 5)",
         "**not seen**: the failed raw runs had stopped moving long before the probed checkpoints, so their "
         "targets have no velocity tail",

@@ -186,6 +186,18 @@ def test_a_committed_run_continued_in_a_fresh_clone_equals_the_uninterrupted_run
                 assert (math.isnan(a) and math.isnan(b)) or math.isclose(a, b, rel_tol=1e-3, abs_tol=1e-6), (k, a, b)
 
 
+def test_report_draws_the_plain_condition_solid_and_the_contrasts_after_it():
+    cfgs = [
+        dict(beta=0.01, velocity_cap=None, obs="full"),
+        dict(beta=0.0, velocity_cap=None, obs="no-velocity"),
+        dict(beta=1.0, velocity_cap=4.0, obs="full"),
+        dict(beta=0.0, velocity_cap=None, obs="full"),
+    ]
+    order = sorted((long_runs.condition_of(c) for c in cfgs), key=long_runs.condition_order)
+    assert order == [(0.0, None, "full"), (0.01, None, "full"), (1.0, 4.0, "full"), (0.0, None, "no-velocity")]
+    assert long_runs.LINE_STYLES[0] == "-"
+
+
 def test_bad_input_is_one_line(tmp_path, capsys):
     assert long_runs.main(["continue", "nope", "--long-dir", str(tmp_path)]) == 2
     err = capsys.readouterr().err
