@@ -622,10 +622,10 @@ VERDICTS = (
         "... the same seed with a velocity penalty (Fig. 2, β = 0.01) or without velocities in the observation "
         "(Fig. 3), to the budget at which its β = 0 run met the stopping rule (double cart seeds 0, 1, 2: 1.33, "
         "1.61 and 1.07·10⁸ steps)",
-        "**double cart seeds 0 and 1: β = 0.01 also meets the stopping rule, in fewer steps than β = 0** (970 "
-        "iterations against 1730 and 2090: no penalty harm seen); **seeds 0 and 1 without velocities never hold "
+        "**double cart seeds 0, 1 and 2: β = 0.01 also meets the stopping rule, in fewer steps than β = 0** (970, "
+        "970 and 1230 iterations against 1730, 2090 and 1390: no penalty harm seen); **seeds 0 and 1 without velocities never hold "
         "the set** in the same budget (dwell 0, as in the paper; but they reach the set from almost no start, "
-        "where the paper's does from nearly all); seed 2's contrasts in progress",
+        "where the paper's does from nearly all); seed 2 without velocities in progress",
         long_numbers_of(
             lambda cfg: cfg["task"] in HARD_TASKS and (cfg["beta"] != 0 or cfg["obs"] != "full"),
             "β = 0 of the same seed: the row above; paper, no-velocity: double cart %.3f / %.3f s"
