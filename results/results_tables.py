@@ -623,9 +623,9 @@ VERDICTS = (
         "(Fig. 3), to the budget at which its β = 0 run met the stopping rule (double cart seeds 0, 1, 2: 1.33, "
         "1.61 and 1.07·10⁸ steps)",
         "**double cart seeds 0, 1 and 2: β = 0.01 also meets the stopping rule, in fewer steps than β = 0** (970, "
-        "970 and 1230 iterations against 1730, 2090 and 1390: no penalty harm seen); **without velocities no seed holds the set** "
-        "in the same budget (seeds 0, 1, 2: dwell 0, as in the paper; but they reach the set from almost no "
-        "start, where the paper's does from nearly all)",
+        "970 and 1230 iterations against 1730, 2090 and 1390: no penalty harm seen); **without velocities no seed "
+        "holds the set** in the same budget (seeds 0, 1, 2: dwell 0, as in the paper; but they reach the set "
+        "from almost no start, where the paper's does from nearly all)",
         long_numbers_of(
             lambda cfg: cfg["task"] in HARD_TASKS and (cfg["beta"] != 0 or cfg["obs"] != "full"),
             "β = 0 of the same seed: the row above; paper, no-velocity: double cart %.3f / %.3f s"
