@@ -212,7 +212,7 @@ def condition_of(cfg: dict) -> tuple:
 def condition_order(condition: tuple) -> tuple:
     """The plain condition (full observation, raw e_v, smallest beta) first: it gets the solid line."""
     beta, cap, obs = condition
-    return obs != "full", cap is not None, cap or 0, beta
+    return obs != "full", cap or 0, beta  # a cap is > 0 (ps.resolve_config), so raw sorts first
 
 
 def read_run(folder: str) -> dict:
@@ -266,7 +266,7 @@ def cmd_report(args: Report) -> int:
         fig, axes = plt.subplots(1, 2, figsize=(9, 3.2))
         task_runs = [r for r in runs if r["cfg"]["task"] == task]
         # colour by seed, line style by condition (beta, cap, observation), so seeds and conditions read apart
-        seeds = list(dict.fromkeys(sorted(r["cfg"]["seed"] for r in task_runs)))
+        seeds = sorted({r["cfg"]["seed"] for r in task_runs})
         conditions = sorted({condition_of(r["cfg"]) for r in task_runs}, key=condition_order)
         for r in task_runs:
             steps = [e["env_steps"] for e in r["evals"]]
