@@ -4,7 +4,7 @@ continue it exactly on any machine, also a fresh one without runs/.
   python results/long.py save                  # every cpu-long run in runs/ -> results/long/<run>/ (commit it)
   python results/long.py save --runs RUN ...   # only these runs (any preset)
   python results/long.py continue RUN          # results/long/RUN -> runs/RUN if that is newer, then train on
-  python results/long.py report                # results/long/<task>.png (success, dwell vs env steps) + table.md
+  python results/long.py report                # results/long/<task>.png (success, dwell, r0 vs env steps) + table.md
 
 results/long/<run>/ holds config.json, metrics.csv, eval.jsonl, summary.json (once finished), segments.jsonl
 (which machine trained which iterations: one line per save, see save_run) and checkpoints/{best.pt, model_<it>.pt}
@@ -263,7 +263,7 @@ def cmd_report(args: Report) -> int:
         "|---|---|---|---|---|---|---|---|---|---|---|",
     ]
     for task in dict.fromkeys(r["cfg"]["task"] for r in runs):
-        fig, axes = plt.subplots(1, 2, figsize=(9, 3.2))
+        fig, axes = plt.subplots(1, 3, figsize=(13, 3.2))
         task_runs = [r for r in runs if r["cfg"]["task"] == task]
         # colour by seed, line style by condition (beta, cap, observation), so seeds and conditions read apart
         seeds = sorted({r["cfg"]["seed"] for r in task_runs})
@@ -278,6 +278,7 @@ def cmd_report(args: Report) -> int:
             )
             axes[0].plot(steps, [e["success_rate"] for e in r["evals"]], **style)
             axes[1].plot(steps, [e["dwell"] for e in r["evals"]], **style)
+            axes[2].plot(steps, [e["mean_r0"] for e in r["evals"]], **style)  # shows a run that moves outside the set
             best = r["best"]
             done = r["evals"][-1]["iteration"] + 1 if r["evals"] else 0
             met = standing(r) == "stopping rule met"
@@ -289,13 +290,13 @@ def cmd_report(args: Report) -> int:
                 f"{best['success_rate'] if best else float('nan'):.3f} | {best['dwell'] if best else float('nan'):.2f} "
                 f"| {'yes' if met else 'no'} |"
             )
-        for ax, ylabel in zip(axes, ("success rate", "dwell (s)")):
+        for ax, ylabel in zip(axes, ("success rate", "dwell (s)", "mean r0 per step")):
             ax.set_xscale("log")
             ax.set_xlabel("env steps")
             ax.set_ylabel(ylabel)
-            ax.set_ylim(bottom=0)
             ax.legend(fontsize=7)
         axes[0].set_ylim(0, 1.02)
+        axes[1].set_ylim(bottom=0)
         presets = ", ".join(dict.fromkeys(r["cfg"]["preset"] for r in task_runs))
         fig.suptitle(f"{task}, {presets}: evaluation at every checkpoint", fontsize=10)
         fig.tight_layout()

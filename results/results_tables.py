@@ -671,8 +671,8 @@ VERDICTS = (
     Claim(
         "... Pendubot at β = 1 with 3× the budget (`--preset cpu-long --iterations 1200`, 9.2·10⁷ steps, "
         "against the CPU preset's 400)",
-        "**no, in seeds 0 and 1** (raw and capped: dwell 0 at every evaluation); capped seed 1 moves again after "
-        "freezing (training e_v 14-25 over iterations 480-840) but comes to rest outside the set; seed 2 in progress",
+        "**no, in seeds 0-2** (raw and capped: dwell 0 at every evaluation of all six runs); capped seed 1 moves "
+        "again after freezing (training e_v 14-25 over iterations 480-840) but comes to rest outside the set",
         long_numbers_of(
             lambda cfg: cfg["task"] == "pendubot",
             "paper, seed 42 at β = 1: capped %g s vs raw %g s"
