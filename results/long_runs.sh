@@ -9,7 +9,8 @@
 # iterations, 1.33e8 steps; seed 1: 2091, 1.61e8; seed 2: 1391, 1.07e8), with the same stopping rule. Fig. 4's repair
 # (pendubot, beta 1, raw and capped at c = 4) runs 1200 iterations (9.2e7 steps, 3x the CPU preset, within whose 400
 # iterations the beta = 0 runs reach best dwell 5.52 +- 2.88 s: results/beta/table.md). Humanoid's no-velocity
-# ablation (seed 0) runs at the CPU preset, the budget of its beta = 0 run in results/beta/.
+# ablation (seed 0) runs at the CPU preset, the budget of its beta = 0 run in results/beta/. Last, the double cart at
+# beta = 0 on the paper's other two seeds (3 and 42), the task that reproduces in seeds 0-2.
 #
 #   setsid bash results/long_runs.sh & echo $! > runs/long_runs.pgid
 #   # before the session ends, best right after a checkpoint (every 10 iterations; a kill loses at most the 10 since):
@@ -35,7 +36,9 @@ pendubot 0 1 full 4 1200
 pendubot 1 1 full none 1200
 pendubot 1 1 full 4 1200
 pendubot 2 1 full none 1200
-pendubot 2 1 full 4 1200"}
+pendubot 2 1 full 4 1200
+double_cartpole 3 0 full none -
+double_cartpole 42 0 full none -"}
 jobs=()
 while read -r task seed beta obs cap iterations preset; do
   preset=${preset:-cpu-long}
