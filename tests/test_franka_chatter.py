@@ -13,6 +13,7 @@ ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 sys.path.insert(0, os.path.join(ROOT, "benchmarks"))
 sys.path.insert(0, ROOT)
 import franka_chatter  # noqa: E402
+from tiny import tiny_run_flags  # noqa: E402
 
 import ppo_stabilize as ps  # noqa: E402
 
@@ -34,23 +35,7 @@ def test_smoke_on_a_tiny_franka_checkpoint(tmp_path):
     tiny = [
         "--task",
         "franka",
-        "--num-envs",
-        "8",
-        "--num-steps",
-        "16",
-        "--iterations",
-        "1",
-        "--checkpoint-interval",
-        "1",
-        "--eval-bank-size",
-        "4",
-        "--hidden",
-        "8",
-        "--no-progress",
-        "--sim-threads",
-        "1",
-        "--torch-threads",
-        "1",
+        *tiny_run_flags(iterations=1),
         "--runs-dir",
         str(tmp_path / "runs"),
         "--run-name",

@@ -17,6 +17,7 @@ ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 sys.path.insert(0, ROOT)
 sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
 from test_ppo_stabilize import check_finished_run  # noqa: E402
+from tiny import tiny_run_flags  # noqa: E402
 
 import ppo_stabilize as ps  # noqa: E402
 
@@ -235,23 +236,7 @@ def test_cli_smoke_cpu_preset(tmp_path):
     out = run_cli(
         "--task",
         "humanoid",
-        "--num-envs",
-        "8",
-        "--num-steps",
-        "16",
-        "--iterations",
-        "2",
-        "--checkpoint-interval",
-        "1",
-        "--eval-bank-size",
-        "4",
-        "--hidden",
-        "8",
-        "--no-progress",
-        "--sim-threads",
-        "1",
-        "--torch-threads",
-        "1",
+        *tiny_run_flags(),
         "--runs-dir",
         str(tmp_path),
     )
@@ -316,21 +301,7 @@ def test_noise_probe_smoke(tmp_path):
     out = run_cli(
         "--task",
         "humanoid",
-        "--num-envs",
-        "4",
-        "--num-steps",
-        "8",
-        "--iterations",
-        "1",
-        "--eval-bank-size",
-        "4",
-        "--hidden",
-        "8",
-        "--no-progress",
-        "--sim-threads",
-        "1",
-        "--torch-threads",
-        "1",
+        *tiny_run_flags(num_envs=4, num_steps=8, iterations=1),
         "--runs-dir",
         str(runs),
     )

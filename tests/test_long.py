@@ -13,26 +13,11 @@ ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 sys.path.insert(0, ROOT)
 sys.path.insert(0, os.path.join(ROOT, "results"))
 import long as long_runs  # noqa: E402
+from tiny import tiny_run_flags  # noqa: E402
 
 import ppo_stabilize as ps  # noqa: E402
 
-TINY = [
-    "--num-envs",
-    "8",
-    "--num-steps",
-    "16",
-    "--checkpoint-interval",
-    "1",
-    "--eval-bank-size",
-    "4",
-    "--hidden",
-    "8",
-    "--sim-threads",
-    "1",
-    "--torch-threads",
-    "1",
-    "--no-progress",
-]
+TINY = tiny_run_flags(iterations=None)
 
 
 def test_cpu_long_is_the_cpu_preset_with_a_budget_in_env_steps_and_a_stopping_rule():

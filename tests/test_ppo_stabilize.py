@@ -25,28 +25,12 @@ import torch
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 sys.path.insert(0, ROOT)
+from tiny import tiny_run_flags  # noqa: E402
+
 import ppo_stabilize as ps  # noqa: E402
 
 PLANAR = ["acrobot", "pendubot", "cartpole", "double_cartpole"]
-TINY = [
-    "--num-envs",
-    "8",
-    "--num-steps",
-    "16",
-    "--iterations",
-    "2",
-    "--checkpoint-interval",
-    "1",
-    "--eval-bank-size",
-    "4",
-    "--hidden",
-    "8",
-    "--no-progress",
-    "--sim-threads",
-    "1",
-    "--torch-threads",
-    "1",
-]
+TINY = tiny_run_flags()
 
 
 def run_cli(*args, cwd=None):

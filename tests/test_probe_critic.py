@@ -12,28 +12,12 @@ import pytest
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 sys.path.insert(0, ROOT)
+from tiny import tiny_run_flags  # noqa: E402
+
 import ppo_stabilize as ps  # noqa: E402
 import probe_critic as pc  # noqa: E402
 
-TINY = [
-    "--num-envs",
-    "6",
-    "--num-steps",
-    "12",
-    "--iterations",
-    "3",
-    "--checkpoint-interval",
-    "1",
-    "--eval-bank-size",
-    "4",
-    "--hidden",
-    "8",
-    "--no-progress",
-    "--sim-threads",
-    "1",
-    "--torch-threads",
-    "1",
-]
+TINY = tiny_run_flags(num_envs=6, num_steps=12, iterations=3)
 
 
 @pytest.fixture(scope="module")

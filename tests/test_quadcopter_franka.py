@@ -15,28 +15,11 @@ ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 sys.path.insert(0, ROOT)
 sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
 from test_ppo_stabilize import check_finished_run, stepped_by_hand  # noqa: E402
+from tiny import tiny_run_flags  # noqa: E402
 
 import ppo_stabilize as ps  # noqa: E402
 
-TINY = [
-    "--num-envs",
-    "8",
-    "--num-steps",
-    "16",
-    "--iterations",
-    "2",
-    "--checkpoint-interval",
-    "1",
-    "--eval-bank-size",
-    "4",
-    "--hidden",
-    "8",
-    "--no-progress",
-    "--sim-threads",
-    "1",
-    "--torch-threads",
-    "1",
-]
+TINY = tiny_run_flags()
 QUAD, FRANKA, PARTIAL = ps.TASKS["quadcopter"], ps.FRANKA_TARGETS["full"], ps.FRANKA_TARGETS["partial"]
 
 

@@ -29,6 +29,8 @@ import torch
 pytest.importorskip("mujoco_warp")
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 sys.path.insert(0, ROOT)
+from tiny import tiny_run_flags  # noqa: E402
+
 import ppo_stabilize as ps  # noqa: E402
 import ppo_stabilize_warp as pw  # noqa: E402
 
@@ -153,25 +155,7 @@ def test_step_path_has_no_host_sync():
     assert not re.search(r"\.(numpy|cpu|item|tolist)\(|\bbool\(|\bint\(|\bfloat\(|\.any\(\)\s*:", source)
 
 
-TINY = [
-    "--num-envs",
-    "4",
-    "--num-steps",
-    "8",
-    "--iterations",
-    "1",
-    "--checkpoint-interval",
-    "1",
-    "--eval-bank-size",
-    "4",
-    "--hidden",
-    "8",
-    "--no-progress",
-    "--torch-threads",
-    "1",
-    "--sim-threads",
-    "1",
-]
+TINY = tiny_run_flags(num_envs=4, num_steps=8, iterations=1)
 
 
 # CI runs three of the tasks end to end (Euler without contacts, floor contacts, implicitfast with terminations);
