@@ -612,7 +612,8 @@ VERDICTS = (
     Claim(
         "... Acrobot, double cart pendulum, with a longer budget (`--preset cpu-long`: 3·10⁸ steps, or until the "
         "best evaluation has success ≥ 0.9 and dwell ≥ 5 s)",
-        "**double cart: yes in seeds 0, 1 and 2** (the stopping rule met at 1.3·10⁸, 1.6·10⁸ and 1.1·10⁸ steps); "
+        "**double cart: yes in seeds 0, 1, 2, 3 and 42** (the stopping rule met at 1.3·10⁸, 1.6·10⁸, 1.1·10⁸, "
+        "1.3·10⁸ and 2.0·10⁸ steps); "
         "**acrobot: does not reproduce at 3·10⁸ steps in seeds 0, 1 and 2** (each spent its whole budget; best "
         "success 0.945-1.000 but best dwell 4.26, 0.79 and 1.61 s)",
         long_numbers,
