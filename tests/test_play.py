@@ -18,12 +18,12 @@ import torch
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 sys.path.insert(0, ROOT)
+from tiny import tiny_run_flags  # noqa: E402
+
 import play  # noqa: E402
 import ppo_stabilize as ps  # noqa: E402
 
-TINY = (
-    "--task cartpole --num-envs 8 --num-steps 16 --iterations 2 --checkpoint-interval 1 --eval-bank-size 4 --hidden 8"
-)
+TINY = ["--task", "cartpole", *tiny_run_flags()]
 
 
 def run_script(script, *args, cwd):
@@ -64,7 +64,7 @@ def recorded(run_dir, iteration):
 @pytest.fixture(scope="module")
 def tiny_run(tmp_path_factory):
     tmp = tmp_path_factory.mktemp("tiny")
-    proc = run_script("ppo_stabilize.py", *TINY.split(), "--no-progress", "--runs-dir", tmp / "runs", cwd=tmp)
+    proc = run_script("ppo_stabilize.py", *TINY, "--runs-dir", tmp / "runs", cwd=tmp)
     assert proc.returncode == 0, proc.stderr
     (run_dir,) = glob.glob(str(tmp / "runs" / "*"))
     return run_dir
@@ -253,7 +253,7 @@ def test_capture_video_writes_final_and_best_videos_and_tensorboard_images(tmp_p
     monkeypatch.setattr(ps, "VIDEO_STARTS", 1)
     monkeypatch.setattr(ps, "VIDEO_SIZE", (64, 48))
     runs = str(tmp_path / "runs")
-    argv = [*TINY.split(), "--sim-threads", "1", "--torch-threads", "1", "--no-progress", "--runs-dir", runs]
+    argv = [*TINY, "--runs-dir", runs]
     assert ps.main([*argv, "--capture-video"]) == 0
     (name,) = os.listdir(runs)
     videos = sorted(os.listdir(os.path.join(runs, name, "videos")))
