@@ -27,7 +27,7 @@ import sys
 import threading
 import time
 from dataclasses import dataclass
-from typing import Any, Callable, Dict, Literal, NamedTuple, Optional, Tuple, get_args
+from typing import Any, Callable, Dict, List, Literal, NamedTuple, Optional, Tuple, get_args
 
 import array_api_compat
 import gymnasium as gym
@@ -40,6 +40,7 @@ from mujoco import rollout as mj_rollout
 
 ASSETS = os.path.join(os.path.dirname(os.path.abspath(__file__)), "assets")
 EVAL_BANK_SEED = 20270101  # one fixed seed: the evaluation bank is identical across runs, betas and training seeds
+TEST_BANK_SEED = 20270102  # the held-out test bank: same distribution and size, another seed; never selected on
 # the choices of the CLI, as types: --help lists them and tyro refuses anything else (TASKS etc. must match them)
 TaskName = Literal["acrobot", "pendubot", "cartpole", "double_cartpole", "quadcopter", "franka", "humanoid"]
 FrankaTarget = Literal["full", "partial"]
@@ -73,7 +74,7 @@ class Args:
     preset: Preset = "cpu"
     """'cpu': per-task settings sized for 2 CPU cores; 'paper': exactly Tables 5-6 (4096 envs x 600 steps);
     'cpu-long': the cpu preset with a budget of 3e8 env steps, stopped early by --stop-success/--stop-dwell
-    (issue 22's long runs of the hardest tasks)"""
+    (the long runs of the hardest tasks)"""
     seed: int = 0
     """seed of torch, of the training environments' initial states and of the minibatch order"""
     sim: SimBackend = "mujoco"
@@ -115,8 +116,8 @@ class Args:
     eval_bank_size: Optional[int] = None
     """number of fixed initial states in the evaluation bank (None: the task's, 128 as the paper)"""
     stop_success: Optional[float] = None
-    """end the run once the best evaluation reaches this success rate and --stop-dwell (None: the preset's; only
-    cpu-long has one: 0.9)"""
+    """end the run once the median success rate of the last 5 evaluations reaches this and their median dwell
+    --stop-dwell (None: the preset's; only cpu-long has one: 0.9)"""
     stop_dwell: Optional[float] = None
     """dwell in seconds of the stopping rule (None: the preset's; cpu-long: 5.0)"""
 
@@ -824,10 +825,15 @@ TASKS: Dict[str, Task] = {
     ]
 }
 # fmt: on
-# cpu-long: the CPU preset run to LONG_BUDGET_STEPS env steps, or until the best evaluation is inside LONG_STOP
-# (issue 22: Acrobot and the double cart pendulum at beta = 0, whose CPU-preset budget ends while they still improve)
+# cpu-long: the CPU preset run to LONG_BUDGET_STEPS env steps, or until the median of the last STOP_WINDOW
+# evaluations is inside LONG_STOP (Acrobot and the double cart pendulum at beta = 0, whose CPU-preset budget ends while
+# they still improve)
 LONG_BUDGET_STEPS = 300_000_000
-LONG_STOP = dict(stop_success=0.9, stop_dwell=5.0)
+# The reproduction rule (docs/ppo_stabilize.md, Reported statistics): a seed reproduces "PPO stabilizes the task"
+# when its headline statistic has success rate >= RULE_SUCCESS and dwell >= RULE_DWELL s; the cpu-long stopping
+# rule applies the same thresholds to the median of the last STOP_WINDOW evaluations
+RULE_SUCCESS, RULE_DWELL = 0.9, 5.0
+LONG_STOP = dict(stop_success=RULE_SUCCESS, stop_dwell=RULE_DWELL)
 # --franka-target: the two reward variants of Franka Reach (Fig. 6), same targets and observation
 FRANKA_TARGETS = {"full": TASKS["franka"], "partial": franka_task("partial", TASKS["franka"].cpu_preset)}
 assert tuple(TASKS) == get_args(TaskName) and tuple(FRANKA_TARGETS) == get_args(FrankaTarget)
@@ -1156,9 +1162,10 @@ class StabilizeVecEnv(gym.vector.VectorEnv):
         self.diverged_total = snap["diverged_total"]
 
 
-def eval_bank(task: Task, size: int):
-    """The fixed evaluation bank: `size` initial states from the training distribution, one fixed seed."""
-    return task.sample_initial(np.random.default_rng(EVAL_BANK_SEED), size)
+def eval_bank(task: Task, size: int, seed: int = EVAL_BANK_SEED):
+    """A fixed bank of `size` initial states from the training distribution: the selection bank (every evaluation
+    during training, best.pt) by default, the held-out test bank with seed=TEST_BANK_SEED."""
+    return task.sample_initial(np.random.default_rng(seed), size)
 
 
 def env_for(cfg: dict, num_envs: int, sim_threads: Optional[int] = None, seed: int = 0, device="cpu", sim=None):
@@ -1433,6 +1440,52 @@ def better_evaluation(new: dict, best: Optional[dict]) -> bool:
     """Does evaluation `new` replace `best` as the run's best (summary "best", best.pt)? Highest dwell wins; equal
     dwells go to the higher success rate; a full tie keeps the earlier evaluation (strict >)."""
     return best is None or (new["dwell"], new["success_rate"]) > (best["dwell"], best["success_rate"])
+
+
+# Run statistics (docs/ppo_stabilize.md, Reported statistics), each from a run's evaluations in iteration order
+PAPER_CHECKPOINTS = 16  # the paper's checkpoints: every 150 of 2299 iterations, the last included
+LAST_EVALUATIONS = 10  # the "last-10 median"
+STOP_WINDOW = 5  # the stopping rule reads the median of this many last evaluations
+
+
+def best_of(evaluations: List[dict]) -> Optional[dict]:
+    """The evaluation better_evaluation ranks first (None for none)."""
+    best = None
+    for e in evaluations:
+        best = e if better_evaluation(e, best) else best
+    return best
+
+
+def paper_cadence(evaluations: List[dict], k: int = PAPER_CHECKPOINTS) -> List[dict]:
+    """The k evaluations evenly spaced over the run, the first and the last included (all of them when fewer): the
+    positions round(linspace(0, n - 1, k)) of the list."""
+    n = len(evaluations)
+    positions = sorted({int(i) for i in np.round(np.linspace(0, n - 1, min(k, n)))}) if n else []
+    return [evaluations[i] for i in positions]
+
+
+def median_of_last(evaluations: List[dict], k: int) -> Optional[dict]:
+    """Per metric, the median over the last k evaluations (None for none)."""
+    last = evaluations[-k:]
+    if not last:
+        return None
+    return {key: float(np.median([e[key] for e in last])) for key in ("success_rate", "dwell", "occupancy")}
+
+
+def meets_rule(e: Optional[dict]) -> bool:
+    """The reproduction rule on one evaluation or statistic: success rate >= RULE_SUCCESS and dwell >= RULE_DWELL."""
+    return e is not None and e["success_rate"] >= RULE_SUCCESS and e["dwell"] >= RULE_DWELL
+
+
+def run_statistics(evaluations: List[dict]) -> dict:
+    """The reported statistics of a run: paper-cadence best (the headline), final, median of the last 10 and the
+    best over every evaluation (a secondary figure: a maximum over more noisy evaluations is biased upward)."""
+    return dict(
+        paper_cadence_best=best_of(paper_cadence(evaluations)),
+        final=evaluations[-1] if evaluations else None,
+        last10_median=median_of_last(evaluations, LAST_EVALUATIONS),
+        best_all=best_of(evaluations),
+    )
 
 
 @torch.no_grad()
@@ -1934,13 +1987,50 @@ def collect_rollout(
     return obs_t, batch, stats
 
 
-def stop_rule_met(cfg: dict, best: Optional[dict]) -> bool:
-    """The stopping rule of --stop-success / --stop-dwell (cpu-long): the best evaluation reached both."""
-    return (
-        "stop_success" in cfg
-        and best is not None
-        and (best["success_rate"] >= cfg["stop_success"] and best["dwell"] >= cfg["stop_dwell"])
+def stop_rule_met(cfg: dict, evaluations: List[dict]) -> bool:
+    """The stopping rule of --stop-success / --stop-dwell (cpu-long): the median success rate and the median dwell of
+    the last STOP_WINDOW evaluations reach both (a single evaluation, noisy, would report its own threshold)."""
+    if "stop_success" not in cfg or len(evaluations) < STOP_WINDOW:
+        return False
+    median = median_of_last(evaluations, STOP_WINDOW)
+    return median["success_rate"] >= cfg["stop_success"] and median["dwell"] >= cfg["stop_dwell"]
+
+
+def read_evaluations(run_dir: str) -> List[dict]:
+    """The run's evaluations so far, from eval.jsonl, in iteration order."""
+    path = os.path.join(run_dir, "eval.jsonl")
+    if not os.path.exists(path):
+        return []
+    with open(path) as f:
+        return sorted((json.loads(line) for line in f if line.strip()), key=lambda e: e["iteration"])
+
+
+def test_bank_evaluation(cfg: dict, run_dir: str, final_iteration: int, sim_threads=None, device="cpu") -> dict:
+    """best_test and final_test: best.pt (selected on the selection bank) and the final checkpoint, each evaluated
+    on the held-out test bank (eq. 7: success rate, dwell, occupancy). Nothing is ever selected on this bank."""
+    ckpt_dir = os.path.join(run_dir, "checkpoints")
+    paths = dict(
+        best_test=os.path.join(ckpt_dir, "best.pt"), final_test=os.path.join(ckpt_dir, f"model_{final_iteration}.pt")
     )
+    bank = eval_bank(task_of(cfg), cfg["eval_bank_size"], TEST_BANK_SEED)
+    env = env_for(cfg, cfg["eval_bank_size"], sim_threads, device=device)
+    out, done = {}, {}
+    try:
+        for key, path in paths.items():
+            if not os.path.exists(path):
+                out[key] = None
+                continue
+            ckpt = torch.load(path, map_location="cpu", weights_only=False)
+            if ckpt["iteration"] not in done:
+                agent = agent_from_checkpoint(ckpt, cfg).to(device).eval()
+                metrics = evaluate(agent, env, bank, torch.device(device), cfg["action_clip"])
+                done[ckpt["iteration"]] = dict(
+                    iteration=ckpt["iteration"], **{k: metrics[k] for k in ("success_rate", "dwell", "occupancy")}
+                )
+            out[key] = done[ckpt["iteration"]]
+    finally:
+        env.close()
+    return out
 
 
 def checkpoint_state(
@@ -2017,7 +2107,7 @@ def train(args: Args, cfg: dict, run_dir: str, ckpt: Optional[dict]) -> dict:
     optimizer = torch.optim.Adam(agent.parameters(), lr=cfg["learning_rate"])
     generator = torch.Generator().manual_seed(cfg["seed"])
     lr, start_it, best, wall_offset, env_steps = cfg["learning_rate"], 0, None, 0.0, 0
-    returns_window = []
+    returns_window, evaluations = [], []
     episode_sums = np.zeros((2, cfg["num_envs"]))  # running return and r0 sum of each env's current episode
     os.makedirs(os.path.join(run_dir, "checkpoints"), exist_ok=True)
     if ckpt is not None:
@@ -2028,6 +2118,7 @@ def train(args: Args, cfg: dict, run_dir: str, ckpt: Optional[dict]) -> dict:
         for name in ("metrics.csv", "eval.jsonl"):
             truncate_log(os.path.join(run_dir, name), ckpt["iteration"])
         set_aside_later_checkpoints(run_dir, ckpt)
+        evaluations = read_evaluations(run_dir)
         print(f"resuming {run_dir} from iteration {ckpt['iteration']} ({ckpt['path']})")
     else:
         obs, _ = env.reset()
@@ -2057,7 +2148,7 @@ def train(args: Args, cfg: dict, run_dir: str, ckpt: Optional[dict]) -> dict:
     start_time = time.time()
     it = start_it - 1
     for it in range(start_it, cfg["iterations"]):
-        if stop_rule_met(cfg, best):  # cpu-long: the best evaluation is good enough (also on resume)
+        if stop_rule_met(cfg, evaluations):  # cpu-long: the last evaluations are good enough (also on resume)
             it -= 1
             break
         it_start, physics_before = time.time(), env.physics_s
@@ -2092,6 +2183,7 @@ def train(args: Args, cfg: dict, run_dir: str, ckpt: Optional[dict]) -> dict:
             last_eval = evaluate(agent, eval_env, bank, device, cfg["action_clip"])
             agent.train()
             last_eval.update(iteration=it, env_steps=env_steps, wall_s=row["wall_s"])
+            evaluations.append(last_eval)
             is_best = better_evaluation(last_eval, best)
             best = dict(last_eval) if is_best else best
             state = checkpoint_state(
@@ -2130,6 +2222,10 @@ def train(args: Args, cfg: dict, run_dir: str, ckpt: Optional[dict]) -> dict:
     summary = run_summary(
         cfg, env_steps, wall_offset + time.time() - start_time, last_eval, best, it, env.diverged_total, run_dir, device
     )
+    if "stop_success" in cfg:  # cpu-long: did the stopping rule end the run
+        summary["stop_rule_met"] = stop_rule_met(cfg, evaluations)
+    if last_eval is not None:
+        summary.update(test_bank_evaluation(cfg, run_dir, last_eval["iteration"], args.sim_threads, device))
     atomic_write_json(summary, os.path.join(run_dir, "summary.json"))
     return summary
 
@@ -2225,13 +2321,13 @@ def run_summary(cfg, env_steps, wall_s, final, best, last_iteration, diverged_to
         final=final,
         best=best,
         diverged_total=diverged_total,
-        run_dir=run_dir,
+        run_name=os.path.basename(os.path.normpath(run_dir)),
         machine=machine_description(),
         device=str(device),
         sim=cfg.get("sim", "mujoco"),
     )
-    if "stop_success" in cfg:  # cpu-long: did the stopping rule end the run, and at which iteration
-        summary.update(stop_rule_met=stop_rule_met(cfg, best), last_iteration=last_iteration)
+    if "stop_success" in cfg:  # cpu-long: the iteration it ended at (stop_rule_met: set by train)
+        summary.update(last_iteration=last_iteration)
     return summary
 
 
@@ -2244,19 +2340,24 @@ def machine_description() -> str:
     )
 
 
-def print_summary(summary: dict):
+def print_summary(summary: dict, run_dir: str):
     f, b = summary["final"], summary["best"]
     print(
         f"{summary['task']} beta={summary['beta']:g} cap={summary['velocity_cap']} obs={summary['obs']} "
         f"seed={summary['seed']}: {summary['env_steps']:,} env steps in {summary['wall_s']:.0f} s"
     )
-    for name, e in (("final", f), ("best", b)):
+    for name, e in (
+        ("final", f),
+        ("best", b),
+        ("final on the test bank", summary.get("final_test")),
+        ("best on the test bank", summary.get("best_test")),
+    ):
         if e is not None:
             print(
-                f"  {name:5s} (it {e['iteration']}): success rate {e['success_rate']:.3f}, dwell {e['dwell']:.2f} s, "
+                f"  {name:22s} (it {e['iteration']}): success rate {e['success_rate']:.3f}, dwell {e['dwell']:.2f} s, "
                 f"occupancy {e['occupancy']:.3f}"
             )
-    print(f"  run folder: {summary['run_dir']}")
+    print(f"  run folder: {run_dir}")
 
 
 def main(argv=None) -> int:
@@ -2287,10 +2388,10 @@ def main(argv=None) -> int:
         return 2
     if finished is not None:
         print(f"run already finished with this config: {run_dir} (summary.json); nothing to do")
-        print_summary(finished)
+        print_summary(finished, run_dir)
         return 0
     summary = train(args, cfg, run_dir, ckpt)
-    print_summary(summary)
+    print_summary(summary, run_dir)
     return 0
 
 

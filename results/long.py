@@ -1,10 +1,11 @@
-"""Long runs that outlive a session (issue 22): commit each run's latest and best checkpoints with its records, and
+"""Long runs that outlive one machine's uptime: commit each run's latest and best checkpoints with its records, and
 continue it exactly on any machine, also a fresh one without runs/.
 
   python results/long.py save                  # every cpu-long run in runs/ -> results/long/<run>/ (commit it)
   python results/long.py save --runs RUN ...   # only these runs (any preset)
   python results/long.py continue RUN          # results/long/RUN -> runs/RUN if that is newer, then train on
   python results/long.py report                # results/long/<task>.png (success, dwell, r0 vs env steps) + table.md
+  python results/long.py test-bank             # best_test / final_test into each saved run's summary.json, by replay
 
 results/long/<run>/ holds config.json, metrics.csv, eval.jsonl, summary.json (once finished), segments.jsonl
 (which machine trained which iterations: one line per save, see save_run) and checkpoints/{best.pt, model_<it>.pt}
@@ -73,6 +74,17 @@ class Continue:
 class Report:
     """Per task: success rate and dwell at every evaluation against env steps (log axis), seeds overlaid."""
 
+    long_dir: str = os.path.join(ROOT, "results", "long")
+    """the committed copies"""
+
+
+@dataclass
+class ReplayTestBank:
+    """Replay each saved run's best.pt and latest checkpoint on the held-out test bank and write best_test and
+    final_test into its summary.json (as ppo_stabilize.py does at the end of a run); paths in it become relative."""
+
+    runs: Optional[Tuple[str, ...]] = None
+    """run names under --long-dir (None: every saved run there)"""
     long_dir: str = os.path.join(ROOT, "results", "long")
     """the committed copies"""
 
@@ -231,17 +243,35 @@ def read_run(folder: str) -> dict:
     if os.path.exists(os.path.join(folder, "summary.json")):
         with open(os.path.join(folder, "summary.json")) as f:
             summary = json.load(f)
-    best = None
-    for e in evals:  # the run's own choice of its best evaluation
-        best = e if ps.better_evaluation(e, best) else best
+    evals.sort(key=lambda e: e["iteration"])
+    best = ps.best_of(evals)  # the run's own choice of its best evaluation
     return dict(name=os.path.basename(folder), cfg=cfg, evals=evals, wall_s=wall, summary=summary, best=best)
 
 
+def single_evaluation_rule_met(cfg: dict, evals: list) -> bool:
+    """The stopping rule before the median one: one evaluation with success >= stop_success and dwell >= stop_dwell.
+    Runs it stopped keep their records; their standing is read with the median rule."""
+    return "stop_success" in cfg and any(
+        e["success_rate"] >= cfg["stop_success"] and e["dwell"] >= cfg["stop_dwell"] for e in evals
+    )
+
+
 def standing(run: dict) -> str:
-    """Where a run (read_run) stands: 'stopping rule met', 'budget spent' (finished without it) or 'in progress'."""
-    if run["best"] is not None and ps.stop_rule_met(run["cfg"], run["best"]):
+    """Where a run (read_run) stands: 'stopping rule met' (the median of its last 5 evaluations), 'stopped at one
+    evaluation' (by the single-evaluation rule, the median one not met), 'budget spent' (finished without either)
+    or 'in progress'."""
+    if ps.stop_rule_met(run["cfg"], run["evals"]):
         return "stopping rule met"
-    return "budget spent" if run["summary"] is not None else "in progress"
+    if run["summary"] is None:
+        return "in progress"
+    if run["summary"].get("stop_rule_met") and single_evaluation_rule_met(run["cfg"], run["evals"]):
+        return "stopped at one evaluation"
+    return "budget spent"
+
+
+def success_dwell(e: Optional[dict]) -> str:
+    """An evaluation (or statistic) as 'success / dwell s'; '-' where there is none."""
+    return "-" if e is None else f"{e['success_rate']:.3f} / {e['dwell']:.2f} s"
 
 
 def cmd_report(args: Report) -> int:
@@ -258,9 +288,9 @@ def cmd_report(args: Report) -> int:
     import matplotlib.pyplot as plt
 
     lines = [
-        "| run | seed | β | cap | observation | iterations done / budget | env steps | wall-clock (h) | best success "
-        "| best dwell (s) | stopping rule met |",
-        "|---|---|---|---|---|---|---|---|---|---|---|",
+        "| run | seed | β | cap | observation | iterations done / budget | env steps | wall-clock (h) | standing "
+        "| paper-cadence best | last-10 median | final | best of all | best / final, test bank |",
+        "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|",
     ]
     for task in dict.fromkeys(r["cfg"]["task"] for r in runs):
         fig, axes = plt.subplots(1, 3, figsize=(13, 3.2))
@@ -279,16 +309,17 @@ def cmd_report(args: Report) -> int:
             axes[0].plot(steps, [e["success_rate"] for e in r["evals"]], **style)
             axes[1].plot(steps, [e["dwell"] for e in r["evals"]], **style)
             axes[2].plot(steps, [e["mean_r0"] for e in r["evals"]], **style)  # shows a run that moves outside the set
-            best = r["best"]
+            stats = ps.run_statistics(r["evals"])
+            test = r["summary"] or {}
             done = r["evals"][-1]["iteration"] + 1 if r["evals"] else 0
-            met = standing(r) == "stopping rule met"
             cap = "-" if r["cfg"]["velocity_cap"] is None else f"{r['cfg']['velocity_cap']:g}"
+            cells = [success_dwell(stats[k]) for k in ("paper_cadence_best", "last10_median", "final", "best_all")]
+            cells.append(f"{success_dwell(test.get('best_test'))} / {success_dwell(test.get('final_test'))}")
             lines.append(
                 f"| {r['name']} | {r['cfg']['seed']} | {r['cfg']['beta']:g} | {cap} | {r['cfg']['obs']} | "
                 f"{done} / {r['cfg']['iterations']} | "
                 f"{(r['evals'][-1]['env_steps'] if r['evals'] else 0) / 1e6:.1f}M | {r['wall_s'] / 3600:.2f} | "
-                f"{best['success_rate'] if best else float('nan'):.3f} | {best['dwell'] if best else float('nan'):.2f} "
-                f"| {'yes' if met else 'no'} |"
+                f"{standing(r)} | " + " | ".join(cells) + " |"
             )
         for ax, ylabel in zip(axes, ("success rate", "dwell (s)", "mean r0 per step")):
             ax.set_xscale("log")
@@ -308,16 +339,49 @@ def cmd_report(args: Report) -> int:
     return 0
 
 
+def cmd_test_bank(args: ReplayTestBank) -> int:
+    if not os.path.isdir(args.long_dir):
+        raise LongError(f"--long-dir {args.long_dir}: no such folder")
+    saved = sorted(
+        n for n in os.listdir(args.long_dir) if os.path.isfile(os.path.join(args.long_dir, n, "config.json"))
+    )
+    names = saved if args.runs is None else list(args.runs)
+    missing = [n for n in names if n not in saved]
+    if missing:
+        raise LongError(f"--runs {' '.join(missing)}: not a saved run of {args.long_dir}")
+    for name in names:
+        folder = os.path.join(args.long_dir, name)
+        path = os.path.join(folder, "summary.json")
+        if not os.path.exists(path):
+            print(f"{name}: no summary.json (in progress), left as it is")
+            continue
+        with open(path) as f:
+            summary = json.load(f)
+        with open(os.path.join(folder, "config.json")) as f:
+            cfg = json.load(f)
+        summary.update(ps.test_bank_evaluation(cfg, folder, latest_iteration(folder), sim_threads=1))
+        summary.pop("run_dir", None)  # an absolute path of the machine that trained it
+        summary["run_name"] = name
+        ps.atomic_write_json(summary, path)
+        b, f_ = summary["best_test"], summary["final_test"]
+        print(
+            f"{name}: test bank, best (it {b['iteration']}) {b['success_rate']:.3f} / {b['dwell']:.2f} s, "
+            f"final (it {f_['iteration']}) {f_['success_rate']:.3f} / {f_['dwell']:.2f} s"
+        )
+    return 0
+
+
 Cli = Union[
     Annotated[Save, tyro.conf.subcommand("save")],
     Annotated[Continue, tyro.conf.subcommand("continue")],
     Annotated[Report, tyro.conf.subcommand("report")],
+    Annotated[ReplayTestBank, tyro.conf.subcommand("test-bank")],
 ]
 
 
 def main(argv=None) -> int:
     args = ps.parse_cli(Cli, argv)
-    command = {Save: cmd_save, Continue: cmd_continue, Report: cmd_report}[type(args)]
+    command = {Save: cmd_save, Continue: cmd_continue, Report: cmd_report, ReplayTestBank: cmd_test_bank}[type(args)]
     try:
         return command(args)
     except (LongError, ps.ConfigError) as exc:

@@ -534,32 +534,205 @@ def toy_numbers(rec):
     return text, f"{pair['config']['seed']} (chains {seeds})"
 
 
+# ----------------------------------------------------------------------------------------------------------------
+# Paired comparisons and the reproduction rule (docs/ppo_stabilize.md, Reported statistics)
+# ----------------------------------------------------------------------------------------------------------------
+BOOTSTRAP_RESAMPLES, BOOTSTRAP_SEED = 10_000, 0
+
+
+def sign_test_p(wins: int, losses: int) -> float:
+    """Two-sided exact sign test of wins against losses (ties left out): 2 P(X <= min) for X ~ Bin(n, 1/2)."""
+    n = wins + losses
+    if n == 0:
+        return 1.0
+    k = min(wins, losses)
+    return min(1.0, 2 * sum(math.comb(n, i) for i in range(k + 1)) / 2**n)
+
+
+def bootstrap_interval(differences, level: float = 0.95) -> Tuple[float, float]:
+    """Percentile bootstrap interval of the mean paired difference (fixed resampling seed)."""
+    d = np.asarray(differences, dtype=float)
+    rng = np.random.default_rng(BOOTSTRAP_SEED)
+    means = d[rng.integers(0, len(d), size=(BOOTSTRAP_RESAMPLES, len(d)))].mean(axis=1)
+    lo, hi = np.quantile(means, [(1 - level) / 2, (1 + level) / 2])
+    return float(lo), float(hi)
+
+
+def paired_text(a: Dict[int, float], b: Dict[int, float], unit: str = "s", digits: int = 2) -> str:
+    """a against b over the seeds (or starts) both have: 'higher in w of n, lower in l (mean difference d,
+    95 % bootstrap interval [lo, hi]; sign test p)'. Ties count in neither."""
+    keys = sorted(set(a) & set(b))
+    if not keys:
+        raise TablesError("a paired comparison with no seed in common")
+    d = [a[k] - b[k] for k in keys]
+    wins, losses = sum(x > 0 for x in d), sum(x < 0 for x in d)
+    lo, hi = bootstrap_interval(d)
+    return (
+        f"higher in {wins} of {len(d)}, lower in {losses} (mean difference {np.mean(d):+.{digits}f} {unit}, 95 % "
+        f"bootstrap interval [{lo:+.{digits}f}, {hi:+.{digits}f}]; sign test p = {sign_test_p(wins, losses):.2g})"
+    ).replace("-", "−")
+
+
+def rule_tally(items: List[Optional[dict]]) -> str:
+    """'k of n': how many of these statistics meet the reproduction rule."""
+    return f"{sum(ppo_stabilize.meets_rule(e) for e in items)} of {len(items)}"
+
+
+RULE_TEXT = f"success ≥ {ppo_stabilize.RULE_SUCCESS:g} and dwell ≥ {ppo_stabilize.RULE_DWELL:g} s"
+
+
+def long_runs_of(rec: Records, select: Callable[[dict], bool]) -> List[dict]:
+    """results/long/<run>/ (results/long.py read_run) whose config `select` takes, with their statistics."""
+    folder = rec.path("long")
+    if not os.path.isdir(folder):
+        raise TablesError(f"no records in {folder}")
+    runs = []
+    for name_ in sorted(os.listdir(folder)):
+        if os.path.isfile(os.path.join(folder, name_, "config.json")):
+            run = long_runs.read_run(os.path.join(folder, name_))
+            if select(run["cfg"]):
+                run["stats"] = ppo_stabilize.run_statistics(run["evals"])
+                run["test"] = (run["summary"] or {}).get("best_test")
+                runs.append(run)
+    if not runs:
+        raise TablesError(f"no cpu-long run in {folder} for this verdict")
+    return runs
+
+
+def dwell_ms(items: List[Optional[dict]]) -> str:
+    values = [e["dwell"] for e in items if e is not None]
+    return ms(*sweep.mean_std(values), len(values)) if values else "-"
+
+
+def long_tally(runs: List[dict]) -> str:
+    """How many seeds meet the rule on each statistic, and where the runs stand."""
+    standings = {}
+    for r in runs:
+        standings[long_runs.standing(r)] = standings.get(long_runs.standing(r), 0) + 1
+    return (
+        f"{rule_tally([r['stats']['paper_cadence_best'] for r in runs])} seeds at the paper-cadence best, "
+        f"{rule_tally([r['test'] for r in runs])} with best.pt on the test bank, "
+        f"{rule_tally([r['stats']['last10_median'] for r in runs])} on the last-10 median "
+        f"({', '.join(f'{k}: {v}' for k, v in sorted(standings.items()))})"
+    )
+
+
+def long_dwells(runs: List[dict]) -> str:
+    """Mean ± std over seeds of the dwell of each statistic."""
+    return (
+        f"paper-cadence best {dwell_ms([r['stats']['paper_cadence_best'] for r in runs])}, "
+        f"last-10 median {dwell_ms([r['stats']['last10_median'] for r in runs])}, "
+        f"test bank {dwell_ms([r['test'] for r in runs])} s"
+    )
+
+
+def is_long_beta0(cfg: dict) -> bool:
+    return cfg["task"] in HARD_TASKS and cfg["beta"] == 0 and cfg["obs"] == "full"
+
+
+def long_beta0_verdict(rec):
+    parts = []
+    for task in HARD_TASKS:
+        runs = long_runs_of(rec, lambda c, t=task: is_long_beta0(c) and c["task"] == t)
+        held = sum(ppo_stabilize.meets_rule(r["stats"]["last10_median"]) for r in runs)
+        reached = sum(ppo_stabilize.meets_rule(r["stats"]["paper_cadence_best"]) for r in runs)
+        word = "yes" if held == len(runs) else ("reaches the set, does not hold it" if reached else "no")
+        parts.append(f"**{name(task)}: {word}**: {long_tally(runs)}")
+    return "; ".join(parts) + f" (rule: {RULE_TEXT})"
+
+
+def long_beta0_numbers(rec):
+    parts, seeds = [], []
+    for task in HARD_TASKS:
+        runs = long_runs_of(rec, lambda c, t=task: is_long_beta0(c) and c["task"] == t)
+        parts.append(f"{name(task)}: {long_dwells(runs)} (paper {PAPER[task][1]:.2f} s)")
+        seeds.append(f"{name(task)} {span(r['cfg']['seed'] for r in runs)}")
+    return "dwell: " + "; ".join(parts), "; ".join(seeds)
+
+
+def is_long_contrast(cfg: dict) -> bool:
+    return cfg["task"] == "double_cartpole" and (cfg["beta"] != 0 or cfg["obs"] != "full")
+
+
+def long_contrast_verdict(rec):
+    base = {
+        r["cfg"]["seed"]: r for r in long_runs_of(rec, lambda c: is_long_beta0(c) and c["task"] == "double_cartpole")
+    }
+    small = long_runs_of(rec, lambda c: is_long_contrast(c) and c["obs"] == "full")
+    blind = long_runs_of(rec, lambda c: is_long_contrast(c) and c["obs"] != "full")
+    stop_it = lambda runs: {r["cfg"]["seed"]: r["evals"][-1]["iteration"] for r in runs}  # noqa: E731
+    last10 = lambda runs: {r["cfg"]["seed"]: r["stats"]["last10_median"]["dwell"] for r in runs}  # noqa: E731
+    test = lambda runs: {r["cfg"]["seed"]: r["test"]["dwell"] for r in runs if r["test"]}  # noqa: E731
+    base_runs = [base[r["cfg"]["seed"]] for r in small if r["cfg"]["seed"] in base]
+    return (
+        f"**β = 0.01: {long_tally(small)}**; paired with β = 0 by seed, its last iteration (where the "
+        f"single-evaluation rule stopped both) is {paired_text(stop_it(small), stop_it(base_runs), 'iterations', 0)}, "
+        f"its last-10 median dwell {paired_text(last10(small), last10(base_runs))}; "
+        f"**without velocities: {long_tally(blind)}**; test-bank dwell against β = 0 with velocities: "
+        f"{paired_text(test(blind), test(list(base.values())))}"
+    )
+
+
+def long_contrast_numbers(rec):
+    small = long_runs_of(rec, lambda c: is_long_contrast(c) and c["obs"] == "full")
+    blind = long_runs_of(rec, lambda c: is_long_contrast(c) and c["obs"] != "full")
+    paper = sweep.PAPER_TEXT[("no-velocity", "no-velocity", 0.0)]["double_cartpole"]
+    return (
+        f"dwell, β = 0.01: {long_dwells(small)}; no-velocity: {long_dwells(blind)} (paper, no-velocity: "
+        f"{paper[0]:.3f} / {paper[1]:.3f} s)",
+        f"double cart {span(sorted({r['cfg']['seed'] for r in small + blind}))}",
+    )
+
+
+def long_runs_block(rec):
+    """RESULTS' long-run table (one row per run: the statistics, the test bank, where it stands) and its reading."""
+    runs = long_runs_of(rec, lambda c: True)
+    lines = [
+        "| task | seed | condition | iterations / env steps | standing | paper-cadence best | last-10 median | "
+        "final | best of all | best.pt, test bank |",
+        "|---|---|---|---|---|---|---|---|---|---|",
+    ]
+    for r in runs:
+        cfg, st = r["cfg"], r["stats"]
+        condition = long_runs.run_label(cfg).split(", ", 1)[1]
+        lines.append(
+            f"| {name(cfg['task'])} | {cfg['seed']} | {condition} | {r['evals'][-1]['iteration'] + 1} / "
+            f"{r['evals'][-1]['env_steps'] / 1e6:.0f}M | {long_runs.standing(r)} | "
+            + " | ".join(long_runs.success_dwell(st[k]) for k in ("paper_cadence_best", "last10_median", "final"))
+            + f" | {long_runs.success_dwell(st['best_all'])} | {long_runs.success_dwell(r['test'])} |"
+        )
+    dc = [r for r in runs if is_long_beta0(r["cfg"]) and r["cfg"]["task"] == "double_cartpole"]
+    tests = [r["test"]["dwell"] for r in dc]
+    last10 = [r["stats"]["last10_median"]["dwell"] for r in dc]
+    lines += [
+        "",
+        f"Success / dwell (s); rule: {RULE_TEXT}. The {len(dc)} double cart runs at β = 0 ended at the first "
+        "evaluation over the rule's thresholds (the single-evaluation rule they ran under), so their paper-cadence "
+        "best is that evaluation. The same checkpoints give "
+        f"{min(tests):.2f}-{max(tests):.2f} s on the held-out test bank, and the median of their last 10 "
+        f"evaluations is {min(last10):.2f}-{max(last10):.2f} s: they reach the set but the records do not show "
+        "it held. Under the median rule they are unfinished and continue (`python results/long.py continue RUN`).",
+    ]
+    return "\n".join(lines) + "\n"
+
+
 def long_numbers_of(select: Callable[[dict], bool], paper: str) -> Callable[[Records], Tuple[str, str]]:
-    """results/long/<run>/ (results/long.py): for each cpu-long run whose config `select` takes, its best
-    evaluation, at the env steps of that evaluation, of the steps run so far, and where the run stands."""
+    """For each cpu-long run that `select` takes: the paper-cadence best, last-10 median and test-bank figures."""
 
     def numbers(rec):
-        folder = rec.path("long")
-        if not os.path.isdir(folder):
-            raise TablesError(f"no records in {folder}")
-        parts, seeds = [], {}
-        for name in sorted(os.listdir(folder)):
-            if not os.path.isfile(os.path.join(folder, name, "config.json")):
-                continue
-            run = long_runs.read_run(os.path.join(folder, name))
-            cfg, best = run["cfg"], run["best"]
-            if not select(cfg):
-                continue
-            steps = run["evals"][-1]["env_steps"] if run["evals"] else 0
-            parts.append(
-                f"{cfg['task']} {long_runs.run_label(cfg)}: {best['success_rate']:.3f} / {best['dwell']:.2f} s at "
-                f"{best['env_steps'] / 1e6:.1f}M of {steps / 1e6:.1f}M steps ({long_runs.standing(run)})"
-            )
-            seeds.setdefault(cfg["task"], []).append(cfg["seed"])
-        if not parts:
-            raise TablesError(f"no cpu-long run in {folder} for this verdict")
+        runs = long_runs_of(rec, select)
+        parts = [
+            f"{r['cfg']['task']} {long_runs.run_label(r['cfg'])}: "
+            f"{long_runs.success_dwell(r['stats']['paper_cadence_best'])} / "
+            f"{long_runs.success_dwell(r['stats']['last10_median'])} / {long_runs.success_dwell(r['test'])} "
+            f"({long_runs.standing(r)})"
+            for r in runs
+        ]
+        seeds = {}
+        for r in runs:
+            seeds.setdefault(r["cfg"]["task"], []).append(r["cfg"]["seed"])
         return (
-            "best success / dwell, at the env steps of that evaluation, of the steps run so far: "
+            "success / dwell at the paper-cadence best / last-10 median / best.pt on the test bank: "
             + "; ".join(parts)
             + f" ({paper})",
             "; ".join(f"{task} {span(sorted(set(s)))}" for task, s in seeds.items()),
@@ -568,17 +741,13 @@ def long_numbers_of(select: Callable[[dict], bool], paper: str) -> Callable[[Rec
     return numbers
 
 
-HARD_TASKS = ("acrobot", "double_cartpole")  # the two that need a longer budget at beta = 0 (issue 22)
-long_numbers = long_numbers_of(
-    lambda cfg: cfg["task"] in HARD_TASKS and cfg["beta"] == 0 and cfg["obs"] == "full",
-    "paper: acrobot 1.00 / 8.13 s, double cart 1.00 / 8.88 s",
-)
+HARD_TASKS = ("acrobot", "double_cartpole")  # the two that need a longer budget at beta = 0
 
 
 @dataclass(frozen=True)
 class Claim:
     claim: str  # the paper's claim
-    verdict: str  # the judgment: RESULTS.md's readings say why; change it here only
+    verdict: object  # the judgment: a string, or a function of the records that writes it from the rule
     numbers: Callable[[Records], Tuple[str, str]]  # (key numbers, seeds), from the records
     figure: str  # PNG under results/
 
@@ -611,27 +780,16 @@ VERDICTS = (
     ),
     Claim(
         "... Acrobot, double cart pendulum, with a longer budget (`--preset cpu-long`: 3·10⁸ steps, or until the "
-        "best evaluation has success ≥ 0.9 and dwell ≥ 5 s)",
-        "**double cart: yes in seeds 0, 1, 2, 3 and 42** (the stopping rule met at 1.3·10⁸, 1.6·10⁸, 1.1·10⁸, "
-        "1.3·10⁸ and 2.0·10⁸ steps); "
-        "**acrobot: does not reproduce at 3·10⁸ steps in seeds 0, 1 and 2** (each spent its whole budget; best "
-        "success 0.945-1.000 but best dwell 4.26, 0.79 and 1.61 s)",
-        long_numbers,
+        "median of the last 5 evaluations meets success ≥ 0.9 and dwell ≥ 5 s)",
+        long_beta0_verdict,
+        long_beta0_numbers,
         "results/long/double_cartpole.png",
     ),
     Claim(
-        "... the same seed with a velocity penalty (Fig. 2, β = 0.01) or without velocities in the observation "
-        "(Fig. 3), to the budget at which its β = 0 run met the stopping rule (double cart seeds 0, 1, 2: 1.33, "
-        "1.61 and 1.07·10⁸ steps)",
-        "**double cart seeds 0, 1 and 2: β = 0.01 also meets the stopping rule, in fewer steps than β = 0** (970, "
-        "970 and 1230 iterations against 1730, 2090 and 1390: no penalty harm seen); **without velocities no seed "
-        "holds the set** in the same budget (seeds 0, 1, 2: dwell 0, as in the paper; but they reach the set "
-        "from almost no start, where the paper's does from nearly all)",
-        long_numbers_of(
-            lambda cfg: cfg["task"] in HARD_TASKS and (cfg["beta"] != 0 or cfg["obs"] != "full"),
-            "β = 0 of the same seed: the row above; paper, no-velocity: double cart %.3f / %.3f s"
-            % sweep.PAPER_TEXT[("no-velocity", "no-velocity", 0.0)]["double_cartpole"],
-        ),
+        "... the double cart with a velocity penalty (Fig. 2, β = 0.01) or without velocities in the observation "
+        "(Fig. 3), seeds 0-2, to the budget at which its β = 0 run stopped",
+        long_contrast_verdict,
+        long_contrast_numbers,
         "results/long/double_cartpole.png",
     ),
     Claim(
@@ -732,7 +890,8 @@ def verdict_table(rec: Records) -> str:
     lines = ["| paper claim | reproduces here? | key numbers | seeds | figure |", "|---|---|---|---|---|"]
     for c in VERDICTS:
         numbers, seeds = c.numbers(rec)
-        lines.append(f"| {c.claim} | {c.verdict} | {numbers} | {seeds} | [{os.path.basename(c.figure)}]({c.figure}) |")
+        verdict = c.verdict(rec) if callable(c.verdict) else c.verdict
+        lines.append(f"| {c.claim} | {verdict} | {numbers} | {seeds} | [{os.path.basename(c.figure)}]({c.figure}) |")
     lines += [
         "",
         "Key numbers from the committed records (`python results/results_tables.py`): best dwell, mean ± "
@@ -751,6 +910,7 @@ BLOCKS: Dict[str, Callable[[Records], str]] = {
     "verdict": verdict_table,
     "fig2-beta0": lambda rec: sweep_table(rec, "beta", lambda r: r["beta"] == 0.0),
     "fig2-beta0-seeds": per_seed_table,
+    "long-runs": long_runs_block,
     "fig2-beta": lambda rec: sweep_table(rec, "beta", lambda r: r["beta"] > 0.0),
     "fig3": lambda rec: sweep_table(rec, "no-velocity"),
     "fig1": to_ipopt_table,

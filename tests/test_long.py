@@ -37,17 +37,28 @@ def test_cpu_long_is_the_cpu_preset_with_a_budget_in_env_steps_and_a_stopping_ru
         ps.resolve_config(ps.Args(task="acrobot", stop_success=1.5, stop_dwell=1.0))
 
 
-def test_stop_rule_needs_both_thresholds():
+def evals_of(pairs):
+    """Synthetic evaluations (success rate, dwell) at iterations 0, 10, 20, ..."""
+    return [dict(iteration=10 * i, success_rate=sr, dwell=d, occupancy=0.0) for i, (sr, d) in enumerate(pairs)]
+
+
+def test_stop_rule_is_the_median_of_the_last_five_evaluations_on_both_thresholds():
     cfg = dict(stop_success=0.9, stop_dwell=5.0)
-    assert not ps.stop_rule_met(cfg, None)
-    assert not ps.stop_rule_met(cfg, dict(success_rate=0.95, dwell=4.99))
-    assert not ps.stop_rule_met(cfg, dict(success_rate=0.89, dwell=8.0))
-    assert ps.stop_rule_met(cfg, dict(success_rate=0.9, dwell=5.0))
-    assert not ps.stop_rule_met({}, dict(success_rate=1.0, dwell=10.0))  # no rule: never
+    assert not ps.stop_rule_met(cfg, [])
+    # one evaluation over the thresholds after four below (double cart seed 0's last five): not met
+    spike = evals_of([(0.99, 0.25), (0.99, 0.68), (0.99, 0.69), (0.99, 4.19), (0.99, 5.52)])
+    assert not ps.stop_rule_met(cfg, spike)
+    held = evals_of([(0.0, 0.0), (0.95, 5.1), (0.92, 5.2), (0.5, 4.0), (0.97, 6.0), (0.9, 5.0)])
+    assert ps.stop_rule_met(cfg, held)  # medians of the last five: success 0.92, dwell 5.1
+    assert not ps.stop_rule_met(cfg, held[:4])  # fewer than five evaluations: never
+    assert not ps.stop_rule_met(cfg, evals_of([(0.89, 8.0)] * 5))
+    assert not ps.stop_rule_met(cfg, evals_of([(0.95, 4.99)] * 5))
+    assert ps.stop_rule_met(cfg, evals_of([(0.9, 5.0)] * 5))
+    assert not ps.stop_rule_met({}, evals_of([(1.0, 10.0)] * 5))  # no rule: never
 
 
 def test_a_met_stopping_rule_ends_the_run_after_its_evaluation(tmp_path, monkeypatch):
-    monkeypatch.setattr(ps, "stop_rule_met", lambda cfg, best: "stop_success" in cfg and best is not None)
+    monkeypatch.setattr(ps, "stop_rule_met", lambda cfg, evaluations: "stop_success" in cfg and bool(evaluations))
     runs = str(tmp_path / "runs")
     assert ps.main(["--task", "cartpole", "--preset", "cpu-long", "--iterations", "5", *TINY, "--runs-dir", runs]) == 0
     (run,) = os.listdir(runs)
@@ -56,6 +67,18 @@ def test_a_met_stopping_rule_ends_the_run_after_its_evaluation(tmp_path, monkeyp
     assert summary["stop_rule_met"] and summary["last_iteration"] == 0 and summary["iterations"] == 5
     with open(os.path.join(runs, run, "metrics.csv")) as f:
         assert [r["iteration"] for r in csv.DictReader(f)] == ["0"]
+
+
+def test_standing_reads_the_median_rule_and_names_runs_the_single_evaluation_rule_stopped():
+    cfg = dict(stop_success=0.9, stop_dwell=5.0)
+    spike = evals_of([(0.99, 0.25), (0.99, 0.68), (0.99, 0.69), (0.99, 4.19), (0.99, 5.52)])
+    held = evals_of([(0.95, 5.1)] * 5)
+    assert long_runs.standing(dict(cfg=cfg, evals=held, summary=None)) == "stopping rule met"
+    assert long_runs.standing(dict(cfg=cfg, evals=spike, summary=None)) == "in progress"
+    stopped = dict(stop_rule_met=True)
+    assert long_runs.standing(dict(cfg=cfg, evals=spike, summary=stopped)) == "stopped at one evaluation"
+    spent = dict(stop_rule_met=False)
+    assert long_runs.standing(dict(cfg=cfg, evals=spike[:4], summary=spent)) == "budget spent"
 
 
 def records_without_clock(metrics_csv, eval_jsonl=None):
