@@ -993,6 +993,29 @@ def variant_of(experiment: str, cfg: dict) -> Optional[str]:
     return None
 
 
+def evaluations_from_curves(path: str) -> List[dict]:
+    """A record's evaluations in iteration order, from the eval_* columns of its curves.csv (the rows that have
+    one), as ppo_stabilize.run_statistics reads them."""
+    with open(path, newline="") as f:
+        rows = [r for r in csv.DictReader(f) if r.get("eval_dwell")]
+    return [
+        dict(
+            iteration=int(r["iteration"]),
+            env_steps=int(float(r["env_steps"])),
+            **{k[5:]: float(v) for k, v in r.items() if k.startswith("eval_") and v != ""},
+        )
+        for r in rows
+    ]
+
+
+def record_statistics(summary: dict, curves: str) -> dict:
+    """The reported statistics of one record (docs/ppo_stabilize.md, Reported statistics): paper-cadence best,
+    final, last-10 median and best of all from its evaluations, and best.pt on the test bank where recorded."""
+    stats = ppo_stabilize.run_statistics(evaluations_from_curves(curves))
+    stats.update(test=summary.get("best_test"), final_test=summary.get("final_test"))
+    return stats
+
+
 def load_records(experiment: str, args: Report) -> List[dict]:
     folder = os.path.join(ROOT, args.results_dir, experiment)
     if not os.path.isdir(folder):
@@ -1026,6 +1049,7 @@ def load_records(experiment: str, args: Report) -> List[dict]:
             seed=cfg["seed"],
             curves=os.path.join(folder, name, "curves.csv"),
         )
+        rec["stats"] = record_statistics(summary, rec["curves"])
         key = (rec["task"], variant, rec["beta"], rec["seed"])
         if key in seen:
             raise SweepError(
@@ -1044,8 +1068,19 @@ def load_records(experiment: str, args: Report) -> List[dict]:
     return records
 
 
+# row key prefix -> the statistic of record_statistics; "cadence" (paper-cadence best) is the headline
+STATISTICS = (
+    ("cadence", "paper_cadence_best"),
+    ("last10", "last10_median"),
+    ("final", "final"),
+    ("best", "best_all"),
+    ("test", "test"),
+)
+
+
 def aggregate(experiment: str, records: List[dict]) -> List[dict]:
-    """One row per (task, variant, beta): best and final evaluation, mean +- population std over seeds."""
+    """One row per (task, variant, beta): each statistic of STATISTICS, mean +- population std over seeds (NaN
+    where a seed has none, e.g. no test-bank figure in a record made before the test bank)."""
     groups = {}
     for r in records:
         groups.setdefault((r["task"], r["variant"], r["beta"]), []).append(r)
@@ -1062,13 +1097,13 @@ def aggregate(experiment: str, records: List[dict]) -> List[dict]:
             env_steps=" ".join(sorted({str(r["summary"]["env_steps"]) for r in rs})),
             wall_min=mean_std([r["summary"]["wall_s"] / 60 for r in rs])[0],
         )
-        for which in ("best", "final"):
+        for which, statistic in STATISTICS:
             for key, short in (
                 ("dwell", "dwell"),
                 ("success_rate", "success"),
                 *((k, k) for k in (OCCUPANCY_KEYS if experiment == "completeness" else ())),
             ):
-                vals = [(r["summary"][which] or {}).get(key, float("nan")) for r in rs]
+                vals = [(r["stats"][statistic] or {}).get(key, float("nan")) for r in rs]
                 row[f"{which}_{short}_mean"], row[f"{which}_{short}_std"] = mean_std(vals)
                 row[f"{which}_{short}_per_seed"] = vals  # in the order of "seeds"
         rows.append(row)
@@ -1114,12 +1149,14 @@ def markdown_table(experiment: str, rows: List[dict]) -> str:
             "iterations",
             "env steps / run",
             "min / run",
-            "best dwell (s)",
-            "best success",
-            "final dwell (s)",
-            "final success",
+            "dwell (s), paper-cadence best",
+            "success, paper-cadence best",
+            "dwell (s), last-10 median",
+            "dwell (s), final",
+            "dwell (s), best of all",
+            "dwell (s), best.pt on the test bank",
         ]
-        + (["best P_pR", "best P_v"] if occ else [])
+        + (["P_pR, paper-cadence best", "P_v, paper-cadence best"] if occ else [])
         + ["paper success, dwell (s)"]
     )
     lines = ["| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
@@ -1135,18 +1172,22 @@ def markdown_table(experiment: str, rows: List[dict]) -> str:
             r["iterations"],
             steps,
             f"{r['wall_min']:.1f}",
-            fmt(r["best_dwell_mean"], r["best_dwell_std"]),
-            fmt(r["best_success_mean"], r["best_success_std"], 3),
+            fmt(r["cadence_dwell_mean"], r["cadence_dwell_std"]),
+            fmt(r["cadence_success_mean"], r["cadence_success_std"], 3),
+            fmt(r["last10_dwell_mean"], r["last10_dwell_std"]),
             fmt(r["final_dwell_mean"], r["final_dwell_std"]),
-            fmt(r["final_success_mean"], r["final_success_std"], 3),
+            fmt(r["best_dwell_mean"], r["best_dwell_std"]),
+            fmt(r["test_dwell_mean"], r["test_dwell_std"]),
         ]
         if occ:
-            cells += [fmt(r[f"best_{k}_mean"], r[f"best_{k}_std"], 3) for k in OCCUPANCY_KEYS]
+            cells += [fmt(r[f"cadence_{k}_mean"], r[f"cadence_{k}_std"], 3) for k in OCCUPANCY_KEYS]
         lines.append("| " + " | ".join(cells + [paper_cell]) + " |")
     lines.append("")
     lines.append(
-        "Mean ± population std over seeds; best = the evaluation with the highest dwell (the paper's "
-        "figures), final = the last iteration's."
+        "Mean ± population std over seeds. Paper-cadence best: the best of 16 evaluations evenly spaced over the "
+        "run, as the paper's checkpoints (the headline); last-10 median: the median of the last 10 evaluations; "
+        "final: the last; best of all: the best over every evaluation (biased upward); test bank: best.pt on the "
+        "held-out bank ('-' for records made before it)."
     )
     if experiment in PAPER_NOTES:
         lines.append(PAPER_NOTES[experiment] + ".")
@@ -1194,20 +1235,20 @@ def plot_fig2(plt, rows, path):
         band(
             ax,
             x,
-            [r["best_dwell_mean"] for r in rs],
-            [r["best_dwell_std"] for r in rs],
-            [r["best_dwell_per_seed"] for r in rs],
+            [r["cadence_dwell_mean"] for r in rs],
+            [r["cadence_dwell_std"] for r in rs],
+            [r["cadence_dwell_per_seed"] for r in rs],
             color="tab:blue",
             label="dwell",
         )
-        ax.set_ylabel("best dwell (s)", color="tab:blue")
+        ax.set_ylabel("dwell (s), paper-cadence best", color="tab:blue")
         ax2 = ax.twinx()
         band(
             ax2,
             x,
-            [r["best_success_mean"] for r in rs],
-            [r["best_success_std"] for r in rs],
-            [r["best_success_per_seed"] for r in rs],
+            [r["cadence_success_mean"] for r in rs],
+            [r["cadence_success_std"] for r in rs],
+            [r["cadence_success_per_seed"] for r in rs],
             bounds=(0.0, 1.0),
             color="tab:green",
             linestyle="--",
@@ -1224,17 +1265,18 @@ def plot_fig2(plt, rows, path):
 
 
 def plot_fig3(plt, rows, path):
-    """Fig. 3: bars of best dwell (left) and success (right), full vs no-velocity observation, per task."""
+    """Fig. 3: bars of dwell (left) and success (right) at the paper-cadence best, full vs no-velocity, per task."""
     tasks = list(dict.fromkeys(r["task"] for r in rows))
     fig, axes = plt.subplots(1, 2, figsize=(max(6, 1.6 * len(tasks)) * 2, 3.2), squeeze=False)
     width = 0.38
-    for ax, (metric, ylabel) in zip(axes[0], (("best_dwell", "best dwell (s)"), ("best_success", "success rate"))):
+    metrics = (("cadence_dwell", "dwell (s), paper-cadence best"), ("cadence_success", "success rate"))
+    for ax, (metric, ylabel) in zip(axes[0], metrics):
         for j, (variant, color) in enumerate((("full", "tab:blue"), ("no-velocity", "tab:orange"))):
             vals = [next((r for r in rows if r["task"] == t and r["variant"] == variant), None) for t in tasks]
             xs = [i + (j - 0.5) * width for i in range(len(tasks))]
             means = np.array([v[f"{metric}_mean"] if v else np.nan for v in vals])
             stds = np.array([v[f"{metric}_std"] if v else 0.0 for v in vals])
-            hi = 1.0 if metric == "best_success" else np.inf  # error bars stay inside the metric's range
+            hi = 1.0 if metric == "cadence_success" else np.inf  # error bars stay inside the metric's range
             ax.bar(
                 xs,
                 means,
@@ -1398,7 +1440,7 @@ def report(args: Report) -> int:
             plt,
             rows,
             base + ".png",
-            (("best_dwell", "best dwell (s)"), ("best_success", "success rate")),
+            (("cadence_dwell", "dwell (s), paper-cadence best"), ("cadence_success", "success rate")),
             (("raw", dict(color="tab:red")), ("capped", dict(color="tab:blue", linestyle="--"))),
         )
     else:
@@ -1407,9 +1449,9 @@ def report(args: Report) -> int:
             rows,
             base + ".png",
             (
-                ("best_dwell", "best dwell (s)"),
-                ("best_success", "success rate"),
-                *((f"best_{k}", k) for k in OCCUPANCY_KEYS),
+                ("cadence_dwell", "dwell (s), paper-cadence best"),
+                ("cadence_success", "success rate"),
+                *((f"cadence_{k}", k) for k in OCCUPANCY_KEYS),
             ),
             (("Full", dict(color="tab:blue")), ("Partial", dict(color="tab:orange", linestyle="--"))),
         )

@@ -1,4 +1,4 @@
-"""Before/after table of two benchmarks/throughput.py outputs (JSON lines, one per task), for issue 19's goals.
+"""Before/after table of two benchmarks/throughput.py outputs (JSON lines, one per task), for the speed goals.
 
   python benchmarks/compare.py results/speed/before.jsonl results/speed/after.jsonl > results/speed/before_after.md
 

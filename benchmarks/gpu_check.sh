@@ -1,5 +1,5 @@
 #!/usr/bin/env bash
-# One-shot check of the MuJoCo Warp backend on a GPU (issue 20): parity with the C backend and throughput for every
+# One-shot check of the MuJoCo Warp backend on a GPU: parity with the C backend and throughput for every
 # task, into one JSON file. Nothing here has been run on this project's machines (they have no GPU).
 #
 #   bash benchmarks/gpu_check.sh                  # cuda:0, writes gpu_check.json

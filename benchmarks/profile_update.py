@@ -2,7 +2,7 @@
 update of cartpole's shape (76,800 samples, 5 epochs x 4 minibatches, [64, 64] ELU actor and critic) on random data,
 timed 5 times, then torch's profiler over one more update, by operator.
 
-With --levers, instead of the profile: what the two levers that change only rounding would buy (issue 19; the
+With --levers, instead of the profile: what the two levers that change only rounding would buy (the
 update is compute, matrix products and ELU, so a pure speed change cannot lift train / env above its ceiling):
 
 1. torch.compile (inductor, C++ codegen) of the actor and the critic: the same network and weights, fused kernels.

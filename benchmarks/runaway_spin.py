@@ -4,7 +4,7 @@
 
 For each model, 10 s of a pumping controller at the task's 60 Hz / two-substep rate, with MuJoCo's Euler and RK4
 integrators, without a clamp, with the 20 rad/s (10 m/s cart) clamp of ppo_stabilize.py, and with the 200 rad/s
-hinge clamp of the sensitivity check `--speed-limit 200` (issue 18). Prints the largest joint speed.
+hinge clamp of the sensitivity check `--speed-limit 200`. Prints the largest joint speed.
 RK4 is the accurate integrator: its unclamped speeds are what torque-limited pumping can reach in 10 s; Euler's
 far larger ones (pendubot) are the integrator's energy gain. So 200 rad/s is above every RK4 speed here and still
 stops Euler's blow-up.

@@ -1,5 +1,5 @@
 #!/usr/bin/env bash
-# Issue 22, Cartpole seed 3 (it never leaves the bottom at any beta): does a larger initial action std avoid such a
+# Cartpole seed 3 (it never leaves the bottom at any beta): does a larger initial action std avoid such a
 # start? Held-out seeds 100-109 only (never the reported 0 1 2 3 42), full CPU-preset runs at beta = 0 with
 # --init-std 0.7 (the preset's value) and 1.0, two at a time (one core each); each std in a runs folder of its own,
 # then one `sweep.py collect` table per std (results/cartpole_init_std/std<value>/table.md). About 90 min on 2 cores.

@@ -1,4 +1,4 @@
-"""Why Cartpole seed 3 never leaves the bottom (issue 22): its first PPO iterations against the other reported seeds.
+"""Why Cartpole seed 3 never leaves the bottom: its first PPO iterations against the other reported seeds.
 
   python results/cartpole_seed3.py --iterations 15 --out results/cartpole_seed3
 

@@ -1,4 +1,4 @@
-"""Why a planar swing-up policy reaches Table 4's set but does not stay (issue 22): where each visit to it ends.
+"""Why a planar swing-up policy reaches Table 4's set but does not stay: where each visit to it ends.
 
   python results/hold_diagnosis.py                # every beta = 0, full-observation planar run in results/long/
   python results/hold_diagnosis.py --runs results/long/<run> ... --out <folder>

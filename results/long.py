@@ -133,7 +133,7 @@ def save_run(run_dir: str, dest: str) -> str:
         return f"{os.path.basename(run_dir)}: {dest} holds a later checkpoint, left as it is"
     records = [n for n in RECORDS if os.path.exists(os.path.join(run_dir, n))]
     if saved_until == run_until and all(os.path.exists(os.path.join(dest, n)) for n in records):
-        # nothing new to continue from (a finished run that a session's queue touched rewrites only its clock)
+        # nothing new to continue from (a finished run that a queue touched again rewrites only its clock)
         return f"{os.path.basename(run_dir)}: {dest} holds iteration {saved_until} already, left as it is"
     segments = segments_after_save(dest, saved_until, run_until)
     tmp = dest + ".saving"

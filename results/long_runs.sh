@@ -1,5 +1,5 @@
 #!/usr/bin/env bash
-# Issue 22's long runs (--preset cpu-long), two at a time (one per core), in priority order: a run saved in
+# The long runs (--preset cpu-long), two at a time (one per core), in priority order: a run saved in
 # results/long/ is continued exactly (results/long.py continue), a missing one is started. Finished runs (budget or
 # stopping rule) return at once; a run finished and recorded by sweep.py in another results/ folder is skipped.
 # Logs: runs/logs/long_<task>_s<seed>_beta<beta>_cap<cap>_<obs>.txt.
@@ -13,7 +13,7 @@
 # beta = 0 on the paper's other two seeds (3 and 42), the task that reproduces in seeds 0-2.
 #
 #   setsid bash results/long_runs.sh & echo $! > runs/long_runs.pgid
-#   # before the session ends, best right after a checkpoint (every 10 iterations; a kill loses at most the 10 since):
+#   # before the machine goes, best right after a checkpoint (every 10 iterations; a kill loses at most the 10 since):
 #   kill -- -$(cat runs/long_runs.pgid); python results/long.py save && python results/long.py report  # commit results/long/
 set -euo pipefail
 cd "$(dirname "$0")/.."

@@ -1,5 +1,5 @@
 #!/usr/bin/env bash
-# Issue 18, section 2: do the physics choices decide results? Two checks, CPU preset, one simulator and one torch
+# do the physics choices decide results? Two checks, CPU preset, one simulator and one torch
 # thread per run, two runs at a time (2-core machine):
 #   speed limit   Table 2's Pendubot set (seed 42: beta 0 raw, beta 1 raw, beta 1 capped c = 4) with the hinge speed
 #                 clamp at 200 rad/s instead of 20 (benchmarks/runaway_spin.py: 200 is above every RK4 speed of

@@ -67,11 +67,11 @@ MARKER = re.compile(r"<!-- (BEGIN|END) GENERATED: ([A-Za-z0-9_.-]+) -->")
 SPEED_BLOCKS = ("speed-round1", "speed-round2-run1", "speed-round2-run2")
 EXPECTED = {
     "RESULTS.md": None,
-    "README.md": ("verdict",),
+    "README.md": ("verdict", "task-clock"),
     "to_ipopt.md": ("ipopt-solve-time",),
     "ppo_stabilize.md": SPEED_BLOCKS,
 }
-HOMED_ELSEWHERE = ("ipopt-solve-time", *SPEED_BLOCKS)
+HOMED_ELSEWHERE = ("verdict", "task-clock", "ipopt-solve-time", *SPEED_BLOCKS)
 
 
 # ----------------------------------------------------------------------------------------------------------------
@@ -123,7 +123,7 @@ class Records:
                         raise TablesError(
                             f"two runs for {key} seed {r['seed']}: {names[(key, r['seed'])]} and {r['name']}"
                         )
-                    seeds[r["seed"]], names[(key, r["seed"])] = r["summary"], r["name"]
+                    seeds[r["seed"]], names[(key, r["seed"])] = dict(r["summary"], stats=r["stats"]), r["name"]
             return pool
 
         return self._once("pooled", load)
@@ -188,11 +188,11 @@ def per_seed_table(rec: Records) -> str:
         if not runs:
             continue
         cells = [
-            f"{runs[s]['best']['dwell']:.2f} / {runs[s]['best']['success_rate']:.3f}" if s in runs else "—"
+            f"{headline(runs[s])['dwell']:.2f} / {headline(runs[s])['success_rate']:.3f}" if s in runs else "—"
             for s in seeds
         ]
         lines.append("| " + " | ".join([task] + cells) + " |")
-    return "\n".join(lines) + "\n\nBest evaluation of each run: dwell (s) / success; — not run.\n"
+    return "\n".join(lines) + "\n\nPaper-cadence best of each run: dwell (s) / success; — not run.\n"
 
 
 def to_ipopt_table(rec: Records) -> str:
@@ -274,6 +274,11 @@ def speed_table(rec: Records, before: str, after: str) -> str:
 # ----------------------------------------------------------------------------------------------------------------
 # Verdict table: the paper's claims, the judgment (hand-written, here only) and key numbers computed from records
 # ----------------------------------------------------------------------------------------------------------------
+def headline(summary: dict) -> dict:
+    """A pooled run's headline statistic: its paper-cadence best."""
+    return summary["stats"]["paper_cadence_best"]
+
+
 def span(seeds) -> str:
     return " ".join(str(s) for s in sorted(seeds))
 
@@ -294,7 +299,7 @@ def dwell_of(
     chosen = sorted(s for s in runs if s in (PAPER_SEEDS if seeds is None else seeds))
     if not chosen:
         raise TablesError(f"no record of {task} obs={obs} cap={cap} beta={beta:g} (seeds {span(PAPER_SEEDS)})")
-    mean, std = sweep.mean_std([runs[s]["best"]["dwell"] for s in chosen])
+    mean, std = sweep.mean_std([headline(runs[s])["dwell"] for s in chosen])
     return mean, std, chosen
 
 
@@ -336,8 +341,8 @@ def beta0_numbers(tasks) -> Callable[[Records], Tuple[str, str]]:
 def humanoid_numbers(rec):
     runs = rec.pooled()[("humanoid", None, "full", None, 0.0)]
     chosen = sorted(s for s in runs if s in PAPER_SEEDS)
-    dwell = sweep.mean_std([runs[s]["best"]["dwell"] for s in chosen])
-    success = sweep.mean_std([runs[s]["best"]["success_rate"] for s in chosen])
+    dwell = sweep.mean_std([headline(runs[s])["dwell"] for s in chosen])
+    success = sweep.mean_std([headline(runs[s])["success_rate"] for s in chosen])
     success = f"{success[0]:.3f}" if len(chosen) == 1 else sweep.fmt(*success, 3)
     return (
         f"best dwell {ms(*dwell, len(chosen))} s, success {success} (paper {PAPER['humanoid'][1]:.2f} s, "
@@ -349,7 +354,7 @@ def humanoid_numbers(rec):
 def franka_beta0_numbers(rec):
     runs = rec.pooled()[("franka", "full", "full", None, 0.0)]
     chosen = sorted(s for s in runs if s in PAPER_SEEDS)
-    best = sweep.mean_std([runs[s]["best"]["dwell"] for s in chosen])
+    best = sweep.mean_std([headline(runs[s])["dwell"] for s in chosen])
     final = sweep.mean_std([runs[s]["final"]["dwell"] for s in chosen])
     return (
         f"best dwell {ms(*best, len(chosen))} s (paper {PAPER['franka'][1]:.2f}), final {ms(*final, len(chosen))} s",
@@ -558,9 +563,9 @@ def bootstrap_interval(differences, level: float = 0.95) -> Tuple[float, float]:
     return float(lo), float(hi)
 
 
-def paired_text(a: Dict[int, float], b: Dict[int, float], unit: str = "s", digits: int = 2) -> str:
-    """a against b over the seeds (or starts) both have: 'higher in w of n, lower in l (mean difference d,
-    95 % bootstrap interval [lo, hi]; sign test p)'. Ties count in neither."""
+def paired_brief(a: Dict[int, float], b: Dict[int, float], unit: str = "s") -> str:
+    """a against b over the seeds (or starts) both have: 'mean difference [95 % bootstrap interval], w up / l
+    down of n, sign test p'. Ties count in neither."""
     keys = sorted(set(a) & set(b))
     if not keys:
         raise TablesError("a paired comparison with no seed in common")
@@ -568,8 +573,8 @@ def paired_text(a: Dict[int, float], b: Dict[int, float], unit: str = "s", digit
     wins, losses = sum(x > 0 for x in d), sum(x < 0 for x in d)
     lo, hi = bootstrap_interval(d)
     return (
-        f"higher in {wins} of {len(d)}, lower in {losses} (mean difference {np.mean(d):+.{digits}f} {unit}, 95 % "
-        f"bootstrap interval [{lo:+.{digits}f}, {hi:+.{digits}f}]; sign test p = {sign_test_p(wins, losses):.2g})"
+        f"{np.mean(d):+.2f} {unit} [{lo:+.2f}, {hi:+.2f}], {wins} up / {losses} down of {len(d)}, "
+        f"p = {sign_test_p(wins, losses):.2g}"
     ).replace("-", "−")
 
 
@@ -666,10 +671,10 @@ def long_contrast_verdict(rec):
     base_runs = [base[r["cfg"]["seed"]] for r in small if r["cfg"]["seed"] in base]
     return (
         f"**β = 0.01: {long_tally(small)}**; paired with β = 0 by seed, its last iteration (where the "
-        f"single-evaluation rule stopped both) is {paired_text(stop_it(small), stop_it(base_runs), 'iterations', 0)}, "
-        f"its last-10 median dwell {paired_text(last10(small), last10(base_runs))}; "
+        f"single-evaluation rule stopped both): {paired_brief(stop_it(small), stop_it(base_runs), 'iterations')}; "
+        f"its last-10 median dwell: {paired_brief(last10(small), last10(base_runs))}; "
         f"**without velocities: {long_tally(blind)}**; test-bank dwell against β = 0 with velocities: "
-        f"{paired_text(test(blind), test(list(base.values())))}"
+        f"{paired_brief(test(blind), test(list(base.values())))}"
     )
 
 
@@ -684,23 +689,39 @@ def long_contrast_numbers(rec):
     )
 
 
+def long_run_row(r: dict) -> str:
+    cfg, st = r["cfg"], r["stats"]
+    condition = long_runs.run_label(cfg).split(", ", 1)[1]
+    return (
+        f"| {name(cfg['task'])} | {cfg['seed']} | {condition} | {r['evals'][-1]['iteration'] + 1} / "
+        f"{r['evals'][-1]['env_steps'] / 1e6:.0f}M | {long_runs.standing(r)} | "
+        + " | ".join(long_runs.success_dwell(st[k]) for k in ("paper_cadence_best", "last10_median", "final"))
+        + f" | {long_runs.success_dwell(st['best_all'])} | {long_runs.success_dwell(r['test'])} |"
+    )
+
+
 def long_runs_block(rec):
     """RESULTS' long-run table (one row per run: the statistics, the test bank, where it stands) and its reading."""
     runs = long_runs_of(rec, lambda c: True)
-    lines = [
-        "| task | seed | condition | iterations / env steps | standing | paper-cadence best | last-10 median | "
-        "final | best of all | best.pt, test bank |",
-        "|---|---|---|---|---|---|---|---|---|---|",
-    ]
-    for r in runs:
-        cfg, st = r["cfg"], r["stats"]
-        condition = long_runs.run_label(cfg).split(", ", 1)[1]
-        lines.append(
-            f"| {name(cfg['task'])} | {cfg['seed']} | {condition} | {r['evals'][-1]['iteration'] + 1} / "
-            f"{r['evals'][-1]['env_steps'] / 1e6:.0f}M | {long_runs.standing(r)} | "
-            + " | ".join(long_runs.success_dwell(st[k]) for k in ("paper_cadence_best", "last10_median", "final"))
-            + f" | {long_runs.success_dwell(st['best_all'])} | {long_runs.success_dwell(r['test'])} |"
-        )
+    lines = []
+    contrasts = (
+        ("β = 0", lambda c: is_long_beta0(c)),
+        ("the double cart's contrasts, to the budget of its β = 0 run", is_long_contrast),
+        ("Pendubot at β = 1, raw and capped, 1200 iterations", lambda c: c["task"] == "pendubot"),
+    )
+    for title, select in contrasts:
+        lines += [
+            f"**{title}**",
+            "",
+            "| task | seed | condition | iterations / env steps | standing | paper-cadence best | last-10 median | "
+            "final | best of all | best.pt, test bank |",
+            "|---|---|---|---|---|---|---|---|---|---|",
+        ]
+        lines += [long_run_row(r) for r in runs if select(r["cfg"])]
+        lines.append("")
+    if len(lines) - 5 * len(contrasts) != len(runs):
+        raise TablesError("a long run in no contrast of the long-run tables")
+    del lines[-1]
     dc = [r for r in runs if is_long_beta0(r["cfg"]) and r["cfg"]["task"] == "double_cartpole"]
     tests = [r["test"]["dwell"] for r in dc]
     last10 = [r["stats"]["last10_median"]["dwell"] for r in dc]
@@ -744,161 +765,581 @@ def long_numbers_of(select: Callable[[dict], bool], paper: str) -> Callable[[Rec
 HARD_TASKS = ("acrobot", "double_cartpole")  # the two that need a longer budget at beta = 0
 
 
+# ----------------------------------------------------------------------------------------------------------------
+# Assessments: each claim's verdict written from the records by the reproduction rule and paired comparisons
+# ----------------------------------------------------------------------------------------------------------------
+@dataclass
+class Assessment:
+    verdict: str  # README: the judgment with k of n, one line
+    detail: str  # RESULTS: the same with the paired comparisons behind it
+    key: str  # README: one number per task or side (mean ± std over n seeds, and the paper's)
+    numbers: str  # RESULTS: the key numbers in full
+    seeds: str  # which seeds (or starts) the numbers cover
+
+
+def verdict_word(k: int, n: int) -> str:
+    """The reproduction rule's word for k of n seeds: yes (all), no (none), partly (some)."""
+    return "yes" if k == n else ("no" if k == 0 else "partly")
+
+
+def of_seeds(n: int) -> str:
+    return "one seed" if n == 1 else f"{n} seeds"
+
+
+def runs_at(rec: Records, task: str, beta: float, obs="full", cap=None, target=None) -> Dict[int, dict]:
+    """seed -> pooled summary (with stats) of one condition, the paper's seeds only."""
+    if task == "franka" and target is None:
+        target = "full"
+    runs = rec.pooled().get((task, target, obs, cap, beta), {})
+    return {s: runs[s] for s in sorted(runs) if s in PAPER_SEEDS}
+
+
+def dwells(runs: Dict[int, dict]) -> Dict[int, float]:
+    return {s: headline(r)["dwell"] for s, r in runs.items()}
+
+
+def tally(runs: Dict[int, dict]) -> Tuple[int, int, str]:
+    """(k, n, text): seeds meeting the rule at the headline, with the test bank and last-10 median counts."""
+    k = sum(ppo_stabilize.meets_rule(headline(r)) for r in runs.values())
+    tested = [r["stats"]["test"] for r in runs.values() if r["stats"]["test"]]
+    last = sum(ppo_stabilize.meets_rule(r["stats"]["last10_median"]) for r in runs.values())
+    text = f"{k} of {len(runs)} at the paper-cadence best, {last} of {len(runs)} on the last-10 median"
+    if tested:
+        text += f", {sum(map(ppo_stabilize.meets_rule, tested))} of {len(tested)} on the test bank"
+    return k, len(runs), text
+
+
+def dwell_cell(runs: Dict[int, dict]) -> str:
+    values = list(dwells(runs).values())
+    return f"{ms(*sweep.mean_std(values), len(values))} s"
+
+
+def stabilizes(tasks) -> Callable[[Records], Assessment]:
+    """Fig. 2 at β = 0: per task, how many seeds meet the rule."""
+
+    def assess(rec):
+        short, long_, key, seeds = [], [], [], []
+        for task in tasks:
+            runs = runs_at(rec, task, 0.0)
+            k, n, text = tally(runs)
+            note = " (one seed)" if n == 1 else ""
+            if PAPER[task][0] < ppo_stabilize.RULE_SUCCESS:
+                note += f" (the paper's own success, {PAPER[task][0]:g}, is under the rule too)"
+            short.append(f"{name(task)}: **{verdict_word(k, n)}**, {k} of {n}{note}")
+            long_.append(f"{name(task)}: **{verdict_word(k, n)}**, {text}{note}")
+            success = [headline(r)["success_rate"] for r in runs.values()]
+            success = f"{success[0]:.2f}" if n == 1 else sweep.fmt(*sweep.mean_std(success))
+            key.append(f"{name(task)} {dwell_cell(runs)} / {success} (paper {PAPER[task][1]:.2f} / {PAPER[task][0]:g})")
+            seeds.append(f"{name(task)} {span(runs)}")
+        rule = f" (rule: {RULE_TEXT})"
+        head = "dwell / success: "
+        return Assessment(
+            "; ".join(short), "; ".join(long_) + rule, head + "; ".join(key), head + "; ".join(key), "; ".join(seeds)
+        )
+
+    return assess
+
+
+README_BETAS = (0, 2, 4)  # positions in sweep.BETAS of README's key numbers over β: 0, 0.1, 10
+
+
+def hurts(tasks) -> Callable[[Records], Assessment]:
+    """Fig. 2 over β: per task, each β against β = 0 paired by seed; the smallest β from which every larger one
+    is below β = 0 in every seed; how many seeds are monotone (dwell never rises with β)."""
+
+    def assess(rec):
+        short, long_, key, short_key, seeds = [], [], [], [], []
+        for task in tasks:
+            base = dwells(runs_at(rec, task, 0.0))
+            per_beta = {b: dwells(runs_at(rec, task, b)) for b in sweep.BETAS[1:]}
+            below_all = {  # no paired seed above its beta = 0 run, and at least one below it
+                b: all(v[s] <= base[s] for s in set(v) & set(base)) and any(v[s] < base[s] for s in set(v) & set(base))
+                for b, v in per_beta.items()
+            }
+            start = next((b for b in per_beta if all(below_all[c] for c in per_beta if c >= b)), None)
+            n = {b: len(set(v) & set(base)) for b, v in per_beta.items()}
+            everywhere = [s for s in base if all(s in v for v in per_beta.values())]
+            monotone = sum(
+                all(a >= b_ for a, b_ in zip(seq, seq[1:]))
+                for seq in ([base[s]] + [per_beta[b][s] for b in per_beta] for s in everywhere)
+            )
+            lo, hi = min(n.values()), max(n.values())
+            seeds_n = f"{lo}" if lo == hi else f"{lo}-{hi}"
+            where = f"from β = {start:g}" if start is not None else "at no β"
+            short.append(f"{name(task)}: {where} ({seeds_n} seeds)")
+            pairs = "; ".join(f"β = {b:g}: {paired_brief(v, base)}" for b, v in per_beta.items())
+            long_.append(
+                f"{name(task)}: no seed above β = 0, one or more below, {where}; dwell never rises with β in "
+                f"{monotone} of {len(everywhere)} seeds run at every β; against β = 0: {pairs}"
+            )
+            cells = [ms(*sweep.mean_std(list(base.values())), len(base))]
+            cells += [ms(*sweep.mean_std(list(v.values())), len(v)) for v in per_beta.values()]
+            key.append(f"{name(task)} " + " / ".join(cells) + " s")
+            short_key.append(f"{name(task)} " + " / ".join(cells[i] for i in README_BETAS))
+            seeds.append(
+                f"{name(task)} β = 0: {span(base)}; β > 0: " + ", ".join(f"{span(v)}" for v in per_beta.values())
+            )
+        head = "dwell at β = " + " / ".join(f"{b:g}" for b in sweep.BETAS) + ": "
+        short_head = "dwell (s) at β = " + " / ".join(f"{sweep.BETAS[i]:g}" for i in README_BETAS) + ": "
+        return Assessment(
+            "no paired seed above β = 0, one or more below: " + "; ".join(short),
+            "; ".join(long_),
+            short_head + "; ".join(short_key),
+            head + "<br>".join(key),
+            "<br>".join(seeds),
+        )
+
+    return assess
+
+
+def repairs(task: str) -> Callable[[Records], Assessment]:
+    """Fig. 4: capped against raw at each β > 0, paired by seed."""
+
+    def assess(rec):
+        above, _short_n, long_, key, seeds = [], [], [], [], []
+        for beta in sweep.BETAS[1:]:
+            capped = dwells(runs_at(rec, task, beta, cap=sweep.VELOCITY_CAP))
+            raw = dwells(runs_at(rec, task, beta))
+            common = sorted(set(capped) & set(raw))
+            if not common:
+                continue
+            if all(capped[s] > raw[s] for s in common):
+                above.append(f"{beta:g}" + (" (one seed)" if len(common) == 1 else ""))
+            long_.append(f"β = {beta:g}: {paired_brief(capped, raw)}")
+            c, r = [capped[s] for s in common], [raw[s] for s in common]
+            key.append(f"β = {beta:g}: {ms(*sweep.mean_std(c), len(c))} vs {ms(*sweep.mean_std(r), len(r))}")
+            seeds.append(f"β = {beta:g}: {span(common)}")
+        verdict = (
+            f"capped above raw in every seed at β = {', '.join(above)}"
+            if above
+            else "capped never above raw in every seed"
+        )
+        return Assessment(
+            verdict,
+            verdict + "; capped against raw: " + "; ".join(long_),
+            "dwell, capped vs raw: " + "; ".join(key[1:3]) + " s",
+            "dwell, capped vs raw: " + "; ".join(key) + " s",
+            "; ".join(seeds),
+        )
+
+    return assess
+
+
+def needs_velocity(rec) -> Assessment:
+    """Fig. 3: without against with velocities at β = 0, paired by seed."""
+    short, long_, key, seeds = [], [], [], []
+    for task in ppo_stabilize.TASKS:
+        blind = dwells(runs_at(rec, task, 0.0, obs="no-velocity"))
+        full = dwells(runs_at(rec, task, 0.0))
+        common = sorted(set(blind) & set(full))
+        if not common:
+            continue
+        lower = sum(blind[s] < full[s] for s in common)
+        short.append(f"{name(task)} lower in {lower} of {len(common)}" + (" (one seed)" if len(common) == 1 else ""))
+        long_.append(f"{name(task)}: {paired_brief(blind, full)}")
+        b, f = [blind[s] for s in common], [full[s] for s in common]
+        key.append(f"{name(task)} {ms(*sweep.mean_std(b), len(b))} vs {ms(*sweep.mean_std(f), len(f))}")
+        seeds.append(f"{name(task)} {span(common)}")
+    return Assessment(
+        "dwell without velocities below with them: " + "; ".join(short),
+        "without against with velocities: " + "; ".join(long_),
+        "dwell without vs with: " + "; ".join(key[:3]) + " s, ...",
+        "dwell without vs with velocities: " + "; ".join(key) + " s",
+        "; ".join(seeds),
+    )
+
+
+def completeness(rec) -> Assessment:
+    """Fig. 6: Full against Partial at β = 0 and 10⁻³, paired by seed."""
+    short, long_, key, seeds = [], [], [], []
+    for beta in (0.0, 1e-3):
+        full = dwells(runs_at(rec, "franka", beta, target="full"))
+        partial = dwells(runs_at(rec, "franka", beta, target="partial"))
+        common = sorted(set(full) & set(partial))
+        higher = sum(full[s] > partial[s] for s in common)
+        short.append(f"Full above Partial in {higher} of {len(common)} at β = {beta:g}")
+        long_.append(f"β = {beta:g}: {paired_brief(full, partial)}")
+        f, p_ = [full[s] for s in common], [partial[s] for s in common]
+        key.append(f"β = {beta:g}: {ms(*sweep.mean_std(f), len(f))} vs {ms(*sweep.mean_std(p_), len(p_))}")
+        seeds.append(f"β = {beta:g}: {span(common)}")
+    paper = sweep.PAPER_TEXT[("completeness", "Partial", 1e-3)]["franka"][1]
+    k, n, text = tally(runs_at(rec, "franka", 1e-3, target="partial"))
+    return Assessment(
+        "; ".join(short) + f"; Partial at β = 10⁻³ meets the rule in {k} of {n}",
+        "Full against Partial: " + "; ".join(long_) + f"; Partial at β = 10⁻³: {text}",
+        "dwell, Full vs Partial: " + "; ".join(key) + f" s (paper: Partial {paper:g} s at β = 10⁻³)",
+        "dwell, Full vs Partial: " + "; ".join(key) + f" s (paper: Partial {paper:g} s at β = 10⁻³)",
+        "; ".join(seeds),
+    )
+
+
+def long_pendubot(rec) -> Assessment:
+    runs = {
+        cap: long_runs_of(rec, lambda c, x=cap: c["task"] == "pendubot" and c["velocity_cap"] == x)
+        for cap in (None, 4.0)
+    }
+    short = "; ".join(
+        f"{'capped' if c else 'raw'}: {rule_tally([r['stats']['paper_cadence_best'] for r in rs])}"
+        for c, rs in runs.items()
+    )
+    long_ = "; ".join(f"{'capped' if c else 'raw'}: {long_tally(rs)}" for c, rs in runs.items())
+    key = "; ".join(f"{'capped' if c else 'raw'} {long_dwells(rs)}" for c, rs in runs.items())
+    paper = (
+        f" (paper, seed 42 at β = 1: capped {TABLE2_PAPER['pendubot'][3]:g} s vs raw {TABLE2_PAPER['pendubot'][2]:g} s)"
+    )
+    k = sum(ppo_stabilize.meets_rule(r["stats"]["paper_cadence_best"]) for rs in runs.values() for r in rs)
+    seeds = span(sorted({r["cfg"]["seed"] for rs in runs.values() for r in rs}))
+    word = "no" if k == 0 else "partly"
+    return Assessment(
+        f"**{word}**: seeds meeting the rule, {short}",
+        f"**{word}**: {long_}",
+        "dwell, paper-cadence best: "
+        + "; ".join(
+            f"{'capped' if c else 'raw'} {dwell_ms([r['stats']['paper_cadence_best'] for r in rs])}"
+            for c, rs in runs.items()
+        )
+        + " s"
+        + paper,
+        "dwell: " + key + paper,
+        f"pendubot {seeds}",
+    )
+
+
+def probe(rec) -> Assessment:
+    numbers, seeds = probe_numbers(rec)
+    words = (
+        "**not seen**, one seed: the failed raw runs had stopped moving long before the probed checkpoints, so "
+        "their return targets have no velocity tail"
+    )
+    return Assessment(words, words, numbers.split("; franka")[0], numbers, seeds)
+
+
+def to_starts(records, task: str, beta: float, init: Optional[str], to_ipopt) -> Dict[int, float]:
+    """start -> NLP dwell of one plant and β: of the given guess, or best over the guesses (init None); valid
+    solves only."""
+    out = {}
+    for start in sorted({r["start"] for r in records if r["task"] == task}):
+        group = [r for r in records if r["task"] == task and r["beta"] == beta and r["start"] == start]
+        if init is None:
+            chosen = to_ipopt.best_over_guesses(group)
+        else:
+            chosen = next((r for r in group if r["init"] == init and to_ipopt.is_valid(r)), None)
+        if chosen is not None:
+            out[start] = chosen["dwell_nlp_s"]
+    return out
+
+
+def trajectory_optimization(rec) -> Assessment:
+    """Fig. 1 by guess: per plant, the cold-start hold guess and the best of guesses; β = 0.01 and the peak β each
+    paired by start against β = 0; the β from which the best of guesses' dwell is 0 at every start."""
+    to_ipopt, records, _, config = rec.to_ipopt()
+    betas = config["betas"]
+    short, long_, key = [], [], []
+    for task in config["tasks"]:
+        for init, label in (("hold", "cold-start hold guess"), (None, "best of guesses")):
+            base = to_starts(records, task, 0.0, init, to_ipopt)
+            per_beta = {b: to_starts(records, task, b, init, to_ipopt) for b in betas[1:]}
+            means = {b: float(np.mean(list(v.values()))) if v else float("nan") for b, v in per_beta.items()}
+            peak = max(means, key=lambda b: -1 if math.isnan(means[b]) else means[b])
+            zero_from = next(
+                (b for b in betas[1:] if all(per_beta[c] and max(per_beta[c].values()) == 0 for c in betas if c >= b)),
+                None,
+            )
+            zero = f"0 at every start from β = {zero_from:g}" if zero_from is not None else "above 0 at every β"
+            long_.append(
+                f"{task}, {label}: β = 0 {np.mean(list(base.values())):.2f} s, peak β = {peak:g} {means[peak]:.2f} s "
+                f"({paired_brief(per_beta[peak], base)}); β = {betas[1]:g} against 0: "
+                f"{paired_brief(per_beta[betas[1]], base)}; {zero}"
+            )
+            if init is None:
+                small = per_beta[betas[1]]
+                up = sum(small[s_] > base[s_] for s_ in set(small) & set(base))
+                short.append(f"{task}: β = {betas[1]:g} above β = 0 in {up} of {len(set(small) & set(base))}; {zero}")
+                key.append(f"{task} {np.mean(list(base.values())):.2f} s at β = 0, {means[peak]:.2f} at β = {peak:g}")
+    paper = "paper: acrobot 1.41 s at 0, 3.2-3.4 s at moderate β; pendubot ≈ 0 at 0, 3.8 s near 2"
+    n_starts = {t: len({r["start"] for r in records if r["task"] == t}) for t in config["tasks"]}
+    planned = len(config["tasks"]) * len(config["betas"]) * len(config["inits"]) * config["bank_size"]
+    return Assessment(
+        "best of guesses, paired by start: " + "; ".join(short),
+        "; ".join(long_) + " (a start counts where its solve is valid)",
+        "NLP dwell, best of guesses: " + "; ".join(key) + f" ({paper})",
+        "NLP dwell, best of guesses: " + "; ".join(key) + f" ({paper})",
+        "; ".join(f"{t} {n} of {config['bank_size']} starts" for t, n in n_starts.items())
+        + f" ({len(records)} of {planned} solves)",
+    )
+
+
+def hessian(rec) -> Assessment:
+    """App. B: the kernel test's rank tolerance and how close the condition numbers come to it."""
+    to_ipopt, records, summary, _ = rec.to_ipopt()
+    rtol = next(
+        p.default
+        for p in __import__("inspect").signature(to_ipopt.nullspace_analysis).parameters.values()
+        if p.name == "rtol"
+    )
+    numbers, seeds = hessian_numbers(rec)
+    valid = [r for r in records if to_ipopt.is_valid(r) and r["beta"] == 0.0 and "reduced_hessian_condition" in r]
+    worst = max(np.median([r["reduced_hessian_condition"] for r in valid if r["task"] == t]) for t in summary)
+    factor = (1 / rtol) / worst
+    dims = [r["kernel_intersection_dim"] for r in records if to_ipopt.is_valid(r) and "kernel_intersection_dim" in r]
+    verdict = (
+        f"**no exact nullspace at rank tolerance {rtol:g}** (singular values ≤ {rtol:g} × the largest count as "
+        f"zero; max dim {max(dims)}): ill-conditioned; the largest median condition number at β = 0 is within a "
+        f"factor {factor:.1f} of 1/{rtol:g}"
+    )
+    return Assessment(verdict, verdict, numbers, numbers, seeds)
+
+
+def double_integrator(rec) -> Assessment:
+    numbers, seeds = toy_numbers(rec)
+    pair = rec.json("toy", "double_integrator_s0.json")
+    chain = rec.json("toy", "chain_table.json")["rows"]
+    orders = sorted({r["order"] for r in chain})
+    full = {d: [r["stabilizes"] for r in chain if r["order"] == d and r["obs_order"] == d] for d in orders}
+    partial = [r["stabilizes"] for r in chain if r["obs_order"] < r["order"]]
+    word = "yes" if pair["full"]["stabilized_fraction"] > pair["q_only"]["stabilized_fraction"] else "no"
+    verdict = (
+        f"**{word}**, one seed; chains of d integrators, full state: "
+        + ", ".join(f"d = {d} {sum(v)} of {len(v)} seeds" for d, v in full.items())
+        + f"; partial observations {sum(partial)} of {len(partial)}"
+    )
+    return Assessment(verdict, verdict, numbers.split("; q-only")[0], numbers, seeds)
+
+
+def constant_verdict(words: str, numbers: Callable[[Records], Tuple[str, str]]) -> Callable[[Records], Assessment]:
+    def assess(rec):
+        text, seeds = numbers(rec)
+        return Assessment(words, words, text, text, seeds)
+
+    return assess
+
+
+def short_tally(runs: List[dict]) -> str:
+    return (
+        f"{rule_tally([r['stats']['paper_cadence_best'] for r in runs])} at the paper-cadence best, "
+        f"{rule_tally([r['stats']['last10_median'] for r in runs])} on the last-10 median"
+    )
+
+
+def long_beta0_short(rec) -> Tuple[str, str]:
+    verdict, key = [], []
+    for task in HARD_TASKS:
+        runs = long_runs_of(rec, lambda c, t=task: is_long_beta0(c) and c["task"] == t)
+        held = sum(ppo_stabilize.meets_rule(r["stats"]["last10_median"]) for r in runs)
+        reached = sum(ppo_stabilize.meets_rule(r["stats"]["paper_cadence_best"]) for r in runs)
+        word = "yes" if held == len(runs) else ("reaches the set, not held" if reached else "no")
+        verdict.append(f"{name(task)}: **{word}**, {short_tally(runs)}")
+        key.append(
+            f"{name(task)} {dwell_ms([r['stats']['last10_median'] for r in runs])} s (paper {PAPER[task][1]:.2f})"
+        )
+    return "; ".join(verdict), "dwell, last-10 median: " + "; ".join(key)
+
+
+def long_contrast_short(rec) -> Tuple[str, str]:
+    small = long_runs_of(rec, lambda c: is_long_contrast(c) and c["obs"] == "full")
+    blind = long_runs_of(rec, lambda c: is_long_contrast(c) and c["obs"] != "full")
+    return (
+        f"β = 0.01: {short_tally(small)}; no velocities: {short_tally(blind)}",
+        f"dwell, last-10 median: β = 0.01 {dwell_ms([r['stats']['last10_median'] for r in small])} s; no "
+        f"velocities {dwell_ms([r['stats']['last10_median'] for r in blind])} s",
+    )
+
+
+def long_assessment(verdict, numbers, short) -> Callable[[Records], Assessment]:
+    def assess(rec):
+        detail = verdict(rec)
+        text, seeds = numbers(rec)
+        word, key = short(rec)
+        return Assessment(word, detail, key, text, seeds)
+
+    return assess
+
+
 @dataclass(frozen=True)
 class Claim:
     claim: str  # the paper's claim
-    verdict: object  # the judgment: a string, or a function of the records that writes it from the rule
-    numbers: Callable[[Records], Tuple[str, str]]  # (key numbers, seeds), from the records
+    assess: Callable[[Records], Assessment]  # its verdict and numbers, from the records
     figure: str  # PNG under results/
 
 
 VERDICTS = (
     Claim(
-        "PPO with the zeroth-order reward r0 alone stabilizes the task (Fig. 2, β = 0): Cartpole, Pendubot, Quadcopter",
-        "**yes** (Cartpole in 4 seeds of 5: seed 3 never leaves the bottom; with init std 1.0, chosen on held-out "
-        "seeds, it reaches the set)",
-        beta0_numbers(("cartpole", "pendubot", "quadcopter")),
+        "PPO with r0 alone stabilizes the task (Fig. 2, β = 0): Cartpole, Pendubot, Quadcopter",
+        stabilizes(("cartpole", "pendubot", "quadcopter")),
+        "results/beta/fig2_beta.png",
+    ),
+    Claim("... Humanoid, Franka Reach (Full)", stabilizes(("humanoid", "franka")), "results/beta/fig2_beta.png"),
+    Claim(
+        "... Acrobot, double cart pendulum (CPU budget)",
+        stabilizes(("acrobot", "double_cartpole")),
         "results/beta/fig2_beta.png",
     ),
     Claim(
-        "... Humanoid",
-        "**close to the paper**, one seed, still rising at the end",
-        humanoid_numbers,
-        "results/beta/fig2_beta.png",
-    ),
-    Claim(
-        "... Franka Reach (Full)",
-        "**partly**: at its best checkpoint; then a late period-2 target chatter fails the speed predicate",
-        franka_beta0_numbers,
-        "results/beta/fig2_beta.png",
-    ),
-    Claim(
-        "... Acrobot, double cart pendulum",
-        "**not shown** at this budget, which does not refute it either",
-        beta0_numbers(("acrobot", "double_cartpole")),
-        "results/beta/fig2_beta.png",
-    ),
-    Claim(
-        "... Acrobot, double cart pendulum, with a longer budget (`--preset cpu-long`: 3·10⁸ steps, or until the "
-        "median of the last 5 evaluations meets success ≥ 0.9 and dwell ≥ 5 s)",
-        long_beta0_verdict,
-        long_beta0_numbers,
+        "... Acrobot, double cart pendulum, longer budget (`--preset cpu-long`: 3·10⁸ steps or the stopping rule)",
+        long_assessment(long_beta0_verdict, long_beta0_numbers, long_beta0_short),
         "results/long/double_cartpole.png",
     ),
     Claim(
-        "... the double cart with a velocity penalty (Fig. 2, β = 0.01) or without velocities in the observation "
-        "(Fig. 3), seeds 0-2, to the budget at which its β = 0 run stopped",
-        long_contrast_verdict,
-        long_contrast_numbers,
+        "... the double cart with β = 0.01 (Fig. 2) or without velocities (Fig. 3), to the budget of its β = 0 run",
+        long_assessment(long_contrast_verdict, long_contrast_numbers, long_contrast_short),
         "results/long/double_cartpole.png",
     ),
     Claim(
         "A velocity penalty hurts as β grows (Fig. 2): Cartpole, Pendubot, Acrobot",
-        "**yes**: on Cartpole dwell falls monotonically with β; Pendubot fails in one seed of three at β = 0.01 "
-        "and in every seed at β ≥ 0.1; Acrobot gives 0 at every β > 0 (but barely succeeds at β = 0)",
-        over_beta_numbers(("cartpole", "pendubot", "acrobot")),
+        hurts(("cartpole", "pendubot", "acrobot")),
         "results/beta/fig2_beta.png",
     ),
+    Claim("... Franka, Quadcopter", hurts(("franka", "quadcopter")), "results/beta/fig2_beta.png"),
+    Claim("... double cart pendulum", hurts(("double_cartpole",)), "results/beta/fig2_beta.png"),
     Claim(
-        "... Franka, Quadcopter",
-        "**yes**, at large β: Franka collapses at β = 1 and 10; the Quadcopter is robust up to β = 1 and "
-        "collapses at β = 10",
-        over_beta_numbers(("franka", "quadcopter")),
-        "results/beta/fig2_beta.png",
-    ),
-    Claim(
-        "... double cart pendulum",
-        "**the exception**: β = 0.01 is not worse than β = 0 (one seed much better; not significant at this "
-        "spread); β ≥ 0.1 prevents the swing-up",
-        over_beta_numbers(("double_cartpole",)),
-        "results/beta/fig2_beta.png",
-    ),
-    Claim(
-        "Capping e_v at c = 4 repairs the velocity penalty (Fig. 4, eq. 3): Franka",
-        "**yes** at β = 1 (above β = 0, and the late chatter is gone) and at β = 0.1; **no** at β = 10, where "
-        "the penalty below c already outweighs r0",
-        cap_numbers("franka"),
+        "Capping e_v at c = 4 repairs the penalty (Fig. 4, eq. 3): Franka",
+        repairs("franka"),
         "results/cap/fig4_cap.png",
     ),
+    Claim("... Pendubot", repairs("pendubot"), "results/cap/fig4_cap.png"),
     Claim(
-        "... Pendubot",
-        "**partly**: at β = 0.01 and 0.1; not at β ≥ 1, where the policy freezes before it moves fast enough "
-        "for the cap to act",
-        cap_numbers("pendubot"),
-        "results/cap/fig4_cap.png",
-    ),
-    Claim(
-        "... Pendubot at β = 1 with 3× the budget (`--preset cpu-long --iterations 1200`, 9.2·10⁷ steps, "
-        "against the CPU preset's 400)",
-        "**no, in seeds 0-2** (raw and capped: dwell 0 at every evaluation of all six runs); capped seed 1 moves "
-        "again after freezing (training e_v 14-25 over iterations 480-840) but comes to rest outside the set",
-        long_numbers_of(
-            lambda cfg: cfg["task"] == "pendubot",
-            "paper, seed 42 at β = 1: capped %g s vs raw %g s"
-            % (TABLE2_PAPER["pendubot"][3], TABLE2_PAPER["pendubot"][2]),
-        ),
+        "... Pendubot at β = 1 with 3× the budget (1200 iterations, 9.2·10⁷ steps)",
+        long_pendubot,
         "results/long/pendubot.png",
     ),
     Claim(
         "Uncapped, the critic regresses on heavy-tailed return targets (Table 2, Fig. 5)",
-        "**not seen**: the failed raw runs had stopped moving long before the probed checkpoints, so their "
-        "targets have no velocity tail",
-        probe_numbers,
+        probe,
         "results/probe/critic_surfaces.png",
     ),
-    Claim(
-        "Velocity must be in the observation (Fig. 3)",
-        "**yes** on Cartpole, Pendubot and the Quadcopter (and the double integrator); Franka degrades modestly, "
-        "as in the paper; the Humanoid (one seed) far more than in the paper, both runs unconverged; Acrobot and "
-        "the double cart say little at this budget (they barely succeed with velocities; the double cart's "
-        "longer-budget contrast is above)",
-        no_velocity_numbers,
-        "results/no-velocity/fig3_no_velocity.png",
-    ),
+    Claim("Velocity must be in the observation (Fig. 3)", needs_velocity, "results/no-velocity/fig3_no_velocity.png"),
     Claim(
         "The reward must cover every goal-relevant coordinate (Fig. 6, Franka Full vs Partial)",
-        "**partly**: Partial falls short of Full at β = 0 and loses the speed condition earlier (the paper's "
-        "failure mode), but Full ends in the same state here and β = 10⁻³ does not repair Partial",
-        completeness_numbers,
+        completeness,
         "results/completeness/fig6_completeness.png",
     ),
     Claim(
         "Trajectory optimization needs the velocity term, and too much of it hurts (Fig. 1)",
-        "**the second half yes, the first half no**: with the initial guess controlled, β = 0 dwells about as "
-        "long as small β, and the guess matters more than β up to β ≈ 1; a dominant β makes the "
-        "lowest-objective trajectory stay low",
-        to_numbers,
+        trajectory_optimization,
         "results/to_ipopt/dwell_vs_beta.png",
     ),
     Claim(
         "Without the velocity term the reduced Hessian is singular (App. B)",
-        "**no**: ill-conditioned, not singular (no exact nullspace)",
-        hessian_numbers,
+        hessian,
         "results/to_ipopt/dwell_vs_beta.png",
     ),
     Claim(
         "Double integrator: with (q, v) observed PPO stabilizes under −q², with q only it cannot (App. E)",
-        "**yes**; chains of d integrators: the full state stabilizes d = 2, 3, no partial observation does, and "
-        "d = 4 fails even fully observed at this budget",
-        toy_numbers,
+        double_integrator,
         "results/toy/double_integrator_s0.png",
     ),
 )
 
 
-def verdict_table(rec: Records) -> str:
-    lines = ["| paper claim | reproduces here? | key numbers | seeds | figure |", "|---|---|---|---|---|"]
-    for c in VERDICTS:
-        numbers, seeds = c.numbers(rec)
-        verdict = c.verdict(rec) if callable(c.verdict) else c.verdict
-        lines.append(f"| {c.claim} | {verdict} | {numbers} | {seeds} | [{os.path.basename(c.figure)}]({c.figure}) |")
+def reading(*claims: str) -> Callable[[Records], str]:
+    """A RESULTS reading: one bullet per claim (by its first words in VERDICTS), its detail from the records."""
+
+    def block(rec):
+        chosen = [next((c for c in VERDICTS if c.claim.startswith(x)), None) for x in claims]
+        if None in chosen:
+            raise TablesError(f"reading: claim {claims[chosen.index(None)]!r} is not a row of VERDICTS")
+        return "\n".join(f"- {c.claim}: {c.assess(rec).detail}" for c in chosen) + "\n"
+
+    return block
+
+
+COVERAGE = (  # (grid, task, condition flags of the pooled key, label)
+    *(("beta", t, dict(), "") for t in ppo_stabilize.TASKS),
+    *(("no-velocity", t, dict(obs="no-velocity"), "no velocities") for t in ppo_stabilize.TASKS),
+    *(("cap", t, dict(cap=sweep.VELOCITY_CAP), "capped, c = 4") for t in ("pendubot", "franka")),
+    ("completeness", "franka", dict(target="partial"), "Partial"),
+)
+
+
+def coverage_table(rec: Records) -> str:
+    """Which of the paper's seeds are recorded for each cell of the grids (Figs. 2, 3, 4, 6)."""
+    betas = (0.0, 1e-3, *sweep.BETAS[1:])
+    lines = [
+        "| figure | task | condition | " + " | ".join(f"β = {b:g}" for b in betas) + " |",
+        "|" + "---|" * (3 + len(betas)),
+    ]
+    figures = {"beta": "Fig. 2", "no-velocity": "Fig. 3", "cap": "Fig. 4", "completeness": "Fig. 6"}
+    for grid, task, flags, label in COVERAGE:
+        cells = []
+        for b in betas:
+            if (
+                (grid == "no-velocity" and b != 0.0)
+                or (grid != "completeness" and b == 1e-3)
+                or (grid == "cap" and b == 0.0)  # the cap is inactive at beta = 0: the raw run
+                or (grid == "completeness" and b not in sweep.GRIDS["completeness"].betas)
+            ):
+                cells.append("")
+                continue
+            runs = runs_at(rec, task, b, **flags)
+            cells.append(span(runs) if runs else "—")
+        lines.append(f"| {figures[grid]} | {name(task)} | {label or 'full observation'} | " + " | ".join(cells) + " |")
     lines += [
         "",
-        "Key numbers from the committed records (`python results/results_tables.py`): best dwell, mean ± "
-        "population std over the seeds listed (the paper's " + span(PAPER_SEEDS) + " where recorded, "
-        "pooled over `results/{beta,no-velocity,cap,completeness}/`; a comparison uses the seeds recorded "
-        "for both sides); trajectory optimization over the starts solved. The verdict words are "
-        "judgments, argued in [RESULTS.md](RESULTS.md).",
+        "Seeds recorded of the paper's " + span(PAPER_SEEDS) + " (— none; blank: not a cell of that figure). "
+        "A seed is shared between figures where the run is the same (β = 0 of Figs. 2, 4 and 6).",
+    ]
+    return "\n".join(lines) + "\n"
+
+
+def task_clock_table(rec: Records) -> str:
+    """README: each task's CPU-preset run (β = 0, full observation) as recorded: iterations, env steps and
+    wall-clock, mean over the seeds recorded."""
+    lines = ["| task | iterations | env steps | wall-clock per run | seeds |", "|---|---|---|---|---|"]
+    for task in ppo_stabilize.TASKS:
+        runs = {s: r for s, r in runs_at(rec, task, 0.0).items() if r["preset"] == "cpu"}
+        if not runs:
+            continue
+        first = next(iter(runs.values()))
+        minutes = np.mean([r["wall_s"] for r in runs.values()]) / 60
+        lines.append(
+            f"| {name(task)} | {first['iterations']} | {first['env_steps'] / 1e6:.1f}M | {minutes:.0f} min | "
+            f"{span(runs)} |"
+        )
+    lines += [
+        "",
+        "As recorded (`summary.json`'s `wall_s`) on the 2-core x86_64 machines of this project, two runs at a time "
+        "with one MuJoCo and one torch thread each; alone on both cores a run is faster.",
+    ]
+    return "\n".join(lines) + "\n"
+
+
+README_CELL = 250  # README's verdict table: no cell longer than this
+
+
+def verdict_table(rec: Records) -> str:
+    """README's table: one line of verdict and one key number per claim; the detail is in RESULTS."""
+    lines = ["| paper claim | reproduces here? | key number | figure |", "|---|---|---|---|"]
+    for c in VERDICTS:
+        a = c.assess(rec)
+        cells = [c.claim, a.verdict, a.key, f"[{os.path.basename(c.figure)}]({c.figure})"]
+        for cell_ in cells:
+            if len(cell_) > README_CELL:
+                raise TablesError(f"README verdict cell over {README_CELL} characters: {cell_[:60]}...")
+        lines.append("| " + " | ".join(cells) + " |")
+    lines += [
+        "",
+        f"Rule: a seed reproduces a claim of stabilization when its paper-cadence best has {RULE_TEXT}; k of n "
+        "counts seeds (starts for Fig. 1). Dwell: mean ± population std over the paper's seeds recorded. "
+        "Detail, paired comparisons and per-seed figures: [RESULTS.md](RESULTS.md).",
+    ]
+    return "\n".join(lines) + "\n"
+
+
+def verdict_detail_table(rec: Records) -> str:
+    """RESULTS' table: the verdict with the counts and paired comparisons behind it, the numbers in full."""
+    lines = ["| paper claim | reproduces here? | key numbers | seeds | figure |", "|---|---|---|---|---|"]
+    for c in VERDICTS:
+        a = c.assess(rec)
+        lines.append(
+            f"| {c.claim} | {a.detail} | {a.numbers} | {a.seeds} | [{os.path.basename(c.figure)}]({c.figure}) |"
+        )
+    lines += [
+        "",
+        f"Every word and number above is written by `python results/results_tables.py` from the records. Rule: a "
+        f"seed reproduces a claim of stabilization when its paper-cadence best has {RULE_TEXT}; the test-bank and "
+        "last-10 median counts stand beside it. Paired comparisons: seeds (or, for Fig. 1, starts) run in both "
+        "conditions; 'higher in w of n' with the mean difference, a percentile bootstrap interval of it "
+        f"({BOOTSTRAP_RESAMPLES} resamples) and a two-sided exact sign test (ties left out).",
     ]
     return "\n".join(lines) + "\n"
 
@@ -908,6 +1349,16 @@ def verdict_table(rec: Records) -> str:
 # ----------------------------------------------------------------------------------------------------------------
 BLOCKS: Dict[str, Callable[[Records], str]] = {
     "verdict": verdict_table,
+    "verdict-detail": verdict_detail_table,
+    "coverage": coverage_table,
+    "task-clock": task_clock_table,
+    "reading-fig2-beta0": reading("PPO with r0 alone", "... Humanoid", "... Acrobot, double cart pendulum (CPU"),
+    "reading-fig2-beta": reading("A velocity penalty hurts", "... Franka, Quadcopter", "... double cart pendulum"),
+    "reading-fig3": reading("Velocity must be in"),
+    "reading-fig1": reading("Trajectory optimization", "Without the velocity term"),
+    "reading-fig4": reading("Capping e_v", "... Pendubot", "... Pendubot at β = 1", "Uncapped, the critic"),
+    "reading-fig6": reading("The reward must cover"),
+    "reading-appe": reading("Double integrator"),
     "fig2-beta0": lambda rec: sweep_table(rec, "beta", lambda r: r["beta"] == 0.0),
     "fig2-beta0-seeds": per_seed_table,
     "long-runs": long_runs_block,

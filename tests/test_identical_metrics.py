@@ -1,4 +1,4 @@
-"""Speed changes must not change numbers (issue 19): tiny training runs, same seed and thread count, must log the same
+"""Speed changes must not change numbers: tiny training runs, same seed and thread count, must log the same
 metrics.csv and eval.jsonl as the code before the speed work, column by column except the timing columns, and end
 with bit-identical network weights, with one thread and with two (--sim-threads = --torch-threads).
 

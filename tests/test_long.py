@@ -215,7 +215,7 @@ def test_bad_input_is_one_line(tmp_path, capsys):
 
 
 def test_saved_checkpoints_are_not_ignored_by_git():
-    # results/long/<run>/checkpoints/*.pt must reach the repository (a later session continues from them)
+    # results/long/<run>/checkpoints/*.pt must reach the repository (a later run on another machine continues from them)
     import subprocess
 
     if subprocess.run(["git", "rev-parse", "--git-dir"], cwd=ROOT, capture_output=True).returncode != 0:

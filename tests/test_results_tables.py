@@ -29,9 +29,10 @@ def block_text(text: str, name: str) -> str:
 def test_committed_blocks_match_the_records(capsys):
     assert rt.main(["--check"]) == 0, capsys.readouterr().out
     results, readme = (open(p).read() for p in FILES)
-    assert block_text(results, "verdict") == block_text(readme, "verdict")  # one table, two copies
+    claims = lambda text: re.findall(r"^\| (.+?) \| ", text, re.M)[2:]  # noqa: E731 (first cells, past the header)
+    assert claims(block_text(results, "verdict-detail")) == claims(block_text(readme, "verdict"))  # same claims
     assert set(re.findall(r"BEGIN GENERATED: (\S+) -->", results)) == set(rt.BLOCKS) - set(rt.HOMED_ELSEWHERE)
-    assert re.findall(r"BEGIN GENERATED: (\S+) -->", readme) == ["verdict"]
+    assert re.findall(r"BEGIN GENERATED: (\S+) -->", readme) == ["task-clock", "verdict"]
     with open(os.path.join(ROOT, "docs", "to_ipopt.md")) as f:  # the solve-time table's home
         assert re.findall(r"BEGIN GENERATED: (\S+) -->", f.read()) == ["ipopt-solve-time"]
 
@@ -57,7 +58,13 @@ def fake_run(folder, seed, best_dwell, best_success, task="cartpole", beta=0.0):
     )
     (run / "config.json").write_text(json.dumps(cfg))
     (run / "summary.json").write_text(json.dumps(summary))
-    (run / "curves.csv").write_text("iteration,mean_return\n0,1.0\n")
+    # evaluations at iterations 0 (nothing yet), 100 (the best) and 199 (the final: half the best dwell)
+    (run / "curves.csv").write_text(
+        "iteration,env_steps,mean_return,eval_success_rate,eval_dwell,eval_occupancy\n"
+        "0,76800,1.0,0,0,0\n1,153600,1.0,,,\n"
+        f"100,7756800,1.0,{best_success},{best_dwell},0.5\n"
+        f"199,15360000,1.0,{best_success},{best_dwell / 2},0.25\n"
+    )
 
 
 def test_synthetic_records_give_mean_and_population_std(tmp_path):
@@ -73,8 +80,10 @@ def test_synthetic_records_give_mean_and_population_std(tmp_path):
     # by hand: mean 3.00, population std sqrt((4 + 1 + 9) / 3) = 2.16 (the sample std would be 2.65)
     assert np.isclose(np.std(dwells), 2.1602, atol=1e-4)
     assert cells[:4] == ["cartpole", "full", "0", "0 1 2"]
-    assert cells[7] == "3.00 ± 2.16" and cells[8] == "0.833 ± 0.236"  # best dwell, best success
-    assert cells[9] == "1.50 ± 1.08"  # final dwell: half of each
+    # paper-cadence best (of the three evaluations: all of them), its success, last-10 median, final, best of all
+    assert cells[7] == "3.00 ± 2.16" and cells[8] == "0.833 ± 0.236"
+    assert cells[9] == "1.50 ± 1.08"  # the median of 0, d and d / 2
+    assert cells[10] == "1.50 ± 1.08" and cells[11] == "3.00 ± 2.16" and cells[12] == "-"  # no test bank recorded
     seeds = rt.render("fig2-beta0-seeds", str(tmp_path / "results"))
     assert "| cartpole | 1.00 / 0.500 | 2.00 / 1.000 | 6.00 / 1.000 |" in seeds
     over = rt.render("fig2-beta", str(tmp_path / "results"))
@@ -130,3 +139,43 @@ def test_missing_records_are_a_one_line_error(tmp_path, capsys):
     assert rt.main(["--print", "fig3", "--results-dir", str(tmp_path)]) == 2
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and "no records" in err[0]
+
+
+def test_sign_test_and_bootstrap_by_hand():
+    assert rt.sign_test_p(3, 0) == 0.25  # 2 / 2**3
+    assert rt.sign_test_p(8, 0) == 2 / 256
+    assert rt.sign_test_p(2, 1) == 1.0  # 2 (1 + 3) / 8, capped at 1
+    assert rt.sign_test_p(7, 1) == 2 * (1 + 8) / 256
+    assert rt.sign_test_p(0, 0) == 1.0
+    assert rt.bootstrap_interval([2.0, 2.0, 2.0]) == (2.0, 2.0)  # no spread: the interval is the point
+    lo, hi = rt.bootstrap_interval([-1.0, 0.0, 1.0, 2.0])
+    assert -1.0 <= lo < 0.5 < hi <= 2.0  # about the mean 0.5, inside the range of the differences
+
+
+def test_paired_comparison_counts_ups_downs_and_ties_by_seed():
+    a, b = {0: 5.0, 1: 3.0, 2: 1.0, 42: 9.0}, {0: 4.0, 1: 3.0, 2: 2.0, 7: 0.0}  # seeds 42 and 7: unpaired
+    text = rt.paired_brief(a, b)
+    assert text.startswith("+0.00 s [") and "1 up / 1 down of 3" in text and text.endswith("p = 1")
+    with pytest.raises(rt.TablesError):
+        rt.paired_brief({0: 1.0}, {1: 1.0})
+
+
+def test_reproduction_rule_and_its_words():
+    ps = rt.ppo_stabilize
+    assert ps.meets_rule(dict(success_rate=0.9, dwell=5.0)) and not ps.meets_rule(None)
+    assert not ps.meets_rule(dict(success_rate=0.89, dwell=9.0)) and not ps.meets_rule(dict(success_rate=1, dwell=4.9))
+    assert [rt.verdict_word(k, 3) for k in (0, 1, 3)] == ["no", "partly", "yes"]
+    assert rt.rule_tally([dict(success_rate=1.0, dwell=6.0), None, dict(success_rate=1.0, dwell=1.0)]) == "1 of 3"
+
+
+def test_readme_and_results_sizes_and_no_history_words():
+    readme, results = (open(os.path.join(ROOT, n)).read() for n in ("README.md", "RESULTS.md"))
+    assert len(readme.splitlines()) <= 200 and len(results.splitlines()) <= 500
+    for row in block_text(readme, "verdict").splitlines():
+        cells = re.split(r"(?<!\\)\|", row)[1:-1]
+        assert all(len(c.strip()) <= rt.README_CELL for c in cells), row[:80]
+    docs = [os.path.join(ROOT, "docs", n) for n in os.listdir(os.path.join(ROOT, "docs")) if n.endswith(".md")]
+    for path in [os.path.join(ROOT, "README.md"), os.path.join(ROOT, "RESULTS.md"), *docs]:
+        text = open(path).read()
+        for word in (r"\bsession\b", r"\bissue \d+", r"earlier machine"):
+            assert not re.search(word, text, re.I), f"{os.path.basename(path)}: {word}"

@@ -1,4 +1,4 @@
-"""The task table's formulas are written once for numpy and torch (the array API; issue 20): on float64 tensors
+"""The task table's formulas are written once for numpy and torch (the array API): on float64 tensors
 every observation, reward term, predicate and initial-state sampler equals the numpy one to rounding, on float32 to
 float32 precision; matrix_to_quat is mujoco's mju_mat2Quat bit for bit."""
 

@@ -1,5 +1,5 @@
 #!/usr/bin/env bash
-# Issue 19, IPOPT: where one slow solve's time goes (IPOPT's own timing statistics), for the two cases that miss the
+# IPOPT: where one slow solve's time goes (IPOPT's own timing statistics), for the two cases that miss the
 # goal (pendubot beta 1, acrobot beta 0), start 0 from the hold guess, jit, the protocol's options otherwise; then
 # pendubot beta 1 with SPRAL, the other sparse linear solver in casadi's IPOPT build (HSL's are not shipped).
 # Run on an idle machine (one core is used):  bash results/speed/round3/ipopt_timing.sh > results/speed/round3/ipopt_timing.txt
