@@ -23,6 +23,7 @@ import math
 import os
 import re
 import shutil
+import signal
 import sys
 import threading
 import time
@@ -153,6 +154,13 @@ class ConfigError(ValueError):
     """Bad user input: reported as one line, exit status 2, nothing written."""
 
 
+def choices_in_order(match: "re.Match") -> str:
+    """tyro's 'Expected one of (...)' of a choice flag, its choices sorted and without the 'None' of an optional
+    tuple (tyro lists a set, in an order that changes from run to run)."""
+    choices = sorted(c for c in re.findall(r"'([^']*)'", match.group(1)) if c != "None")
+    return "Expected one of: " + ", ".join(choices)
+
+
 def parse_cli(cls, argv=None, **kwargs):
     """tyro.cli, except that a bad command line (an unknown choice, a malformed number) is reported as one line,
     'error: <tyro's message>', with tyro's exit status 2, instead of tyro's framed box. Used by every script."""
@@ -172,6 +180,7 @@ def parse_cli(cls, argv=None, **kwargs):
                     continue
                 message.append(line)
             text = "error: " + " ".join(message or [text.strip()]) + "\n"
+            text = re.sub(r"Expected one of \((.*?)\)\s*(?=[.,]|$)", choices_in_order, text)
         sys.stderr.write(text)
         raise
 
@@ -1559,6 +1568,14 @@ def resolve_config(args: Args) -> dict:
         raise ConfigError(f"unknown --obs {args.obs!r}; choose one of: {', '.join(OBS_MODES)}")
     if args.preset not in PRESETS:
         raise ConfigError(f"unknown --preset {args.preset!r}; choose one of: {', '.join(PRESETS)}")
+    if not 0 <= args.seed < 2**63:
+        raise ConfigError(f"--seed must be an integer in [0, 2**63), got {args.seed}")
+    if args.run_name is not None and (
+        args.run_name in ("", ".", "..") or "/" in args.run_name or os.sep in args.run_name
+    ):
+        raise ConfigError(
+            f"--run-name {args.run_name!r}: a run name is one folder name under --runs-dir (no '/', not '.' or '..')"
+        )
     if args.task != "franka" and args.franka_target is not None:
         raise ConfigError(f"--franka-target {args.franka_target} is only for --task franka, not {args.task}")
     if args.speed_limit is not None:
@@ -1696,14 +1713,48 @@ def output_dir_problem(path: str) -> Optional[str]:
     if os.path.lexists(path):
         if not os.path.isdir(path):
             return "it exists and is not a directory"
-        return None if os.access(path, os.W_OK | os.X_OK) else "it is not writable"
+        return None if can_create_in(path) else "it is not writable"
     parent = os.path.dirname(os.path.abspath(path))
     while not os.path.lexists(parent):  # the nearest existing ancestor decides whether the folder can be made
         parent = os.path.dirname(parent)
     if not os.path.isdir(parent):
         return f"{parent} is not a directory, so the folder cannot be created"
-    if not os.access(parent, os.W_OK | os.X_OK):
+    if not can_create_in(parent):
         return f"{parent} is not writable, so the folder cannot be created"
+    return None
+
+
+def can_create_in(folder: str) -> bool:
+    """Can a file be created in this folder? Tried, not read off the permission bits (root passes os.access on
+    /proc and on read-only mounts); the probe file is removed at once."""
+    if not os.access(folder, os.W_OK | os.X_OK):
+        return False
+    import tempfile
+
+    try:
+        fd, probe = tempfile.mkstemp(dir=folder, prefix=".write_probe_")
+    except OSError:
+        return False
+    os.close(fd)
+    os.remove(probe)
+    return True
+
+
+def other_settings_problem(
+    out_dir: str, records: Tuple[str, ...], settings: dict, recorded: Optional[dict]
+) -> Optional[str]:
+    """Why writing records made with `settings` into `out_dir` would replace records made with other ones (None:
+    no such record there, or the same settings). `recorded`: the settings the folder's records were made with, None
+    where unknown. Keys only one side has are not compared (fields added since)."""
+    present = [n for n in records if os.path.exists(os.path.join(out_dir, n))]
+    if not present:
+        return None
+    if recorded is None:
+        return f"it holds {', '.join(present)} made with settings it does not record"
+    differing = sorted(k for k in set(settings) & set(recorded) if settings[k] != recorded[k])
+    if differing:
+        changes = ", ".join(f"{k}: {recorded[k]!r} -> {settings[k]!r}" for k in differing)
+        return f"it holds {', '.join(present)} made with other settings ({changes})"
     return None
 
 
@@ -1832,6 +1883,12 @@ def prepare_run(args: Args, cfg: dict):
         problem = output_dir_problem(run_dir)
         if problem:
             raise ConfigError(f"--resume {args.resume}: run folder {run_dir}: {problem}")
+        done = ckpt["iteration"] + 1
+        if cfg["iterations"] <= done and ckpt["path"] == latest_checkpoint(run_dir):
+            raise ConfigError(
+                f"--resume {args.resume}: the run has done {done} iterations; give --iterations above {done} to "
+                f"continue it (given {cfg['iterations']}); nothing changed"
+            )
         return run_dir, ckpt, None
     problem = output_dir_problem(args.runs_dir)
     if problem:
@@ -2092,6 +2149,29 @@ def restore_checkpoint(ckpt: dict, agent, optimizer, generator, env, device):
     )
 
 
+class StopRequest:
+    """SIGINT (Ctrl-C) or SIGTERM during training: the current iteration finishes and is checkpointed, then the run
+    stops (exit status 128 + the signal); a second signal stops at once."""
+
+    def __init__(self):
+        self.signum, self.previous = None, {}
+
+    def __enter__(self):
+        if threading.current_thread() is threading.main_thread():
+            for sig in (signal.SIGINT, signal.SIGTERM):
+                self.previous[sig] = signal.signal(sig, self.request)
+        return self
+
+    def request(self, signum, frame):
+        if self.signum is not None:
+            raise KeyboardInterrupt
+        self.signum = signum
+
+    def __exit__(self, *exc):
+        for sig, handler in self.previous.items():
+            signal.signal(sig, handler)
+
+
 def train(args: Args, cfg: dict, run_dir: str, ckpt: Optional[dict]) -> dict:
     from torch.utils.tensorboard import SummaryWriter
 
@@ -2147,6 +2227,7 @@ def train(args: Args, cfg: dict, run_dir: str, ckpt: Optional[dict]) -> dict:
     obs_t = torch.as_tensor(obs, device=device)
     start_time = time.time()
     it = start_it - 1
+    stop = StopRequest().__enter__()
     for it in range(start_it, cfg["iterations"]):
         if stop_rule_met(cfg, evaluations):  # cpu-long: the last evaluations are good enough (also on resume)
             it -= 1
@@ -2203,14 +2284,41 @@ def train(args: Args, cfg: dict, run_dir: str, ckpt: Optional[dict]) -> dict:
                 episode_sums,
             )
             log_evaluation(writer, run_dir, last_eval, state, is_best)
+        elif stop.signum is not None:  # interrupted between checkpoints: keep this iteration
+            state = checkpoint_state(
+                agent,
+                optimizer,
+                generator,
+                env,
+                device,
+                cfg,
+                it,
+                lr,
+                best,
+                last_eval,
+                row["wall_s"],
+                env_steps,
+                returns_window,
+                episode_sums,
+            )
+            atomic_torch_save(state, os.path.join(run_dir, "checkpoints", f"model_{it}.pt"))
+        if stop.signum is not None:
+            break
         if bar is not None:
             post = dict(sps=row["sps"], ret=f"{np.mean(returns_window):.1f}" if returns_window else "-")
             if last_eval is not None:
                 post.update(dwell=f"{last_eval['dwell']:.2f}s", succ=f"{last_eval['success_rate']:.2f}")
             bar.set_postfix(post)
             bar.update(1)
+    stop.__exit__()
     if bar is not None:
         bar.close()
+    if stop.signum is not None:
+        metrics_file.close()
+        writer.close()
+        env.close()
+        eval_env.close()
+        return dict(interrupted=stop.signum, iteration=it)
     if args.capture_video:
         capture_videos(run_dir, writer, it, best["iteration"])
     metrics_file.close()
@@ -2233,42 +2341,53 @@ def train(args: Args, cfg: dict, run_dir: str, ckpt: Optional[dict]) -> dict:
 VIDEO_STARTS, VIDEO_SIZE = 4, (320, 240)  # --capture-video: bank states per video, frame width and height
 
 
+def render_video(ckpt_path: str, path: str, label: str) -> bool:
+    """play.py renders one checkpoint into a temporary file, then moved to `path`; False (and one line) if not."""
+    import subprocess
+    import tempfile
+
+    with tempfile.TemporaryDirectory() as tmp:
+        out = os.path.join(tmp, "video.mp4")
+        cmd = [
+            sys.executable,
+            os.path.join(os.path.dirname(os.path.abspath(__file__)), "play.py"),
+            ckpt_path,
+            "--num-starts",
+            str(VIDEO_STARTS),
+            "--width",
+            str(VIDEO_SIZE[0]),
+            "--height",
+            str(VIDEO_SIZE[1]),
+            "--out",
+            out,
+        ]
+        done = subprocess.run(cmd, capture_output=True, text=True)
+        if done.returncode != 0 or not os.path.exists(out):
+            reason = (done.stderr.strip().splitlines() or ["no output"])[-1]
+            print(f"--capture-video: no {label} video ({reason})", file=sys.stderr)
+            return False
+        shutil.move(out, path)
+    return True
+
+
 def capture_videos(run_dir: str, writer, final_iteration: int, best_iteration: int):
     """--capture-video: play.py renders the final and the best checkpoint in its own process (it sets up headless
     OpenGL before importing mujoco, which this process has imported already) into a temporary file, which is then
     moved into <run>/videos/; a filmstrip of 8 frames of each goes to TensorBoard. A failure (e.g. no OpenGL) is
-    reported in one line and leaves the finished run as it is."""
-    import subprocess
-    import tempfile
-
+    reported in one line and leaves the finished run as it is. When best and final are one checkpoint, it is rendered
+    once."""
     final = (os.path.join(run_dir, "checkpoints", f"model_{final_iteration}.pt"), final_iteration)
     best = (os.path.join(run_dir, "checkpoints", "best.pt"), best_iteration)
     os.makedirs(os.path.join(run_dir, "videos"), exist_ok=True)
     for label, (ckpt_path, it) in (("final", final), ("best", best)):
         if not os.path.exists(ckpt_path):
             continue
-        with tempfile.TemporaryDirectory() as tmp:
-            out = os.path.join(tmp, "video.mp4")
-            cmd = [
-                sys.executable,
-                os.path.join(os.path.dirname(os.path.abspath(__file__)), "play.py"),
-                ckpt_path,
-                "--num-starts",
-                str(VIDEO_STARTS),
-                "--width",
-                str(VIDEO_SIZE[0]),
-                "--height",
-                str(VIDEO_SIZE[1]),
-                "--out",
-                out,
-            ]
-            done = subprocess.run(cmd, capture_output=True, text=True)
-            if done.returncode != 0 or not os.path.exists(out):
-                reason = (done.stderr.strip().splitlines() or ["no output"])[-1]
-                print(f"--capture-video: no {label} video ({reason})", file=sys.stderr)
-                continue
-            path = os.path.join(run_dir, "videos", f"{label}_it{it}.mp4")
-            shutil.move(out, path)
+        path = os.path.join(run_dir, "videos", f"{label}_it{it}.mp4")
+        rendered = os.path.join(run_dir, "videos", f"final_it{final_iteration}.mp4")
+        if label == "best" and it == final_iteration and os.path.exists(rendered):  # the same checkpoint: once
+            shutil.copy2(rendered, path)
+        elif not render_video(ckpt_path, path, label):
+            continue
         import imageio.v3 as iio
 
         frames = iio.imread(path)  # (frames, H, W, 3) uint8
@@ -2391,6 +2510,13 @@ def main(argv=None) -> int:
         print_summary(finished, run_dir)
         return 0
     summary = train(args, cfg, run_dir, ckpt)
+    if "interrupted" in summary:
+        name = signal.Signals(summary["interrupted"]).name
+        print(
+            f"{name}: stopped after iteration {summary['iteration']} (checkpointed in {run_dir}/checkpoints); the same "
+            f"command resumes it, or: python ppo_stabilize.py --resume {run_dir} <the run's flags>"
+        )
+        return 128 + summary["interrupted"]
     print_summary(summary, run_dir)
     return 0
 

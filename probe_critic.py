@@ -19,6 +19,7 @@ the probe columns averaged over its checkpoints), critic_surfaces.png (one panel
 """
 
 import csv
+import dataclasses
 import glob
 import json
 import math
@@ -64,8 +65,9 @@ class Args:
     """critic surface: points per axis"""
     surfaces: bool = True
     """draw the critic surfaces (Fig. 5)"""
-    out_dir: str = "results/probe"
-    """output folder"""
+    out_dir: str = "runs/probe"
+    """output folder (refused when it holds records made with other settings; the committed Table 2 is
+    results/probe, written with --out-dir results/probe)"""
     sim_threads: int = 1
     """MuJoCo rollout threads"""
     torch_threads: int = 1
@@ -325,6 +327,24 @@ def run_label(cfg: dict) -> str:
     return f"{task} beta={cfg['beta']:g} {reward}"
 
 
+RECORDS = ("probes.csv", "table2.csv", "table2.md", "critic_surfaces.png")
+SETTINGS = "settings.json"  # the settings the folder's records were made with (settings_of)
+
+
+def settings_of(args: Args) -> dict:
+    """What shapes the records (every field but the output folder and the thread counts), as JSON has it."""
+    skip = ("out_dir", "sim_threads", "torch_threads")
+    return json.loads(json.dumps({k: v for k, v in dataclasses.asdict(args).items() if k not in skip}))
+
+
+def recorded_settings(out_dir: str) -> Optional[dict]:
+    path = os.path.join(out_dir, SETTINGS)
+    if not os.path.exists(path):
+        return None
+    with open(path) as f:
+        return json.load(f)
+
+
 def write_outputs(rows: List[dict], probes: List[dict], out_dir: str):
     os.makedirs(out_dir, exist_ok=True)
     with open(os.path.join(out_dir, "probes.csv"), "w", newline="") as f:
@@ -366,6 +386,9 @@ def main(argv=None) -> int:
             raise ProbeError(
                 f"--out-dir {args.out_dir}: {problem}; give a writable directory, or one that can be created"
             )
+        problem = ps.other_settings_problem(args.out_dir, RECORDS, settings_of(args), recorded_settings(args.out_dir))
+        if problem:
+            raise ProbeError(f"--out-dir {args.out_dir}: {problem}; give another --out-dir (nothing was written)")
         if args.table2:
             found, missing = table2_runs(args)
             if missing and not (args.allow_missing and found):
@@ -440,6 +463,7 @@ def main(argv=None) -> int:
     table = write_outputs(rows, probes, args.out_dir)
     if panels:
         plot_surfaces(panels, os.path.join(args.out_dir, "critic_surfaces.png"))
+    ps.atomic_write_json(settings_of(args), os.path.join(args.out_dir, SETTINGS))
     print(table)
     print(f"wrote {args.out_dir}")
     return 0

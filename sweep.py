@@ -1555,19 +1555,35 @@ def collect_runs(args: Collect) -> Dict[str, List[dict]]:
                 for file in RECORD_FILES:
                     if os.path.exists(os.path.join(folder, name, file)):
                         shutil.copy(os.path.join(folder, name, file), os.path.join(dest, file))
-            by_condition.setdefault(condition(summary, config, args), []).append(summary)
+            stats = ppo_stabilize.run_statistics(run_folder_evaluations(os.path.join(folder, name)))
+            by_condition.setdefault(condition(summary, config, args), []).append(dict(summary, stats=stats))
     return by_condition
 
 
+def run_folder_evaluations(folder: str) -> List[dict]:
+    """A run folder's or record's evaluations in iteration order: eval.jsonl, else curves.csv's eval_* columns."""
+    path = os.path.join(folder, "eval.jsonl")
+    if os.path.exists(path):
+        with open(path) as f:
+            lines = [json.loads(line) for line in f if line.strip()]
+        evals = [e for e in lines if "iteration" in e and "dwell" in e]
+        if evals:
+            return sorted(evals, key=lambda e: e["iteration"])
+    curves = os.path.join(folder, "curves.csv")
+    return evaluations_from_curves(curves) if os.path.exists(curves) else []
+
+
 def collect_table(by_condition: Dict[str, List[dict]]) -> Tuple[dict, str]:
-    """(table.json's rows, table.md): per condition, mean +- population std over seeds of the final and the best
-    evaluation, beside the paper's beta = 0 numbers where the runs are the paper's beta = 0 full-observation ones."""
+    """(table.json's rows, table.md): per condition, mean +- population std over seeds of the paper-cadence best,
+    the last-10 median, the final and the best of all evaluations, beside the paper's beta = 0 numbers where the runs
+    are the paper's beta = 0 full-observation ones."""
     table, lines = (
         {},
         [
-            "| task | seeds | env steps | wall-clock per run | final success | final dwell (s) | "
-            "best success | best dwell (s) | paper success | paper dwell (s) |",
-            "|---|---|---|---|---|---|---|---|---|---|",
+            "| task | seeds | env steps | wall-clock per run | paper-cadence best success "
+            "| paper-cadence best dwell (s) | last-10 median dwell (s) | final success | final dwell (s) "
+            "| best of all dwell (s) | paper success | paper dwell (s) |",
+            "|---|---|---|---|---|---|---|---|---|---|---|---|",
         ],
     )
     fmt3 = lambda ms, d=3: f"{ms[0]:.{d}f} ± {ms[1]:.{d}f}"  # noqa: E731
@@ -1581,13 +1597,17 @@ def collect_table(by_condition: Dict[str, List[dict]]) -> Tuple[dict, str]:
         for which in ("final", "best"):
             row[f"{which}_success"] = mean_std([r[which]["success_rate"] for r in runs])
             row[f"{which}_dwell"] = mean_std([r[which]["dwell"] for r in runs])
+        for which, statistic in (("cadence", "paper_cadence_best"), ("last10", "last10_median")):
+            for key, short in (("success_rate", "success"), ("dwell", "dwell")):
+                row[f"{which}_{short}"] = mean_std([(r["stats"][statistic] or {}).get(key, math.nan) for r in runs])
         table[label] = row
         beta0 = runs[0]["obs"] == "full" and runs[0]["beta"] == 0
         paper = PAPER_TEXT[("beta", "full", 0.0)].get(runs[0]["task"], ("-", "-")) if beta0 else ("-", "-")
         lines.append(
             f"| {label} | {','.join(map(str, row['seeds']))} | {row['env_steps'] / 1e6:.1f}M | "
-            f"{row['wall_s'][0] / 60:.1f} min | {fmt3(row['final_success'])} | {fmt3(row['final_dwell'], 2)} | "
-            f"{fmt3(row['best_success'])} | {fmt3(row['best_dwell'], 2)} | {paper[0]} | {paper[1]} |"
+            f"{row['wall_s'][0] / 60:.1f} min | {fmt3(row['cadence_success'])} | {fmt3(row['cadence_dwell'], 2)} | "
+            f"{fmt3(row['last10_dwell'], 2)} | {fmt3(row['final_success'])} | {fmt3(row['final_dwell'], 2)} | "
+            f"{fmt3(row['best_dwell'], 2)} | {paper[0]} | {paper[1]} |"
         )
     return table, "\n".join(lines) + "\n"
 

@@ -115,6 +115,28 @@ def validate(args: Args) -> None:
     problem = ppo_stabilize.output_dir_problem(args.out_dir)
     if problem:
         raise ConfigError(f"--out-dir {args.out_dir}: {problem}; give a writable directory, or one that can be created")
+    name = record_name(args)
+    recorded = None
+    if os.path.exists(os.path.join(args.out_dir, name)):
+        with open(os.path.join(args.out_dir, name)) as f:
+            recorded = json.load(f).get("config")
+    settings = {k: v for k, v in asdict(args).items() if k not in RUNTIME_FIELDS}
+    recorded = None if recorded is None else {k: v for k, v in recorded.items() if k not in RUNTIME_FIELDS}
+    problem = ppo_stabilize.other_settings_problem(args.out_dir, (name,), json.loads(json.dumps(settings)), recorded)
+    if problem:
+        raise ConfigError(f"--out-dir {args.out_dir}: {problem}; give another --out-dir (nothing was written)")
+
+
+RUNTIME_FIELDS = ("out_dir", "threads", "torch_threads")  # not settings of the records
+
+
+def record_name(args: Args) -> str:
+    """The JSON record a mode writes (its PNG / table beside it)."""
+    if args.mode == "pair":
+        return f"double_integrator_s{args.seed}.json"
+    if args.mode == "chain":
+        return f"chain_d{args.order}_k{args.obs_order or args.order}_s{args.seed}.json"
+    return "chain_table.json"
 
 
 # ----------------------------------------------------------------------------------------------------------------
@@ -476,7 +498,6 @@ def main(argv=None) -> int:
     os.makedirs(args.out_dir, exist_ok=True)
     if args.mode == "pair":
         res = pair_mode(args)
-        name = f"double_integrator_s{args.seed}.json"
         f, q = res["full"], res["q_only"]
         print(f"J* = {res['J_star_analytic']:.4f} (bank, optimal policy: {res['optimal']['discounted_return']:.4f})")
         print(
@@ -495,11 +516,10 @@ def main(argv=None) -> int:
     elif args.mode == "chain":
         k = args.obs_order or args.order
         res = chain_run(args, args.order, k, args.seed)
-        name = f"chain_d{args.order}_k{k}_s{args.seed}.json"
         print(json.dumps(res))
     else:
         res = table_mode(args)
-        name = "chain_table.json"
+    name = record_name(args)
     with open(os.path.join(args.out_dir, name), "w") as fh:
         json.dump(res, fh, indent=2)
     print(f"wrote {os.path.join(args.out_dir, name)}")

@@ -133,7 +133,10 @@ def test_save_then_continue_on_a_fresh_machine_reproduces_the_uninterrupted_run(
     assert "later checkpoint, left as it is" in capsys.readouterr().out
     with open(os.path.join(saved, name, "segments.jsonl")) as f:
         assert len(f.readlines()) == 2  # nothing saved, nothing added
-    assert long_runs.main(["continue", name, "--runs-dir", runs, "--long-dir", saved]) == 0
+    # the saved copy has done its budget: continuing it without a larger one is refused, nothing changed
+    assert long_runs.main(["continue", name, "--runs-dir", runs, "--long-dir", saved]) == 2
+    assert "give --iterations above 4" in capsys.readouterr().err
+    assert long_runs.main(["continue", name, "--iterations", "5", "--runs-dir", runs, "--long-dir", saved]) == 0
     assert any(n.startswith(name + ".older_") for n in os.listdir(runs))
     assert long_runs.main(["report", "--long-dir", saved]) == 0
     assert os.path.exists(os.path.join(saved, "pendubot.png")) and os.path.exists(os.path.join(saved, "table.md"))

@@ -254,11 +254,14 @@ def test_capture_video_writes_final_and_best_videos_and_tensorboard_images(tmp_p
     monkeypatch.setattr(ps, "VIDEO_SIZE", (64, 48))
     runs = str(tmp_path / "runs")
     argv = [*TINY, "--runs-dir", runs]
+    rendered, render = [], ps.render_video
+    monkeypatch.setattr(ps, "render_video", lambda *a: rendered.append(a[2]) or render(*a))
     assert ps.main([*argv, "--capture-video"]) == 0
     (name,) = os.listdir(runs)
     videos = sorted(os.listdir(os.path.join(runs, name, "videos")))
     best_it = json.load(open(os.path.join(runs, name, "summary.json")))["best"]["iteration"]
     assert videos == sorted({"final_it1.mp4", f"best_it{best_it}.mp4"})
+    assert rendered == (["final"] if best_it == 1 else ["final", "best"])  # one checkpoint is rendered once
     import imageio.v3 as iio
 
     frames = iio.imread(os.path.join(runs, name, "videos", "final_it1.mp4"))
@@ -269,3 +272,12 @@ def test_capture_video_writes_final_and_best_videos_and_tensorboard_images(tmp_p
     assert {"video/final", "video/best"} <= set(events.Tags()["images"])
     # the flag is runtime-only: the run's config and name are those of the same run without it
     assert name == ps.default_run_name(ps.resolve_config(ps.parse_cli(ps.Args, argv)))
+
+
+def test_an_out_where_no_file_can_be_made_is_one_line_before_the_evaluation(capsys):
+    if not os.path.isdir("/proc"):
+        pytest.skip("no /proc")
+    run = os.path.join(ROOT, "results", "long", "pendubot__beta1__cap4__full__cpu-long__s0__b4294dfc")
+    assert play.main([run, "--out", "/proc/x.mp4"]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert err == ["error: --out /proc/x.mp4: it is not writable"]

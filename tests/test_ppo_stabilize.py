@@ -625,7 +625,7 @@ def test_choice_flags_are_types_and_a_bad_choice_is_one_line(flags, allowed, tmp
     err = capsys.readouterr().err
     assert exit_info.value.code == 2 and len(err.strip().splitlines()) == 1, err
     assert err.startswith(f"error: invalid choice '{flags[-1]}' for argument '{flags[-2]}'"), err
-    assert all(f"'{choice}'" in err for choice in allowed), err
+    assert "Expected one of: " + ", ".join(sorted(allowed)) in err, err
     assert not (tmp_path / "runs").exists()
 
 
@@ -1233,3 +1233,77 @@ def test_physics_threads_failure_paths():
     env.close()
     with pytest.raises(RuntimeError, match="after close"):
         physics.step(env.state, env._ctrl, env.substeps, out, np.zeros((8, env.substeps, 0)))
+
+
+# --- interrupted runs, bad run names and seeds, budgets a resume cannot train ---
+@pytest.mark.parametrize("sig", [signal.SIGINT, signal.SIGTERM])
+def test_a_signal_between_checkpoints_keeps_its_iteration_and_resumes_exactly(
+    six_iteration_run, tmp_path, monkeypatch, capsys, sig
+):
+    runs, logged = tmp_path / "runs", ps.log_iteration
+
+    def log_then_signal(writer, metrics_csv, metrics_file, row, physics_ms):
+        logged(writer, metrics_csv, metrics_file, row, physics_ms)
+        if row["iteration"] == 3:  # between the checkpoints of iterations 2 and 4
+            os.kill(os.getpid(), sig)
+
+    monkeypatch.setattr(ps, "log_iteration", log_then_signal)
+    assert ps.main([*SIX, "--runs-dir", str(runs), "--run-name", "ref"]) == 128 + sig
+    out = capsys.readouterr().out.strip().splitlines()
+    assert out[-1].startswith(f"{signal.Signals(sig).name}: stopped after iteration 3") and "resume" in out[-1]
+    run = runs / "ref"
+    assert (run / "checkpoints" / "model_3.pt").exists() and not (run / "summary.json").exists()
+    assert signal.getsignal(signal.SIGINT) is signal.default_int_handler  # the handlers are put back
+    monkeypatch.setattr(ps, "log_iteration", logged)
+    assert ps.main([*SIX, "--runs-dir", str(runs), "--run-name", "ref"]) == 0  # the same command resumes
+    assert timing_free(run) == timing_free(six_iteration_run)
+
+
+@pytest.mark.parametrize(
+    "flags, needle",
+    [
+        (["--run-name", "../../escape"], "--run-name '../../escape': a run name is one folder name"),
+        (["--run-name", "a/b"], "a run name is one folder name"),
+        (["--run-name", ".."], "a run name is one folder name"),
+        (["--seed", "-1"], "--seed must be an integer in [0, 2**63), got -1"),
+    ],
+)
+def test_bad_run_name_or_seed_is_one_line_and_writes_nothing(flags, needle, tmp_path, capsys):
+    runs = tmp_path / "deep" / "runs"
+    assert ps.main(["--task", "cartpole", *TINY, "--runs-dir", str(runs), *flags]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and needle in err[0]
+    assert not (tmp_path / "deep").exists() and not (tmp_path / "escape").exists()
+
+
+@pytest.mark.parametrize("iterations", ["1", "6"])
+def test_resume_with_a_budget_the_run_has_done_is_refused_and_changes_nothing(
+    six_iteration_run, tmp_path, capsys, iterations
+):
+    run = tmp_path / "ref"
+    shutil.copytree(six_iteration_run, run)
+    before = file_digests(run)
+    argv = [*SIX[: SIX.index("--iterations")], *SIX[SIX.index("--iterations") + 2 :]]  # the run's flags but its budget
+    assert ps.main([*argv, "--iterations", iterations, "--resume", str(run)]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "the run has done 6 iterations; give --iterations above 6" in err[0]
+    assert file_digests(run) == before
+
+
+def test_a_runs_dir_where_no_file_can_be_made_is_one_line(tmp_path, capsys):
+    if not os.path.isdir("/proc"):
+        pytest.skip("no /proc")
+    for folder in ("/proc/x", "/proc/x/y"):  # root passes os.access there; creating a file is the check
+        assert ps.main(["--task", "cartpole", *TINY, "--runs-dir", folder]) == 2
+        err = capsys.readouterr().err.strip().splitlines()
+        assert len(err) == 1 and "/proc is not writable, so the folder cannot be created" in err[0]
+
+
+def test_choices_are_listed_sorted_without_none(capsys):
+    with pytest.raises(SystemExit):
+        ps.parse_cli(ps.Args, ["--task", "humanoyd"])
+    err = capsys.readouterr().err.strip().splitlines()
+    assert err == [
+        "error: invalid choice 'humanoyd' for argument '--task'. Expected one of: acrobot, cartpole, double_cartpole, "
+        "franka, humanoid, pendubot, quadcopter."
+    ]

@@ -119,7 +119,7 @@ def test_cli_table2_smoke_and_errors(tiny_runs, tmp_path, capsys):
     assert all(r["checkpoints"] == "2" for r in rows)
     assert os.path.exists(os.path.join(out, "critic_surfaces.png")) and os.path.exists(os.path.join(out, "table2.md"))
     capsys.readouterr()
-    assert pc.main(["--runs", str(tmp_path / "nothing"), "--out-dir", out]) == 2
+    assert pc.main(["--runs", str(tmp_path / "nothing"), "--out-dir", str(tmp_path / "other")]) == 2
     assert "no config.json" in capsys.readouterr().err
     assert pc.main(["--out-dir", out]) == 2  # neither --runs nor --table2
 
@@ -188,3 +188,27 @@ def test_unusable_out_dir_and_an_indivisible_probe_batch_are_refused(tiny_runs, 
     assert len(err.splitlines()) == 1, err
     assert "--num-envs 5: 5 envs x 12 steps = 60 is not divisible by the 8 minibatches of" in err, err
     assert sorted(os.listdir(tmp_path)) == ["a_file", "fake_run"]
+
+
+def digests(folder):
+    return {n: hashlib.sha256(open(os.path.join(folder, n), "rb").read()).hexdigest() for n in os.listdir(folder)}
+
+
+def test_records_of_other_or_unrecorded_settings_are_never_overwritten(tiny_runs, tmp_path, capsys):
+    import shutil
+
+    committed = tmp_path / "committed"  # the committed Table 2 folder: records without a settings.json
+    shutil.copytree(os.path.join(ROOT, "results", "probe"), committed)
+    before = digests(committed)
+    argv = ["--table2", "--runs-dir", tiny_runs, "--checkpoints", "2", "--grid", "5", "--allow-missing"]
+    assert pc.main([*argv, "--out-dir", str(committed)]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "made with settings it does not record" in err[0] and digests(committed) == before
+    out = tmp_path / "probe"
+    assert pc.main([*argv, "--out-dir", str(out)]) == 0
+    assert json.load(open(out / "settings.json"))["checkpoints"] == 2
+    made = digests(out)
+    assert pc.main([*argv[:-3], "--checkpoints", "1", "--grid", "5", "--allow-missing", "--out-dir", str(out)]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "checkpoints: 2 -> 1" in err[0] and digests(out) == made
+    assert pc.main([*argv, "--out-dir", str(out)]) == 0  # the same settings: written again

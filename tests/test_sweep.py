@@ -142,22 +142,26 @@ def test_completeness_grid_is_franka_full_and_partial_with_1e_3():
     [
         (
             ["beta", "--tasks", "cartpole", "nope"],
-            "invalid choice 'nope' for argument '--tasks'. Expected one of (",
+            "invalid choice 'nope' for argument '--tasks'. Expected one of: acrobot, cartpole, double_cartpole, "
+            "franka, humanoid, pendubot, quadcopter.",
         ),
         (
             ["beta", "--backend", "slurm"],
-            "invalid choice 'slurm' for argument '--backend'. Expected one of ('local', 'ray')",
+            "invalid choice 'slurm' for argument '--backend'. Expected one of: local, ray",
         ),
         (
             ["beta", "--preset", "huge"],
-            "invalid choice 'huge' for argument '--preset'. Expected one of ('cpu', 'paper', 'cpu-long')",
+            "invalid choice 'huge' for argument '--preset'. Expected one of: cpu, cpu-long, paper",
         ),
         (["beta", "--seeds", "1", "1"], "distinct seeds"),
         (["beta", "--betas", "-1"], "--beta must be a finite number >= 0"),
         (["beta", "--address", "127.0.0.1:6379"], "--address is only used with --backend ray"),
         (["beta", "--threads-per-run", "0"], "--threads-per-run must be >= 1"),
         (["beta", "--script", "missing.py"], "--script missing.py: no such file"),
-        (["report", "nope"], "invalid choice 'nope' for argument 'experiment'. Expected one of ('beta', 'no-velocity'"),
+        (
+            ["report", "nope"],
+            "invalid choice 'nope' for argument 'experiment'. Expected one of: beta, cap, completeness, no-velocity",
+        ),
         (["report", "beta", "--preset", "huge"], "invalid choice 'huge' for argument '--preset'"),
         (["report", "beta", "--smooth", "50"], "--smooth must be an odd number"),
     ],

@@ -31,8 +31,9 @@ def fake_run(runs, name, task, seed, dwell, success, beta=0.0):
             )
         )
     )
-    for f in ("eval.jsonl", "metrics.csv", "config.json"):
+    for f in ("metrics.csv", "config.json"):
         (d / f).write_text("{}\n")
+    (d / "eval.jsonl").write_text(json.dumps(dict(ev, iteration=0, dwell=0.0)) + "\n" + json.dumps(ev) + "\n")
 
 
 def test_collect_table(tmp_path):
@@ -52,6 +53,8 @@ def test_collect_table(tmp_path):
     assert row["seeds"] == [0, 1]
     assert row["final_dwell"] == pytest.approx([3.0, 1.0])  # mean, population std
     assert row["final_success"] == pytest.approx([0.75, 0.25])
+    assert row["cadence_dwell"] == pytest.approx([3.0, 1.0])  # the best of the two evaluations of each run
+    assert row["last10_dwell"] == pytest.approx([1.5, 0.5])  # the median of 0 and the dwell
     assert sorted(os.listdir(out)) == ["a", "b", "table.json", "table.md"]
     assert "| cartpole | 0,1 |" in (out / "table.md").read_text()
 

@@ -199,8 +199,12 @@ def test_cli_smoke_resume_and_errors(tmp_path, capsys):
         assert message in err and len(err.strip().splitlines()) == 1
         assert not os.path.exists(bad) and a_file.read_text() == "x"
     for argv_bad, message, allowed in (
-        (["--inits", "cold"], "invalid choice 'cold'", "'warm-down'"),  # the parser's
-        (["--tasks", "cartpole"], "invalid choice 'cartpole'", "'pendubot'"),
+        (
+            ["--inits", "cold"],
+            "invalid choice 'cold'",
+            "Expected one of: hold, swing, warm-down, warm-up",
+        ),  # the parser's
+        (["--tasks", "cartpole"], "invalid choice 'cartpole'", "Expected one of: acrobot, pendubot"),
     ):
         with pytest.raises(SystemExit) as exit_info:
             to.main(argv_bad + ["--out-dir", bad])

@@ -130,7 +130,7 @@ def test_cli_smoke_pair_and_chain(tmp_path):
         (["--mode", "chain", "--order", "2", "--obs-order", "3"], "--obs-order k must satisfy 1 <= k <= d = 2"),
         (["--theta", "0"], "--theta must be > 0"),
         (["--nu", "-1"], "--nu must be > 0"),
-        (["--mode", "grid"], "invalid choice 'grid' for argument '--mode'. Expected one of ('pair', 'chain', 'table')"),
+        (["--mode", "grid"], "invalid choice 'grid' for argument '--mode'. Expected one of: chain, pair, table"),
     ],
 )
 def test_bad_input(flags, needle, tmp_path, capsys):
@@ -209,3 +209,18 @@ def test_bad_output_folder_and_batch_one_line_exit_2(tmp_path, capsys):
         err = capsys.readouterr().err.strip()
         assert len(err.splitlines()) == 1 and needle in err, err
     assert os.listdir(tmp_path) == ["a_file"]
+
+
+def test_a_record_of_other_settings_is_refused_and_left_as_it_is(tmp_path, capsys):
+    import hashlib
+    import shutil
+
+    out = tmp_path / "toy"
+    out.mkdir()
+    shutil.copy(os.path.join(ROOT, "results", "toy", "double_integrator_s0.json"), out)
+    before = hashlib.sha256((out / "double_integrator_s0.json").read_bytes()).hexdigest()
+    assert toy.main(["--iterations", "3", "--out-dir", str(out)]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "made with other settings (iterations: 150 -> 3)" in err[0]
+    assert sorted(os.listdir(out)) == ["double_integrator_s0.json"]
+    assert hashlib.sha256((out / "double_integrator_s0.json").read_bytes()).hexdigest() == before

@@ -195,7 +195,7 @@ def test_bad_sim_input_is_one_line_exit_2_nothing_written(tmp_path, capsys, monk
         ps.main([*TINY, "--sim", "physx", "--runs-dir", str(runs)])
     err = capsys.readouterr().err
     assert exit_info.value.code == 2 and len(err.strip().splitlines()) == 1
-    assert "invalid choice 'physx' for argument '--sim'" in err and "'mujoco'" in err and "'warp'" in err
+    assert "invalid choice 'physx' for argument '--sim'. Expected one of: mujoco, warp" in err
     # mujoco-warp missing
     monkeypatch.setitem(sys.modules, "mujoco_warp", None)
     assert ps.main([*TINY, "--sim", "warp", "--runs-dir", str(runs)]) == 2
