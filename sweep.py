@@ -90,9 +90,10 @@ class GridArgs:
     retries: int = 2
     """a crashed run is started again up to this many times in one sitting, while the others go on"""
     runs_dir: str = "runs"
-    """run folders (checkpoints, logs; not committed); relative paths are relative to this file's folder"""
+    """run folders (checkpoints, logs; not committed); a relative path is taken from the current folder (with
+    --backend ray: from the repository's folder on each worker)"""
     results_dir: str = "results"
-    """committed records: <results-dir>/<experiment>/<run name>/; relative to this file's folder"""
+    """committed records: <results-dir>/<experiment>/<run name>/; a relative path is taken from the current folder"""
     dry_run: bool = False
     """list the grid points, which are finished and the commands of the others; run and write nothing"""
     progress: bool = True
@@ -129,7 +130,7 @@ class Report:
     experiment: tyro.conf.Positional[ExperimentName]
     """the grid whose records to report"""
     results_dir: str = "results"
-    """folder holding <experiment>/<run name>/ records; relative to this file's folder"""
+    """folder holding <experiment>/<run name>/ records; a relative path is taken from the current folder"""
     smooth: int = 51
     """App. C: centred moving-average window over iterations (odd; the paper's 51)"""
     iterations: Optional[int] = None
@@ -1626,6 +1627,10 @@ def collect(args: Collect) -> int:
 # ----------------------------------------------------------------------------------------------------------------
 def main(argv=None) -> int:
     args = ppo_stabilize.parse_cli(Cli, argv)
+    if isinstance(args, (GridArgs, Report)):  # folder flags: from the current folder, as ppo_stabilize.py's
+        args.results_dir = os.path.abspath(args.results_dir)
+    if isinstance(args, GridArgs) and args.backend == "local":
+        args.runs_dir = os.path.abspath(args.runs_dir)
     try:
         if isinstance(args, Report):
             return report(args)

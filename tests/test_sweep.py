@@ -560,3 +560,17 @@ def test_ray_backend_two_run_grid(tmp_path):
         assert json.loads((results / name / "summary.json").read_text())["iterations"] == 1
         assert (results / name / "curves.csv").exists() and (tmp_path / "runs" / f"{name}.log").exists()
     assert not (results / "failures.jsonl").exists()
+
+
+def test_folder_flags_are_taken_from_the_current_folder(tmp_path):
+    done = subprocess.run(
+        [sys.executable, os.path.join(ROOT, "sweep.py"), "beta", "--tasks", "cartpole", "--seeds", "0", "--betas", "0"]
+        + ["--runs-dir", "here", "--dry-run", "--no-progress"],
+        cwd=tmp_path,
+        capture_output=True,
+        text=True,
+    )
+    assert done.returncode == 0, done.stderr
+    assert f"--runs-dir {tmp_path / 'here'} " in done.stdout  # not the script's folder
+    assert "0 finished, 1 to run" in done.stdout  # results/ of tmp_path: no records there
+    assert not (tmp_path / "here").exists() and not (tmp_path / "results").exists()
