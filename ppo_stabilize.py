@@ -89,7 +89,8 @@ class Args:
     runs_dir: str = "runs"
     """parent folder of run folders"""
     resume: Optional[str] = None
-    """continue a run: its folder or one of its checkpoint files (.pt)"""
+    """continue a run: its folder or one of its checkpoint files (.pt); the run's own settings are taken, and only
+    --iterations (above what it has done) and --sim may be given besides the runtime flags"""
     progress: bool = True
     """show a progress bar (iteration, SPS, return, last eval)"""
     capture_video: bool = False
@@ -1874,6 +1875,38 @@ def set_aside_later_checkpoints(run_dir: str, ckpt: dict):
     print(f"checkpoints after iteration {ckpt['iteration']} moved to {aside}")
 
 
+def resume_args(args: Args) -> Args:
+    """--resume RUN takes the run's own settings: the experiment fields of `args` become the recorded ones. A flag
+    given with another value than the recorded one is refused (one line: field: recorded -> given), except
+    --iterations (checked against what the run has done by prepare_run) and --sim."""
+    path = args.resume
+    if os.path.isdir(path):
+        path = latest_checkpoint(path) or path
+    try:
+        recorded = torch.load(path, map_location="cpu", weights_only=False)["config"]
+    except Exception:  # not a checkpoint: load_checkpoint gives the one-line reason
+        return args
+    may_change = ("iterations", "sim")
+    fields = {f.name: f.default for f in dataclasses.fields(Args) if f.name not in RUNTIME_FIELDS}
+    as_json = lambda v: json.loads(json.dumps(v))  # noqa: E731 (tuples and lists compare alike)
+    conflicts, values = [], {}
+    for name, default in fields.items():
+        kept = recorded.get(name, "mujoco" if name == "sim" else None)
+        given = getattr(args, name)
+        if name == "sim" or (name in may_change and given != default):  # --sim: the backend of this stretch
+            values[name] = given
+            continue
+        if given != default and as_json(given) != as_json(kept):
+            conflicts.append(f"{name}: {kept!r} -> {given!r}")
+        values[name] = tuple(kept) if name == "hidden" and kept is not None else kept
+    if conflicts:
+        raise ConfigError(
+            f"--resume {args.resume}: the run was made with other settings ({'; '.join(conflicts)}); give only "
+            "--iterations (above what it has done) or --sim, or none"
+        )
+    return dataclasses.replace(args, **values)
+
+
 def prepare_run(args: Args, cfg: dict):
     """Decide the run folder and whether to resume. All checks happen before anything is written.
     Returns (run_dir, checkpoint or None, finished_summary or None)."""
@@ -1905,9 +1938,10 @@ def prepare_run(args: Args, cfg: dict):
             saved = json.load(f)
         if saved != cfg:
             differing = sorted(k for k in set(saved) | set(cfg) if saved.get(k) != cfg.get(k))
+            changes = "; ".join(f"{k}: {saved.get(k)!r} -> {cfg.get(k)!r}" for k in differing)
             raise ConfigError(
-                f"run folder {run_dir} already exists with another config (differs in "
-                f"{', '.join(differing)}); choose another --run-name or use --resume"
+                f"run folder {run_dir} already exists with another config ({changes}); choose another --run-name "
+                "or use --resume"
             )
         summary_path = os.path.join(run_dir, "summary.json")
         if os.path.exists(summary_path):
@@ -2482,6 +2516,8 @@ def print_summary(summary: dict, run_dir: str):
 def main(argv=None) -> int:
     args = parse_cli(Args, argv)
     try:
+        if args.resume is not None:
+            args = resume_args(args)
         cfg = resolve_config(args)
         try:
             device = torch.device(args.device)
@@ -2513,8 +2549,8 @@ def main(argv=None) -> int:
     if "interrupted" in summary:
         name = signal.Signals(summary["interrupted"]).name
         print(
-            f"{name}: stopped after iteration {summary['iteration']} (checkpointed in {run_dir}/checkpoints); the same "
-            f"command resumes it, or: python ppo_stabilize.py --resume {run_dir} <the run's flags>"
+            f"{name}: stopped after iteration {summary['iteration']} (checkpointed in {run_dir}/checkpoints); resume "
+            f"with the same command, or: python ppo_stabilize.py --resume {run_dir}"
         )
         return 128 + summary["interrupted"]
     print_summary(summary, run_dir)

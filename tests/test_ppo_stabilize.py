@@ -643,15 +643,15 @@ def test_resume_incompatible_checkpoint_and_run_name_clash(tmp_path):
     assert run_cli("--task", "cartpole", "--runs-dir", runs, "--run-name", "a", *TINY).returncode == 0
     ckpt = os.path.join(runs, "a", "checkpoints", "model_1.pt")
     out = run_cli("--task", "acrobot", "--resume", ckpt, "--runs-dir", runs, *TINY)
-    assert out.returncode == 2 and "checkpoint is for task 'cartpole', not 'acrobot'" in out.stderr
+    assert out.returncode == 2 and "other settings (task: 'cartpole' -> 'acrobot')" in out.stderr
     out = run_cli("--task", "cartpole", "--obs", "no-velocity", "--resume", ckpt, "--runs-dir", runs, *TINY)
-    assert out.returncode == 2 and "observation size 5" in out.stderr
+    assert out.returncode == 2 and "other settings (obs: 'full' -> 'no-velocity')" in out.stderr
     bad = tmp_path / "junk.pt"
     bad.write_text("not a checkpoint")
     out = run_cli("--resume", str(bad), "--runs-dir", runs, *TINY)
     assert out.returncode == 2 and "not a ppo_stabilize checkpoint" in out.stderr
     out = run_cli("--task", "cartpole", "--beta", "1", "--runs-dir", runs, "--run-name", "a", *TINY)
-    assert out.returncode == 2 and "already exists with another config (differs in beta)" in out.stderr
+    assert out.returncode == 2 and "already exists with another config (beta: 0.0 -> 1.0)" in out.stderr
     assert sorted(os.listdir(runs)) == ["a"]
     # the same config again: the finished run is reported, not overwritten
     before = (tmp_path / "runs" / "a" / "summary.json").read_text()
@@ -1046,15 +1046,15 @@ def test_resume_with_another_config_is_refused_and_nothing_written(six_iteration
     (run / "summary.json").unlink()  # interrupted: the plain command would resume it
     before = file_digests(run)
     for flags, differs in (
-        (["--beta", "1"], "beta"),
-        (["--num-envs", "4"], "num_envs"),
-        (["--speed-limit", "5"], "speed_limit"),
-        (["--seed", "1", "--gamma", "0.9"], "gamma, seed"),
+        (["--beta", "1"], "beta: 0.0 -> 1.0"),
+        (["--num-envs", "4"], "num_envs: 8 -> 4"),
+        (["--speed-limit", "5"], "speed_limit: None -> 5.0"),
+        (["--seed", "1", "--gamma", "0.9"], "seed: 0 -> 1; gamma: 0.99 -> 0.9"),
     ):
         assert ps.main([*SIX, "--runs-dir", str(tmp_path), "--resume", str(run), *flags]) == 2
         err = capsys.readouterr().err.strip()
         assert len(err.splitlines()) == 1, err
-        assert f"config differs from the checkpoint's in {differs} (only --iterations and --sim may change" in err, err
+        assert f"the run was made with other settings ({differs}); give only --iterations" in err, err
     # a run folder this user may not write (os.access stands in for the permission bits: tests run as root)
     with monkeypatch.context() as patch:
         real_access = os.access
@@ -1307,3 +1307,15 @@ def test_choices_are_listed_sorted_without_none(capsys):
         "error: invalid choice 'humanoyd' for argument '--task'. Expected one of: acrobot, cartpole, double_cartpole, "
         "franka, humanoid, pendubot, quadcopter."
     ]
+
+
+def test_resume_takes_the_runs_own_settings(six_iteration_run, tmp_path):
+    run = tmp_path / "ref"
+    shutil.copytree(six_iteration_run, run)
+    # no task, scale or net flags: the run's config says them; only the budget and the runtime flags are given
+    runtime = ["--no-progress", "--sim-threads", "1", "--torch-threads", "1"]
+    assert ps.main(["--resume", str(run), "--iterations", "8", *runtime]) == 0
+    cfg = json.load(open(run / "config.json"))
+    assert cfg == dict(json.load(open(six_iteration_run / "config.json")), iterations=8)
+    metrics, _, _ = timing_free(run)
+    assert [int(r[0]) for r in metrics[1:]] == list(range(8)) and metrics[:7] == timing_free(six_iteration_run)[0]
