@@ -2261,90 +2261,77 @@ def train(args: Args, cfg: dict, run_dir: str, ckpt: Optional[dict]) -> dict:
     obs_t = torch.as_tensor(obs, device=device)
     start_time = time.time()
     it = start_it - 1
-    stop = StopRequest().__enter__()
-    for it in range(start_it, cfg["iterations"]):
-        if stop_rule_met(cfg, evaluations):  # cpu-long: the last evaluations are good enough (also on resume)
-            it -= 1
-            break
-        it_start, physics_before = time.time(), env.physics_s
-        obs_t, batch, rollout = collect_rollout(agent, env, obs_t, buf, episode_sums, cfg, device)
-        r0_acc, ev_acc = rollout["r0_sum"], rollout["e_v_sum"]
-        finished_returns, finished_r0 = rollout["finished_returns"], rollout["finished_r0"]
-        lr, stats = ppo_update(agent, optimizer, batch, cfg, lr, generator)
-        env_steps += T * N
+    with StopRequest() as stop:  # SIGINT / SIGTERM: finish and checkpoint this iteration, then stop
+        for it in range(start_it, cfg["iterations"]):
+            if stop_rule_met(cfg, evaluations):  # cpu-long: the last evaluations are good enough (also on resume)
+                it -= 1
+                break
+            it_start, physics_before = time.time(), env.physics_s
+            obs_t, batch, rollout = collect_rollout(agent, env, obs_t, buf, episode_sums, cfg, device)
+            r0_acc, ev_acc = rollout["r0_sum"], rollout["e_v_sum"]
+            finished_returns, finished_r0 = rollout["finished_returns"], rollout["finished_r0"]
+            lr, stats = ppo_update(agent, optimizer, batch, cfg, lr, generator)
+            env_steps += T * N
 
-        # --- logging: eq. appendix_mean_return over the episodes finished in this iteration ---
-        returns_window = (returns_window + finished_returns)[-100:]
-        now = time.time()
-        row = dict(
-            iteration=it,
-            env_steps=env_steps,
-            wall_s=round(wall_offset + now - start_time, 2),
-            sps=round(T * N / (now - it_start)),
-            mean_return=float(np.mean(finished_returns)) if finished_returns else float("nan"),
-            mean_episode_r0=float(np.mean(finished_r0)) if finished_r0 else float("nan"),
-            mean_r0=r0_acc / T,
-            mean_e_v=ev_acc / T,
-            learning_rate=lr,
-            action_std=agent.std.mean().item(),
-            diverged_total=env.diverged_total,
-            **stats,
-        )
-        log_iteration(writer, metrics_csv, metrics_file, row, 1e3 * (env.physics_s - physics_before) / T)
+            # --- logging: eq. appendix_mean_return over the episodes finished in this iteration ---
+            returns_window = (returns_window + finished_returns)[-100:]
+            now = time.time()
+            row = dict(
+                iteration=it,
+                env_steps=env_steps,
+                wall_s=round(wall_offset + now - start_time, 2),
+                sps=round(T * N / (now - it_start)),
+                mean_return=float(np.mean(finished_returns)) if finished_returns else float("nan"),
+                mean_episode_r0=float(np.mean(finished_r0)) if finished_r0 else float("nan"),
+                mean_r0=r0_acc / T,
+                mean_e_v=ev_acc / T,
+                learning_rate=lr,
+                action_std=agent.std.mean().item(),
+                diverged_total=env.diverged_total,
+                **stats,
+            )
+            log_iteration(writer, metrics_csv, metrics_file, row, 1e3 * (env.physics_s - physics_before) / T)
 
-        # --- checkpoint + evaluation: every checkpoint_interval iterations and at the last one ---
-        if it % cfg["checkpoint_interval"] == 0 or it == cfg["iterations"] - 1:
-            agent.eval()
-            last_eval = evaluate(agent, eval_env, bank, device, cfg["action_clip"])
-            agent.train()
-            last_eval.update(iteration=it, env_steps=env_steps, wall_s=row["wall_s"])
-            evaluations.append(last_eval)
-            is_best = better_evaluation(last_eval, best)
-            best = dict(last_eval) if is_best else best
-            state = checkpoint_state(
-                agent,
-                optimizer,
-                generator,
-                env,
-                device,
-                cfg,
-                it,
-                lr,
-                best,
-                last_eval,
-                row["wall_s"],
-                env_steps,
-                returns_window,
-                episode_sums,
-            )
-            log_evaluation(writer, run_dir, last_eval, state, is_best)
-        elif stop.signum is not None:  # interrupted between checkpoints: keep this iteration
-            state = checkpoint_state(
-                agent,
-                optimizer,
-                generator,
-                env,
-                device,
-                cfg,
-                it,
-                lr,
-                best,
-                last_eval,
-                row["wall_s"],
-                env_steps,
-                returns_window,
-                episode_sums,
-            )
-            atomic_torch_save(state, os.path.join(run_dir, "checkpoints", f"model_{it}.pt"))
-        if stop.signum is not None:
-            break
-        if bar is not None:
-            post = dict(sps=row["sps"], ret=f"{np.mean(returns_window):.1f}" if returns_window else "-")
-            if last_eval is not None:
-                post.update(dwell=f"{last_eval['dwell']:.2f}s", succ=f"{last_eval['success_rate']:.2f}")
-            bar.set_postfix(post)
-            bar.update(1)
-    stop.__exit__()
+            # --- checkpoint + evaluation: every checkpoint_interval iterations and at the last one; a checkpoint alone
+            # when a signal asks the run to stop between them ---
+            evaluation_due = it % cfg["checkpoint_interval"] == 0 or it == cfg["iterations"] - 1
+            if evaluation_due:
+                agent.eval()
+                last_eval = evaluate(agent, eval_env, bank, device, cfg["action_clip"])
+                agent.train()
+                last_eval.update(iteration=it, env_steps=env_steps, wall_s=row["wall_s"])
+                evaluations.append(last_eval)
+                is_best = better_evaluation(last_eval, best)
+                best = dict(last_eval) if is_best else best
+            if evaluation_due or stop.signum is not None:
+                state = checkpoint_state(
+                    agent,
+                    optimizer,
+                    generator,
+                    env,
+                    device,
+                    cfg,
+                    it,
+                    lr,
+                    best,
+                    last_eval,
+                    row["wall_s"],
+                    env_steps,
+                    returns_window,
+                    episode_sums,
+                )
+                if evaluation_due:
+                    log_evaluation(writer, run_dir, last_eval, state, is_best)
+                else:
+                    atomic_torch_save(state, os.path.join(run_dir, "checkpoints", f"model_{it}.pt"))
+            if stop.signum is not None:
+                break
+            if bar is not None:
+                post = dict(sps=row["sps"], ret=f"{np.mean(returns_window):.1f}" if returns_window else "-")
+                if last_eval is not None:
+                    post.update(dwell=f"{last_eval['dwell']:.2f}s", succ=f"{last_eval['success_rate']:.2f}")
+                bar.set_postfix(post)
+                bar.update(1)
     if bar is not None:
         bar.close()
     if stop.signum is not None:

@@ -283,32 +283,6 @@ def span(seeds) -> str:
     return " ".join(str(s) for s in sorted(seeds))
 
 
-def dwell_of(
-    rec: Records,
-    task: str,
-    beta: float,
-    obs: str = "full",
-    cap: Optional[float] = None,
-    target: Optional[str] = None,
-    seeds=None,
-) -> Tuple[float, float, List[int]]:
-    """Best dwell mean and population std over the paper's seeds recorded for one condition (or over `seeds`)."""
-    if task == "franka" and target is None:
-        target = "full"
-    runs = rec.pooled().get((task, target, obs, cap, beta), {})
-    chosen = sorted(s for s in runs if s in (PAPER_SEEDS if seeds is None else seeds))
-    if not chosen:
-        raise TablesError(f"no record of {task} obs={obs} cap={cap} beta={beta:g} (seeds {span(PAPER_SEEDS)})")
-    mean, std = sweep.mean_std([headline(runs[s])["dwell"] for s in chosen])
-    return mean, std, chosen
-
-
-def seeds_of(
-    rec: Records, task: str, beta: float, obs: str = "full", cap: Optional[float] = None, target: Optional[str] = None
-) -> List[int]:
-    return dwell_of(rec, task, beta, obs, cap, target)[2]
-
-
 def ms(mean: float, std: float, n: int = 2) -> str:
     """mean ± std as the section tables write it; one seed: the value alone."""
     return f"{mean:.2f}" if n == 1 else sweep.fmt(mean, std)
@@ -326,92 +300,10 @@ def name(task: str) -> str:
     return NAMES.get(task, task)
 
 
-def beta0_numbers(tasks) -> Callable[[Records], Tuple[str, str]]:
-    def numbers(rec):
-        parts, seeds = [], []
-        for task in tasks:
-            mean, std, chosen = dwell_of(rec, task, 0.0)
-            parts.append(f"{name(task)} {ms(mean, std, len(chosen))} s (paper {PAPER[task][1]:.2f})")
-            seeds.append(f"{name(task)} {span(chosen)}")
-        return "best dwell: " + "; ".join(parts), "; ".join(seeds)
-
-    return numbers
-
-
-def humanoid_numbers(rec):
-    runs = rec.pooled()[("humanoid", None, "full", None, 0.0)]
-    chosen = sorted(s for s in runs if s in PAPER_SEEDS)
-    dwell = sweep.mean_std([headline(runs[s])["dwell"] for s in chosen])
-    success = sweep.mean_std([headline(runs[s])["success_rate"] for s in chosen])
-    success = f"{success[0]:.3f}" if len(chosen) == 1 else sweep.fmt(*success, 3)
-    return (
-        f"best dwell {ms(*dwell, len(chosen))} s, success {success} (paper {PAPER['humanoid'][1]:.2f} s, "
-        f"{PAPER['humanoid'][0]:.3f})",
-        span(chosen),
-    )
-
-
-def franka_beta0_numbers(rec):
-    runs = rec.pooled()[("franka", "full", "full", None, 0.0)]
-    chosen = sorted(s for s in runs if s in PAPER_SEEDS)
-    best = sweep.mean_std([headline(runs[s])["dwell"] for s in chosen])
-    final = sweep.mean_std([runs[s]["final"]["dwell"] for s in chosen])
-    return (
-        f"best dwell {ms(*best, len(chosen))} s (paper {PAPER['franka'][1]:.2f}), final {ms(*final, len(chosen))} s",
-        span(chosen),
-    )
-
-
-def seed_note(per_beta: Dict[float, List[int]]) -> str:
-    """The seeds of a beta grid: the most common set, then the betas that differ."""
-    sets = [tuple(s) for s in per_beta.values()]
-    common = max(sets, key=sets.count)
-    odd = [f"β = {b:g}: {span(s)}" for b, s in per_beta.items() if tuple(s) != common]
-    return span(common) + (f" ({'; '.join(odd)})" if odd else "")
-
-
-def over_beta_numbers(tasks) -> Callable[[Records], Tuple[str, str]]:
-    def numbers(rec):
-        parts, seeds = [], []
-        for task in tasks:
-            cells, per_beta = [], {}
-            for beta in sweep.BETAS:
-                mean, std, chosen = dwell_of(rec, task, beta)
-                cells.append(ms(mean, std, len(chosen)))
-                per_beta[beta] = chosen
-            parts.append(f"{name(task)} {' / '.join(cells)} s")
-            seeds.append(f"{name(task)} {seed_note(per_beta)}")
-        head = "best dwell at β = " + " / ".join(f"{b:g}" for b in sweep.BETAS) + ": "
-        return head + "<br>".join(parts), "<br>".join(seeds)
-
-    return numbers
-
-
-def paired(rec: Records, task: str, beta: float, a: dict, b: dict):
-    """Best dwell of two conditions over the seeds recorded for both."""
-    common = sorted(set(seeds_of(rec, task, beta, **a)) & set(seeds_of(rec, task, beta, **b)))
-    if not common:
-        raise TablesError(f"{task} beta={beta:g}: no seed recorded in both {a} and {b}")
-    return dwell_of(rec, task, beta, seeds=common, **a)[:2], dwell_of(rec, task, beta, seeds=common, **b)[:2], common
-
-
 TABLE2_PAPER = {  # Table 2 (seed 42): mean |min G| and value MSE, beta = 1, raw vs capped
     "pendubot": ("3.0·10⁶ vs 1150", "2.65·10⁷ vs 1040", 0.018, 5.72),
     "franka": ("1910 vs 187", "1090 vs 149", 0.008, 9.46),
 }
-
-
-def cap_numbers(task: str) -> Callable[[Records], Tuple[str, str]]:
-    def numbers(rec):
-        parts, per_beta = [], {}
-        for beta in sweep.BETAS[1:]:
-            (cm, cs), (rm, rs), common = paired(rec, task, beta, dict(cap=sweep.VELOCITY_CAP), dict(cap=None))
-            paper = f" (paper, seed 42: {TABLE2_PAPER[task][3]:g} vs {TABLE2_PAPER[task][2]:g})" if beta == 1.0 else ""
-            parts.append(f"β = {beta:g}: {ms(cm, cs, len(common))} vs {ms(rm, rs, len(common))}{paper}")
-            per_beta[beta] = common
-        return "best dwell, capped vs raw: " + "; ".join(parts) + " s", seed_note(per_beta)
-
-    return numbers
 
 
 def probe_numbers(rec):
@@ -428,64 +320,6 @@ def probe_numbers(rec):
             f"{g(raw, 'value_loss')} vs {g(capped, 'value_loss')} (paper {paper_mse})"
         )
     return "; ".join(parts), span(int(s) for s in seeds)
-
-
-def no_velocity_numbers(rec):
-    parts, seeds = [], []
-    for task in ppo_stabilize.TASKS:
-        try:
-            (nm, ns), (fm, fs), common = paired(rec, task, 0.0, dict(obs="no-velocity"), dict(obs="full"))
-        except TablesError:
-            continue  # not run without velocities
-        parts.append(f"{name(task)} {ms(nm, ns, len(common))} vs {ms(fm, fs, len(common))}")
-        seeds.append(f"{name(task)} {span(common)}")
-    return "best dwell without vs with velocities: " + "; ".join(parts) + " s", "; ".join(seeds)
-
-
-def completeness_numbers(rec):
-    parts, per_beta = [], {}
-    for beta in (0.0, 1e-3):
-        (fm, fs), (pm, ps), common = paired(rec, "franka", beta, dict(target="full"), dict(target="partial"))
-        parts.append(f"β = {beta:g}: {ms(fm, fs, len(common))} vs {ms(pm, ps, len(common))}")
-        per_beta[beta] = common
-    paper = sweep.PAPER_TEXT[("completeness", "Partial", 1e-3)]["franka"][1]
-    return (
-        f"best dwell, Full vs Partial: {'; '.join(parts)} s (paper: Partial {paper:g} s at β = 0.001)",
-        seed_note(per_beta),
-    )
-
-
-def to_numbers(rec):
-    _, records, summary, config = rec.to_ipopt()
-    paper = {
-        "acrobot": "paper 1.41 s at β = 0, 3.2-3.4 s at moderate β",
-        "pendubot": "paper almost 0 at β = 0, 3.8 s near β = 2",
-    }
-    parts, starts = [], []
-    for task, rows in summary.items():
-        best = [r for r in rows if r["init"] == "best"]
-        dwell = {r["beta"]: r for r in best}
-        peak = max(best, key=lambda r: -1 if r["dwell_nlp_mean"] is None else r["dwell_nlp_mean"])
-        zero_from = None
-        for r in reversed(best):
-            if r["dwell_nlp_mean"] is None or r["dwell_nlp_mean"] > 0:
-                break
-            zero_from = r["beta"]
-        d0 = dwell[0.0]
-        text = (
-            f"{task} {ms(d0['dwell_nlp_mean'], d0['dwell_nlp_std'])} s at β = 0, peak "
-            f"{ms(peak['dwell_nlp_mean'], peak['dwell_nlp_std'])} s at β = {peak['beta']:g}"
-        )
-        if zero_from is not None:
-            text += f", 0 from β = {zero_from:g}"
-        parts.append(text + f" ({paper.get(task, 'paper: -')})")
-        n_starts = len({r["start"] for r in records if r["task"] == task})
-        starts.append(f"{task} {n_starts} of {config['bank_size']} starts")
-    planned = len(config["tasks"]) * len(config["betas"]) * len(config["inits"]) * config["bank_size"]
-    return (
-        "NLP dwell, best over 4 initial guesses: " + "; ".join(parts),
-        "; ".join(starts) + f" ({len(records)} of {planned} solves)",
-    )
 
 
 def sci(x: float) -> str:
@@ -635,14 +469,19 @@ def is_long_beta0(cfg: dict) -> bool:
     return cfg["task"] in HARD_TASKS and cfg["beta"] == 0 and cfg["obs"] == "full"
 
 
+def held_word(runs: List[dict]) -> str:
+    """yes: every seed meets the rule on its last-10 median; reaches the set, not held: some only at the
+    paper-cadence best; no: none."""
+    held = sum(ppo_stabilize.meets_rule(r["stats"]["last10_median"]) for r in runs)
+    reached = sum(ppo_stabilize.meets_rule(r["stats"]["paper_cadence_best"]) for r in runs)
+    return "yes" if held == len(runs) else ("reaches the set, not held" if reached else "no")
+
+
 def long_beta0_verdict(rec):
     parts = []
     for task in HARD_TASKS:
         runs = long_runs_of(rec, lambda c, t=task: is_long_beta0(c) and c["task"] == t)
-        held = sum(ppo_stabilize.meets_rule(r["stats"]["last10_median"]) for r in runs)
-        reached = sum(ppo_stabilize.meets_rule(r["stats"]["paper_cadence_best"]) for r in runs)
-        word = "yes" if held == len(runs) else ("reaches the set, does not hold it" if reached else "no")
-        parts.append(f"**{name(task)}: {word}**: {long_tally(runs)}")
+        parts.append(f"**{name(task)}: {held_word(runs)}**: {long_tally(runs)}")
     return "; ".join(parts) + f" (rule: {RULE_TEXT})"
 
 
@@ -737,31 +576,6 @@ def long_runs_block(rec):
     return "\n".join(lines) + "\n"
 
 
-def long_numbers_of(select: Callable[[dict], bool], paper: str) -> Callable[[Records], Tuple[str, str]]:
-    """For each cpu-long run that `select` takes: the paper-cadence best, last-10 median and test-bank figures."""
-
-    def numbers(rec):
-        runs = long_runs_of(rec, select)
-        parts = [
-            f"{r['cfg']['task']} {long_runs.run_label(r['cfg'])}: "
-            f"{long_runs.success_dwell(r['stats']['paper_cadence_best'])} / "
-            f"{long_runs.success_dwell(r['stats']['last10_median'])} / {long_runs.success_dwell(r['test'])} "
-            f"({long_runs.standing(r)})"
-            for r in runs
-        ]
-        seeds = {}
-        for r in runs:
-            seeds.setdefault(r["cfg"]["task"], []).append(r["cfg"]["seed"])
-        return (
-            "success / dwell at the paper-cadence best / last-10 median / best.pt on the test bank: "
-            + "; ".join(parts)
-            + f" ({paper})",
-            "; ".join(f"{task} {span(sorted(set(s)))}" for task, s in seeds.items()),
-        )
-
-    return numbers
-
-
 HARD_TASKS = ("acrobot", "double_cartpole")  # the two that need a longer budget at beta = 0
 
 
@@ -780,10 +594,6 @@ class Assessment:
 def verdict_word(k: int, n: int) -> str:
     """The reproduction rule's word for k of n seeds: yes (all), no (none), partly (some)."""
     return "yes" if k == n else ("no" if k == 0 else "partly")
-
-
-def of_seeds(n: int) -> str:
-    return "one seed" if n == 1 else f"{n} seeds"
 
 
 def runs_at(rec: Records, task: str, beta: float, obs="full", cap=None, target=None) -> Dict[int, dict]:
@@ -1106,14 +916,6 @@ def double_integrator(rec) -> Assessment:
     return Assessment(verdict, verdict, numbers.split("; q-only")[0], numbers, seeds)
 
 
-def constant_verdict(words: str, numbers: Callable[[Records], Tuple[str, str]]) -> Callable[[Records], Assessment]:
-    def assess(rec):
-        text, seeds = numbers(rec)
-        return Assessment(words, words, text, text, seeds)
-
-    return assess
-
-
 def short_tally(runs: List[dict]) -> str:
     return (
         f"{rule_tally([r['stats']['paper_cadence_best'] for r in runs])} at the paper-cadence best, "
@@ -1125,10 +927,7 @@ def long_beta0_short(rec) -> Tuple[str, str]:
     verdict, key = [], []
     for task in HARD_TASKS:
         runs = long_runs_of(rec, lambda c, t=task: is_long_beta0(c) and c["task"] == t)
-        held = sum(ppo_stabilize.meets_rule(r["stats"]["last10_median"]) for r in runs)
-        reached = sum(ppo_stabilize.meets_rule(r["stats"]["paper_cadence_best"]) for r in runs)
-        word = "yes" if held == len(runs) else ("reaches the set, not held" if reached else "no")
-        verdict.append(f"{name(task)}: **{word}**, {short_tally(runs)}")
+        verdict.append(f"{name(task)}: **{held_word(runs)}**, {short_tally(runs)}")
         key.append(
             f"{name(task)} {dwell_ms([r['stats']['last10_median'] for r in runs])} s (paper {PAPER[task][1]:.2f})"
         )
