@@ -44,21 +44,19 @@ import torch  # noqa: E402
 import tyro  # noqa: E402
 
 from ppo_stabilize import (  # noqa: E402
-    ASSETS,
     TASKS,
     Agent,
-    ConfigError,
     Task,
     agent_from_checkpoint,
     env_for,
     eval_bank,
     evaluate,
-    latest_checkpoint,
     load_checkpoint,
-    output_dir_problem,
-    parse_cli,
     task_of,
 )
+from stabilize_utils import ASSETS  # noqa: E402
+from stabilize_utils.cli import ConfigError, parse_cli, unwritable_reason  # noqa: E402
+from stabilize_utils.run_folder import latest_checkpoint  # noqa: E402
 
 CAMERA = "view"  # the camera every assets/*.xml defines for play.py
 VIDEO_FPS = 30.0  # target frame rate; the real one is control_hz / frame_stride(task)
@@ -206,7 +204,7 @@ def policy_configurations(cfg: dict, agent: Agent, num_starts: int) -> Tuple[np.
             shown[~ended] = env.state[~ended, 1 : 1 + nq]  # an ended trajectory holds its last state
             if t % stride == 0:
                 frames.append(shown.copy())
-            action = agent.act_deterministic(torch.as_tensor(obs, device=device))
+            action = agent.policy_mean(torch.as_tensor(obs, device=device))
             if cfg["action_clip"] is not None:
                 action = action.clamp(-cfg["action_clip"], cfg["action_clip"])
             obs, _, terminated, _, info = env.step(action.cpu().numpy())
@@ -343,7 +341,7 @@ def check_args(args: Args):
     if args.out is not None and not args.out.endswith(".mp4"):
         raise ConfigError(f"--out must be an .mp4 file, got {args.out}")
     if args.stills is not None:
-        problem = output_dir_problem(args.stills)
+        problem = unwritable_reason(args.stills)
         if problem:
             raise ConfigError(f"--stills {args.stills}: {problem}")
 
@@ -363,7 +361,7 @@ def main(argv=None) -> int:
                     raise ConfigError(f"--out {out}: inside the run folder, which replaying never modifies")
                 if os.path.isdir(out):
                     raise ConfigError(f"--out {out}: is a directory")
-                problem = output_dir_problem(os.path.dirname(os.path.abspath(out)))
+                problem = unwritable_reason(os.path.dirname(os.path.abspath(out)))
                 if problem:
                     raise ConfigError(f"--out {out}: {problem}")
     except ConfigError as exc:

@@ -1,7 +1,7 @@
 # ppo_stabilize.py: PPO (rsl_rl semantics) on MuJoCo stabilization tasks with zeroth-order rewards.
 #
 # Reproduces Sections 4-5 of "Sufficiency of Zeroth-Order Reward Shaping for Policy Gradient in
-# Stabilization Control" (paper.tex): the reward family r_beta = r0(q) - beta * min(e_v(v), c) of Table 1,
+# Stabilization Control" (ICLR 2027): the reward family r_beta = r0(q) - beta * min(e_v(v), c) of Table 1,
 # the success predicates of Table 4, the evaluation metrics of eq. 7 and the PPO settings of Tables 5-6.
 #
 #   python ppo_stabilize.py                                 # Cartpole, beta = 0, CPU preset
@@ -11,35 +11,55 @@
 #
 # Layout, top to bottom: Args -> task table (Tables 1 and 4) -> batched MuJoCo environment (gymnasium VectorEnv)
 # -> agent (actor, critic, observation normalizer) -> PPO (GAE, losses, adaptive-KL schedule) -> evaluation (eq. 7)
-# -> run folder and checkpoints -> main.
-import contextlib
-import csv
+# -> configuration and run folder -> training loop -> main. What is not the experiment (CLI errors, run-folder
+# plumbing, thread pools, logs, video, statistics of records) is in stabilize_utils/.
 import dataclasses
-import fcntl
 import hashlib
-import io
 import json
 import math
 import os
-import re
-import shutil
 import signal
 import sys
-import threading
 import time
 from dataclasses import dataclass
 from typing import Any, Callable, Dict, List, Literal, NamedTuple, Optional, Tuple, get_args
 
-import array_api_compat
 import gymnasium as gym
 import mujoco
 import numpy as np
 import torch
 import torch.nn as nn
-import tyro
-from mujoco import rollout as mj_rollout
 
-ASSETS = os.path.join(os.path.dirname(os.path.abspath(__file__)), "assets")
+from stabilize_utils import ASSETS
+from stabilize_utils.arrays import (
+    Array,
+    PhysState,
+    constant_like,
+    einsum,
+    matrix_to_quat,
+    namespace,
+    quat_to_matrix,
+    zeros_like,
+)
+from stabilize_utils.cli import ConfigError, parse_cli, torch_device
+from stabilize_utils.numerics import machine_description
+from stabilize_utils.run_folder import (
+    StopRequest,
+    atomic_write_json,
+    latest_checkpoint,
+    lock_run_folder,
+    prepare_run_folder,
+    print_summary,
+    read_evaluations,
+    recorded_settings,
+    set_aside_later_checkpoints,
+    truncate_log,
+)
+from stabilize_utils.run_log import RunLog
+from stabilize_utils.statistics import RULE_DWELL, RULE_SUCCESS, STOP_WINDOW, is_better_evaluation, median_of_last
+from stabilize_utils.threads import PhysicsThreads, torch_threads_for
+from stabilize_utils.video import capture_videos
+
 EVAL_BANK_SEED = 20270101  # one fixed seed: the evaluation bank is identical across runs, betas and training seeds
 TEST_BANK_SEED = 20270102  # the held-out test bank: same distribution and size, another seed; never selected on
 # the choices of the CLI, as types: --help lists them and tyro refuses anything else (TASKS etc. must match them)
@@ -84,6 +104,13 @@ class Args:
     ppo_stabilize_warp.py); part of the run's config and name when not 'mujoco'"""
     device: str = "cpu"
     """torch device for networks and rollout storage ('cpu', 'cuda', 'cuda:1'); with --sim warp also the physics'"""
+    deterministic: Optional[bool] = None
+    """--sim warp only: 'True' runs MuJoCo Warp's deterministic mode (sorted contacts, canonical constraint rows,
+    order-invariant atomic sums), so that the physics of a GPU run repeats from run to run (docs/ppo_stabilize.md,
+    Warp backend); part of the run's config and name when set"""
+    compile_env: Optional[bool] = None
+    """--sim warp only: 'True' runs the step after the physics (observation, reward, success, autoresets) through
+    torch.compile (the same numbers to float32 rounding); part of the run's config and name when set"""
     run_name: Optional[str] = None
     """run folder name under --runs-dir; default: task, beta, cap, obs, preset, seed and a hash of the config"""
     runs_dir: str = "runs"
@@ -151,100 +178,12 @@ class Args:
     """gradient-norm clip, applied to actor and critic parameters separately (rsl_rl v4+)"""
 
 
-class ConfigError(ValueError):
-    """Bad user input: reported as one line, exit status 2, nothing written."""
-
-
-def choices_in_order(match: "re.Match") -> str:
-    """tyro's 'Expected one of (...)' of a choice flag, its choices sorted and without the 'None' of an optional
-    tuple (tyro lists a set, in an order that changes from run to run)."""
-    choices = sorted(c for c in re.findall(r"'([^']*)'", match.group(1)) if c != "None")
-    return "Expected one of: " + ", ".join(choices)
-
-
-def parse_cli(cls, argv=None, **kwargs):
-    """tyro.cli, except that a bad command line (an unknown choice, a malformed number) is reported as one line,
-    'error: <tyro's message>', with tyro's exit status 2, instead of tyro's framed box. Used by every script."""
-    captured = io.StringIO()
-    try:
-        with contextlib.redirect_stderr(captured):
-            return tyro.cli(cls, args=argv, **kwargs)
-    except SystemExit as exc:
-        text = captured.getvalue()
-        if exc.code:
-            message = []
-            for line in text.splitlines()[1:]:  # the first line is the frame's top, with the error's title
-                line = re.sub(r"^\s*[│|]\s?|\s*[│|]\s*$", "", line).strip()
-                if re.fullmatch(r"[─\-+╰╯ ]*", line):  # the separator before tyro's help hint, or the frame's bottom
-                    if message:
-                        break
-                    continue
-                message.append(line)
-            text = "error: " + " ".join(message or [text.strip()]) + "\n"
-            text = re.sub(r"Expected one of \((.*?)\)\s*(?=[.,]|$)", choices_in_order, text)
-        sys.stderr.write(text)
-        raise
-
-
 # ----------------------------------------------------------------------------------------------------------------
 # Task table (Tables 1 and 4). One row per task; rewards and predicates are batched functions of the post-step
 # physics state, written once for both backends through the array API: numpy float64 arrays (--sim mujoco) or
 # torch float32 tensors (--sim warp, ppo_stabilize_warp.py). Tasks with targets (quadcopter, Franka, humanoid) use
 # `goal`; tasks with contacts or position servos only change their MJCF and their row.
 # ----------------------------------------------------------------------------------------------------------------
-Array = Any  # a numpy ndarray or a torch tensor; every formula below takes its namespace from its inputs
-
-
-# On torch, Python-scalar bounds go to clip, never to maximum/minimum: array_api_compat copies a scalar argument of
-# those to the device, a host sync at every step on a GPU.
-def namespace(x: Array):
-    """The array namespace of x: numpy itself (array-API compatible since numpy 2) or array_api_compat's torch."""
-    return np if isinstance(x, np.ndarray) else array_api_compat.array_namespace(x)
-
-
-_DEVICE_CONSTANTS: Dict[tuple, torch.Tensor] = {}  # each constant copied to a device once, not at every step
-
-
-def constant(x: Array, c) -> Array:
-    """The numpy constant c as an array of x's kind, dtype and device (c itself when x is a float64 array)."""
-    if isinstance(x, np.ndarray):
-        return np.asarray(c, dtype=x.dtype)
-    value = np.asarray(c)
-    key = (value.tobytes(), value.shape, value.dtype.str, x.dtype, x.device)
-    if key not in _DEVICE_CONSTANTS:
-        _DEVICE_CONSTANTS[key] = torch.as_tensor(value, dtype=x.dtype, device=x.device)
-    return _DEVICE_CONSTANTS[key]
-
-
-def zeros(x: Array, shape) -> Array:
-    """Zeros of x's kind, dtype and device."""
-    return namespace(x).zeros(shape, dtype=x.dtype, device=array_api_compat.device(x))
-
-
-def einsum(spec: str, *operands: Array) -> Array:
-    # the array API has no einsum; numpy's keeps the C backend's numbers bit-identical to its earlier releases
-    return np.einsum(spec, *operands) if isinstance(operands[0], np.ndarray) else torch.einsum(spec, *operands)
-
-
-class TorchGenerator:
-    """numpy Generator.uniform on a torch.Generator: the warp backend samples autoreset states on its device."""
-
-    def __init__(self, seed: int, device, dtype=torch.float32):
-        self.device, self.dtype = torch.device(device), dtype
-        self.generator = torch.Generator(self.device).manual_seed(seed)
-
-    def uniform(self, low=0.0, high=1.0, size=None) -> torch.Tensor:
-        size = (size,) if isinstance(size, int) else tuple(size)
-        u = torch.rand(size, generator=self.generator, device=self.device, dtype=self.dtype)
-        return low + (high - low) * u
-
-
-class PhysState(NamedTuple):
-    qpos: Array  # (N, nq)
-    qvel: Array  # (N, nv)
-    sensor: Array  # (N, nsensordata)
-    goal: Array  # (N, goal_dim), zero columns for tasks without targets
-    ctrl: Optional[Array] = None  # (N, nu) control applied in the step just taken, clipped to ctrlrange
 
 
 def e_c(theta: Array) -> Array:
@@ -288,20 +227,20 @@ class Task:
     cart_dof: Optional[int] = None  # cart tasks: the slider's dof, damped by --cart-damping
     cart_damping: float = 0.0  # viscous damping (N s/m) set on the slider's dof when the env loads the model
 
-
-def step_outcome(task: Task, s: PhysState):
-    """r0 and e_v (Table 1), the success predicate C_{i,t} (Table 4) and its named parts (None for a task without)
-    of post-step states: what both backends' step reports. C of a task with parts is their conjunction."""
-    if task.step_terms is not None:
-        r0, e_v, parts = task.step_terms(s)
-    else:
-        (r0, e_v), parts = task.reward_terms(s), task.success_parts(s) if task.success_parts is not None else None
-    if parts is None:
-        return r0, e_v, task.success(s), None
-    success, *others = parts.values()
-    for part in others:
-        success = success & part
-    return r0, e_v, success, parts
+    def step_outcome(self, s: PhysState):
+        """r0 and e_v (Table 1), the success predicate C_{i,t} (Table 4) and its named parts (None for a task
+        without) of post-step states: what both backends' step reports. C of a task with parts is their
+        conjunction."""
+        if self.step_terms is not None:
+            r0, e_v, parts = self.step_terms(s)
+        else:
+            (r0, e_v), parts = self.reward_terms(s), self.success_parts(s) if self.success_parts is not None else None
+        if parts is None:
+            return r0, e_v, self.success(s), None
+        success, *others = parts.values()
+        for part in others:
+            success = success & part
+        return r0, e_v, success, parts
 
 
 def planar_absolute_angles(qpos: Array, first_hinge: int, n_links: int) -> Array:
@@ -311,7 +250,7 @@ def planar_absolute_angles(qpos: Array, first_hinge: int, n_links: int) -> Array
 
 def planar_conditions(s: PhysState, first_hinge: int, n_links: int) -> Tuple[Array, Array]:
     """Table 4's conditions of a planar task: (N, n_links) absolute angles within 0.15 rad of upright, (N, nv) joint
-    speeds (cart included) under 0.5; C is the conjunction of all of them (results/hold_diagnosis.py splits it)."""
+    speeds (cart included) under 0.5; C is the conjunction of all of them (analysis/hold_diagnosis.py splits it)."""
     xp = namespace(s.qpos)
     angles_ok = xp.abs(wrap_angle(planar_absolute_angles(s.qpos, first_hinge, n_links))) < 0.15
     return angles_ok, xp.abs(s.qvel) < 0.5
@@ -363,7 +302,7 @@ def planar_task(
         if cart:
             qpos[:, 0] = rng.uniform(-cart_noise, cart_noise, size=n)
         qvel = rng.uniform(-init_noise, init_noise, size=(n, nq))
-        return qpos, qvel, zeros(qpos, (n, 0))
+        return qpos, qvel, zeros_like(qpos, (n, 0))
 
     return Task(
         name=name,
@@ -382,47 +321,6 @@ def planar_task(
         hinge_dofs=tuple(range(first_hinge, first_hinge + n_links)),
         cart_dof=0 if cart else None,
     )
-
-
-def quat_to_matrix(quat: Array) -> Array:
-    """Rotation matrices (N, 3, 3) of unit quaternions (N, 4) in MuJoCo's (w, x, y, z) order (body to world)."""
-    xp, (w, x, y, z) = namespace(quat), (quat[:, 0], quat[:, 1], quat[:, 2], quat[:, 3])
-    return xp.stack(
-        [
-            xp.stack([1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)], axis=1),
-            xp.stack([2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)], axis=1),
-            xp.stack([2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)], axis=1),
-        ],
-        axis=1,
-    )
-
-
-def matrix_to_quat(rot: Array) -> Array:
-    """Unit quaternions (N, 4), (w, x, y, z) with w >= 0, of rotation matrices (N, 3, 3): mujoco's mju_mat2Quat
-    (Shepperd's method: the branch of the largest component, then normalized), batched; bit-identical to it on
-    float64 (tests/test_tasks.py)."""
-    xp, m = namespace(rot), [rot[:, i // 3, i % 3] for i in range(9)]
-    branches = [  # (is this the branch, (w, x, y, z)) in mju_mat2Quat's order
-        (m[0] + m[4] + m[8] > 0, (0, 1 + m[0] + m[4] + m[8], m[7] - m[5], m[2] - m[6], m[3] - m[1])),
-        ((m[0] > m[4]) & (m[0] > m[8]), (1, 1 + m[0] - m[4] - m[8], m[7] - m[5], m[1] + m[3], m[2] + m[6])),
-        (m[4] > m[8], (2, 1 - m[0] + m[4] - m[8], m[2] - m[6], m[1] + m[3], m[5] + m[7])),
-        (True, (3, 1 - m[0] - m[4] + m[8], m[3] - m[1], m[2] + m[6], m[5] + m[7])),
-    ]
-    quat, taken = (
-        zeros(rot, (rot.shape[0], 4)),
-        xp.zeros(rot.shape[0], dtype=xp.bool, device=array_api_compat.device(rot)),
-    )
-    for condition, (k, radicand, *others) in branches:
-        use = ~taken & condition
-        q_k = 0.5 * xp.sqrt(xp.clip(radicand, 0.0, None))
-        safe = xp.where(use, q_k, constant(q_k, 1.0))
-        parts = [0.25 * other / safe for other in others]
-        parts.insert(k, q_k)
-        quat = xp.where(use[:, None], xp.stack(parts, axis=1), quat)
-        taken = taken | use
-    norm = xp.sqrt(xp.sum(quat * quat, axis=1, keepdims=True))  # mju_normalize4: only when |norm - 1| > mjMINVAL
-    quat = xp.where(xp.abs(norm - 1) > 1e-15, quat * (1 / norm), quat)
-    return quat * xp.where(quat[:, :1] < 0, constant(quat, -1.0), constant(quat, 1.0))
 
 
 def geodesic_angle(rot_a: Array, rot_b: Array) -> Array:
@@ -474,8 +372,8 @@ def quadcopter_task(cpu_preset) -> Task:
         # Isaac Lab: start at rest at (0, 0, 0.5), level; goal xy ~ U(-2, 2) m, z ~ U(0.5, 1.5) m
         goal_xy, goal_z = rng.uniform(-2.0, 2.0, (n, 2)), rng.uniform(0.5, 1.5, (n, 1))
         xp, goal = namespace(goal_xy), namespace(goal_xy).concat([goal_xy, goal_z], axis=1)
-        qpos = xp.tile(constant(goal, [[0.0, 0.0, 0.5, 1.0, 0.0, 0.0, 0.0]]), (n, 1))
-        return qpos, zeros(goal, (n, 6)), goal
+        qpos = xp.tile(constant_like(goal, [[0.0, 0.0, 0.5, 1.0, 0.0, 0.0, 0.0]]), (n, 1))
+        return qpos, zeros_like(goal, (n, 6)), goal
 
     return Task(
         name="quadcopter",
@@ -543,18 +441,18 @@ PANDA_HAND_ROT = np.array(  # RotZ(PANDA_HAND_YAW)
 def panda_hand_pose(q: Array) -> Tuple[Array, Array]:
     """Hand position (N, 3) and rotation (N, 3, 3) in the base frame, for joint angles q (N, 7)."""
     xp, n = namespace(q), q.shape[0]
-    rot, pos = xp.tile(constant(q, np.eye(3)[None]), (n, 1, 1)), zeros(q, (n, 3))
-    rot_z = zeros(q, (n, 3, 3))  # RotZ(theta_i), filled in place per joint (fewer ops than stacking; no autograd)
+    rot, pos = xp.tile(constant_like(q, np.eye(3)[None]), (n, 1, 1)), zeros_like(q, (n, 3))
+    rot_z = zeros_like(q, (n, 3, 3))  # RotZ(theta_i), filled in place per joint (fewer ops than stacking; no autograd)
     rot_z[:, 2, 2] = 1.0
     for i, (a, d, _) in enumerate(PANDA_DH.tolist()):
         theta = q[:, i]
         ct, st = xp.cos(theta), xp.sin(theta)
         rot_z[:, 0, 0], rot_z[:, 0, 1], rot_z[:, 1, 0], rot_z[:, 1, 1] = ct, -st, st, ct
-        pos = pos + rot @ constant(q, [a, 0.0, 0.0])  # TransX(a) after the previous frame
-        rot = rot @ constant(q, PANDA_ROT_X[i]) @ rot_z
+        pos = pos + rot @ constant_like(q, [a, 0.0, 0.0])  # TransX(a) after the previous frame
+        rot = rot @ constant_like(q, PANDA_ROT_X[i]) @ rot_z
         pos = pos + rot[:, :, 2] * d  # TransZ(d)
     pos = pos + rot[:, :, 2] * PANDA_FLANGE
-    return pos, rot @ constant(q, PANDA_HAND_ROT)
+    return pos, rot @ constant_like(q, PANDA_HAND_ROT)
 
 
 def franka_task(target: str, cpu_preset) -> Task:
@@ -602,13 +500,13 @@ def franka_task(target: str, cpu_preset) -> Task:
         # target posture: q_default + U(-0.5, 0.5) rad per joint, joint 7 (hand yaw) over its whole range (Isaac Lab
         # samples the hand yaw in [-pi, pi]); all within the limits minus 0.05 rad.
         scale = rng.uniform(0.5, 1.5, (n, 7))
-        xp, c = namespace(scale), lambda value: constant(scale, value)
+        xp, c = namespace(scale), lambda value: constant_like(scale, value)
         qpos = xp.clip(c(PANDA_DEFAULT) * scale, c(PANDA_LIMITS[:, 0]), c(PANDA_LIMITS[:, 1]))
         lo, hi = PANDA_LIMITS[:, 0] + 0.05, PANDA_LIMITS[:, 1] - 0.05
         q_target = xp.clip(c(PANDA_DEFAULT) + rng.uniform(-0.5, 0.5, (n, 7)), c(lo), c(hi))
         q_target[:, 6] = rng.uniform(float(lo[6]), float(hi[6]), n)
         pos, rot = panda_hand_pose(q_target)
-        return qpos, zeros(scale, (n, 7)), xp.concat([q_target, pos, matrix_to_quat(rot)], axis=1)
+        return qpos, zeros_like(scale, (n, 7)), xp.concat([q_target, pos, matrix_to_quat(rot)], axis=1)
 
     return Task(
         name="franka",
@@ -689,7 +587,7 @@ def humanoid_task(cpu_preset, paper_preset) -> Task:
         to_target = s.goal - s.qpos[:, :2]
         d_xy = xp.linalg.vector_norm(to_target, axis=1)
         heading_proj = xp.sum(forward * to_target, axis=1) / xp.clip(d_xy, 1e-9, None)
-        lo, hi = constant(s.qpos, joint_lo), constant(s.qpos, joint_hi)
+        lo, hi = constant_like(s.qpos, joint_lo), constant_like(s.qpos, joint_hi)
         joint_scaled = 2.0 * (s.qpos[:, 7:] - lo) / (hi - lo) - 1.0
         return rot, forward, to_target, d_xy, heading_proj, joint_scaled
 
@@ -744,7 +642,7 @@ def humanoid_task(cpu_preset, paper_preset) -> Task:
         # e_v = ||v_root||^2 + ||s_omega omega_root||^2 + sum ||s_q qdot||^2
         xp, (rot, _, _, d_xy, heading_proj, joint_scaled) = namespace(s.qpos), features(s)
         up_proj, dtype = rot[:, 2, 2], s.qpos.dtype
-        ctrl = s.ctrl if s.ctrl is not None else zeros(s.qpos, (s.qpos.shape[0], len(joint_lo)))
+        ctrl = s.ctrl if s.ctrl is not None else zeros_like(s.qpos, (s.qpos.shape[0], len(joint_lo)))
         gate = braking_gate(d_xy)
         heading = 0.5 * xp.clip(heading_proj / 0.8, None, 1.0)
         r_default_zo = (
@@ -781,10 +679,10 @@ def humanoid_task(cpu_preset, paper_preset) -> Task:
 
     def sample_initial(rng, n: int):
         distance, bearing = rng.uniform(0.75, 1.5, n), rng.uniform(-math.pi / 3, math.pi / 3, n)
-        xp, qpos = namespace(distance), zeros(distance, (n, model.nq))
+        xp, qpos = namespace(distance), zeros_like(distance, (n, model.nq))
         qpos[:, 2], qpos[:, 3] = stand_height, 1.0
         goal = xp.stack([distance * xp.cos(bearing), distance * xp.sin(bearing)], axis=1)
-        return qpos, zeros(distance, (n, model.nv)), goal
+        return qpos, zeros_like(distance, (n, model.nv)), goal
 
     return Task(
         name="humanoid",
@@ -839,10 +737,6 @@ TASKS: Dict[str, Task] = {
 # evaluations is inside LONG_STOP (Acrobot and the double cart pendulum at beta = 0, whose CPU-preset budget ends while
 # they still improve)
 LONG_BUDGET_STEPS = 300_000_000
-# The reproduction rule (docs/ppo_stabilize.md, Reported statistics): a seed reproduces "PPO stabilizes the task"
-# when its headline statistic has success rate >= RULE_SUCCESS and dwell >= RULE_DWELL s; the cpu-long stopping
-# rule applies the same thresholds to the median of the last STOP_WINDOW evaluations
-RULE_SUCCESS, RULE_DWELL = 0.9, 5.0
 LONG_STOP = dict(stop_success=RULE_SUCCESS, stop_dwell=RULE_DWELL)
 # --franka-target: the two reward variants of Franka Reach (Fig. 6), same targets and observation
 FRANKA_TARGETS = {"full": TASKS["franka"], "partial": franka_task("partial", TASKS["franka"].cpu_preset)}
@@ -867,127 +761,11 @@ def task_of(cfg: dict) -> Task:
 # (SAME_STEP autoreset, what PPO here uses: a finished env is reset inside step(), its last observation is in
 # info["final_obs"]; NEXT_STEP, for gymnasium's stateful vector wrappers: the step after the last one resets it).
 # ----------------------------------------------------------------------------------------------------------------
-class _ChunkWork:
-    """What the threads of one PhysicsThreads share (and all they hold, so that an unclosed PhysicsThreads can still
-    be garbage-collected): a mujoco.rollout and an MjData per thread, the current job and the next chunk's row."""
-
-    def __init__(self, model: mujoco.MjModel, num_envs: int, threads: int):
-        self.num_envs = num_envs
-        # about 4 chunks per thread (load balance for contacts); one thread: one call over all envs
-        self.chunk = num_envs if threads == 1 else -(-num_envs // (4 * threads))
-        self.rollouts = [mj_rollout.Rollout(nthread=0) for _ in range(threads)]  # 0: on the calling thread
-        self.datas = [mujoco.MjData(model) for _ in range(threads)]  # scratch, one per thread
-        self.models = [model] * num_envs
-        self.lock, self.next_row, self.job, self.errors, self.closed = threading.Lock(), 0, None, [], False
-        self.go = [threading.Event() for _ in range(threads - 1)]
-        self.done = [threading.Event() for _ in range(threads - 1)]
-
-    def run_chunks(self, k: int):
-        """Thread k takes the next chunk of envs until none is left."""
-        state, ctrl, nstep, state_out, sensor_out = self.job
-        while True:
-            with self.lock:
-                start = self.next_row
-                self.next_row += self.chunk
-            if start >= self.num_envs:
-                return
-            rows = slice(start, min(start + self.chunk, self.num_envs))
-            self.rollouts[k].rollout(
-                self.models[rows],
-                [self.datas[k]],
-                state[rows],
-                ctrl[rows],
-                control_spec=mujoco.mjtState.mjSTATE_CTRL,
-                skip_checks=True,
-                nstep=nstep,
-                state=state_out[rows],
-                sensordata=sensor_out[rows],
-            )
-
-    def helper(self, k: int):
-        """Helper thread k (threads 1..): one job per `go`, until closed."""
-        go, done = self.go[k - 1], self.done[k - 1]
-        while True:
-            go.wait()
-            go.clear()
-            if self.closed:
-                return
-            try:
-                self.run_chunks(k)
-            except BaseException as error:  # re-raised on the calling thread
-                self.errors.append(error)
-            finally:
-                done.set()
-
-    def stop_helpers(self):
-        self.closed = True
-        for go in self.go:
-            go.set()
-
-
-class PhysicsThreads:
-    """mujoco.rollout of every env for one control step, on the calling thread and `threads - 1` helper threads,
-    each running chunks of envs in turn until none is left (each env's physics is independent: the same numbers
-    as one call over all envs, tests/test_ppo_stabilize.py). Why not mujoco.rollout's own thread pool: its workers
-    sleep between calls and each call wakes them, which costs more the longer the loop works between calls
-    (docs/ppo_stabilize.md, Speed); here the caller starts at once and a helper that wakes late takes fewer chunks
-    (each step still waits for every helper to report done)."""
-
-    def __init__(self, model: mujoco.MjModel, num_envs: int, threads: int):
-        self.threads = max(1, min(threads, num_envs))
-        self._work = _ChunkWork(model, num_envs, self.threads)
-        self.datas = self._work.datas
-        self._helpers = [
-            threading.Thread(target=self._work.helper, args=(k,), daemon=True, name=f"physics-{k}")
-            for k in range(1, self.threads)
-        ]
-        for thread in self._helpers:
-            thread.start()
-
-    def step(self, state, ctrl, nstep: int, state_out, sensor_out):
-        """Physics of `nstep` substeps from `state` (N, nstate) under `ctrl` (N, nstep, nu), into the outputs
-        (N, nstep, ...); arrays C-contiguous, the outputs written in place."""
-        work = self._work
-        if work.closed:
-            raise RuntimeError("PhysicsThreads.step after close()")
-        if not (state_out.flags.c_contiguous and sensor_out.flags.c_contiguous):
-            raise ValueError("PhysicsThreads.step: the outputs must be C-contiguous (they are written in place)")
-        work.job, work.next_row, work.errors = (state, ctrl, nstep, state_out, sensor_out), 0, []
-        for go in work.go:
-            go.set()
-        try:
-            work.run_chunks(0)
-        finally:  # every helper has finished its chunks before step returns or raises, even on Ctrl-C
-            interrupted = None
-            for done in work.done:
-                while not done.is_set():
-                    try:
-                        done.wait()
-                    except KeyboardInterrupt as error:
-                        interrupted = error
-                done.clear()
-            if interrupted is not None:
-                raise interrupted
-        if work.errors:
-            raise work.errors[0]
-
-    def close(self):
-        if self._work.closed:
-            return
-        self._work.stop_helpers()
-        for thread in self._helpers:
-            thread.join()
-        for rollout in self._work.rollouts:
-            rollout.close()
-
-    def __del__(self):  # an env never closed: its helpers end with it
-        if hasattr(self, "_work"):
-            self._work.stop_helpers()
 
 
 class StabilizeVecEnv(gym.vector.VectorEnv):
     metadata = {"autoreset_mode": gym.vector.AutoresetMode.SAME_STEP}  # the default; an instance may choose another
-    tensor_io = False  # numpy in and out (the warp backend takes and returns torch tensors)
+    torch_arrays = False  # numpy in and out (the warp backend takes and returns torch tensors)
 
     def __init__(
         self,
@@ -1109,7 +887,7 @@ class StabilizeVecEnv(gym.vector.VectorEnv):
             qvel = self.state[:, 1 + m.nq : 1 + m.nq + m.nv]
             np.clip(qvel, -task.speed_limit, task.speed_limit, out=qvel)
         s = self.physics_state()
-        r0, e_v, success, parts = step_outcome(task, s)
+        r0, e_v, success, parts = task.step_outcome(s)
         e_v_used = e_v if self.velocity_cap is None else np.minimum(e_v, self.velocity_cap)
         reward = r0 - self.beta * e_v_used  # Table 1 / eq. 3: r_beta,c = r0 - beta * min(e_v, c)
         if diverged.any():  # only a non-finite state given to step() can leave non-finite values here
@@ -1186,7 +964,16 @@ def env_for(cfg: dict, num_envs: int, sim_threads: Optional[int] = None, seed: i
         import ppo_stabilize_warp
 
         return ppo_stabilize_warp.WarpVecEnv(
-            task, num_envs, cfg["obs"], cfg["beta"], cfg["velocity_cap"], seed=seed, device=device, gamma=cfg["gamma"]
+            task,
+            num_envs,
+            cfg["obs"],
+            cfg["beta"],
+            cfg["velocity_cap"],
+            seed=seed,
+            device=device,
+            gamma=cfg["gamma"],
+            deterministic=bool(cfg.get("deterministic")),
+            compile_env=bool(cfg.get("compile_env")),
         )
     return StabilizeVecEnv(
         task,
@@ -1200,14 +987,14 @@ def env_for(cfg: dict, num_envs: int, sim_threads: Optional[int] = None, seed: i
     )
 
 
-def host(x) -> np.ndarray:
+def to_numpy(x) -> np.ndarray:
     """A numpy array of an env output: itself (C backend) or the tensor copied to the host (warp backend)."""
     return x.cpu().numpy() if isinstance(x, torch.Tensor) else x
 
 
 def env_actions(env, action: torch.Tensor):
     """Actions as the env takes them: a numpy array (C backend) or the tensor on its device (warp backend)."""
-    return action if env.tensor_io else action.cpu().numpy()
+    return action if env.torch_arrays else action.cpu().numpy()
 
 
 # ----------------------------------------------------------------------------------------------------------------
@@ -1271,26 +1058,17 @@ class Agent(nn.Module):
     def action_std(self, mean):
         return self.std.clamp_min(1e-6).expand_as(mean)  # one row per action mean, as Normal(mean, std) holds it
 
-    def distribution(self, obs) -> torch.distributions.Normal:
-        mean = self.actor(self.normalizer(obs))
-        return torch.distributions.Normal(mean, self.action_std(mean))
+    def policy_mean(self, obs):
+        """The Gaussian policy's mean: the deterministic action of evaluation (eq. 7) and replays."""
+        return self.actor(self.normalizer(obs))
 
     def value(self, obs):
         return self.critic(self.normalizer(obs)).squeeze(-1)
 
     def mean_and_value(self, obs):
-        """The policy mean and the value from one normalization (the rollout step: its std is fixed per rollout)."""
+        """The policy mean and the value from one normalization (rollout and update; std is action_std(mean))."""
         x = self.normalizer(obs)
         return self.actor(x), self.critic(x).squeeze(-1)
-
-    def mean_std_value(self, obs):
-        """The policy Gaussian's mean and std and the value (the update's hot path: plain tensors, no distribution
-        object per call)."""
-        mean, value = self.mean_and_value(obs)
-        return mean, self.action_std(mean), value
-
-    def act_deterministic(self, obs):
-        return self.actor(self.normalizer(obs))
 
 
 def agent_for(cfg: dict, obs_dim: int, act_dim: int) -> Agent:
@@ -1303,25 +1081,6 @@ def agent_from_checkpoint(ckpt: dict, cfg: dict) -> Agent:
     agent = agent_for(cfg, ckpt["obs_dim"], ckpt["agent"]["std"].numel())
     agent.load_state_dict(ckpt["agent"])
     return agent.eval()
-
-
-SMALL_BATCH_ROWS = 512  # policy batches of up to this many rows run on one torch thread (torch_threads_for)
-
-
-@contextlib.contextmanager
-def torch_threads_for(rows: int):
-    """Per-step policy work on `rows` rows (rollout, evaluation): at a few hundred rows each op is microseconds of
-    work, and handing it to a second OpenMP thread costs more than it saves; on busy cores a descheduled worker stalls
-    the op for a scheduler tick.
-    So up to SMALL_BATCH_ROWS rows the block runs on one torch thread. The numbers are the same on one thread or two
-    (tests/test_identical_metrics.py); the update's minibatches keep --torch-threads."""
-    threads = torch.get_num_threads()
-    if rows <= SMALL_BATCH_ROWS:
-        torch.set_num_threads(1)
-    try:
-        yield
-    finally:
-        torch.set_num_threads(threads)
 
 
 # ----------------------------------------------------------------------------------------------------------------
@@ -1396,7 +1155,8 @@ def ppo_update(
     for _ in range(cfg["epochs"]):
         for mb in minibatches:
             obs, actions = mb["obs"], mb["actions"]
-            mean, std, values = agent.mean_std_value(obs)
+            mean, values = agent.mean_and_value(obs)
+            std = agent.action_std(mean)
             log_prob = gaussian_log_prob(actions, mean, std).sum(-1)
             entropy = gaussian_entropy(std).sum(-1)
             with torch.no_grad():  # KL(old || new), summed over action dims, mean over the minibatch (rsl_rl §24)
@@ -1446,72 +1206,20 @@ def success_metrics(inside: np.ndarray, dt: float) -> dict:
     }
 
 
-def better_evaluation(new: dict, best: Optional[dict]) -> bool:
-    """Does evaluation `new` replace `best` as the run's best (summary "best", best.pt)? Highest dwell wins; equal
-    dwells go to the higher success rate; a full tie keeps the earlier evaluation (strict >)."""
-    return best is None or (new["dwell"], new["success_rate"]) > (best["dwell"], best["success_rate"])
-
-
-# Run statistics (docs/ppo_stabilize.md, Reported statistics), each from a run's evaluations in iteration order
-PAPER_CHECKPOINTS = 16  # the paper's checkpoints: every 150 of 2299 iterations, the last included
-LAST_EVALUATIONS = 10  # the "last-10 median"
-STOP_WINDOW = 5  # the stopping rule reads the median of this many last evaluations
-
-
-def best_of(evaluations: List[dict]) -> Optional[dict]:
-    """The evaluation better_evaluation ranks first (None for none)."""
-    best = None
-    for e in evaluations:
-        best = e if better_evaluation(e, best) else best
-    return best
-
-
-def paper_cadence(evaluations: List[dict], k: int = PAPER_CHECKPOINTS) -> List[dict]:
-    """The k evaluations evenly spaced over the run, the first and the last included (all of them when fewer): the
-    positions round(linspace(0, n - 1, k)) of the list."""
-    n = len(evaluations)
-    positions = sorted({int(i) for i in np.round(np.linspace(0, n - 1, min(k, n)))}) if n else []
-    return [evaluations[i] for i in positions]
-
-
-def median_of_last(evaluations: List[dict], k: int) -> Optional[dict]:
-    """Per metric, the median over the last k evaluations (None for none)."""
-    last = evaluations[-k:]
-    if not last:
-        return None
-    return {key: float(np.median([e[key] for e in last])) for key in ("success_rate", "dwell", "occupancy")}
-
-
-def meets_rule(e: Optional[dict]) -> bool:
-    """The reproduction rule on one evaluation or statistic: success rate >= RULE_SUCCESS and dwell >= RULE_DWELL."""
-    return e is not None and e["success_rate"] >= RULE_SUCCESS and e["dwell"] >= RULE_DWELL
-
-
-def run_statistics(evaluations: List[dict]) -> dict:
-    """The reported statistics of a run: paper-cadence best (the headline), final, median of the last 10 and the
-    best over every evaluation (a secondary figure: a maximum over more noisy evaluations is biased upward)."""
-    return dict(
-        paper_cadence_best=best_of(paper_cadence(evaluations)),
-        final=evaluations[-1] if evaluations else None,
-        last10_median=median_of_last(evaluations, LAST_EVALUATIONS),
-        best_all=best_of(evaluations),
-    )
-
-
 @torch.no_grad()
 def evaluate(agent: Agent, env: StabilizeVecEnv, bank, device, action_clip: Optional[float]) -> dict:
     obs, _ = env.reset_to(*bank)
     outputs = []  # per step: the env's outputs that eq. 7 and the means need, in its array type
     with torch_threads_for(env.num_envs):  # a policy step on the bank's rows
         for _ in range(env.task.episode_steps):
-            action = agent.act_deterministic(torch.as_tensor(obs, device=device))
+            action = agent.policy_mean(torch.as_tensor(obs, device=device))
             if action_clip is not None:
                 action = action.clamp(-action_clip, action_clip)
             obs, _, terminated, _, info = env.step(env_actions(env, action))
             parts = list(info.get("success_parts", {}).values())
             outputs.append((info["success"], info["diverged"], terminated, info["r0"], info["e_v"], *parts))
-    stack = torch.stack if env.tensor_io else np.stack
-    success, diverged_at, terminated_at, r0_at, e_v_at, *parts_at = (host(stack(list(x))) for x in zip(*outputs))
+    stack = torch.stack if env.torch_arrays else np.stack
+    success, diverged_at, terminated_at, r0_at, e_v_at, *parts_at = (to_numpy(stack(list(x))) for x in zip(*outputs))
     part_names = list(info.get("success_parts", {}))
     inside, r0_sum, ev_sum, running_steps, part_sums = [], 0.0, 0.0, 0, {}
     # a diverged or terminated (fallen) trajectory is outside the set from then on; the env's autoreset restarts it,
@@ -1607,7 +1315,7 @@ def resolve_config(args: Args) -> dict:
     else:
         del cfg["franka_target"]  # absent, so the configs (and run names) of the other tasks are unchanged
     # absent unless set (or the preset's): every earlier run keeps its config and name
-    for key in ("speed_limit", "cart_damping", "stop_success", "stop_dwell"):
+    for key in ("speed_limit", "cart_damping", "stop_success", "stop_dwell", "deterministic", "compile_env"):
         if cfg[key] is None:
             del cfg[key]
     if cfg["sim"] == "mujoco":
@@ -1674,7 +1382,7 @@ def resolve_config(args: Args) -> dict:
 
 def config_argv(cfg: dict) -> list:
     """The ppo_stabilize.py flags that resolve to `cfg` (a resolved config, e.g. a run's config.json): every
-    field explicit, so that `--resume` of that run accepts them on any machine (results/long.py continue)."""
+    field explicit, so that `--resume` of that run accepts them on any machine (analysis/long_runs.py continue)."""
     argv = []
     for key, value in cfg.items():
         flag = "--" + key.replace("_", "-")
@@ -1693,100 +1401,6 @@ def default_run_name(cfg: dict) -> str:
     task += f"_damp{cfg['cart_damping']:g}" if "cart_damping" in cfg else ""
     task += f"_{cfg['sim']}" if "sim" in cfg else ""
     return f"{task}__beta{cfg['beta']:g}__cap{cap}__{cfg['obs']}__{cfg['preset']}__s{cfg['seed']}__{digest}"
-
-
-def atomic_torch_save(obj, path: str):
-    tmp = f"{path}.tmp{os.getpid()}"
-    torch.save(obj, tmp)
-    os.replace(tmp, path)
-
-
-def atomic_write_json(obj, path: str):
-    tmp = f"{path}.tmp{os.getpid()}"
-    with open(tmp, "w") as f:
-        json.dump(obj, f, indent=2, sort_keys=True)
-    os.replace(tmp, path)
-
-
-def output_dir_problem(path: str) -> Optional[str]:
-    """Why `path` cannot be an output folder (None: it is a writable directory or can be created), so that a bad
-    folder flag fails with one line before anything is written. Also used by probe_critic.py and sweep.py."""
-    if os.path.lexists(path):
-        if not os.path.isdir(path):
-            return "it exists and is not a directory"
-        return None if can_create_in(path) else "it is not writable"
-    parent = os.path.dirname(os.path.abspath(path))
-    while not os.path.lexists(parent):  # the nearest existing ancestor decides whether the folder can be made
-        parent = os.path.dirname(parent)
-    if not os.path.isdir(parent):
-        return f"{parent} is not a directory, so the folder cannot be created"
-    if not can_create_in(parent):
-        return f"{parent} is not writable, so the folder cannot be created"
-    return None
-
-
-def can_create_in(folder: str) -> bool:
-    """Can a file be created in this folder? Tried, not read off the permission bits (root passes os.access on
-    /proc and on read-only mounts); the probe file is removed at once."""
-    if not os.access(folder, os.W_OK | os.X_OK):
-        return False
-    import tempfile
-
-    try:
-        fd, probe = tempfile.mkstemp(dir=folder, prefix=".write_probe_")
-    except OSError:
-        return False
-    os.close(fd)
-    os.remove(probe)
-    return True
-
-
-def other_settings_problem(
-    out_dir: str, records: Tuple[str, ...], settings: dict, recorded: Optional[dict]
-) -> Optional[str]:
-    """Why writing records made with `settings` into `out_dir` would replace records made with other ones (None:
-    no such record there, or the same settings). `recorded`: the settings the folder's records were made with, None
-    where unknown. Keys only one side has are not compared (fields added since)."""
-    present = [n for n in records if os.path.exists(os.path.join(out_dir, n))]
-    if not present:
-        return None
-    if recorded is None:
-        return f"it holds {', '.join(present)} made with settings it does not record"
-    differing = sorted(k for k in set(settings) & set(recorded) if settings[k] != recorded[k])
-    if differing:
-        changes = ", ".join(f"{k}: {recorded[k]!r} -> {settings[k]!r}" for k in differing)
-        return f"it holds {', '.join(present)} made with other settings ({changes})"
-    return None
-
-
-def cpu_info(field: str) -> str:
-    """One field of /proc/cpuinfo's first processor ('vendor_id', 'model name'); 'unknown' where there is none."""
-    try:
-        with open("/proc/cpuinfo") as f:
-            return next((line.split(":", 1)[1].strip() for line in f if line.split(":")[0].strip() == field), "unknown")
-    except OSError:
-        return "unknown"
-
-
-def numerics_signature() -> str:
-    """What decides the last bits of this machine's float results: CPU vendor, numpy's enabled AVX512 extensions and
-    torch's CPU capability ('AuthenticAMD numpy:- torch:AVX2'). numpy and torch pick their SIMD kernels at run time,
-    so the same code and seed give other last bits on another kind of CPU: an exact resume, or a bit-identical
-    comparison with recorded numbers, holds between machines of one signature (tests/numerics.py, results/long.py)."""
-    vendor = cpu_info("vendor_id")
-    features = np._core._multiarray_umath.__cpu_features__
-    avx512 = ",".join(sorted(k for k, on in features.items() if on and k.startswith("AVX512"))) or "-"
-    return f"{vendor} numpy:{avx512} torch:{torch.backends.cpu.get_cpu_capability()}"
-
-
-def latest_checkpoint(run_dir: str) -> Optional[str]:
-    ckpt_dir = os.path.join(run_dir, "checkpoints")
-    if not os.path.isdir(ckpt_dir):
-        return None
-    names = [f for f in os.listdir(ckpt_dir) if f.startswith("model_") and f.endswith(".pt")]
-    if not names:
-        return None
-    return os.path.join(ckpt_dir, max(names, key=lambda f: int(f[6:-3])))
 
 
 def load_checkpoint(path: str, cfg: dict, flag: str = "--resume") -> dict:
@@ -1833,169 +1447,20 @@ def observation_dim(cfg: dict) -> int:
     return task.observe(s, cfg["obs"] == "full").shape[1]
 
 
-def truncate_log(path: str, last_iteration: int, key: str = "iteration"):
-    """On resume, drop log rows written after the checkpoint being resumed (they will be produced again)."""
-    if not os.path.exists(path):
-        return
-    with open(path) as f:
-        lines = f.readlines()
-    if lines and not lines[-1].endswith("\n"):  # a torn last write (disk full, power loss): produced again
-        lines = lines[:-1]
-    if path.endswith(".csv"):
-        header, rows = lines[:1], lines[1:]
-        col = header[0].strip().split(",").index(key) if header else 0
-        keep = header + [r for r in rows if int(r.split(",")[col]) <= last_iteration]
-    else:
-        keep = [r for r in lines if json.loads(r)[key] <= last_iteration]
-    with open(path + ".tmp", "w") as f:
-        f.writelines(keep)
-    os.replace(path + ".tmp", path)
-
-
-def set_aside_later_checkpoints(run_dir: str, ckpt: dict):
-    """Resuming from an older checkpoint: move the later ones (an abandoned branch) into a subfolder, never delete
-    them, and make best.pt the best of the branch being continued."""
-    ckpt_dir = os.path.join(run_dir, "checkpoints")
-    later = [
-        f
-        for f in os.listdir(ckpt_dir)
-        if f.startswith("model_") and f.endswith(".pt") and int(f[6:-3]) > ckpt["iteration"]
-    ]
-    if not later:
-        return
-    aside = os.path.join(ckpt_dir, f"abandoned_after_{ckpt['iteration']}_{int(time.time())}")
-    os.makedirs(aside)
-    for f in later + (["best.pt"] if os.path.exists(os.path.join(ckpt_dir, "best.pt")) else []):
-        os.replace(os.path.join(ckpt_dir, f), os.path.join(aside, f))
-    best_file = os.path.join(ckpt_dir, f"model_{ckpt['best']['iteration']}.pt") if ckpt["best"] else None
-    if best_file and os.path.exists(best_file):
-        atomic_torch_save(
-            torch.load(best_file, map_location="cpu", weights_only=False), os.path.join(ckpt_dir, "best.pt")
-        )
-    print(f"checkpoints after iteration {ckpt['iteration']} moved to {aside}")
-
-
-def resume_args(args: Args) -> Args:
-    """--resume RUN takes the run's own settings: the experiment fields of `args` become the recorded ones. A flag
-    given with another value than the recorded one is refused (one line: field: recorded -> given), except
-    --iterations (checked against what the run has done by prepare_run) and --sim."""
-    path = args.resume
-    if os.path.isdir(path):
-        path = latest_checkpoint(path) or path
-    try:
-        recorded = torch.load(path, map_location="cpu", weights_only=False)["config"]
-    except Exception:  # not a checkpoint: load_checkpoint gives the one-line reason
-        return args
-    may_change = ("iterations", "sim")
-    fields = {f.name: f.default for f in dataclasses.fields(Args) if f.name not in RUNTIME_FIELDS}
-    as_json = lambda v: json.loads(json.dumps(v))  # noqa: E731 (tuples and lists compare alike)
-    conflicts, values = [], {}
-    for name, default in fields.items():
-        kept = recorded.get(name, "mujoco" if name == "sim" else None)
-        given = getattr(args, name)
-        if name == "sim" or (name in may_change and given != default):  # --sim: the backend of this stretch
-            values[name] = given
-            continue
-        if given != default and as_json(given) != as_json(kept):
-            conflicts.append(f"{name}: {kept!r} -> {given!r}")
-        values[name] = tuple(kept) if name == "hidden" and kept is not None else kept
-    if conflicts:
-        raise ConfigError(
-            f"--resume {args.resume}: the run was made with other settings ({'; '.join(conflicts)}); give only "
-            "--iterations (above what it has done) or --sim, or none"
-        )
-    return dataclasses.replace(args, **values)
-
-
 def prepare_run(args: Args, cfg: dict):
-    """Decide the run folder and whether to resume. All checks happen before anything is written.
-    Returns (run_dir, checkpoint or None, finished_summary or None)."""
-    if args.resume is not None:
-        ckpt = load_checkpoint(args.resume, cfg)
-        run_dir = os.path.dirname(os.path.dirname(os.path.abspath(ckpt["path"])))
-        problem = output_dir_problem(run_dir)
-        if problem:
-            raise ConfigError(f"--resume {args.resume}: run folder {run_dir}: {problem}")
-        done = ckpt["iteration"] + 1
-        if cfg["iterations"] <= done and ckpt["path"] == latest_checkpoint(run_dir):
-            raise ConfigError(
-                f"--resume {args.resume}: the run has done {done} iterations; give --iterations above {done} to "
-                f"continue it (given {cfg['iterations']}); nothing changed"
-            )
-        return run_dir, ckpt, None
-    problem = output_dir_problem(args.runs_dir)
-    if problem:
-        raise ConfigError(
-            f"--runs-dir {args.runs_dir}: {problem}; give a writable directory, or one that can be created"
-        )
-    run_dir = os.path.join(args.runs_dir, args.run_name or default_run_name(cfg))
-    problem = output_dir_problem(run_dir)
-    if problem:
-        raise ConfigError(f"run folder {run_dir}: {problem}; choose another --run-name or --runs-dir")
-    config_path = os.path.join(run_dir, "config.json")
-    if os.path.exists(config_path):
-        with open(config_path) as f:
-            saved = json.load(f)
-        if saved != cfg:
-            differing = sorted(k for k in set(saved) | set(cfg) if saved.get(k) != cfg.get(k))
-            changes = "; ".join(f"{k}: {saved.get(k)!r} -> {cfg.get(k)!r}" for k in differing)
-            raise ConfigError(
-                f"run folder {run_dir} already exists with another config ({changes}); choose another --run-name "
-                "or use --resume"
-            )
-        summary_path = os.path.join(run_dir, "summary.json")
-        if os.path.exists(summary_path):
-            with open(summary_path) as f:
-                return run_dir, None, json.load(f)
-        found = latest_checkpoint(run_dir)
-        if found is not None:  # same experiment, interrupted: continue it
-            return run_dir, load_checkpoint(found, cfg), None
-    return run_dir, None, None
-
-
-def lock_run_folder(run_dir: str):
-    """One training process per run folder: a second one (the same command started again while the first still
-    runs) would resume from the same checkpoint, truncate the logs the first is appending to and interleave its own.
-    Takes an exclusive lock on <run_dir>/.lock, held until this process exits (the OS drops it on a crash)."""
-    os.makedirs(run_dir, exist_ok=True)
-    handle = open(os.path.join(run_dir, ".lock"), "a+")
-    try:
-        fcntl.flock(handle, fcntl.LOCK_EX | fcntl.LOCK_NB)
-    except OSError:
-        handle.seek(0)
-        pid = handle.read().strip() or "?"
-        handle.close()
-        raise ConfigError(
-            f"run folder {run_dir} is in use by another training process (pid {pid}); wait for it to finish or stop it"
-        ) from None
-    handle.seek(0)
-    handle.truncate()
-    handle.write(f"{os.getpid()}\n")
-    handle.flush()
-    return handle
+    """The run folder and whether to resume, decided before anything is written (stabilize_utils.run_folder):
+    (run_dir, checkpoint or None, finished summary or None)."""
+    name = args.run_name or default_run_name(cfg)
+    return prepare_run_folder(args.resume, args.runs_dir, name, cfg, lambda path: load_checkpoint(path, cfg))
 
 
 # ----------------------------------------------------------------------------------------------------------------
 # Training
 # ----------------------------------------------------------------------------------------------------------------
-METRIC_FIELDS = [
-    "iteration",
-    "env_steps",
-    "wall_s",
-    "sps",
-    "mean_return",
-    "mean_episode_r0",
-    "mean_r0",
-    "mean_e_v",
-    "policy_loss",
-    "value_loss",
-    "entropy",
-    "kl",
-    "clip_fraction",
-    "learning_rate",
-    "action_std",
-    "diverged_total",
-]
+METRIC_FIELDS = (  # metrics.csv's columns
+    "iteration env_steps wall_s sps mean_return mean_episode_r0 mean_r0 mean_e_v "
+    "policy_loss value_loss entropy kl clip_fraction learning_rate action_std diverged_total"
+).split()
 
 
 def rollout_storage(T: int, N: int, obs_dim: int, act_dim: int, device) -> Dict[str, torch.Tensor]:
@@ -2035,8 +1500,8 @@ def collect_rollout(
             outputs.append((reward, terminated, truncated, info["r0"], info["e_v"]))
         last_values = agent.value(obs_t)
     # one stack and (warp) one device-to-host copy per output, then the episode bookkeeping step by step
-    stack = torch.stack if env.tensor_io else np.stack
-    rewards, terminated_all, truncated_all, r0_all, e_v_all = (host(stack(list(x))) for x in zip(*outputs))
+    stack = torch.stack if env.torch_arrays else np.stack
+    rewards, terminated_all, truncated_all, r0_all, e_v_all = (to_numpy(stack(list(x))) for x in zip(*outputs))
     episode_return, episode_r0 = episode_sums  # views
     r0_sum, ev_sum, finished_returns, finished_r0 = 0.0, 0.0, [], []
     for t in range(T):
@@ -2078,22 +1543,19 @@ def collect_rollout(
     return obs_t, batch, stats
 
 
+def has_stopping_rule(cfg: dict) -> bool:
+    """Does the run stop early (--stop-success / --stop-dwell, set by cpu-long)? The keys are in a config only then,
+    so that the configs and run names of the other runs stay as they were."""
+    return "stop_success" in cfg
+
+
 def stop_rule_met(cfg: dict, evaluations: List[dict]) -> bool:
     """The stopping rule of --stop-success / --stop-dwell (cpu-long): the median success rate and the median dwell of
     the last STOP_WINDOW evaluations reach both (a single evaluation, noisy, would report its own threshold)."""
-    if "stop_success" not in cfg or len(evaluations) < STOP_WINDOW:
+    if not has_stopping_rule(cfg) or len(evaluations) < STOP_WINDOW:
         return False
     median = median_of_last(evaluations, STOP_WINDOW)
     return median["success_rate"] >= cfg["stop_success"] and median["dwell"] >= cfg["stop_dwell"]
-
-
-def read_evaluations(run_dir: str) -> List[dict]:
-    """The run's evaluations so far, from eval.jsonl, in iteration order."""
-    path = os.path.join(run_dir, "eval.jsonl")
-    if not os.path.exists(path):
-        return []
-    with open(path) as f:
-        return sorted((json.loads(line) for line in f if line.strip()), key=lambda e: e["iteration"])
 
 
 def test_bank_evaluation(cfg: dict, run_dir: str, final_iteration: int, sim_threads=None, device="cpu") -> dict:
@@ -2124,47 +1586,56 @@ def test_bank_evaluation(cfg: dict, run_dir: str, final_iteration: int, sim_thre
     return out
 
 
-def checkpoint_state(
-    agent,
-    optimizer,
-    generator,
-    env,
-    device,
-    cfg,
-    it,
-    lr,
-    best,
-    last_eval,
-    wall_s,
-    env_steps,
-    returns_window,
-    episode_sums,
-) -> dict:
+@dataclass
+class LoopState:
+    """The training loop's counters besides networks, optimizer and env: what a checkpoint saves with them."""
+
+    learning_rate: float
+    iteration: int = -1  # the last finished iteration
+    best: Optional[dict] = None  # the best evaluation so far (is_better_evaluation)
+    wall_s: float = 0.0  # wall-clock before this process started (a resumed run's earlier stretches)
+    env_steps: int = 0
+    returns_window: List[float] = dataclasses.field(default_factory=list)  # the last 100 finished episodes' returns
+    episode_sums: Optional[np.ndarray] = None  # (2, N): each env's running return and r0 sum of its current episode
+    last_eval: Optional[dict] = None
+    evaluations: List[dict] = dataclasses.field(default_factory=list)
+
+
+def checkpoint_state(agent, optimizer, generator, env, device, cfg, loop: LoopState, wall_s: float) -> dict:
     """Everything a resume needs to continue exactly: networks, optimizer, learning rate, the env's physics state
     and RNG, torch's RNGs (sampling, minibatch order), the episode bookkeeping and the best evaluation so far."""
     return dict(
         agent=agent.state_dict(),
         optimizer=optimizer.state_dict(),
-        learning_rate=lr,
-        iteration=it,
+        learning_rate=loop.learning_rate,
+        iteration=loop.iteration,
         config=cfg,
         obs_dim=env.single_observation_space.shape[0],
-        best=best,
+        best=loop.best,
         wall_s=wall_s,
-        env_steps=env_steps,
-        returns_window=returns_window,
-        episode_sums=episode_sums.copy(),
+        env_steps=loop.env_steps,
+        returns_window=loop.returns_window,
+        episode_sums=loop.episode_sums.copy(),
         generator=generator.get_state(),
         torch_rng=torch.get_rng_state(),
         env=env.snapshot(),
-        eval=last_eval,
+        eval=loop.last_eval,
         cuda_rng=torch.cuda.get_rng_state(device) if device.type == "cuda" else None,
     )
 
 
-def restore_checkpoint(ckpt: dict, agent, optimizer, generator, env, device):
-    """The inverse of checkpoint_state: loads the state in place and returns the loop's counters (learning rate,
-    next iteration, best, wall-clock and env steps so far, the return window, the episode sums)."""
+def start_or_resume(run_dir: str, ckpt: Optional[dict], cfg: dict, agent, optimizer, generator, env, device):
+    """A fresh start (reset envs, randomized episode clocks, no logs) or the inverse of checkpoint_state (the logs
+    truncated to the checkpoint, later checkpoints set aside). Returns the loop state and the first observation."""
+    os.makedirs(os.path.join(run_dir, "checkpoints"), exist_ok=True)
+    if ckpt is None:
+        obs, _ = env.reset()
+        env.randomize_episode_clock()
+        for name in ("metrics.csv", "eval.jsonl"):  # no checkpoint: nothing to keep from an earlier attempt
+            if os.path.exists(os.path.join(run_dir, name)):
+                os.remove(os.path.join(run_dir, name))
+        loop = LoopState(cfg["learning_rate"], episode_sums=np.zeros((2, cfg["num_envs"])))
+        return loop, torch.as_tensor(obs, device=device)
     agent.load_state_dict(ckpt["agent"])
     optimizer.load_state_dict(ckpt["optimizer"])
     generator.set_state(ckpt["generator"])
@@ -2172,281 +1643,111 @@ def restore_checkpoint(ckpt: dict, agent, optimizer, generator, env, device):
     if device.type == "cuda" and ckpt.get("cuda_rng") is not None:
         torch.cuda.set_rng_state(ckpt["cuda_rng"], device)
     env.restore(ckpt["env"])
-    return (
-        ckpt["learning_rate"],
-        ckpt["iteration"] + 1,
-        ckpt["best"],
-        ckpt["wall_s"],
-        ckpt["env_steps"],
-        ckpt["returns_window"],
-        ckpt["episode_sums"],
+    obs = env.observe()
+    for name in ("metrics.csv", "eval.jsonl"):
+        truncate_log(os.path.join(run_dir, name), ckpt["iteration"])
+    set_aside_later_checkpoints(run_dir, ckpt)
+    print(f"resuming {run_dir} from iteration {ckpt['iteration']} ({ckpt['path']})")
+    loop = LoopState(
+        ckpt["learning_rate"], ckpt["iteration"], ckpt["best"], ckpt["wall_s"], ckpt["env_steps"],
+        ckpt["returns_window"], ckpt["episode_sums"], ckpt["eval"], read_evaluations(run_dir),
+    )  # fmt: skip
+    return loop, torch.as_tensor(obs, device=device)
+
+
+def iteration_row(loop: LoopState, rollout: dict, losses: dict, agent, env, wall_s: float, sps: float) -> dict:
+    """metrics.csv's row of the iteration just finished; mean_return is eq. appendix_mean_return over the episodes
+    that finished in it (NaN when none did)."""
+    finished, finished_r0, T = rollout["finished_returns"], rollout["finished_r0"], len(rollout["returns"])
+    return dict(
+        iteration=loop.iteration,
+        env_steps=loop.env_steps,
+        wall_s=round(wall_s, 2),
+        sps=round(sps),
+        mean_return=float(np.mean(finished)) if finished else float("nan"),
+        mean_episode_r0=float(np.mean(finished_r0)) if finished_r0 else float("nan"),
+        mean_r0=rollout["r0_sum"] / T,
+        mean_e_v=rollout["e_v_sum"] / T,
+        learning_rate=loop.learning_rate,
+        action_std=agent.std.mean().item(),
+        diverged_total=env.diverged_total,
+        **losses,
     )
 
 
-class StopRequest:
-    """SIGINT (Ctrl-C) or SIGTERM during training: the current iteration finishes and is checkpointed, then the run
-    stops (exit status 128 + the signal); a second signal stops at once."""
+class IterationTrace(NamedTuple):
+    """What train(..., on_iteration) reports after each iteration's update (analysis and benchmark programs)."""
 
-    def __init__(self):
-        self.signum, self.previous = None, {}
-
-    def __enter__(self):
-        if threading.current_thread() is threading.main_thread():
-            for sig in (signal.SIGINT, signal.SIGTERM):
-                self.previous[sig] = signal.signal(sig, self.request)
-        return self
-
-    def request(self, signum, frame):
-        if self.signum is not None:
-            raise KeyboardInterrupt
-        self.signum = signum
-
-    def __exit__(self, *exc):
-        for sig, handler in self.previous.items():
-            signal.signal(sig, handler)
+    iteration: int
+    batch: Dict[str, torch.Tensor]  # collect_rollout's flat batch
+    rollout_stats: dict  # collect_rollout's rollout statistics
+    collect_s: float  # wall-clock seconds of collect_rollout
+    physics_s: float  # of which inside the MuJoCo calls (env.physics_s)
+    update_s: float  # wall-clock seconds of ppo_update
 
 
-def train(args: Args, cfg: dict, run_dir: str, ckpt: Optional[dict]) -> dict:
-    from torch.utils.tensorboard import SummaryWriter
-
-    device = torch.device(args.device)
-    threads = os.cpu_count() or 1
-    torch.set_num_threads(args.torch_threads or threads)
+def train(args: Args, cfg: dict, run_dir: str, ckpt: Optional[dict], on_iteration=None) -> dict:
+    """The PPO loop (rsl_rl's OnPolicyRunner.learn): rollout, update, log; every checkpoint_interval iterations and
+    at the last, an evaluation (eq. 7) on the selection bank and a checkpoint. SIGINT / SIGTERM finish the current
+    iteration and checkpoint it. Returns the summary (or dict(interrupted=signal, iteration=last finished))."""
+    device, T, N = torch.device(args.device), cfg["num_steps"], cfg["num_envs"]
+    torch.set_num_threads(args.torch_threads or os.cpu_count() or 1)
     torch.manual_seed(cfg["seed"])
-    env = env_for(cfg, cfg["num_envs"], args.sim_threads, seed=cfg["seed"], device=device)
+    env = env_for(cfg, N, args.sim_threads, seed=cfg["seed"], device=device)
     bank = eval_bank(task_of(cfg), cfg["eval_bank_size"])
     eval_env = env_for(cfg, cfg["eval_bank_size"], args.sim_threads, device=device)
     obs_dim, act_dim = env.single_observation_space.shape[0], env.single_action_space.shape[0]
     agent = agent_for(cfg, obs_dim, act_dim).to(device)
     optimizer = torch.optim.Adam(agent.parameters(), lr=cfg["learning_rate"])
     generator = torch.Generator().manual_seed(cfg["seed"])
-    lr, start_it, best, wall_offset, env_steps = cfg["learning_rate"], 0, None, 0.0, 0
-    returns_window, evaluations = [], []
-    episode_sums = np.zeros((2, cfg["num_envs"]))  # running return and r0 sum of each env's current episode
-    os.makedirs(os.path.join(run_dir, "checkpoints"), exist_ok=True)
-    if ckpt is not None:
-        lr, start_it, best, wall_offset, env_steps, returns_window, episode_sums = restore_checkpoint(
-            ckpt, agent, optimizer, generator, env, device
-        )
-        obs = env.observe()
-        for name in ("metrics.csv", "eval.jsonl"):
-            truncate_log(os.path.join(run_dir, name), ckpt["iteration"])
-        set_aside_later_checkpoints(run_dir, ckpt)
-        evaluations = read_evaluations(run_dir)
-        print(f"resuming {run_dir} from iteration {ckpt['iteration']} ({ckpt['path']})")
-    else:
-        obs, _ = env.reset()
-        env.randomize_episode_clock()
-        for name in ("metrics.csv", "eval.jsonl"):  # no checkpoint: nothing to keep from an earlier attempt
-            if os.path.exists(os.path.join(run_dir, name)):
-                os.remove(os.path.join(run_dir, name))
-    atomic_write_json(cfg, os.path.join(run_dir, "config.json"))
-    writer = SummaryWriter(run_dir, purge_step=start_it if ckpt is not None else None)
-    if ckpt is None:
-        writer.add_text("config", "|key|value|\n|-|-|\n" + "\n".join(f"|{k}|{v}|" for k, v in cfg.items()))
-    new_csv = not os.path.exists(os.path.join(run_dir, "metrics.csv"))
-    metrics_file = open(os.path.join(run_dir, "metrics.csv"), "a", newline="")
-    metrics_csv = csv.DictWriter(metrics_file, fieldnames=METRIC_FIELDS, lineterminator="\n")  # as truncate_log writes
-    if new_csv:
-        metrics_csv.writeheader()
-
-    T, N = cfg["num_steps"], cfg["num_envs"]
-    buf = rollout_storage(T, N, obs_dim, act_dim, device)
-    last_eval = None
-    bar = None
-    if args.progress:
-        from tqdm import tqdm
-
-        bar = tqdm(total=cfg["iterations"], initial=start_it, desc=cfg["task"], dynamic_ncols=True)
-    obs_t = torch.as_tensor(obs, device=device)
-    start_time = time.time()
-    it = start_it - 1
+    loop, obs_t = start_or_resume(run_dir, ckpt, cfg, agent, optimizer, generator, env, device)
+    log = RunLog(run_dir, cfg, METRIC_FIELDS, None if ckpt is None else ckpt["iteration"], args.progress)
+    buf, start_time, wall_before = rollout_storage(T, N, obs_dim, act_dim, device), time.time(), loop.wall_s
     with StopRequest() as stop:  # SIGINT / SIGTERM: finish and checkpoint this iteration, then stop
-        for it in range(start_it, cfg["iterations"]):
-            if stop_rule_met(cfg, evaluations):  # cpu-long: the last evaluations are good enough (also on resume)
-                it -= 1
+        for it in range(loop.iteration + 1, cfg["iterations"]):
+            if stop_rule_met(cfg, loop.evaluations):  # cpu-long: the last evaluations are good enough (also on resume)
                 break
             it_start, physics_before = time.time(), env.physics_s
-            obs_t, batch, rollout = collect_rollout(agent, env, obs_t, buf, episode_sums, cfg, device)
-            r0_acc, ev_acc = rollout["r0_sum"], rollout["e_v_sum"]
-            finished_returns, finished_r0 = rollout["finished_returns"], rollout["finished_r0"]
-            lr, stats = ppo_update(agent, optimizer, batch, cfg, lr, generator)
-            env_steps += T * N
-
-            # --- logging: eq. appendix_mean_return over the episodes finished in this iteration ---
-            returns_window = (returns_window + finished_returns)[-100:]
-            now = time.time()
-            row = dict(
-                iteration=it,
-                env_steps=env_steps,
-                wall_s=round(wall_offset + now - start_time, 2),
-                sps=round(T * N / (now - it_start)),
-                mean_return=float(np.mean(finished_returns)) if finished_returns else float("nan"),
-                mean_episode_r0=float(np.mean(finished_r0)) if finished_r0 else float("nan"),
-                mean_r0=r0_acc / T,
-                mean_e_v=ev_acc / T,
-                learning_rate=lr,
-                action_std=agent.std.mean().item(),
-                diverged_total=env.diverged_total,
-                **stats,
-            )
-            log_iteration(writer, metrics_csv, metrics_file, row, 1e3 * (env.physics_s - physics_before) / T)
-
-            # --- checkpoint + evaluation: every checkpoint_interval iterations and at the last one; a checkpoint alone
-            # when a signal asks the run to stop between them ---
-            evaluation_due = it % cfg["checkpoint_interval"] == 0 or it == cfg["iterations"] - 1
-            if evaluation_due:
+            obs_t, batch, rollout = collect_rollout(agent, env, obs_t, buf, loop.episode_sums, cfg, device)
+            collected = time.time()
+            loop.learning_rate, losses = ppo_update(agent, optimizer, batch, cfg, loop.learning_rate, generator)
+            now, physics_s = time.time(), env.physics_s - physics_before
+            loop.iteration, loop.env_steps = it, loop.env_steps + T * N
+            loop.returns_window = (loop.returns_window + rollout["finished_returns"])[-100:]
+            wall_s, sps = wall_before + now - start_time, T * N / (now - it_start)
+            row = iteration_row(loop, rollout, losses, agent, env, wall_s, sps)
+            log.log_iteration(row, 1e3 * physics_s / T)
+            if on_iteration is not None:
+                on_iteration(IterationTrace(it, batch, rollout, collected - it_start, physics_s, now - collected))
+            evaluation, is_best = None, False
+            if it % cfg["checkpoint_interval"] == 0 or it == cfg["iterations"] - 1:
                 agent.eval()
-                last_eval = evaluate(agent, eval_env, bank, device, cfg["action_clip"])
+                evaluation = evaluate(agent, eval_env, bank, device, cfg["action_clip"])
                 agent.train()
-                last_eval.update(iteration=it, env_steps=env_steps, wall_s=row["wall_s"])
-                evaluations.append(last_eval)
-                is_best = better_evaluation(last_eval, best)
-                best = dict(last_eval) if is_best else best
-            if evaluation_due or stop.signum is not None:
-                state = checkpoint_state(
-                    agent,
-                    optimizer,
-                    generator,
-                    env,
-                    device,
-                    cfg,
-                    it,
-                    lr,
-                    best,
-                    last_eval,
-                    row["wall_s"],
-                    env_steps,
-                    returns_window,
-                    episode_sums,
-                )
-                if evaluation_due:
-                    log_evaluation(writer, run_dir, last_eval, state, is_best)
-                else:
-                    atomic_torch_save(state, os.path.join(run_dir, "checkpoints", f"model_{it}.pt"))
+                evaluation.update(iteration=it, env_steps=loop.env_steps, wall_s=row["wall_s"])
+                is_best = is_better_evaluation(evaluation, loop.best)
+                loop.last_eval, loop.best = evaluation, dict(evaluation) if is_best else loop.best
+                loop.evaluations.append(evaluation)
+            if evaluation is not None or stop.signum is not None:  # between evaluations: a checkpoint for the signal
+                state = checkpoint_state(agent, optimizer, generator, env, device, cfg, loop, row["wall_s"])
+                log.log_checkpoint(state, evaluation, is_best)
             if stop.signum is not None:
                 break
-            if bar is not None:
-                post = dict(sps=row["sps"], ret=f"{np.mean(returns_window):.1f}" if returns_window else "-")
-                if last_eval is not None:
-                    post.update(dwell=f"{last_eval['dwell']:.2f}s", succ=f"{last_eval['success_rate']:.2f}")
-                bar.set_postfix(post)
-                bar.update(1)
-    if bar is not None:
-        bar.close()
-    if stop.signum is not None:
-        metrics_file.close()
-        writer.close()
-        env.close()
-        eval_env.close()
-        return dict(interrupted=stop.signum, iteration=it)
-    if args.capture_video:
-        capture_videos(run_dir, writer, it, best["iteration"])
-    metrics_file.close()
-    writer.close()
+            log.show_progress(row, loop)
     env.close()
     eval_env.close()
-    if last_eval is None:  # nothing ran (resumed at the end): use the last checkpoint's evaluation
-        last_eval = ckpt["eval"] if ckpt is not None else None
-    summary = run_summary(
-        cfg, env_steps, wall_offset + time.time() - start_time, last_eval, best, it, env.diverged_total, run_dir, device
-    )
-    if "stop_success" in cfg:  # cpu-long: did the stopping rule end the run
-        summary["stop_rule_met"] = stop_rule_met(cfg, evaluations)
-    if last_eval is not None:
-        summary.update(test_bank_evaluation(cfg, run_dir, last_eval["iteration"], args.sim_threads, device))
-    atomic_write_json(summary, os.path.join(run_dir, "summary.json"))
-    return summary
+    if stop.signum is not None:
+        log.close()
+        return dict(interrupted=stop.signum, iteration=loop.iteration)
+    return finish_run(args, cfg, run_dir, loop, wall_before + time.time() - start_time, env.diverged_total, log)
 
 
-VIDEO_STARTS, VIDEO_SIZE = 4, (320, 240)  # --capture-video: bank states per video, frame width and height
-
-
-def render_video(ckpt_path: str, path: str, label: str) -> bool:
-    """play.py renders one checkpoint into a temporary file, then moved to `path`; False (and one line) if not."""
-    import subprocess
-    import tempfile
-
-    with tempfile.TemporaryDirectory() as tmp:
-        out = os.path.join(tmp, "video.mp4")
-        cmd = [
-            sys.executable,
-            os.path.join(os.path.dirname(os.path.abspath(__file__)), "play.py"),
-            ckpt_path,
-            "--num-starts",
-            str(VIDEO_STARTS),
-            "--width",
-            str(VIDEO_SIZE[0]),
-            "--height",
-            str(VIDEO_SIZE[1]),
-            "--out",
-            out,
-        ]
-        done = subprocess.run(cmd, capture_output=True, text=True)
-        if done.returncode != 0 or not os.path.exists(out):
-            reason = (done.stderr.strip().splitlines() or ["no output"])[-1]
-            print(f"--capture-video: no {label} video ({reason})", file=sys.stderr)
-            return False
-        shutil.move(out, path)
-    return True
-
-
-def capture_videos(run_dir: str, writer, final_iteration: int, best_iteration: int):
-    """--capture-video: play.py renders the final and the best checkpoint in its own process (it sets up headless
-    OpenGL before importing mujoco, which this process has imported already) into a temporary file, which is then
-    moved into <run>/videos/; a filmstrip of 8 frames of each goes to TensorBoard. A failure (e.g. no OpenGL) is
-    reported in one line and leaves the finished run as it is. When best and final are one checkpoint, it is rendered
-    once."""
-    final = (os.path.join(run_dir, "checkpoints", f"model_{final_iteration}.pt"), final_iteration)
-    best = (os.path.join(run_dir, "checkpoints", "best.pt"), best_iteration)
-    os.makedirs(os.path.join(run_dir, "videos"), exist_ok=True)
-    for label, (ckpt_path, it) in (("final", final), ("best", best)):
-        if not os.path.exists(ckpt_path):
-            continue
-        path = os.path.join(run_dir, "videos", f"{label}_it{it}.mp4")
-        rendered = os.path.join(run_dir, "videos", f"final_it{final_iteration}.mp4")
-        if label == "best" and it == final_iteration and os.path.exists(rendered):  # the same checkpoint: once
-            shutil.copy2(rendered, path)
-        elif not render_video(ckpt_path, path, label):
-            continue
-        import imageio.v3 as iio
-
-        frames = iio.imread(path)  # (frames, H, W, 3) uint8
-        strip = np.concatenate(list(frames[np.linspace(0, len(frames) - 1, 8).astype(int)]), axis=1)
-        writer.add_image(f"video/{label}", strip, it, dataformats="HWC")
-        print(f"--capture-video: {path} ({len(frames)} frames)")
-
-
-def log_iteration(writer, metrics_csv, metrics_file, row: dict, physics_ms_per_step: float):
-    """One metrics.csv row and the iteration's TensorBoard scalars (docs/ppo_stabilize.md, Logged metrics)."""
-    it = row["iteration"]
-    metrics_csv.writerow({k: row[k] for k in METRIC_FIELDS})
-    metrics_file.flush()
-    for key in ("mean_return", "mean_episode_r0", "mean_r0", "mean_e_v"):
-        if math.isfinite(row[key]):
-            writer.add_scalar(f"train/{key}", row[key], it)
-    for key in ("policy_loss", "value_loss", "entropy", "kl", "clip_fraction"):
-        writer.add_scalar(f"loss/{key}", row[key], it)
-    writer.add_scalar("train/learning_rate", row["learning_rate"], it)
-    writer.add_scalar("train/action_std", row["action_std"], it)
-    writer.add_scalar("perf/sps", row["sps"], it)
-    writer.add_scalar("perf/physics_ms_per_step", physics_ms_per_step, it)  # inside the MuJoCo calls
-    writer.add_scalar("perf/diverged_total", row["diverged_total"], it)
-
-
-def log_evaluation(writer, run_dir: str, evaluation: dict, state: dict, is_best: bool):
-    """An evaluation's scalars and eval.jsonl line, and its checkpoint (also as best.pt when it is the best)."""
-    it = evaluation["iteration"]
-    for key in ("success_rate", "dwell", "occupancy", "mean_r0", "mean_e_v"):
-        writer.add_scalar(f"eval/{key}", evaluation[key], it)
-    with open(os.path.join(run_dir, "eval.jsonl"), "a") as f:
-        f.write(json.dumps(evaluation) + "\n")
-    atomic_torch_save(state, os.path.join(run_dir, "checkpoints", f"model_{it}.pt"))
-    if is_best:
-        atomic_torch_save(state, os.path.join(run_dir, "checkpoints", "best.pt"))
-
-
-def run_summary(cfg, env_steps, wall_s, final, best, last_iteration, diverged_total, run_dir, device) -> dict:
+def finish_run(args: Args, cfg: dict, run_dir: str, loop: LoopState, wall_s: float, diverged_total: int, log) -> dict:
+    """The end of a finished run: its videos (--capture-video), then summary.json: the final and the best
+    evaluation, and both checkpoints replayed on the held-out test bank."""
+    if args.capture_video:
+        capture_videos(run_dir, log.writer, loop.iteration, loop.best["iteration"])
+    log.close()
     summary = dict(
         task=cfg["task"],
         franka_target=cfg.get("franka_target"),
@@ -2456,70 +1757,39 @@ def run_summary(cfg, env_steps, wall_s, final, best, last_iteration, diverged_to
         preset=cfg["preset"],
         seed=cfg["seed"],
         iterations=cfg["iterations"],
-        env_steps=env_steps,
+        env_steps=loop.env_steps,
         wall_s=wall_s,
-        final=final,
-        best=best,
+        final=loop.last_eval,
+        best=loop.best,
         diverged_total=diverged_total,
         run_name=os.path.basename(os.path.normpath(run_dir)),
         machine=machine_description(),
-        device=str(device),
+        device=str(torch.device(args.device)),
         sim=cfg.get("sim", "mujoco"),
     )
-    if "stop_success" in cfg:  # cpu-long: the iteration it ended at (stop_rule_met: set by train)
-        summary.update(last_iteration=last_iteration)
+    if has_stopping_rule(cfg):  # cpu-long: the iteration it ended at, and whether the stopping rule ended it
+        summary.update(last_iteration=loop.iteration, stop_rule_met=stop_rule_met(cfg, loop.evaluations))
+    if loop.last_eval is not None:
+        summary.update(test_bank_evaluation(cfg, run_dir, loop.last_eval["iteration"], args.sim_threads, args.device))
+    atomic_write_json(summary, os.path.join(run_dir, "summary.json"))
     return summary
 
 
-def machine_description() -> str:
-    import platform
-
-    return (
-        f"{platform.machine()} {platform.processor() or ''} {os.cpu_count()} cores, torch {torch.__version__}, "
-        f"mujoco {mujoco.__version__}".replace("  ", " ")
-    )
-
-
-def print_summary(summary: dict, run_dir: str):
-    f, b = summary["final"], summary["best"]
-    print(
-        f"{summary['task']} beta={summary['beta']:g} cap={summary['velocity_cap']} obs={summary['obs']} "
-        f"seed={summary['seed']}: {summary['env_steps']:,} env steps in {summary['wall_s']:.0f} s"
-    )
-    for name, e in (
-        ("final", f),
-        ("best", b),
-        ("final on the test bank", summary.get("final_test")),
-        ("best on the test bank", summary.get("best_test")),
-    ):
-        if e is not None:
-            print(
-                f"  {name:22s} (it {e['iteration']}): success rate {e['success_rate']:.3f}, dwell {e['dwell']:.2f} s, "
-                f"occupancy {e['occupancy']:.3f}"
-            )
-    print(f"  run folder: {run_dir}")
-
-
-def main(argv=None) -> int:
+def main(argv=None, on_iteration=None) -> int:
+    """The command line; on_iteration: see train."""
     args = parse_cli(Args, argv)
     try:
         if args.resume is not None:
-            args = resume_args(args)
+            args = recorded_settings(args, RUNTIME_FIELDS, may_change=("iterations",), as_given=("sim",))
         cfg = resolve_config(args)
-        try:
-            device = torch.device(args.device)
-        except RuntimeError:
-            raise ConfigError(f"--device {args.device!r} is not a torch device (e.g. cpu, cuda, cuda:0)") from None
-        if device.type == "cuda" and not torch.cuda.is_available():
-            raise ConfigError(f"--device {args.device}: CUDA is not available on this machine; use --device cpu")
-        if device.type == "cuda" and (device.index or 0) >= torch.cuda.device_count():
-            raise ConfigError(f"--device {args.device}: this machine has {torch.cuda.device_count()} CUDA device(s)")
-        if device.type not in ("cpu", "cuda"):
-            raise ConfigError(f"--device {args.device}: only cpu and cuda are supported")
-        if cfg.get("sim") == "warp":  # installed, and able to run the task's model
+        if cfg.get("sim") == "warp":  # installed, with a device it can run on, and able to run the task's model
             import ppo_stabilize_warp
 
-            ppo_stabilize_warp.load_model(task_of(cfg), device)
+            device = ppo_stabilize_warp.check_device(args.device)  # names what is missing: CUDA torch, driver, GPU
+            ppo_stabilize_warp.load_model(task_of(cfg), device, bool(cfg.get("deterministic")))
+        elif args.resume is None and (cfg.get("deterministic") is not None or cfg.get("compile_env") is not None):
+            raise ConfigError("--deterministic and --compile-env are for --sim warp (the C backend is deterministic)")
+        torch_device(args.device)
         run_dir, ckpt, finished = prepare_run(args, cfg)
         if finished is None:
             run_lock = lock_run_folder(run_dir)  # noqa: F841 (held until exit)
@@ -2532,7 +1802,7 @@ def main(argv=None) -> int:
         print(f"run already finished with this config: {run_dir} (summary.json); nothing to do")
         print_summary(finished, run_dir)
         return 0
-    summary = train(args, cfg, run_dir, ckpt)
+    summary = train(args, cfg, run_dir, ckpt, on_iteration)
     if "interrupted" in summary:
         name = signal.Signals(summary["interrupted"]).name
         print(
@@ -2545,5 +1815,4 @@ def main(argv=None) -> int:
 
 
 if __name__ == "__main__":
-    sys.modules.setdefault("ppo_stabilize", sys.modules["__main__"])  # ppo_stabilize_warp imports this module
     sys.exit(main())

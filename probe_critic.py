@@ -32,6 +32,9 @@ import numpy as np
 import torch
 
 import ppo_stabilize as ps
+from stabilize_utils.arrays import PhysState, matrix_to_quat
+from stabilize_utils.cli import parse_cli, unwritable_reason
+from stabilize_utils.run_folder import atomic_write_json, other_settings_reason
 
 
 @dataclass
@@ -254,7 +257,7 @@ def surface_slice(cfg: dict, grid: int):
         xx, yy = np.meshgrid(x, y)  # rows: theta2, columns: theta1
         qpos = np.stack([xx.ravel(), yy.ravel()], axis=1)
         qvel, goal = np.zeros_like(qpos), np.zeros((len(qpos), 0))
-        return ps.PhysState(qpos, qvel, np.zeros((len(qpos), 0)), goal), x, y, ("theta1 (rad)", "theta2 (rad)"), (0, 0)
+        return PhysState(qpos, qvel, np.zeros((len(qpos), 0)), goal), x, y, ("theta1 (rad)", "theta2 (rad)"), (0, 0)
     if task.name == "franka":
         q_star = ps.PANDA_DEFAULT
         j, k = 1, 3
@@ -264,9 +267,9 @@ def surface_slice(cfg: dict, grid: int):
         qpos = np.tile(q_star, (xx.size, 1))
         qpos[:, j], qpos[:, k] = xx.ravel(), yy.ravel()
         pos, rot = ps.panda_hand_pose(q_star[None])
-        goal = np.tile(np.concatenate([q_star, pos[0], ps.matrix_to_quat(rot)[0]]), (xx.size, 1))
+        goal = np.tile(np.concatenate([q_star, pos[0], matrix_to_quat(rot)[0]]), (xx.size, 1))
         return (
-            ps.PhysState(qpos, np.zeros_like(qpos), np.zeros((xx.size, 0)), goal),
+            PhysState(qpos, np.zeros_like(qpos), np.zeros((xx.size, 0)), goal),
             x,
             y,
             ("joint 2 (rad)", "joint 4 (rad)"),
@@ -372,7 +375,7 @@ def write_outputs(rows: List[dict], probes: List[dict], out_dir: str):
 
 
 def main(argv=None) -> int:
-    args = ps.parse_cli(Args, argv, description=__doc__.split("\n\n")[0])
+    args = parse_cli(Args, argv, description=__doc__.split("\n\n")[0])
     torch.set_num_threads(args.torch_threads)
     try:
         if args.checkpoints < 1 or args.grid < 2 or (args.num_envs is not None and args.num_envs < 1):
@@ -381,12 +384,12 @@ def main(argv=None) -> int:
             )
         if bool(args.runs) + (args.table2 or args.experiment is not None) != 1:
             raise ProbeError("give either --runs FOLDER... or --table2 and/or --experiment NAME")
-        problem = ps.output_dir_problem(args.out_dir)
+        problem = unwritable_reason(args.out_dir)
         if problem:
             raise ProbeError(
                 f"--out-dir {args.out_dir}: {problem}; give a writable directory, or one that can be created"
             )
-        problem = ps.other_settings_problem(args.out_dir, RECORDS, settings_of(args), recorded_settings(args.out_dir))
+        problem = other_settings_reason(args.out_dir, RECORDS, settings_of(args), recorded_settings(args.out_dir))
         if problem:
             raise ProbeError(f"--out-dir {args.out_dir}: {problem}; give another --out-dir (nothing was written)")
         if args.table2:
@@ -463,7 +466,7 @@ def main(argv=None) -> int:
     table = write_outputs(rows, probes, args.out_dir)
     if panels:
         plot_surfaces(panels, os.path.join(args.out_dir, "critic_surfaces.png"))
-    ps.atomic_write_json(settings_of(args), os.path.join(args.out_dir, SETTINGS))
+    atomic_write_json(settings_of(args), os.path.join(args.out_dir, SETTINGS))
     print(table)
     print(f"wrote {args.out_dir}")
     return 0

@@ -52,7 +52,7 @@ import casadi as ca
 import mujoco
 import numpy as np
 
-import ppo_stabilize
+from stabilize_utils.cli import parse_cli, unwritable_reason
 
 ASSETS = os.path.join(os.path.dirname(os.path.abspath(__file__)), "assets")
 
@@ -486,7 +486,7 @@ def validate(args: Args):
         )
     if args.jit and shutil.which("gcc") is None:
         raise ConfigError("--jit needs the C compiler gcc on PATH; install it or pass --no-jit")
-    problem = ppo_stabilize.output_dir_problem(args.out_dir)
+    problem = unwritable_reason(args.out_dir)
     if problem:
         raise ConfigError(f"--out-dir {args.out_dir}: {problem}")
 
@@ -920,7 +920,7 @@ def plot_dwell(summary: Dict[str, List[dict]], path: str):
 
 
 def main(argv=None) -> int:
-    args = ppo_stabilize.parse_cli(Args, argv, description=__doc__.split("\n\n")[0])
+    args = parse_cli(Args, argv, description=__doc__.split("\n\n")[0])
     try:
         validate(args)
         records = open_out_dir(args)

@@ -22,7 +22,8 @@ import numpy as np
 import torch
 import torch.nn as nn
 
-import ppo_stabilize
+from stabilize_utils.cli import parse_cli, unwritable_reason
+from stabilize_utils.run_folder import other_settings_reason
 
 Mode = Literal["pair", "chain", "table"]
 
@@ -112,7 +113,7 @@ def validate(args: Args) -> None:
             f"num_envs * horizon = {args.num_envs * args.horizon} is not divisible by --minibatches "
             f"{args.minibatches}; the remainder would be silently dropped from every epoch"
         )
-    problem = ppo_stabilize.output_dir_problem(args.out_dir)
+    problem = unwritable_reason(args.out_dir)
     if problem:
         raise ConfigError(f"--out-dir {args.out_dir}: {problem}; give a writable directory, or one that can be created")
     name = record_name(args)
@@ -122,7 +123,7 @@ def validate(args: Args) -> None:
             recorded = json.load(f).get("config")
     settings = {k: v for k, v in asdict(args).items() if k not in RUNTIME_FIELDS}
     recorded = None if recorded is None else {k: v for k, v in recorded.items() if k not in RUNTIME_FIELDS}
-    problem = ppo_stabilize.other_settings_problem(args.out_dir, (name,), json.loads(json.dumps(settings)), recorded)
+    problem = other_settings_reason(args.out_dir, (name,), json.loads(json.dumps(settings)), recorded)
     if problem:
         raise ConfigError(f"--out-dir {args.out_dir}: {problem}; give another --out-dir (nothing was written)")
 
@@ -488,7 +489,7 @@ def table_mode(args: Args) -> dict:
 
 
 def main(argv=None) -> int:
-    args = ppo_stabilize.parse_cli(Args, argv)
+    args = parse_cli(Args, argv)
     try:
         validate(args)
     except ConfigError as exc:

@@ -12,15 +12,13 @@ compile are timed separately, as build_s) and the objectives, which must agree t
 """
 
 import json
-import os
 import sys
 import time
 from dataclasses import dataclass
 from typing import Optional, Tuple
 
-sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
-import ppo_stabilize as ps  # noqa: E402
-import to_ipopt as to  # noqa: E402
+import to_ipopt as to
+from stabilize_utils.cli import parse_cli
 
 
 @dataclass
@@ -75,7 +73,7 @@ def report(path: str) -> str:
 
 
 def main(argv=None) -> int:
-    args = ps.parse_cli(Args, argv)
+    args = parse_cli(Args, argv)
     if args.report is not None:
         print(report(args.report))
         return 0

@@ -25,8 +25,8 @@ import torch
 import tyro
 from mujoco import rollout as mj_rollout
 
-sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
-import ppo_stabilize as ps  # noqa: E402
+import ppo_stabilize as ps
+from stabilize_utils.threads import PhysicsThreads
 
 
 @dataclass
@@ -67,7 +67,7 @@ def main(args: Args):
     ctrl = np.repeat(rng.uniform(-1, 1, (N, 1, m.nu)), sub, axis=1)
     out, sensors = np.zeros((N, sub, env.nstate)), np.zeros((N, sub, m.nsensordata))
     pool, datas = mj_rollout.Rollout(nthread=args.threads), [mujoco.MjData(m) for _ in range(args.threads)]
-    threads = ps.PhysicsThreads(m, N, args.threads)
+    threads = PhysicsThreads(m, N, args.threads)
 
     def pool_call():
         pool.rollout([m] * N, datas, state, ctrl, skip_checks=True, nstep=sub, state=out, sensordata=sensors)

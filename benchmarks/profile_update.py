@@ -15,8 +15,6 @@ update is compute, matrix products and ELU, so a pure speed change cannot lift t
   python benchmarks/profile_update.py --threads 2 --levers
 """
 
-import os
-import sys
 import time
 from dataclasses import dataclass
 
@@ -24,8 +22,7 @@ import torch
 import tyro
 from torch.profiler import ProfilerActivity, profile
 
-sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
-import ppo_stabilize as ps  # noqa: E402
+import ppo_stabilize as ps
 
 
 @dataclass

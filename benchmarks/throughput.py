@@ -10,11 +10,12 @@ export of the older commit and run both, task by task, alternating:
   mkdir /tmp/before && git archive BEFORE_COMMIT | tar -x -C /tmp/before
   cp benchmarks/throughput.py /tmp/before/benchmarks/
   for t in cartpole acrobot pendubot double_cartpole quadcopter franka humanoid; do
-    (cd /tmp/before && python benchmarks/throughput.py --task $t --threads 2 --out /tmp/before.jsonl)
+    (cd /tmp/before && PYTHONPATH=. python benchmarks/throughput.py --task $t --threads 2 --out /tmp/before.jsonl)
     python benchmarks/throughput.py --task $t --threads 2 --out /tmp/after.jsonl
   done
 
-(an older ppo_stabilize.py has no physics timer: its train_physics_us is NaN).
+(PYTHONPATH=.: the export's ppo_stabilize.py, not the installed repository's. The older ppo_stabilize.py needs
+train()'s on_iteration hook, which times the training; an env without the physics timer gives train_physics_us NaN.)
 
 Figures, in control steps per second (one control step = the task's physics substeps):
   raw_long   mujoco.rollout physics alone, zero control, one call of many steps (upper bound: no call overhead)
@@ -37,10 +38,15 @@ JSON line per task is printed last (and appended to --out).
 --sim warp --device D measures the MuJoCo Warp backend (ppo_stabilize_warp.py) the same way: raw_long is
 mujoco_warp.step replayed for all the substeps (a one-substep CUDA graph on a GPU), raw_step the env's physics call
 once per control step (its CUDA graph of all the substeps), env WarpVecEnv.step, train ppo_stabilize.py --sim warp
---device D; the device is synchronized at the ends of every timed section. On a GPU, train_physics_us times only
-the launches (the training loop never waits for the device), so it is left out (NaN) there.
+--device D; the device is synchronized at the ends of every timed section. On a GPU the CPU-only figures are left
+out of the record: train_physics_us (the training loop never waits for the device, so its timer sees only the
+launches), its ratio, and mj_step_us (a per-thread cost: the CPU thread count means nothing there).
 
-  python benchmarks/throughput.py --all-tasks --sim warp --device cuda --num-envs 4096 --out /tmp/warp.jsonl
+--preset picks the training measurement's network and rollout (ppo_stabilize.py's presets; the record's `preset`):
+the default 'cpu' is the model of the committed CPU runs, 'paper' the model of Tables 5-6 that a GPU run trains.
+The JSON lines are strict JSON (a figure that cannot be had is null, never NaN).
+
+  python benchmarks/throughput.py --all-tasks --sim warp --device cuda --num-envs 4096 --preset paper --out w.jsonl
 """
 
 import contextlib
@@ -62,8 +68,7 @@ import numpy as np
 import tyro
 from mujoco import rollout as mj_rollout
 
-sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
-import ppo_stabilize as ps  # noqa: E402
+import ppo_stabilize as ps
 
 
 @dataclass
@@ -92,25 +97,28 @@ class Args:
     """physics backend: 'mujoco' (C, CPU threads) or 'warp' (MuJoCo Warp on --device)"""
     device: str = "cpu"
     """torch (and, with --sim warp, Warp) device: cpu, cuda, cuda:1"""
+    preset: ps.Preset = "cpu"
+    """ppo_stabilize.py preset of the training measurement (its network and rollout): 'paper' for the GPU figures"""
+    compile_env: bool = False
+    """--sim warp: the env's post-physics step through torch.compile (ppo_stabilize.py --compile-env True)"""
 
 
-def train_once(task: str, num_envs: int, threads: int, iterations: int, backend=("--sim", "mujoco"), num_steps=None):
+def train_once(
+    task: str,
+    num_envs: int,
+    threads: int,
+    iterations: int,
+    backend=("--sim", "mujoco"),
+    num_steps=None,
+    preset: str = "cpu",
+):
     """ppo_stabilize's own training loop in this process: (mean SPS column, MuJoCo call seconds per control step,
     ppo_update seconds per iteration, the config), over the iterations after the first."""
     physics, update_s = [], []  # the training env's seconds inside MuJoCo per rollout; ppo_update's per iteration
-    collect, update = ps.collect_rollout, ps.ppo_update
 
-    def timed_collect(agent, env, *rest):
-        before = getattr(env, "physics_s", math.nan)  # NaN: an older ppo_stabilize without the env's timer
-        out = collect(agent, env, *rest)
-        physics.append(getattr(env, "physics_s", math.nan) - before)
-        return out
-
-    def timed_update(*args, **kwargs):
-        started = time.perf_counter()
-        out = update(*args, **kwargs)
-        update_s.append(time.perf_counter() - started)
-        return out
+    def timed(trace: ps.IterationTrace):
+        physics.append(trace.physics_s)  # NaN: an env without the physics timer
+        update_s.append(trace.update_s)
 
     with tempfile.TemporaryDirectory() as tmp:
         argv = [
@@ -131,17 +139,15 @@ def train_once(task: str, num_envs: int, threads: int, iterations: int, backend=
             str(threads),
             "--eval-bank-size",
             "1",
+            "--preset",
+            preset,
             *backend,
         ] + ([] if num_steps is None else ["--num-steps", str(num_steps)])
         train_args = tyro.cli(ps.Args, args=argv)
         cfg = ps.resolve_config(train_args)
         run_dir, _, _ = ps.prepare_run(train_args, cfg)
-        ps.collect_rollout, ps.ppo_update = timed_collect, timed_update  # train() looks the names up at call time
-        try:
-            with contextlib.redirect_stdout(io.StringIO()):
-                ps.train(train_args, cfg, run_dir, None)
-        finally:
-            ps.collect_rollout, ps.ppo_update = collect, update
+        with contextlib.redirect_stdout(io.StringIO()):
+            ps.train(train_args, cfg, run_dir, None, on_iteration=timed)
         with open(os.path.join(run_dir, "metrics.csv")) as f:
             rows = list(csv.DictReader(f))
     sps = float(np.mean([float(r["sps"]) for r in rows[1:]]))
@@ -195,7 +201,7 @@ def measure(task_name: str, args: Args) -> dict:
         samples["raw_step_sps"].append(N * S / raw_step())
         samples["env_sps"].append(N * S / env_step())
         sps, physics_s, update_s, cfg = train_once(
-            task_name, N, threads, args.train_iterations, num_steps=args.train_num_steps
+            task_name, N, threads, args.train_iterations, num_steps=args.train_num_steps, preset=args.preset
         )
         samples["train_sps"].append(sps)
         samples["train_physics_us"].append(physics_s * 1e6)
@@ -216,7 +222,7 @@ def measure_warp(task_name: str, args: Args) -> dict:
     torch.set_num_threads(threads)
     device = torch.device(args.device)
     task, N, S = ps.TASKS[task_name], args.num_envs, args.steps
-    env = pw.WarpVecEnv(task, N, device=device)
+    env = pw.WarpVecEnv(task, N, device=device, compile_env=args.compile_env)
     env.reset(seed=0)
     import mujoco_warp as mjw
     import warp as wp
@@ -235,12 +241,13 @@ def measure_warp(task_name: str, args: Args) -> dict:
         env.ctrl.zero_()
         sync()
 
+    graph = None
     if device.type == "cuda":  # one substep as a CUDA graph: outside a graph the solver loop syncs every iteration
-        with wp.ScopedDevice(env.wp_device), wp.ScopedCapture(device=env.wp_device) as capture:
-            mjw.step(env.warp_model, env.warp_data)
+        graph = pw.capture_graph(wp, env.wp_device, lambda: mjw.step(env.warp_model, env.warp_data))
+    if graph is not None:
 
         def one_substep():
-            wp.capture_launch(capture.graph)
+            wp.capture_launch(graph)
     else:
 
         def one_substep():
@@ -273,16 +280,16 @@ def measure_warp(task_name: str, args: Args) -> dict:
         return time.perf_counter() - t
 
     samples = {k: [] for k in ("raw_long_sps", "raw_step_sps", "env_sps", "train_sps", "train_physics_us", "update_s")}
-    backend = ("--sim", "warp", "--device", args.device)
+    backend = ("--sim", "warp", "--device", args.device) + (("--compile-env", "True") if args.compile_env else ())
     for _ in range(args.repeats):
         samples["raw_long_sps"].append(N * S / raw_long())
         samples["raw_step_sps"].append(N * S / raw_step())
         samples["env_sps"].append(N * S / env_step())
         sps, physics_s, update_s, cfg = train_once(
-            task_name, N, threads, args.train_iterations, backend, args.train_num_steps
+            task_name, N, threads, args.train_iterations, backend, args.train_num_steps, args.preset
         )
         samples["train_sps"].append(sps)
-        samples["train_physics_us"].append(physics_s * 1e6 if device.type == "cpu" else math.nan)
+        samples["train_physics_us"].append(physics_s * 1e6)
         samples["update_s"].append(update_s)
     env.close()
     rec = record(task_name, N, threads, sub, args, cfg)
@@ -292,14 +299,26 @@ def measure_warp(task_name: str, args: Args) -> dict:
         device_name=torch.cuda.get_device_name(device) if device.type == "cuda" else platform.processor(),
         mujoco_warp=importlib.metadata.version("mujoco-warp"),
         warp=wp.config.version,
+        cuda_graph=env._graph is not None,  # False: eager (CPU device, or no memory pool)
+        compile_env=args.compile_env,
     )
-    return derived(rec, samples)
+    return for_device(derived(rec, samples), device)
+
+
+# figures that mean something only where the physics runs on CPU threads (module docstring)
+CPU_ONLY = ("mj_step_us", "train_physics_us", "train_physics_spread", "train_physics_over_raw_step")
+
+
+def for_device(rec: dict, device) -> dict:
+    """The record without its CPU-only figures when the physics ran on a GPU."""
+    return {k: v for k, v in rec.items() if k not in CPU_ONLY} if str(device).startswith("cuda") else rec
 
 
 def record(task_name: str, N: int, threads: int, substeps: int, args: Args, cfg: dict) -> dict:
     """The settings of one measurement, the first fields of its JSON line."""
     return dict(
         task=task_name,
+        preset=args.preset,
         num_envs=N,
         threads=threads,
         substeps=substeps,
@@ -332,20 +351,27 @@ def derived(rec: dict, samples: dict) -> dict:
     return rec
 
 
+def fmt(value, spec: str) -> str:
+    """A figure for the printout; '-' for one the record has not (a CPU-only figure on a GPU) or that is null."""
+    return "-" if value is None or (isinstance(value, float) and math.isnan(value)) else format(value, spec)
+
+
 def report(rec: dict):
+    g = rec.get
     print(
-        f"{rec['task']}: {rec['num_envs']} envs, {rec['threads']} threads, {rec['substeps']} substeps per control "
-        f"step (mj_step ~{rec['mj_step_us']:.2f} us per thread), median of {rec['repeats']} (spread)"
+        f"{rec['task']}: {rec['num_envs']} envs, preset {rec['preset']} (hidden {rec['train_hidden']}), "
+        f"{rec['threads']} threads, {rec['substeps']} substeps per control step "
+        f"(mj_step ~{fmt(g('mj_step_us'), '.2f')} us per thread), median of {rec['repeats']} (spread)"
     )
     for key in ("raw_long", "raw_step", "env", "train"):
         print(f"  {key + '_sps':13s} {rec[key + '_sps']:12,.0f} control steps/s   ({rec[key + '_spread']:.0%})")
     print(
         f"  physics call per control step: raw {rec['raw_step_us']:.0f} us, inside training "
-        f"{rec['train_physics_us']:.0f} us ({rec['train_physics_spread']:.0%})"
+        f"{fmt(g('train_physics_us'), '.0f')} us ({fmt(g('train_physics_spread'), '.0%')})"
     )
     print(
         f"  env/raw_step {rec['env_over_raw_step']:.2f}   env/raw_long {rec['env_over_raw_long']:.2f}   "
-        f"train/env {rec['train_over_env']:.2f}   train physics/raw_step {rec['train_physics_over_raw_step']:.2f}"
+        f"train/env {rec['train_over_env']:.2f}   train physics/raw_step {fmt(g('train_physics_over_raw_step'), '.2f')}"
     )
     print(
         f"  ppo_update {rec['update_s']:.2f} s per iteration ({rec['update_spread']:.0%}): train/env could reach at "
@@ -355,13 +381,20 @@ def report(rec: dict):
 
 def markdown_row(rec: dict) -> str:
     k = lambda x: f"{x / 1000:.0f}k" if x >= 20000 else f"{x / 1000:.1f}k"  # noqa: E731
+    g = rec.get
     return (
-        f"| {rec['task']} | {rec['threads']} | {rec['mj_step_us']:.3g} | {k(rec['raw_long_sps'])} | "
+        f"| {rec['task']} | {rec['threads']} | {fmt(g('mj_step_us'), '.3g')} | {k(rec['raw_long_sps'])} | "
         f"{k(rec['raw_step_sps'])} | {k(rec['env_sps'])} | {k(rec['train_sps'])} | "
-        f"{rec['raw_step_us']:.0f} | {rec['train_physics_us']:.0f} | {rec['env_over_raw_step']:.2f} | "
+        f"{rec['raw_step_us']:.0f} | {fmt(g('train_physics_us'), '.0f')} | {rec['env_over_raw_step']:.2f} | "
         f"{rec['env_over_raw_long']:.2f} | {rec['train_over_env']:.2f} | "
-        f"{rec['train_physics_over_raw_step']:.2f} |"
+        f"{fmt(g('train_physics_over_raw_step'), '.2f')} |"
     )
+
+
+def strict_json(rec: dict) -> str:
+    """The record as strict JSON: NaN and infinities (a figure that cannot be had) become null."""
+    clean = {k: None if isinstance(v, float) and not math.isfinite(v) else v for k, v in rec.items()}
+    return json.dumps(clean, allow_nan=False)
 
 
 def main(args: Args):
@@ -374,7 +407,7 @@ def main(args: Args):
     for name in tasks:
         rec = measure_warp(name, args) if args.sim == "warp" else measure(name, args)
         report(rec)
-        line = json.dumps(rec)
+        line = strict_json(rec)
         print(line)
         if args.out:
             with open(args.out, "a") as f:

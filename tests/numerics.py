@@ -4,14 +4,10 @@ numbers recorded earlier (tests/test_tasks.py, tests/test_identical_metrics.py).
 numpy picks SIMD kernels for its transcendental functions at run time (AVX512 ones differ from AVX2 ones in the last
 bit), torch and MKL pick theirs by CPU capability and vendor, so the same code gives different last bits on
 different CPUs: a fixture of exact numbers holds for the numerics it was recorded on. Each fixture therefore keeps
-one record per signature (ppo_stabilize.numerics_signature); a machine with a signature of its own is recorded with
+one record per signature (numerics_signature); a machine with a signature of its own is recorded with
 the reference code (the command is in each test file's docstring)."""
 
-import os
-import sys
-
-sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
-from ppo_stabilize import numerics_signature  # noqa: E402, F401
+from stabilize_utils.numerics import numerics_signature  # noqa: F401
 
 # the records written before signatures were kept: on the machine of their commit, signature not recorded
 UNRECORDED = "unrecorded"

@@ -1,13 +1,9 @@
-"""Smoke test of results/cartpole_seed3.py: one iteration of one seed, its CSV and table, and the check that the
+"""Smoke test of analysis/cartpole_seed3.py: one iteration of one seed, its CSV and table, and the check that the
 re-run reproduces the committed record."""
 
 import csv
-import os
-import sys
 
-ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
-sys.path.insert(0, os.path.join(ROOT, "results"))
-import cartpole_seed3  # noqa: E402
+from analysis import cartpole_seed3
 
 
 def test_one_iteration_reproduces_the_record_and_writes_the_table(tmp_path, capsys):

@@ -1,12 +1,8 @@
-"""results/compare_metrics.py: where two runs' curves part, on synthetic metrics.csv files; bad input exits 2."""
+"""analysis/compare_metrics.py: where two runs' curves part, on synthetic metrics.csv files; bad input exits 2."""
 
-import importlib.util
 import os
 
-ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
-spec = importlib.util.spec_from_file_location("compare_metrics", os.path.join(ROOT, "results", "compare_metrics.py"))
-compare_metrics = importlib.util.module_from_spec(spec)
-spec.loader.exec_module(compare_metrics)
+from analysis import compare_metrics
 
 
 def write_run(folder, returns):

@@ -1,4 +1,4 @@
-"""benchmarks/franka_chatter.py: the chatter metrics on synthetic joint speeds, and a smoke test on a checkpoint of
+"""analysis/franka_chatter.py: the chatter metrics on synthetic joint speeds, and a smoke test on a checkpoint of
 a tiny Franka training."""
 
 import json
@@ -8,14 +8,12 @@ import sys
 
 import numpy as np
 import torch
+from tiny import tiny_run_flags
+
+import ppo_stabilize as ps
+from analysis import franka_chatter
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
-sys.path.insert(0, os.path.join(ROOT, "benchmarks"))
-sys.path.insert(0, ROOT)
-import franka_chatter  # noqa: E402
-from tiny import tiny_run_flags  # noqa: E402
-
-import ppo_stabilize as ps  # noqa: E402
 
 
 def test_chatter_metrics_on_synthetic_speeds():
@@ -48,7 +46,7 @@ def test_smoke_on_a_tiny_franka_checkpoint(tmp_path):
     ckpt = tmp_path / "runs" / "tiny" / "checkpoints" / "model_0.pt"
     result = tmp_path / "chatter.json"
     out = subprocess.run(
-        [sys.executable, os.path.join(ROOT, "benchmarks", "franka_chatter.py"), str(ckpt), "--out", str(result)],
+        [sys.executable, os.path.join(ROOT, "analysis", "franka_chatter.py"), str(ckpt), "--out", str(result)],
         capture_output=True,
         text=True,
         timeout=300,
@@ -68,7 +66,7 @@ def test_smoke_on_a_tiny_franka_checkpoint(tmp_path):
     qvel, p_pr, p_v = [env.physics_state().qvel.copy()], [None], [None]  # index = control step
     with torch.no_grad():
         for _ in range(599):
-            obs, _, _, _, info = env.step(agent.act_deterministic(torch.as_tensor(obs)).numpy())
+            obs, _, _, _, info = env.step(agent.policy_mean(torch.as_tensor(obs)).numpy())
             qvel.append(env.physics_state().qvel.copy())
             p_pr.append(info["success_parts"]["P_pR"])
             p_v.append(info["success_parts"]["P_v"])

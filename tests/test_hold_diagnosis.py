@@ -1,19 +1,18 @@
-"""results/hold_diagnosis.py: its visit and condition bookkeeping on hand-made trajectories, the state read back from
+"""analysis/hold_diagnosis.py: its visit and condition bookkeeping on hand-made trajectories, the state read back from
 an observation, and a smoke run on the committed tiny pendubot run."""
 
 import json
 import math
 import os
-import sys
 
 import numpy as np
 import pytest
 
-ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
-sys.path.insert(0, os.path.join(ROOT, "results"))
-import hold_diagnosis as hd  # noqa: E402
+import ppo_stabilize as ps
+from analysis import hold_diagnosis as hd
+from stabilize_utils.arrays import PhysState
 
-import ppo_stabilize as ps  # noqa: E402
+ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 
 TINY_RUN = os.path.join(
     ROOT, "tests", "fixtures", "long_tiny", "pendubot__beta0__capnone__full__cpu-long__s0__4348b647"
@@ -41,7 +40,7 @@ def test_state_of_observation_inverts_the_full_observation(task_name):
     rng = np.random.default_rng(0)
     qpos = rng.uniform(-3.0, 3.0, size=(5, task.hinge_dofs[-1] + 1))
     qvel = rng.uniform(-2.0, 2.0, size=qpos.shape)
-    obs = task.observe(ps.PhysState(qpos, qvel, np.zeros((5, 0)), np.zeros((5, 0))), True)
+    obs = task.observe(PhysState(qpos, qvel, np.zeros((5, 0)), np.zeros((5, 0))), True)
     back_qpos, back_qvel = hd.state_of_observation(task, obs)
     np.testing.assert_allclose(back_qpos, qpos, atol=1e-12)
     np.testing.assert_array_equal(back_qvel, qvel)

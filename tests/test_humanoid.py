@@ -12,17 +12,17 @@ import mujoco
 import numpy as np
 import pytest
 import torch
+from test_ppo_stabilize import check_finished_run
+from tiny import tiny_run_flags
+
+import ppo_stabilize as ps
+from stabilize_utils import ASSETS
+from stabilize_utils.arrays import PhysState
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
-sys.path.insert(0, ROOT)
-sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
-from test_ppo_stabilize import check_finished_run  # noqa: E402
-from tiny import tiny_run_flags  # noqa: E402
-
-import ppo_stabilize as ps  # noqa: E402
 
 HUMANOID = ps.TASKS["humanoid"]
-MODEL = mujoco.MjModel.from_xml_path(os.path.join(ps.ASSETS, "humanoid.xml"))
+MODEL = mujoco.MjModel.from_xml_path(os.path.join(ASSETS, "humanoid.xml"))
 # Isaac Lab's joint_gears, in our joint order (Isaac Lab's humanoid, docs/tasks.md): waist z/y, pelvis, then per
 # leg hip x, z, y, knee, ankle y, x, then per arm shoulder 1, 2, elbow
 GEARS = [67.5, 67.5, 67.5] + [45, 45, 135, 90, 22.5, 22.5] * 2 + [67.5, 67.5, 45] * 2
@@ -39,7 +39,7 @@ def phys(qpos, qvel=None, goal=(0.0, 0.0), ctrl=None):
     n = len(qpos)
     qvel = np.zeros((n, MODEL.nv)) if qvel is None else np.atleast_2d(qvel)
     ctrl = np.zeros((n, MODEL.nu)) if ctrl is None else np.atleast_2d(ctrl)
-    return ps.PhysState(qpos, qvel, np.zeros((n, 0)), np.tile(np.asarray(goal, float), (n, 1)), ctrl)
+    return PhysState(qpos, qvel, np.zeros((n, 0)), np.tile(np.asarray(goal, float), (n, 1)), ctrl)
 
 
 def sigma(x):
@@ -189,7 +189,7 @@ def test_fall_terminates_with_the_fall_reward():
 
 
 class ZeroPolicy(torch.nn.Module):
-    def act_deterministic(self, obs):
+    def policy_mean(self, obs):
         return torch.zeros(obs.shape[0], 21)
 
 
@@ -296,7 +296,7 @@ def test_paper_preset_first_iteration_with_fewer_envs(tmp_path):
 
 
 def test_noise_probe_smoke(tmp_path):
-    # results/humanoid/noise_probe.py: scale 0 must reproduce the run's own deterministic evaluation
+    # analysis/humanoid_noise_probe.py: scale 0 must reproduce the run's own deterministic evaluation
     runs = tmp_path / "runs"
     out = run_cli(
         "--task",
@@ -310,7 +310,7 @@ def test_noise_probe_smoke(tmp_path):
     probe = subprocess.run(
         [
             sys.executable,
-            os.path.join(ROOT, "results", "humanoid", "noise_probe.py"),
+            os.path.join(ROOT, "analysis", "humanoid_noise_probe.py"),
             "--run",
             str(run_dir),
             "--scales",

@@ -27,6 +27,8 @@ import warnings
 import pytest
 from numerics import UNRECORDED, numerics_signature
 
+from stabilize_utils.threads import SMALL_BATCH_ROWS
+
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 FIXTURE = os.path.join(ROOT, "tests", "fixtures", "identical_metrics.json")
 TIMING = {"wall_s", "sps"}  # metrics.csv / eval.jsonl columns that measure time, not learning
@@ -165,7 +167,6 @@ def test_gaussian_formulas_match_torch_distributions_bitwise(act_dim, threads):
     bit-identical, and the rollout's one log_prob over all T steps equal to T per-step log_probs."""
     import torch
 
-    sys.path.insert(0, ROOT)
     import ppo_stabilize as ps
 
     old_threads = torch.get_num_threads()
@@ -217,7 +218,6 @@ def test_small_policy_batches_same_on_one_thread_or_two(task):
     thread as on two: checked for each task's CPU-preset network, at 128 rows and at the SMALL_BATCH_ROWS limit."""
     import torch
 
-    sys.path.insert(0, ROOT)
     import ppo_stabilize as ps
 
     cfg = ps.resolve_config(ps.Args(task=task))
@@ -229,7 +229,7 @@ def test_small_policy_batches_same_on_one_thread_or_two(task):
     agent = ps.Agent(obs_dim, act_dim, tuple(cfg["hidden"]), cfg["activation"], cfg["init_std"])
     old_threads = torch.get_num_threads()
     try:
-        for rows in (128, ps.SMALL_BATCH_ROWS):
+        for rows in (128, SMALL_BATCH_ROWS):
             obs = torch.randn(rows, obs_dim) * 3 + 1
             results = []
             for threads in (1, 2):
@@ -238,7 +238,10 @@ def test_small_policy_batches_same_on_one_thread_or_two(task):
                 with torch.inference_mode():
                     normalizer.update(obs)
                     normalizer.update(obs * 0.5)
-                    results.append((*agent.mean_std_value(obs), normalizer.mean.clone(), normalizer.var.clone()))
+                    mean, value = agent.mean_and_value(obs)
+                    results.append(
+                        (mean, agent.action_std(mean), value, normalizer.mean.clone(), normalizer.var.clone())
+                    )
             for a, b in zip(*results):
                 assert torch.equal(a, b), (task, rows)
     finally:

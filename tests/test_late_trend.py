@@ -1,15 +1,9 @@
-"""results/late_trend.py: the t quantile, the widened slope interval and its verdicts, and the table it writes."""
-
-import importlib.util
-import os
+"""analysis/late_trend.py: the t quantile, the widened slope interval and its verdicts, and the table it writes."""
 
 import numpy as np
 import pytest
 
-ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
-spec = importlib.util.spec_from_file_location("late_trend", os.path.join(ROOT, "results", "late_trend.py"))
-lt = importlib.util.module_from_spec(spec)
-spec.loader.exec_module(lt)
+from analysis import late_trend as lt
 
 
 def test_t_quantiles_match_the_tables():

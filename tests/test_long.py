@@ -1,4 +1,4 @@
-"""cpu-long preset and stopping rule (ppo_stabilize.py), and results/long.py: save, continue exactly, report."""
+"""cpu-long preset and stopping rule (ppo_stabilize.py), and analysis/long_runs.py: save, continue exactly, report."""
 
 import csv
 import json
@@ -8,14 +8,14 @@ import shutil
 import sys
 
 import pytest
+from tiny import tiny_run_flags
+
+import ppo_stabilize as ps
+from analysis import long_runs
+from stabilize_utils.cli import ConfigError
+from stabilize_utils.numerics import numerics_signature
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
-sys.path.insert(0, ROOT)
-sys.path.insert(0, os.path.join(ROOT, "results"))
-import long as long_runs  # noqa: E402
-from tiny import tiny_run_flags  # noqa: E402
-
-import ppo_stabilize as ps  # noqa: E402
 
 TINY = tiny_run_flags(iterations=None)
 
@@ -31,9 +31,9 @@ def test_cpu_long_is_the_cpu_preset_with_a_budget_in_env_steps_and_a_stopping_ru
     assert ps.resolve_config(ps.Args(task="acrobot", preset="cpu-long", num_envs=64))["iterations"] == 7813
     assert "stop_success" not in cpu and ps.default_run_name(cpu) == "acrobot__beta0__capnone__full__cpu__s0__39e384c4"
     assert os.path.isdir(os.path.join(ROOT, "results", "beta", ps.default_run_name(cpu)))
-    with pytest.raises(ps.ConfigError, match="go together"):
+    with pytest.raises(ConfigError, match="go together"):
         ps.resolve_config(ps.Args(task="acrobot", stop_success=0.5))
-    with pytest.raises(ps.ConfigError, match="--stop-success must be in"):
+    with pytest.raises(ConfigError, match="--stop-success must be in"):
         ps.resolve_config(ps.Args(task="acrobot", stop_success=1.5, stop_dwell=1.0))
 
 
@@ -58,7 +58,7 @@ def test_stop_rule_is_the_median_of_the_last_five_evaluations_on_both_thresholds
 
 
 def test_a_met_stopping_rule_ends_the_run_after_its_evaluation(tmp_path, monkeypatch):
-    monkeypatch.setattr(ps, "stop_rule_met", lambda cfg, evaluations: "stop_success" in cfg and bool(evaluations))
+    monkeypatch.setattr(ps, "stop_rule_met", lambda cfg, evaluations: ps.has_stopping_rule(cfg) and bool(evaluations))
     runs = str(tmp_path / "runs")
     assert ps.main(["--task", "cartpole", "--preset", "cpu-long", "--iterations", "5", *TINY, "--runs-dir", runs]) == 0
     (run,) = os.listdir(runs)
@@ -126,7 +126,7 @@ def test_save_then_continue_on_a_fresh_machine_reproduces_the_uninterrupted_run(
     with open(os.path.join(saved, name, "segments.jsonl")) as f:
         segments = [json.loads(line) for line in f]
     assert [s["iterations"] for s in segments] == [[0, 1], [2, 3]]
-    assert all(s["machine"] == ps.numerics_signature() and s["cpu"] for s in segments)
+    assert all(s["machine"] == numerics_signature() and s["cpu"] for s in segments)
     os.remove(os.path.join(runs, name, "checkpoints", "model_3.pt"))
     capsys.readouterr()
     assert long_runs.main(["save", "--runs-dir", runs, "--long-dir", saved]) == 0
@@ -161,7 +161,7 @@ def record_tiny_fixture():
         for record in ("metrics.csv", "eval.jsonl"):
             shutil.copy(os.path.join(whole, name, record), os.path.join(FIXTURE, f"uninterrupted_{record}"))
         assert long_runs.main(["save", "--runs-dir", part, "--long-dir", FIXTURE]) == 0
-    print(f"recorded {name} ({ps.numerics_signature()}) in {FIXTURE}")
+    print(f"recorded {name} ({numerics_signature()}) in {FIXTURE}")
 
 
 def test_a_committed_run_continued_in_a_fresh_clone_equals_the_uninterrupted_run(tmp_path):
@@ -187,7 +187,7 @@ def test_a_committed_run_continued_in_a_fresh_clone_equals_the_uninterrupted_run
     expected = records_without_clock(clone / "uninterrupted_metrics.csv", clone / "uninterrupted_eval.jsonl")
     got = records_without_clock(os.path.join(runs, name, "metrics.csv"), os.path.join(runs, name, "eval.jsonl"))
     assert [r["iteration"] for r in got] == ["0", "1", "2", "3", 0, 1, 2, 3]
-    if ps.numerics_signature() == recorded_on:
+    if numerics_signature() == recorded_on:
         assert got == expected
     else:
         for g, e in zip(got, expected):

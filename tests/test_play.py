@@ -15,14 +15,14 @@ import mujoco
 import numpy as np
 import pytest
 import torch
+from tiny import tiny_run_flags
+
+import play
+import ppo_stabilize as ps
+from stabilize_utils import ASSETS, video
+from stabilize_utils.cli import parse_cli
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
-sys.path.insert(0, ROOT)
-from tiny import tiny_run_flags  # noqa: E402
-
-import play  # noqa: E402
-import ppo_stabilize as ps  # noqa: E402
-
 TINY = ["--task", "cartpole", *tiny_run_flags()]
 
 
@@ -112,7 +112,6 @@ def test_record_video_and_stills(tiny_run, tmp_path):
     numpy's global generators alone; write_stills() writes one PNG per task at the requested size."""
     script = f"""
 import json, sys
-sys.path.insert(0, {ROOT!r})
 import numpy as np, torch
 import play
 problem = play.gl_problem()
@@ -207,7 +206,7 @@ CAMERA_FIELDS = re.compile(r"^(cam_|name|nnames|ncam$|nbuffer$|signature$)")  # 
 def test_camera_changes_no_physics(task):
     """The MJCF with its camera and without it: every model field but the camera's and the name tables' is equal,
     and 100 steps from the bank's first state under the same random controls give bit-equal qpos and qvel."""
-    with open(os.path.join(ps.ASSETS, ps.TASKS[task].xml)) as f:
+    with open(os.path.join(ASSETS, ps.TASKS[task].xml)) as f:
         text = f.read()
     without, found = CAMERA_ELEMENT.subn("", text)
     assert found == 1
@@ -242,20 +241,19 @@ def test_capture_video_writes_final_and_best_videos_and_tensorboard_images(tmp_p
         [
             sys.executable,
             "-c",
-            "import sys; sys.path.insert(0, sys.argv[1]); import play; print(play.gl_problem())",
-            ROOT,
+            "import play; print(play.gl_problem())",
         ],
         capture_output=True,
         text=True,
     )
     if probe.stdout.strip() != "None":
         pytest.skip(probe.stdout.strip() or probe.stderr.strip())
-    monkeypatch.setattr(ps, "VIDEO_STARTS", 1)
-    monkeypatch.setattr(ps, "VIDEO_SIZE", (64, 48))
+    monkeypatch.setattr(video, "VIDEO_STARTS", 1)
+    monkeypatch.setattr(video, "VIDEO_SIZE", (64, 48))
     runs = str(tmp_path / "runs")
     argv = [*TINY, "--runs-dir", runs]
-    rendered, render = [], ps.render_video
-    monkeypatch.setattr(ps, "render_video", lambda *a: rendered.append(a[2]) or render(*a))
+    rendered, render = [], video.render_video
+    monkeypatch.setattr(video, "render_video", lambda *a: rendered.append(a[2]) or render(*a))
     assert ps.main([*argv, "--capture-video"]) == 0
     (name,) = os.listdir(runs)
     videos = sorted(os.listdir(os.path.join(runs, name, "videos")))
@@ -271,7 +269,7 @@ def test_capture_video_writes_final_and_best_videos_and_tensorboard_images(tmp_p
     events = EventAccumulator(os.path.join(runs, name)).Reload()
     assert {"video/final", "video/best"} <= set(events.Tags()["images"])
     # the flag is runtime-only: the run's config and name are those of the same run without it
-    assert name == ps.default_run_name(ps.resolve_config(ps.parse_cli(ps.Args, argv)))
+    assert name == ps.default_run_name(ps.resolve_config(parse_cli(ps.Args, argv)))
 
 
 def test_an_out_where_no_file_can_be_made_is_one_line_before_the_evaluation(capsys):

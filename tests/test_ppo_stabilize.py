@@ -22,13 +22,17 @@ import mujoco
 import numpy as np
 import pytest
 import torch
+from tiny import tiny_run_flags
+
+import ppo_stabilize as ps
+from stabilize_utils import ASSETS
+from stabilize_utils.arrays import PhysState
+from stabilize_utils.cli import ConfigError, parse_cli
+from stabilize_utils.run_folder import truncate_log
+from stabilize_utils.run_log import RunLog
+from stabilize_utils.statistics import is_better_evaluation
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
-sys.path.insert(0, ROOT)
-from tiny import tiny_run_flags  # noqa: E402
-
-import ppo_stabilize as ps  # noqa: E402
-
 PLANAR = ["acrobot", "pendubot", "cartpole", "double_cartpole"]
 TINY = tiny_run_flags()
 
@@ -46,7 +50,7 @@ def run_cli(*args, cwd=None):
 def check_finished_run(run_dir, iterations, steps_per_iteration, interval=1):
     """What a finished run folder must hold, checked against each other: one metrics row per iteration with the
     env-step count, an evaluation at every checkpoint, summary final = the last evaluation and best = the one
-    better_evaluation picks, eq. 7's metrics consistent with a bank of cfg's size, and the final checkpoint's policy
+    is_better_evaluation picks, eq. 7's metrics consistent with a bank of cfg's size, and the final checkpoint's policy
     re-evaluated here reproducing the logged evaluation. Returns (config, summary)."""
     run_dir = str(run_dir)
     cfg = json.load(open(os.path.join(run_dir, "config.json")))
@@ -67,7 +71,7 @@ def check_finished_run(run_dir, iterations, steps_per_iteration, interval=1):
     assert summary["iterations"] == iterations and summary["env_steps"] == steps_per_iteration * iterations
     best = None
     for e in evals:
-        best = e if ps.better_evaluation(e, best) else best
+        best = e if is_better_evaluation(e, best) else best
     assert summary["final"] == evals[-1] and summary["best"] == best
     task = ps.task_of(cfg)
     n, dt = cfg["eval_bank_size"], 1.0 / task.control_hz
@@ -100,7 +104,7 @@ def check_finished_run(run_dir, iterations, steps_per_iteration, interval=1):
 
 def state(task, qpos, qvel):
     qpos, qvel = np.atleast_2d(np.asarray(qpos, float)), np.atleast_2d(np.asarray(qvel, float))
-    return ps.PhysState(qpos, qvel, np.zeros((len(qpos), 0)), np.zeros((len(qpos), ps.TASKS[task].goal_dim)))
+    return PhysState(qpos, qvel, np.zeros((len(qpos), 0)), np.zeros((len(qpos), ps.TASKS[task].goal_dim)))
 
 
 # --- Table 1: rewards and velocity errors against hand-computed values ---
@@ -245,7 +249,8 @@ def test_ppo_update_reduces_value_loss_and_keeps_shapes():
     n = 256
     obs = torch.randn(n, 4)
     with torch.no_grad():
-        dist = agent.distribution(obs)
+        mean = agent.policy_mean(obs)
+        dist = torch.distributions.Normal(mean, agent.action_std(mean))
         act = dist.sample()
         batch = dict(
             obs=obs,
@@ -279,7 +284,8 @@ def _ppo_batch(agent, n=64, seed=0):
     g = torch.Generator().manual_seed(seed)
     obs = torch.randn(n, 4, generator=g)
     with torch.no_grad():
-        dist = agent.distribution(obs)
+        mean = agent.policy_mean(obs)
+        dist = torch.distributions.Normal(mean, agent.action_std(mean))
         act = dist.mean + dist.stddev * torch.randn(n, 2, generator=g)
         values = agent.value(obs)
         return dict(
@@ -390,7 +396,7 @@ def test_ppo_update_adapts_learning_rate_every_minibatch():
     [("acrobot", "elbow"), ("pendubot", "shoulder"), ("cartpole", "slider"), ("double_cartpole", "slider")],
 )
 def test_mjcf_loads_with_right_actuated_joint(task, actuated):
-    m = mujoco.MjModel.from_xml_path(os.path.join(ps.ASSETS, ps.TASKS[task].xml))
+    m = mujoco.MjModel.from_xml_path(os.path.join(ASSETS, ps.TASKS[task].xml))
     assert m.nu == 1
     joint = mujoco.mj_id2name(m, mujoco.mjtObj.mjOBJ_JOINT, m.actuator_trnid[0, 0])
     assert joint == actuated
@@ -412,7 +418,7 @@ def test_observation_modes(task):
     s = full.physics_state()
     shifted = s.qpos.copy()
     shifted[:, -1] += 2 * np.pi
-    o2 = full.task.observe(ps.PhysState(shifted, s.qvel, s.sensor, s.goal), True)
+    o2 = full.task.observe(PhysState(shifted, s.qvel, s.sensor, s.goal), True)
     np.testing.assert_allclose(o2, full.task.observe(s, True), atol=1e-9)
 
 
@@ -548,14 +554,14 @@ def test_franka_step_terms_equal_reward_terms_and_success_parts():
     for task in (ps.TASKS["franka"], ps.FRANKA_TARGETS["partial"]):
         rng = np.random.default_rng(4)
         qpos, qvel, goal = task.sample_initial(rng, 64)
-        s = ps.PhysState(
+        s = PhysState(
             qpos + rng.normal(scale=0.3, size=qpos.shape),
             rng.normal(scale=0.2, size=qvel.shape),
             np.zeros((64, 0)),
             goal,
             rng.uniform(-1, 1, (64, 7)),
         )
-        r0, e_v, success, parts = ps.step_outcome(task, s)
+        r0, e_v, success, parts = task.step_outcome(s)
         r0_ref, e_v_ref = task.reward_terms(s)
         parts_ref = task.success_parts(s)
         assert np.array_equal(r0, r0_ref) and np.array_equal(e_v, e_v_ref)
@@ -823,7 +829,7 @@ def test_cart_damping_decelerates_the_cart_as_mujocos_implicit_damping():
         np.testing.assert_allclose(after[damping], hand_cartpole_step(*start, damping), rtol=1e-12, atol=1e-13)
     assert after[0.0][2] - after[10.0][2] > 0.2  # 10 N s/m: ~0.26 m/s less after one control step
     # the same as the damping written in the MJCF
-    with open(os.path.join(ps.ASSETS, "cartpole.xml")) as f:
+    with open(os.path.join(ASSETS, "cartpole.xml")) as f:
         xml = f.read()
     assert xml.count('damping="0"') == 2
     m = mujoco.MjModel.from_xml_string(xml.replace('range="-2.4 2.4" damping="0"', 'range="-2.4 2.4" damping="10"'))
@@ -1087,7 +1093,7 @@ def test_resume_refuses_a_checkpoint_whose_config_has_a_flag_left_out(six_iterat
         )
     )
     assert ckpt["config"] == dict(cfg, speed_limit=15.0)
-    with pytest.raises(ps.ConfigError, match=r"config differs from the checkpoint's in speed_limit \(only"):
+    with pytest.raises(ConfigError, match=r"config differs from the checkpoint's in speed_limit \(only"):
         ps.load_checkpoint(str(tmp_path / "model_2.pt"), cfg)
     assert ps.load_checkpoint(str(tmp_path / "model_2.pt"), dict(cfg, speed_limit=15.0))["iteration"] == 2
 
@@ -1096,8 +1102,8 @@ def test_truncate_log_keeps_rows_up_to_the_checkpoint_and_drops_a_torn_line(tmp_
     csv_path, jsonl_path = tmp_path / "metrics.csv", tmp_path / "eval.jsonl"
     csv_path.write_text("iteration,env_steps\n0,8\n1,16\n2,24\n3,3")  # torn: "3,3" has no newline
     jsonl_path.write_text('{"iteration": 0}\n{"iteration": 2}\n{"iteration": 4}\n{"iter')
-    ps.truncate_log(str(csv_path), 2)
-    ps.truncate_log(str(jsonl_path), 2)
+    truncate_log(str(csv_path), 2)
+    truncate_log(str(jsonl_path), 2)
     assert csv_path.read_text() == "iteration,env_steps\n0,8\n1,16\n2,24\n"
     assert jsonl_path.read_text() == '{"iteration": 0}\n{"iteration": 2}\n'
 
@@ -1117,7 +1123,7 @@ def test_best_evaluation_is_the_highest_dwell_then_success_earliest_on_ties():
     best, chosen = None, []
     for iteration, dwell, success in sequence:
         e = dict(iteration=iteration, dwell=dwell, success_rate=success, occupancy=0.0)
-        if ps.better_evaluation(e, best):
+        if is_better_evaluation(e, best):
             best = e
         chosen.append(best["iteration"])
     assert chosen == [0, 10, 10, 10, 40, 50, 50, 50]
@@ -1240,21 +1246,21 @@ def test_physics_threads_failure_paths():
 def test_a_signal_between_checkpoints_keeps_its_iteration_and_resumes_exactly(
     six_iteration_run, tmp_path, monkeypatch, capsys, sig
 ):
-    runs, logged = tmp_path / "runs", ps.log_iteration
+    runs, logged = tmp_path / "runs", RunLog.log_iteration
 
-    def log_then_signal(writer, metrics_csv, metrics_file, row, physics_ms):
-        logged(writer, metrics_csv, metrics_file, row, physics_ms)
+    def log_then_signal(log, row, physics_ms):
+        logged(log, row, physics_ms)
         if row["iteration"] == 3:  # between the checkpoints of iterations 2 and 4
             os.kill(os.getpid(), sig)
 
-    monkeypatch.setattr(ps, "log_iteration", log_then_signal)
+    monkeypatch.setattr(RunLog, "log_iteration", log_then_signal)
     assert ps.main([*SIX, "--runs-dir", str(runs), "--run-name", "ref"]) == 128 + sig
     out = capsys.readouterr().out.strip().splitlines()
     assert out[-1].startswith(f"{signal.Signals(sig).name}: stopped after iteration 3") and "resume" in out[-1]
     run = runs / "ref"
     assert (run / "checkpoints" / "model_3.pt").exists() and not (run / "summary.json").exists()
     assert signal.getsignal(signal.SIGINT) is signal.default_int_handler  # the handlers are put back
-    monkeypatch.setattr(ps, "log_iteration", logged)
+    monkeypatch.setattr(RunLog, "log_iteration", logged)
     assert ps.main([*SIX, "--runs-dir", str(runs), "--run-name", "ref"]) == 0  # the same command resumes
     assert timing_free(run) == timing_free(six_iteration_run)
 
@@ -1301,7 +1307,7 @@ def test_a_runs_dir_where_no_file_can_be_made_is_one_line(tmp_path, capsys):
 
 def test_choices_are_listed_sorted_without_none(capsys):
     with pytest.raises(SystemExit):
-        ps.parse_cli(ps.Args, ["--task", "humanoyd"])
+        parse_cli(ps.Args, ["--task", "humanoyd"])
     err = capsys.readouterr().err.strip().splitlines()
     assert err == [
         "error: invalid choice 'humanoyd' for argument '--task'. Expected one of: acrobot, cartpole, double_cartpole, "

@@ -5,17 +5,15 @@ import csv
 import hashlib
 import json
 import os
-import sys
 
 import numpy as np
 import pytest
+from tiny import tiny_run_flags
+
+import ppo_stabilize as ps
+import probe_critic as pc
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
-sys.path.insert(0, ROOT)
-from tiny import tiny_run_flags  # noqa: E402
-
-import ppo_stabilize as ps  # noqa: E402
-import probe_critic as pc  # noqa: E402
 
 TINY = tiny_run_flags(num_envs=6, num_steps=12, iterations=3)
 

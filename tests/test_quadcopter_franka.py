@@ -10,14 +10,15 @@ import sys
 import mujoco
 import numpy as np
 import pytest
+from test_ppo_stabilize import check_finished_run, stepped_by_hand
+from tiny import tiny_run_flags
+
+import ppo_stabilize as ps
+from stabilize_utils import ASSETS
+from stabilize_utils.arrays import PhysState, matrix_to_quat, quat_to_matrix
+from stabilize_utils.cli import ConfigError
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
-sys.path.insert(0, ROOT)
-sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
-from test_ppo_stabilize import check_finished_run, stepped_by_hand  # noqa: E402
-from tiny import tiny_run_flags  # noqa: E402
-
-import ppo_stabilize as ps  # noqa: E402
 
 TINY = tiny_run_flags()
 QUAD, FRANKA, PARTIAL = ps.TASKS["quadcopter"], ps.FRANKA_TARGETS["full"], ps.FRANKA_TARGETS["partial"]
@@ -32,7 +33,7 @@ def run_cli(*args):
 def phys(qpos, qvel, goal):
     as2d = lambda x: np.atleast_2d(np.asarray(x, float))  # noqa: E731
     qpos, qvel, goal = as2d(qpos), as2d(qvel), as2d(goal)
-    return ps.PhysState(qpos, qvel, np.zeros((len(qpos), 0)), goal)
+    return PhysState(qpos, qvel, np.zeros((len(qpos), 0)), goal)
 
 
 def axis_angle_quat(axis, angle):
@@ -42,22 +43,22 @@ def axis_angle_quat(axis, angle):
 
 # --- rotations ---
 def test_quaternion_matrix_and_geodesic_hand_values():
-    rot = ps.quat_to_matrix(axis_angle_quat([0, 0, 1], math.pi / 2)[None])[0]
+    rot = quat_to_matrix(axis_angle_quat([0, 0, 1], math.pi / 2)[None])[0]
     np.testing.assert_allclose(rot, [[0, -1, 0], [1, 0, 0], [0, 0, 1]], atol=1e-12)
     rng = np.random.default_rng(0)
     quats = rng.normal(size=(20, 4))
     quats /= np.linalg.norm(quats, axis=1, keepdims=True)
-    back = ps.matrix_to_quat(ps.quat_to_matrix(quats))
+    back = matrix_to_quat(quat_to_matrix(quats))
     np.testing.assert_allclose(back, quats * np.sign(quats[:, :1]), atol=1e-12)  # same rotation, w >= 0
     for i in range(5):  # agrees with MuJoCo's converter
         expected = np.zeros(9)
         mujoco.mju_quat2Mat(expected, quats[i])
-        np.testing.assert_allclose(ps.quat_to_matrix(quats[i : i + 1])[0].ravel(), expected, atol=1e-12)
+        np.testing.assert_allclose(quat_to_matrix(quats[i : i + 1])[0].ravel(), expected, atol=1e-12)
     eye = np.eye(3)[None]
     for axis in ([1, 0, 0], [0.3, -1, 2]):
-        turned = ps.quat_to_matrix(axis_angle_quat(axis, 0.3)[None])
+        turned = quat_to_matrix(axis_angle_quat(axis, 0.3)[None])
         assert ps.geodesic_angle(eye, turned)[0] == pytest.approx(0.3)
-    assert ps.geodesic_angle(eye, ps.quat_to_matrix(axis_angle_quat([0, 1, 0], math.pi)[None]))[0] == pytest.approx(
+    assert ps.geodesic_angle(eye, quat_to_matrix(axis_angle_quat([0, 1, 0], math.pi)[None]))[0] == pytest.approx(
         math.pi
     )
 
@@ -126,7 +127,7 @@ def test_panda_forward_kinematics_matches_dh_table_and_mjcf():
     )  # Franka's published kinematics: hand origin at q = 0
     home = np.array([[0, 0, 0, -1.57079, 0, 1.57079, -0.7853]])
     np.testing.assert_allclose(ps.panda_hand_pose(home)[0][0], [0.5545, 0, 0.6245], atol=1e-4)  # menagerie home key
-    model = mujoco.MjModel.from_xml_path(os.path.join(ps.ASSETS, "franka.xml"))
+    model = mujoco.MjModel.from_xml_path(os.path.join(ASSETS, "franka.xml"))
     data = mujoco.MjData(model)
     rng = np.random.default_rng(1)
     q = rng.uniform(ps.PANDA_LIMITS[:, 0], ps.PANDA_LIMITS[:, 1], (100, 7))
@@ -140,7 +141,7 @@ def test_panda_forward_kinematics_matches_dh_table_and_mjcf():
 
 
 def test_franka_servo_is_a_pd_on_default_offset_targets():
-    model = mujoco.MjModel.from_xml_path(os.path.join(ps.ASSETS, "franka.xml"))
+    model = mujoco.MjModel.from_xml_path(os.path.join(ASSETS, "franka.xml"))
     data = mujoco.MjData(model)
     data.qpos[:] = ps.PANDA_DEFAULT + 0.01
     data.qvel[:] = 0.1
@@ -156,7 +157,7 @@ def test_franka_servo_is_a_pd_on_default_offset_targets():
 
 def franka_goal(q_target):
     pos, rot = ps.panda_hand_pose(np.atleast_2d(q_target))
-    return np.concatenate([np.atleast_2d(q_target), pos, ps.matrix_to_quat(rot)], axis=1)
+    return np.concatenate([np.atleast_2d(q_target), pos, matrix_to_quat(rot)], axis=1)
 
 
 def test_franka_full_and_partial_rewards_hand_values():
@@ -207,9 +208,9 @@ def test_franka_targets_are_the_forward_kinematics_of_a_posture_in_the_limits():
 
 def test_franka_target_flag_is_checked_and_named():
     for task in ("cartpole", "quadcopter"):
-        with pytest.raises(ps.ConfigError, match="only for --task franka"):
+        with pytest.raises(ConfigError, match="only for --task franka"):
             ps.resolve_config(ps.Args(task=task, franka_target="full"))
-    with pytest.raises(ps.ConfigError, match="unknown --franka-target 'half'"):
+    with pytest.raises(ConfigError, match="unknown --franka-target 'half'"):
         ps.resolve_config(ps.Args(task="franka", franka_target="half"))
     full, partial = (ps.resolve_config(ps.Args(task="franka", franka_target=t)) for t in (None, "partial"))
     assert full["franka_target"] == "full" and ps.task_of(partial) is PARTIAL

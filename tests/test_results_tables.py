@@ -1,9 +1,8 @@
-"""results/results_tables.py: RESULTS.md's and README.md's generated tables equal what the committed records give.
+"""analysis/results_tables.py: RESULTS.md's and README.md's generated tables equal what the committed records give.
 
 python -m pytest -q tests/test_results_tables.py
 """
 
-import importlib.util
 import json
 import os
 import re
@@ -12,10 +11,9 @@ import shutil
 import numpy as np
 import pytest
 
+from analysis import results_tables as rt
+
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
-_spec = importlib.util.spec_from_file_location("results_tables", os.path.join(ROOT, "results", "results_tables.py"))
-rt = importlib.util.module_from_spec(_spec)
-_spec.loader.exec_module(rt)
 
 FILES = [os.path.join(ROOT, "RESULTS.md"), os.path.join(ROOT, "README.md")]
 
@@ -161,9 +159,8 @@ def test_paired_comparison_counts_ups_downs_and_ties_by_seed():
 
 
 def test_reproduction_rule_and_its_words():
-    ps = rt.ppo_stabilize
-    assert ps.meets_rule(dict(success_rate=0.9, dwell=5.0)) and not ps.meets_rule(None)
-    assert not ps.meets_rule(dict(success_rate=0.89, dwell=9.0)) and not ps.meets_rule(dict(success_rate=1, dwell=4.9))
+    assert rt.meets_rule(dict(success_rate=0.9, dwell=5.0)) and not rt.meets_rule(None)
+    assert not rt.meets_rule(dict(success_rate=0.89, dwell=9.0)) and not rt.meets_rule(dict(success_rate=1, dwell=4.9))
     assert [rt.verdict_word(k, 3) for k in (0, 1, 3)] == ["no", "partly", "yes"]
     assert rt.rule_tally([dict(success_rate=1.0, dwell=6.0), None, dict(success_rate=1.0, dwell=1.0)]) == "1 of 3"
 

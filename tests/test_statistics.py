@@ -5,17 +5,15 @@ long runs."""
 import json
 import os
 import shutil
-import sys
 
 import numpy as np
+from tiny import tiny_run_flags
+
+import ppo_stabilize as ps
+from analysis import long_runs
+from stabilize_utils.statistics import median_of_last, paper_cadence, run_statistics
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
-sys.path.insert(0, ROOT)
-sys.path.insert(0, os.path.join(ROOT, "results"))
-import long as long_runs  # noqa: E402
-from tiny import tiny_run_flags  # noqa: E402
-
-import ppo_stabilize as ps  # noqa: E402
 
 
 def evals_of(dwells, success=0.5):
@@ -24,18 +22,18 @@ def evals_of(dwells, success=0.5):
 
 def test_paper_cadence_is_16_evenly_spaced_evaluations_first_and_last_included():
     evals = evals_of(range(41))  # a CPU-preset run: iterations 0, 10, ..., 400
-    picked = [e["iteration"] // 10 for e in ps.paper_cadence(evals)]
+    picked = [e["iteration"] // 10 for e in paper_cadence(evals)]
     assert picked == [0, 3, 5, 8, 11, 13, 16, 19, 21, 24, 27, 29, 32, 35, 37, 40]  # round(40 k / 15), by hand
-    assert [e["iteration"] for e in ps.paper_cadence(evals_of(range(5)))] == [0, 10, 20, 30, 40]  # fewer: all
-    assert ps.paper_cadence([]) == []
-    assert len(ps.paper_cadence(evals_of(range(391)))) == 16  # a long run
+    assert [e["iteration"] for e in paper_cadence(evals_of(range(5)))] == [0, 10, 20, 30, 40]  # fewer: all
+    assert paper_cadence([]) == []
+    assert len(paper_cadence(evals_of(range(391)))) == 16  # a long run
 
 
 def test_paper_cadence_best_ignores_a_spike_between_its_evaluations():
     dwells = [1.0] * 41
     dwells[1] = 9.0  # position 1 is not one of the 16
     dwells[3] = 2.0
-    stats = ps.run_statistics(evals_of(dwells))
+    stats = run_statistics(evals_of(dwells))
     assert stats["best_all"]["dwell"] == 9.0 and stats["best_all"]["iteration"] == 10
     assert stats["paper_cadence_best"]["dwell"] == 2.0 and stats["paper_cadence_best"]["iteration"] == 30
     assert stats["final"]["iteration"] == 400
@@ -43,10 +41,10 @@ def test_paper_cadence_best_ignores_a_spike_between_its_evaluations():
 
 def test_median_of_the_last_ten_evaluations_per_metric():
     evals = evals_of([9.0, 9.0] + [0.0, 1.0, 2.0, 3.0, 4.0, 5.0, 6.0, 7.0, 8.0, 100.0])
-    median = ps.run_statistics(evals)["last10_median"]
+    median = run_statistics(evals)["last10_median"]
     assert median == dict(success_rate=0.5, dwell=4.5, occupancy=0.45)  # (4 + 5) / 2; the first two left out
-    assert ps.median_of_last([], 10) is None
-    assert ps.run_statistics([]) == dict(paper_cadence_best=None, final=None, last10_median=None, best_all=None)
+    assert median_of_last([], 10) is None
+    assert run_statistics([]) == dict(paper_cadence_best=None, final=None, last10_median=None, best_all=None)
 
 
 def test_the_test_bank_is_fixed_from_the_same_distribution_and_not_the_selection_bank():

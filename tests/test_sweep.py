@@ -1,6 +1,7 @@
-"""Tests of sweep.py: grid expansion (counts, names, seeds), bad input, the moving average and population std against
-hand values, records, skip-finished and retry with a stand-in run that fails once, Ctrl-C, the report, and a two-run
-grid end to end at tiny scale locally and on a local Ray instance started here."""
+"""Tests of sweep.py and analysis/grid_tables.py report: grid expansion (counts, names, seeds), bad input, the moving
+average and population std against hand values, records, skip-finished and Ray's retries with a stand-in run that
+fails once or always, Ctrl-C, the report, and a two-run grid end to end at tiny scale, on a private Ray instance of
+its own and on this module's Ray instance (started once, bound to 127.0.0.1)."""
 
 import json
 import math
@@ -14,10 +15,11 @@ import time
 import numpy as np
 import pytest
 
+import ppo_stabilize as ps
+import sweep
+from analysis import grid_tables
+
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
-sys.path.insert(0, ROOT)
-import ppo_stabilize as ps  # noqa: E402
-import sweep  # noqa: E402
 
 
 def ctrl_c_on():
@@ -32,7 +34,6 @@ TINY = ["--iterations", "1", "--num-envs", "4", "--num-steps", "8", "--eval-bank
 # The mode is read from a file beside the script (a Ray worker does not see the driver's environment).
 STAND_IN = r"""
 import os, sys, time
-sys.path.insert(0, {root!r})
 import tyro
 import ppo_stabilize as ps
 args = tyro.cli(ps.Args, args=sys.argv[1:])
@@ -57,7 +58,7 @@ def dirs(tmp_path):
 
 def stand_in(tmp_path, mode: str) -> str:
     path = tmp_path / "stand_in.py"
-    path.write_text(STAND_IN.format(root=ROOT))
+    path.write_text(STAND_IN)
     (tmp_path / "mode").write_text(mode)
     return str(path)
 
@@ -66,6 +67,16 @@ def free_port() -> int:
     with socket.socket() as s:
         s.bind(("127.0.0.1", 0))
         return s.getsockname()[1]
+
+
+@pytest.fixture(scope="module")
+def ray_address():
+    """One Ray instance for the tests of this module that run grids (a start costs seconds): sweep.py's own private
+    local instance, 2 CPUs, which sweep.main in this process uses as it is and a sweep.py process joins by address."""
+    ray = pytest.importorskip("ray")
+    sweep.start_local_ray(ray, num_cpus=2)
+    yield ray.get_runtime_context().gcs_address
+    ray.shutdown()
 
 
 # --- grid expansion ---
@@ -105,15 +116,15 @@ def test_grid_flags_and_other_grids(tmp_path, capsys):
 
     nv = sweep.expand_grid("no-velocity", sweep.NoVelocity(seeds=(0, 1, 2)))
     assert len(nv) == len(ps.TASKS) * 2 * 3 and {p.beta for p in nv} == {0.0}
-    assert {(p.variant, p.cfg["obs"]) for p in nv} == {("full", "full"), ("no-velocity", "no-velocity")}
+    assert {(p.condition, p.cfg["obs"]) for p in nv} == {("full", "full"), ("no-velocity", "no-velocity")}
     beta0 = {p.name for p in sweep.expand_grid("beta", sweep.Beta(betas=(0.0,), seeds=(0, 1, 2)))}
-    assert {p.name for p in nv if p.variant == "full"} == beta0  # shared runs: trained once
+    assert {p.name for p in nv if p.condition == "full"} == beta0  # shared runs: trained once
 
     capsys.readouterr()
     cap = sweep.expand_grid("cap", sweep.Cap())
     assert "left out" not in capsys.readouterr().out  # both of Fig. 4's tasks exist
     # beta = 0 capped is the raw run (r0 - 0 * min(e_v, c) = r0): 5 raw + 4 capped betas per task and seed
-    assert {(p.task, p.variant, p.beta) for p in cap} == {
+    assert {(p.task, p.condition, p.beta) for p in cap} == {
         (t, v, b)
         for t in ("pendubot", "franka")
         for v in ("raw", "capped")
@@ -121,13 +132,13 @@ def test_grid_flags_and_other_grids(tmp_path, capsys):
         if (v, b) != ("capped", 0.0)
     }
     assert len(cap) == 2 * 5 * (5 + 4)
-    assert all(p.cfg["velocity_cap"] == (4.0 if p.variant == "capped" else None) for p in cap)
+    assert all(p.cfg["velocity_cap"] == (4.0 if p.condition == "capped" else None) for p in cap)
 
 
 def test_completeness_grid_is_franka_full_and_partial_with_1e_3():
     points = sweep.expand_grid("completeness", sweep.Completeness())
     assert sweep.COMPLETENESS_BETAS == (0.0, 1e-3, 0.01, 0.1, 1.0)
-    assert {(p.task, p.variant, p.cfg["franka_target"], p.beta, p.seed) for p in points} == {
+    assert {(p.task, p.condition, p.cfg["franka_target"], p.beta, p.seed) for p in points} == {
         ("franka", v, v.lower(), b, s)
         for v in ("Full", "Partial")
         for b in sweep.COMPLETENESS_BETAS
@@ -167,9 +178,10 @@ def test_completeness_grid_is_franka_full_and_partial_with_1e_3():
     ],
 )
 def test_bad_input_one_line_error_nothing_written(argv, needle, tmp_path, capsys):
-    extra = ["--results-dir", str(tmp_path / "results")] if argv[0] == "report" else dirs(tmp_path)
+    report = argv[0] == "report"
+    extra = ["--results-dir", str(tmp_path / "results")] if report else dirs(tmp_path)
     try:
-        code = sweep.main(argv + extra)
+        code = (grid_tables if report else sweep).main(argv + extra)
     except SystemExit as exc:  # a choice refused by the CLI parser (Literal types) exits from parse_cli
         code = exc.code
     assert code == 2
@@ -221,21 +233,22 @@ def test_unusable_output_folders_and_batches_are_refused(tmp_path, capsys, monke
     record.mkdir(parents=True)
     real_access = os.access
     monkeypatch.setattr(
-        sweep.ppo_stabilize.os,
+        os,
         "access",
         lambda p, mode: False if str(p).endswith(os.path.join("results", "beta")) else real_access(p, mode),
     )
-    monkeypatch.setattr(sweep, "load_records", lambda experiment, args: [])
-    assert sweep.main(["report", "beta", "--results-dir", results]) == 2
+    monkeypatch.setattr(grid_tables, "load_records", lambda experiment, args: [])
+    assert grid_tables.main(["report", "beta", "--results-dir", results]) == 2
     err = capsys.readouterr().err.strip()
     assert len(err.splitlines()) == 1 and f"--results-dir {results}:" in err and "it is not writable" in err, err
     assert sorted(os.listdir(tmp_path)) == ["a_file", "results"] and os.listdir(record) == []
 
 
 def test_unknown_experiment_subcommand_is_refused(capsys):
-    with pytest.raises(SystemExit) as exc:
-        sweep.main(["figure9"])
-    assert exc.value.code == 2
+    for argv in (["figure9"], ["report", "beta"], ["collect"]):  # report and collect: analysis/grid_tables.py
+        with pytest.raises(SystemExit) as exc:
+            sweep.main(argv)
+        assert exc.value.code == 2
 
 
 def test_unreachable_ray_address_fails_before_any_run(tmp_path, capsys):
@@ -263,23 +276,25 @@ def test_unreachable_ray_address_fails_before_any_run(tmp_path, capsys):
 
 # --- App. C smoothing and the population std of the figures, against hand values ---
 def test_moving_average_hand_values():
-    np.testing.assert_allclose(sweep.moving_average([1, 2, 3, 4, 5], 3), [1.5, 2, 3, 4, 4.5])
-    np.testing.assert_allclose(sweep.moving_average([1, 2, 3, 4, 5], 5), [2, 2.5, 3, 3.5, 4])  # windows cut at ends
-    np.testing.assert_allclose(sweep.moving_average([1, 2, 3], 1), [1, 2, 3])
-    np.testing.assert_allclose(sweep.moving_average([1, np.nan, 3, np.nan], 3), [1, 2, 3, 3])  # NaNs left out
-    assert np.isnan(sweep.moving_average([np.nan, np.nan], 3)).all()
+    np.testing.assert_allclose(grid_tables.moving_average([1, 2, 3, 4, 5], 3), [1.5, 2, 3, 4, 4.5])
+    np.testing.assert_allclose(
+        grid_tables.moving_average([1, 2, 3, 4, 5], 5), [2, 2.5, 3, 3.5, 4]
+    )  # windows cut at ends
+    np.testing.assert_allclose(grid_tables.moving_average([1, 2, 3], 1), [1, 2, 3])
+    np.testing.assert_allclose(grid_tables.moving_average([1, np.nan, 3, np.nan], 3), [1, 2, 3, 3])  # NaNs left out
+    assert np.isnan(grid_tables.moving_average([np.nan, np.nan], 3)).all()
     x = np.arange(100.0)
-    y = sweep.moving_average(x, 51)  # the paper's window
+    y = grid_tables.moving_average(x, 51)  # the paper's window
     np.testing.assert_allclose(y[25:75], x[25:75])  # a centred window leaves a ramp unchanged inside
     assert y[0] == pytest.approx(12.5) and y[99] == pytest.approx(np.mean(x[74:]))
 
 
 def test_population_std_hand_values():
-    assert sweep.mean_std([2, 4, 4, 4, 5, 5, 7, 9]) == (5.0, 2.0)  # ddof = 0
-    m, s = sweep.mean_std([1, 2, 3, 4])
+    assert grid_tables.mean_std([2, 4, 4, 4, 5, 5, 7, 9]) == (5.0, 2.0)  # ddof = 0
+    m, s = grid_tables.mean_std([1, 2, 3, 4])
     assert m == 2.5 and s == pytest.approx(math.sqrt(1.25))
-    assert sweep.mean_std([3.0]) == (3.0, 0.0)
-    mean, std, count = sweep.seed_mean_std([np.array([1.0, 2.0, 3.0]), np.array([3.0, 4.0])])
+    assert grid_tables.mean_std([3.0]) == (3.0, 0.0)
+    mean, std, count = grid_tables.seed_mean_std([np.array([1.0, 2.0, 3.0]), np.array([3.0, 4.0])])
     np.testing.assert_allclose(mean, [2, 3, 3])
     np.testing.assert_allclose(std, [1, 1, 0])
     np.testing.assert_array_equal(count, [2, 2, 1])
@@ -297,55 +312,31 @@ def test_curves_csv_joins_training_and_evaluation():
     assert lines[2] == "1,20,1,nan,4407.28,-4,9,0.25,0.5"
 
 
-# --- end to end, local: a run made by hand is recorded, one crashes once and is retried, a rerun skips all ---
-def test_local_grid_records_retries_skips_and_reports(tmp_path, capsys):
+# --- end to end on Ray: a run made by hand is recorded, one crashes once and Ray retries it, a rerun skips all ---
+def test_local_ray_listens_on_loopback_only(ray_address):
+    import ray
+
+    assert ray_address.startswith("127.0.0.1:")
+    assert ray._private.worker._global_node.address_info["node_ip_address"] == "127.0.0.1"
+
+
+def test_grid_records_retries_skips_and_reports(ray_address, tmp_path, capsys):
     runs = tmp_path / "runs"
     # seed 2 was run by hand with the plain command (as the 12 runs of results/planar_beta0): finished already
     plain = subprocess.run(
-        [
-            sys.executable,
-            os.path.join(ROOT, "ppo_stabilize.py"),
-            "--task",
-            "cartpole",
-            "--seed",
-            "2",
-            *TINY,
-            "--runs-dir",
-            str(runs),
-            "--sim-threads",
-            "1",
-            "--torch-threads",
-            "1",
-            "--no-progress",
-        ],
+        [sys.executable, os.path.join(ROOT, "ppo_stabilize.py"), "--task", "cartpole", "--seed", "2", *TINY]
+        + ["--runs-dir", str(runs), "--sim-threads", "1", "--torch-threads", "1", "--no-progress"],
         capture_output=True,
         text=True,
         timeout=120,
     )
     assert plain.returncode == 0, plain.stderr
-    argv = [
-        "beta",
-        "--tasks",
-        "cartpole",
-        "--betas",
-        "0",
-        "--seeds",
-        "0",
-        "1",
-        "2",
-        *TINY,
-        "--jobs",
-        "1",
-        "--retries",
-        "1",
-        "--no-progress",
-        "--script",
-        stand_in(tmp_path, "once"),
-        *dirs(tmp_path),
-    ]
+    argv = ["beta", "--tasks", "cartpole", "--betas", "0", "--seeds", "0", "1", "2", *TINY, "--jobs", "1"]
+    argv += ["--retries", "1", "--no-progress", "--script", stand_in(tmp_path, "once"), *dirs(tmp_path)]
     assert sweep.main(argv) == 0
     out = capsys.readouterr().out
-    assert "1 finished, 2 to run (1 finished in" in out and "failed: cartpole full beta=0 seed=1 (attempt 1/2" in out
+    assert "1 finished, 2 to run (1 finished in" in out and "2 run(s) finished in this sitting" in out
+    assert "failed:" not in out and "next: python analysis/grid_tables.py report beta" in out
     points = sweep.expand_grid(
         "beta",
         sweep.Beta(
@@ -359,21 +350,14 @@ def test_local_grid_records_retries_skips_and_reports(tmp_path, capsys):
         summary = json.loads((rec / "summary.json").read_text())
         assert summary == json.loads((runs / p.name / "summary.json").read_text())
         header = (rec / "curves.csv").read_text().splitlines()[0].split(",")
-        for column in (
-            "iteration",
-            "mean_return",
-            "value_loss",
-            "mean_r0",
-            "mean_e_v",
-            "eval_dwell",
-            "eval_success_rate",
-        ):
+        for column in ("iteration", "mean_return", "value_loss", "mean_r0", "mean_e_v", "eval_dwell"):
             assert column in header
+        assert "eval_success_rate" in header
     assert not (runs / f"{points[2].name}.log").exists()  # seed 2: recorded, not run again
-    failures = [json.loads(line) for line in (results / "failures.jsonl").read_text().splitlines()]
-    assert len(failures) == 1 and failures[0]["seed"] == 1 and failures[0]["returncode"] == 3
-    assert "crashing on purpose" in failures[0]["error"]
-    assert (runs / f"{points[1].name}.log").read_text().count("=== sweep attempt") == 2
+    # seed 1 crashed once and Ray ran it again: two attempts in its log, no failure record (it finished)
+    log = (runs / f"{points[1].name}.log").read_text()
+    assert log.count("=== sweep attempt") == 2 and "crashing on purpose" in log
+    assert not (results / "failures.jsonl").exists()
 
     # the same command again: everything finished, nothing runs (the stand-in would crash seed 1 now)
     stand_in(tmp_path, "always")
@@ -382,9 +366,13 @@ def test_local_grid_records_retries_skips_and_reports(tmp_path, capsys):
     assert (runs / f"{points[1].name}.log").read_text().count("=== sweep attempt") == 2
 
     # report: Fig. 2 CSV/PNG, table, App. C curves
-    assert sweep.main(["report", "beta", "--results-dir", str(tmp_path / "results")]) == 0
+    assert grid_tables.main(["report", "beta", "--results-dir", str(tmp_path / "results")]) == 0
     rows = (results / "fig2_beta.csv").read_text().splitlines()
-    assert len(rows) == 2 and rows[1].startswith("cartpole,full,0,3,0 1 2,1,32,")
+    assert (
+        len(rows) == 2
+        and rows[0].startswith("task,condition,beta,")
+        and rows[1].startswith("cartpole,full,0,3,0 1 2,1,32,")
+    )
     for name in ("fig2_beta.png", "table.md", "appc_curves.csv", "appc_return.png", "appc_value_loss.png"):
         assert (results / name).stat().st_size > 0
     dwell = [json.loads((results / p.name / "summary.json").read_text())["best"]["dwell"] for p in points]
@@ -392,45 +380,32 @@ def test_local_grid_records_retries_skips_and_reports(tmp_path, capsys):
     assert float(row["best_dwell_mean"]) == pytest.approx(np.mean(dwell), rel=1e-5)
     assert float(row["best_dwell_std"]) == pytest.approx(np.std(dwell), rel=1e-5, abs=1e-9)
     # --seeds keeps only the seeds named: the mean is seed 0's and 2's alone
-    assert sweep.main(["report", "beta", "--seeds", "0", "2", "--results-dir", str(tmp_path / "results")]) == 0
+    assert grid_tables.main(["report", "beta", "--seeds", "0", "2", "--results-dir", str(tmp_path / "results")]) == 0
     rows = (results / "fig2_beta.csv").read_text().splitlines()
     row = dict(zip(rows[0].split(","), rows[1].split(",")))
     assert row["seeds"] == "0 2" and row["n_seeds"] == "2"
     assert float(row["best_dwell_mean"]) == pytest.approx(np.mean([dwell[0], dwell[2]]), rel=1e-5)
 
 
-def test_retries_are_bounded_and_the_others_go_on(tmp_path, capsys):
-    argv = [
-        "beta",
-        "--tasks",
-        "cartpole",
-        "--betas",
-        "0",
-        "--seeds",
-        "1",
-        "0",
-        *TINY,
-        "--jobs",
-        "1",
-        "--retries",
-        "1",
-        "--no-progress",
-        "--script",
-        stand_in(tmp_path, "always"),
-        *dirs(tmp_path),
-    ]
+def test_retries_are_bounded_and_the_others_go_on(ray_address, tmp_path, capsys):
+    argv = ["beta", "--tasks", "cartpole", "--betas", "0", "--seeds", "1", "0", *TINY, "--jobs", "2", "--retries"]
+    argv += ["1", "--no-progress", "--script", stand_in(tmp_path, "always"), *dirs(tmp_path)]
     assert sweep.main(argv) == 1
-    assert "1 failed 2 time(s)" in capsys.readouterr().out
+    out = capsys.readouterr().out
+    assert "1 failed 2 time(s)" in out and "failed: cartpole full beta=0 seed=1 (2 attempt(s), last exit 3)" in out
     results = tmp_path / "results" / "beta"
+    # one failure record, written once Ray's retries are spent: the last attempt's exit status and log tail
     failures = [json.loads(line) for line in (results / "failures.jsonl").read_text().splitlines()]
-    assert [(f["seed"], f["attempt"]) for f in failures] == [(1, 1), (1, 2)]
+    assert [(f["seed"], f["condition"], f["attempts"], f["returncode"]) for f in failures] == [(1, "full", 2, 3)]
+    assert "crashing on purpose" in failures[0]["error"] and failures[0]["log"].endswith(".log")
+    assert (tmp_path / "runs" / f"{failures[0]['run']}.log").read_text().count("=== sweep attempt") == 2
     recorded = [d for d in os.listdir(results) if os.path.isdir(results / d)]
     assert len(recorded) == 1 and "__s0__" in recorded[0]  # seed 0 finished although seed 1 kept crashing
 
 
 def wait_for_sleeper_and_record(tmp_path, proc, seed_tag="__s0__"):
     results, pid_file = tmp_path / "results" / "beta", tmp_path / "runs" / "sleeper.pid"
-    deadline = time.time() + 120
+    deadline = time.time() + 180
     while (
         time.time() < deadline
         and proc.poll() is None
@@ -445,115 +420,30 @@ def wait_for_sleeper_and_record(tmp_path, proc, seed_tag="__s0__"):
     return int(pid_file.read_text())
 
 
-def test_ctrl_c_keeps_finished_records_and_stops_running_runs(tmp_path):
-    argv = [
-        sys.executable,
-        os.path.join(ROOT, "sweep.py"),
-        "beta",
-        "--tasks",
-        "cartpole",
-        "--betas",
-        "0",
-        "--seeds",
-        "0",
-        "1",
-        *TINY,
-        "--jobs",
-        "2",
-        "--no-progress",
-        "--script",
-        stand_in(tmp_path, "sleep"),
-        *dirs(tmp_path),
-    ]
+def test_ctrl_c_keeps_finished_records_and_stops_running_runs_then_a_cluster_finishes(ray_address, tmp_path):
+    # first sitting, the local backend (a private Ray instance of its own): seed 0 finishes, seed 1 hangs; Ctrl-C
+    argv = [sys.executable, os.path.join(ROOT, "sweep.py"), "beta", "--tasks", "cartpole", "--betas", "0", "--seeds"]
+    argv += ["0", "1", *TINY, "--jobs", "2", "--no-progress", "--script", stand_in(tmp_path, "sleep"), *dirs(tmp_path)]
     proc = subprocess.Popen(argv, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True, preexec_fn=ctrl_c_on)
     results = tmp_path / "results" / "beta"
     sleeper = wait_for_sleeper_and_record(tmp_path, proc)
     proc.send_signal(signal.SIGINT)
     out = proc.communicate(timeout=120)[0]
     assert proc.returncode == 130, out
+    assert "backend: ray at 127.0.0.1:" in out and "(private local instance)" in out
     assert "run the same command again" in out
     with pytest.raises(ProcessLookupError):
-        os.kill(sleeper, 0)  # the interrupted run was stopped, not left running
+        os.kill(sleeper, 0)  # ray.cancel reached the task, and the task stopped its run (SIGINT)
     assert [d for d in os.listdir(results) if "__s0__" in d]  # the finished run's record is kept
     assert not (results / "failures.jsonl").exists()  # an interruption is not a failure
-
-
-# --- end to end on Ray: a local instance started here; the two-run grid is interrupted, then completed ---
-def test_ray_backend_two_run_grid(tmp_path):
-    pytest.importorskip("ray")
-    port = free_port()
-    ray_cli = os.path.join(os.path.dirname(sys.executable), "ray")
-    # a throw-away instance on localhost: no token authentication (else a token left in ~/.ray decides)
-    env = dict(os.environ, RAY_AUTH_MODE="disabled")
-    head = subprocess.Popen(
-        [
-            ray_cli,
-            "start",
-            "--head",
-            f"--port={port}",
-            "--num-cpus=1",
-            "--include-dashboard=false",
-            "--disable-usage-stats",
-            "--block",
-        ],
-        stdout=open(tmp_path / "ray_head.log", "w"),
-        stderr=subprocess.STDOUT,
-        start_new_session=True,
-        env=env,
-        preexec_fn=ctrl_c_on,
+    # second sitting, the same grid as Ray tasks on a cluster (this module's instance): seed 0 is skipped, seed 1 runs
+    stand_in(tmp_path, "plain")
+    run = subprocess.run(
+        argv + ["--backend", "ray", "--address", ray_address], capture_output=True, text=True, timeout=240
     )
-    try:
-        deadline = time.time() + 120
-        while True:
-            try:
-                socket.create_connection(("127.0.0.1", port), timeout=1).close()
-                break
-            except OSError:
-                assert time.time() < deadline and head.poll() is None, (tmp_path / "ray_head.log").read_text()
-                time.sleep(0.2)
-        argv = [
-            sys.executable,
-            os.path.join(ROOT, "sweep.py"),
-            "beta",
-            "--tasks",
-            "cartpole",
-            "--betas",
-            "0",
-            "--seeds",
-            "0",
-            "1",
-            *TINY,
-            "--backend",
-            "ray",
-            "--address",
-            f"127.0.0.1:{port}",
-            "--no-progress",
-            "--script",
-            stand_in(tmp_path, "sleep"),
-            *dirs(tmp_path),
-        ]
-        # first sitting: seed 0 finishes (one CPU: the tasks run one after the other), seed 1 hangs; Ctrl-C
-        proc = subprocess.Popen(
-            argv, env=env, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True, preexec_fn=ctrl_c_on
-        )
-        sleeper = wait_for_sleeper_and_record(tmp_path, proc)
-        proc.send_signal(signal.SIGINT)
-        out = proc.communicate(timeout=90)[0]
-        assert proc.returncode == 130 and "backend: ray at 127.0.0.1" in out, out
-        with pytest.raises(ProcessLookupError):
-            os.kill(sleeper, 0)  # ray.cancel reached the task, and the task stopped its run
-        # second sitting: seed 0 is skipped, seed 1 runs
-        stand_in(tmp_path, "plain")
-        run = subprocess.run(argv, capture_output=True, text=True, timeout=240, env=env)
-        assert run.returncode == 0, run.stdout + run.stderr
-        assert "1 finished, 1 to run" in run.stdout
-    finally:
-        head.send_signal(signal.SIGTERM)  # `ray start --block` stops the processes it started
-        try:
-            head.wait(timeout=60)
-        except subprocess.TimeoutExpired:
-            os.killpg(head.pid, signal.SIGKILL)
-    results = tmp_path / "results" / "beta"
+    assert run.returncode == 0, run.stdout + run.stderr
+    assert "1 finished, 1 to run" in run.stdout and "backend: ray at 127.0.0.1:" in run.stdout
+    assert "private local instance" not in run.stdout  # joined the cluster at --address
     names = sorted(d for d in os.listdir(results) if os.path.isdir(results / d))
     assert len(names) == 2 and "__s0__" in names[0] and "__s1__" in names[1]
     for name in names:

@@ -1,4 +1,4 @@
-"""sweep.py collect: summaries are filtered, copied, and aggregated with the population std."""
+"""analysis/grid_tables.py collect: summaries are filtered, copied, and aggregated with the population std."""
 
 import json
 import os
@@ -43,7 +43,15 @@ def test_collect_table(tmp_path):
     fake_run(runs, "c", "cartpole", 2, 6.0, 0.0, beta=1.0)  # other beta: left out
     out = tmp_path / "res"
     r = subprocess.run(
-        [sys.executable, os.path.join(ROOT, "sweep.py"), "collect", "--runs-dir", str(runs), "--out", str(out)],
+        [
+            sys.executable,
+            os.path.join(ROOT, "analysis", "grid_tables.py"),
+            "collect",
+            "--runs-dir",
+            str(runs),
+            "--out",
+            str(out),
+        ],
         capture_output=True,
         text=True,
     )
@@ -70,7 +78,7 @@ def test_collect_filters_and_conditions(tmp_path):
     r = subprocess.run(
         [
             sys.executable,
-            os.path.join(ROOT, "sweep.py"),
+            os.path.join(ROOT, "analysis", "grid_tables.py"),
             "collect",
             "--runs-dir",
             str(runs),
@@ -94,7 +102,7 @@ def test_collect_filters_and_conditions(tmp_path):
     r = subprocess.run(
         [
             sys.executable,
-            os.path.join(ROOT, "sweep.py"),
+            os.path.join(ROOT, "analysis", "grid_tables.py"),
             "collect",
             "--runs-dir",
             str(tmp_path / "missing"),

@@ -11,19 +11,18 @@ import mujoco
 import numpy as np
 import pytest
 import torch
+from numerics import numerics_signature
+
+import ppo_stabilize as ps
+from stabilize_utils.arrays import PhysState, TorchGenerator, matrix_to_quat, quat_to_matrix
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
-sys.path.insert(0, ROOT)
-from numerics import numerics_signature  # noqa: E402
-
-import ppo_stabilize as ps  # noqa: E402
-
 ROWS = dict(ps.TASKS, franka_partial=ps.FRANKA_TARGETS["partial"])
 
 
 def random_rotations(rng, n):
     quat = rng.normal(size=(n, 4))
-    return ps.quat_to_matrix(quat / np.linalg.norm(quat, axis=1, keepdims=True))
+    return quat_to_matrix(quat / np.linalg.norm(quat, axis=1, keepdims=True))
 
 
 def test_matrix_to_quat_is_mujocos_mat2quat_bit_for_bit():
@@ -35,10 +34,10 @@ def test_matrix_to_quat_is_mujocos_mat2quat_bit_for_bit():
     for i, r in enumerate(rot):
         mujoco.mju_mat2Quat(expected[i], r.ravel())
     expected *= np.where(expected[:, :1] < 0, -1.0, 1.0)
-    assert np.array_equal(ps.matrix_to_quat(rot), expected)
-    assert np.allclose(ps.quat_to_matrix(ps.matrix_to_quat(rot)), rot, atol=1e-12)
+    assert np.array_equal(matrix_to_quat(rot), expected)
+    assert np.allclose(quat_to_matrix(matrix_to_quat(rot)), rot, atol=1e-12)
     # the same function on torch
-    on_torch = ps.matrix_to_quat(torch.as_tensor(rot)).numpy()
+    on_torch = matrix_to_quat(torch.as_tensor(rot)).numpy()
     assert np.allclose(on_torch, expected, atol=1e-15, rtol=0)
 
 
@@ -55,11 +54,11 @@ def states(name, n, rng):
         goal[: n // 4] = qpos[: n // 4, :2] + rng.normal(scale=0.3, size=(n // 4, 2))  # some in the braking zone
     nu = {"quadcopter": 4, "franka": 7, "franka_partial": 7, "humanoid": 21}.get(name, 1)
     ctrl = rng.uniform(-1, 1, (n, nu))
-    return ps.PhysState(qpos, qvel, np.zeros((n, 0)), goal, ctrl)
+    return PhysState(qpos, qvel, np.zeros((n, 0)), goal, ctrl)
 
 
 def on_torch(state, dtype):
-    return ps.PhysState(*(torch.as_tensor(x, dtype=dtype) for x in state))
+    return PhysState(*(torch.as_tensor(x, dtype=dtype) for x in state))
 
 
 def outputs(task, s):
@@ -93,19 +92,19 @@ def test_task_formulas_agree_on_numpy_and_torch(name):
 
 
 def test_torch_generator_is_seeded_uniform_on_its_device():
-    a, b = ps.TorchGenerator(3, "cpu"), ps.TorchGenerator(3, "cpu")
+    a, b = TorchGenerator(3, "cpu"), TorchGenerator(3, "cpu")
     x, y = a.uniform(-2.0, 5.0, (1000, 3)), b.uniform(-2.0, 5.0, (1000, 3))
     assert torch.equal(x, y) and x.dtype == torch.float32 and x.shape == (1000, 3)
     assert x.min() >= -2.0 and x.max() < 5.0 and abs(x.mean().item() - 1.5) < 0.2
     assert a.uniform(0.0, 1.0, 7).shape == (7,)
-    assert not torch.equal(a.uniform(size=5), ps.TorchGenerator(4, "cpu").uniform(size=5))
+    assert not torch.equal(a.uniform(size=5), TorchGenerator(4, "cpu").uniform(size=5))
 
 
 @pytest.mark.parametrize("name", list(ROWS))
 def test_initial_states_on_torch_have_the_numpy_shapes_and_distribution(name):
     task, n = ROWS[name], 2000
     expected = task.sample_initial(np.random.default_rng(0), n)
-    got = task.sample_initial(ps.TorchGenerator(0, "cpu", torch.float64), n)
+    got = task.sample_initial(TorchGenerator(0, "cpu", torch.float64), n)
     for e, g in zip(expected, got):
         assert isinstance(g, torch.Tensor) and g.dtype == torch.float64 and tuple(g.shape) == e.shape
         if e.size:  # the same distribution: equal ranges and means within sampling error
@@ -114,7 +113,7 @@ def test_initial_states_on_torch_have_the_numpy_shapes_and_distribution(name):
             assert np.allclose(g.mean(0), e.mean(0), atol=0.05)
     if name == "franka":  # the target quaternion is the hand pose of the target posture
         q_target, quat = got[2][:, :7], got[2][:, 10:14]
-        assert torch.allclose(ps.quat_to_matrix(quat), ps.panda_hand_pose(q_target)[1], atol=1e-12)
+        assert torch.allclose(quat_to_matrix(quat), ps.panda_hand_pose(q_target)[1], atol=1e-12)
 
 
 DIGESTS = os.path.join(ROOT, "tests", "fixtures", "task_outputs_sha256.json")

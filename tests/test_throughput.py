@@ -2,17 +2,19 @@
 tiny measurement, as the JSON line it appends to --out."""
 
 import json
-import os
-import sys
+import math
 
 import torch
 import tyro
 
-ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
-sys.path.insert(0, os.path.join(ROOT, "benchmarks"))
-import throughput  # noqa: E402
+from benchmarks import throughput
 
 TINY = ["--num-envs", "2", "--steps", "5", "--train-iterations", "2", "--train-num-steps", "8"]
+
+
+def no_constant(name):
+    """json.loads' parse_constant: NaN and Infinity are not JSON (a strict parser rejects them)."""
+    raise ValueError(f"not strict JSON: {name}")
 
 
 def check_record(rec: dict, task: str, repeats: int):
@@ -34,15 +36,15 @@ def test_throughput_benchmark_smoke(tmp_path, capsys):
             throughput.Args, args=["--task", "pendubot", *TINY, "--repeats", "2", "--threads", "1", "--out", str(out)]
         )
     )
-    (rec,) = [json.loads(line) for line in out.read_text().splitlines()]
+    (rec,) = [json.loads(line, parse_constant=no_constant) for line in out.read_text().splitlines()]
     check_record(rec, "pendubot", repeats=2)
-    assert rec["train_physics_us"] > 0
+    assert rec["train_physics_us"] > 0 and rec["preset"] == "cpu" and rec["train_hidden"] == [64, 64]
     assert "env/raw_step" in capsys.readouterr().out
 
 
 def test_physics_call_benchmark_smoke(tmp_path, capsys):
     # benchmarks/physics_call.py: both ways of the physics call, back to back and with a gap, as JSON lines
-    import physics_call
+    from benchmarks import physics_call
 
     out = tmp_path / "p.jsonl"
     argv = ["--task", "pendubot", "--num-envs", "4", "--gaps-us", "0", "50", "--block", "3", "--blocks", "2"]
@@ -57,7 +59,7 @@ def test_physics_call_benchmark_smoke(tmp_path, capsys):
 
 def test_profile_update_benchmark_smoke(capsys):
     # benchmarks/profile_update.py: the timed updates and the profiler's table by operator
-    import profile_update
+    from benchmarks import profile_update
 
     profile_update.main(tyro.cli(profile_update.Args, args=["--rows", "256", "--repeats", "1", "--threads", "1"]))
     out = capsys.readouterr().out
@@ -66,7 +68,7 @@ def test_profile_update_benchmark_smoke(capsys):
 
 def test_profile_update_levers_smoke(capsys):
     # --levers: eager vs torch.compile'd update and the exp-based ELU, whose values and gradient are ELU's
-    import profile_update
+    from benchmarks import profile_update
 
     profile_update.main(
         tyro.cli(profile_update.Args, args=["--rows", "256", "--repeats", "1", "--threads", "1", "--levers"])
@@ -79,3 +81,12 @@ def test_profile_update_levers_smoke(capsys):
     expected = torch.where(x > 0, x, torch.expm1(x))
     assert torch.allclose(y, expected, atol=1e-12)
     assert torch.allclose(x.grad, torch.where(x > 0, torch.ones_like(x), torch.exp(x)), atol=1e-12)
+
+
+def test_records_are_strict_json_and_gpu_records_drop_cpu_only_figures():
+    rec = dict(task="cartpole", train_sps=10.0, train_physics_us=math.nan, mj_step_us=1.5, spread=math.inf)
+    line = throughput.strict_json(rec)
+    assert json.loads(line, parse_constant=no_constant) == dict(rec, train_physics_us=None, spread=None)
+    gpu = throughput.for_device(rec, "cuda:0")
+    assert not set(throughput.CPU_ONLY) & set(gpu) and gpu["train_sps"] == 10.0
+    assert throughput.for_device(rec, "cpu") == rec

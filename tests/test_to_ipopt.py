@@ -341,10 +341,7 @@ def test_summary_counts_only_valid_solves_and_picks_the_best_guess_by_objective(
 
 def test_solve_time_benchmark_smoke(tmp_path, capsys):
     # benchmarks/ipopt_solve_time.py: the compiled and the interpreted NLP reach the same optimum from one guess
-    import sys
-
-    sys.path.insert(0, os.path.join(os.path.dirname(os.path.dirname(os.path.abspath(__file__))), "benchmarks"))
-    import ipopt_solve_time
+    from benchmarks import ipopt_solve_time
 
     out = tmp_path / "t.jsonl"
     assert ipopt_solve_time.main(["--tasks", "acrobot", "--betas", "1", "--horizon", "20", "--out", str(out)]) == 0
@@ -362,10 +359,7 @@ def test_solve_time_benchmark_smoke(tmp_path, capsys):
 def test_solve_time_benchmark_passes_ipopt_options_and_jit_only(tmp_path, capsys):
     # --ipopt-option reaches IPOPT (a 1-iteration limit stops the solve there) and is recorded; --jit-only leaves the
     # interpreted solve out; a malformed option is a one-line error with exit status 2
-    import sys
-
-    sys.path.insert(0, os.path.join(os.path.dirname(os.path.dirname(os.path.abspath(__file__))), "benchmarks"))
-    import ipopt_solve_time
+    from benchmarks import ipopt_solve_time
 
     out = tmp_path / "t.jsonl"
     argv = ["--tasks", "acrobot", "--betas", "1", "--horizon", "20", "--jit-only", "--out", str(out)]

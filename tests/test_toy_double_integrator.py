@@ -10,9 +10,9 @@ import numpy as np
 import pytest
 import torch
 
+import toy_double_integrator as toy
+
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
-sys.path.insert(0, ROOT)
-import toy_double_integrator as toy  # noqa: E402
 
 
 def run_cli(*args):

@@ -15,11 +15,15 @@ running, 1e-3 (seen: 6e-5 at most): the planar swing-ups are chaotic, so their h
 20 (random thrust crashes it), the humanoid's 10; franka runs 100. Every Warp model compiles once per machine
 (Warp's kernel cache, ~/.cache/warp) and loads once per process."""
 
+import contextlib
+import gc
 import inspect
 import json
 import os
 import re
+import subprocess
 import sys
+from types import SimpleNamespace
 
 import mujoco
 import numpy as np
@@ -27,16 +31,15 @@ import pytest
 import torch
 
 pytest.importorskip("mujoco_warp")
+from tiny import tiny_run_flags
+
+import ppo_stabilize as ps
+import ppo_stabilize_warp as pw
+from benchmarks import warp_parity
+from stabilize_utils import ASSETS
+from stabilize_utils.arrays import TorchGenerator
+
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
-sys.path.insert(0, ROOT)
-from tiny import tiny_run_flags  # noqa: E402
-
-import ppo_stabilize as ps  # noqa: E402
-import ppo_stabilize_warp as pw  # noqa: E402
-
-sys.path.insert(0, os.path.join(ROOT, "benchmarks"))
-import warp_parity  # noqa: E402
-
 PARITY = ["cartpole", "pendubot", "quadcopter", "franka", "humanoid"]
 N = 8
 _ENVS = {}
@@ -69,7 +72,7 @@ def contact_pairs(model):
 
 @pytest.mark.parametrize("name", list(ps.TASKS))
 def test_buffer_sizes_cover_each_models_worst_case(name):
-    model = mujoco.MjModel.from_xml_path(os.path.join(ps.ASSETS, ps.TASKS[name].xml))
+    model = mujoco.MjModel.from_xml_path(os.path.join(ASSETS, ps.TASKS[name].xml))
     g = mujoco.mjtGeom
     # the most contacts MuJoCo (Warp) makes between a plane and each primitive
     per_plane_pair = {
@@ -96,29 +99,46 @@ def test_buffer_sizes_cover_each_models_worst_case(name):
 
 @pytest.mark.parametrize("name", PARITY)
 def test_one_step_parity_from_the_same_states(name):
+    # the bounds are warp_parity.TOLERANCES (and HUMANOID_TOLERANCES), which gpu_check.sh asserts on a GPU
     errors = warp_parity.one_step_errors(*env_pair(name), steps=100)
-    if name == "humanoid":  # a falling humanoid's impacts: a few contact events per world (benchmarks/warp_parity.py)
-        assert errors["one_step_state_q95"] < 1e-4 and errors["one_step_state_above_1e-4"] < 0.05, errors
-        assert errors["one_step_r0"] < 1e-2, errors
-    else:
-        assert errors["one_step_state"] < 1e-3 and errors["one_step_obs"] < 1e-3, (name, errors)
-        assert errors["one_step_state_q95"] < 1e-5, (name, errors)
-        assert errors["one_step_r0"] < 1e-4 and errors["one_step_e_v"] < 1e-4, (name, errors)
-    assert errors["one_step_terminated_flips"] == 0, errors
-    assert errors["one_step_success_flips"] <= 2, errors  # only states within rounding of a threshold may flip
+    assert warp_parity.failures(dict(task=name, num_envs=N, steps=100, **errors)) == [], (name, errors)
+    for key in ("one_step_state_q95", "one_step_r0"):  # each figure is checked (HUMANOID_TOLERANCES too)
+        assert key in (warp_parity.HUMANOID_TOLERANCES if name == "humanoid" else warp_parity.TOLERANCES)
 
 
 @pytest.mark.parametrize("name", PARITY)
 def test_free_running_parity_over_a_short_horizon(name):
     steps = warp_parity.FREE_STEPS.get(name, 100)
     errors = warp_parity.free_running_errors(*env_pair(name), steps=steps)
-    assert errors["free_state"] < 1e-3 and errors["free_r0"] < 1e-3, (name, errors)
+    assert warp_parity.failures(dict(task=name, num_envs=N, steps=steps, **errors)) == [], (name, errors)
+
+
+def test_parity_bounds_flag_what_exceeds_them():
+    rec = dict(task="cartpole", num_envs=8, steps=100, one_step_state=2e-3, one_step_r0=1e-5)
+    rec.update(one_step_success_flips=3, one_step_terminated_flips=0)
+    assert warp_parity.failures(rec) == ["one_step_state 0.002 > 0.001", "one_step_success_flips 3 > 2"]
+    humanoid = dict(task="humanoid", num_envs=8, steps=100, one_step_state=0.5, overflowed=1, diverged=0)
+    assert warp_parity.failures(humanoid) == ["humanoid overflowed 1 / diverged 0 world-steps (must be 0)"]
+    diverged = dict(task="franka", num_envs=8, steps=100, free_state=float("nan"))
+    assert warp_parity.failures(diverged) == ["free_state nan > 0.001"]  # NaN is not within a bound
+    line = warp_parity.strict_json(diverged)  # strict JSON: null, and null fails too
+    assert warp_parity.failures(json.loads(line)) == ["free_state null"]
+
+
+def test_the_warp_run_repeats_bit_for_bit_on_the_cpu_device():
+    figures = warp_parity.run_to_run(env_pair("quadcopter")[1], steps=20)
+    assert figures == dict(run_to_run_state=0.0, run_to_run_identical=True)
 
 
 def test_humanoid_never_overflows_while_falling():
     counts = warp_parity.overflow_count(env_pair("humanoid")[1], steps=200)
     assert counts["overflowed"] == 0 and counts["diverged"] == 0, counts
     assert counts["falls"] > 0  # random actions make it fall: contacts of every body part were made and reset
+    # the buffer use MuJoCo Warp's counters saw, within the sizes (gpu_check.sh records it at 4096 worlds)
+    assert (counts["nconmax"], counts["njmax"]) == pw.WARP_SIZES["humanoid"]
+    assert 0 < counts["max_contacts_per_world"] <= counts["nconmax"], counts
+    assert 0 < counts["max_nefc_per_world"] <= counts["njmax"], counts
+    assert counts["max_contacts_per_world"] <= counts["max_contacts_all_worlds"] <= counts["naconmax"], counts
 
 
 @pytest.mark.parametrize("name", ["pendubot", "franka", "humanoid"])
@@ -151,6 +171,7 @@ def test_autoresets_draw_on_the_device_and_time_outs_restart():
 
 def test_step_path_has_no_host_sync():
     source = inspect.getsource(pw.WarpVecEnv.step) + inspect.getsource(pw.WarpVecEnv.step_physics)
+    source += inspect.getsource(pw.WarpVecEnv._post_physics_eager)
     source += inspect.getsource(pw.WarpVecEnv._reset_where) + inspect.getsource(pw.WarpVecEnv._physics_body)
     assert not re.search(r"\.(numpy|cpu|item|tolist)\(|\bbool\(|\bint\(|\bfloat\(|\.any\(\)\s*:", source)
 
@@ -216,7 +237,6 @@ def test_bad_sim_input_is_one_line_exit_2_nothing_written(tmp_path, capsys, monk
 
 @pytest.mark.slow  # a training with a 600-step evaluation on Warp's CPU device
 def test_throughput_benchmark_on_warp_smoke(tmp_path):
-    sys.path.insert(0, os.path.join(ROOT, "tests"))
     import test_throughput
     import tyro
 
@@ -225,9 +245,10 @@ def test_throughput_benchmark_on_warp_smoke(tmp_path):
     test_throughput.throughput.main(
         tyro.cli(test_throughput.throughput.Args, args=argv + ["--repeats", "1", "--threads", "1"])
     )
-    (rec,) = [json.loads(line) for line in out.read_text().splitlines()]
+    (rec,) = [json.loads(line, parse_constant=test_throughput.no_constant) for line in out.read_text().splitlines()]
     test_throughput.check_record(rec, "pendubot", repeats=1)
-    assert rec["sim"] == "warp" and rec["mujoco_warp"] == "4.0.0"
+    assert rec["sim"] == "warp" and rec["mujoco_warp"] == "4.0.0" and rec["preset"] == "cpu"
+    assert rec["cuda_graph"] is False and rec["mj_step_us"] > 0  # CPU figures kept on the CPU device
 
 
 @pytest.mark.parametrize("bad", [np.nan, 1e30])
@@ -252,5 +273,194 @@ def test_the_autoreset_stream_is_not_torchs_own():
     # torch draws the action noise and the minibatch order from the training seed; the device-side resets must not
     torch.manual_seed(0)
     noise = torch.rand(5)
-    resets = ps.TorchGenerator(pw.device_seed(0), "cpu").uniform(0.0, 1.0, 5)
+    resets = TorchGenerator(pw.device_seed(0), "cpu").uniform(0.0, 1.0, 5)
     assert not torch.equal(noise, resets) and pw.device_seed(0) == pw.device_seed(0) != pw.device_seed(1)
+
+
+# --- the device check: one line naming what is missing, exit status 2, nothing written ---
+@pytest.fixture
+def cuda_node(monkeypatch):
+    """This CPU machine dressed up, piece by piece, as a CUDA node (the pieces a test then takes away)."""
+    import warp
+
+    pw.import_warp(torch.device("cpu"))
+    monkeypatch.setattr(torch.version, "cuda", "13.0")
+    monkeypatch.setattr(torch.cuda, "is_available", lambda: True)
+    monkeypatch.setattr(torch.cuda, "device_count", lambda: 1)
+    monkeypatch.setattr(warp, "get_cuda_toolkit_version", lambda: (13, 4))
+    monkeypatch.setattr(warp, "get_cuda_driver_version", lambda: (13, 0))
+    monkeypatch.setattr(warp, "get_cuda_device_count", lambda: 1)
+    return warp
+
+
+def test_warp_lang_needs_a_driver_of_its_toolkits_major_version():
+    # the rule check_device states is Warp's own (warp/_src/context.py, minor-version compatibility), and this
+    # warp-lang is built with CUDA 13 (drivers R580 and newer)
+    import warp
+
+    pw.import_warp(torch.device("cpu"))
+    toolkit = warp.get_cuda_toolkit_version()
+    assert warp.config.version == "1.20.1" and toolkit[0] == 13 and pw.DRIVER_BRANCH[13] == "R580"
+    runtime = warp._src.context.runtime
+    if runtime.is_cuda_compatibility_enabled:
+        assert runtime.min_driver_version == (toolkit[0], 0)
+
+
+@pytest.mark.parametrize(
+    "missing, message",
+    [
+        ("torch", "--device cuda: this torch (2.13.0+cpu) is built without CUDA; install torch's CUDA build"),
+        ("driver", "--device cuda: no CUDA driver found (or it failed to initialize); warp-lang 1.20.1 is built"),
+        ("old_driver", "--device cuda: the CUDA driver is 12.8, too old: warp-lang 1.20.1 is built with CUDA Toolkit"),
+        ("device", "--device cuda: no CUDA device (CUDA driver 13.0); use --device cpu"),
+        ("torch_driver", "--device cuda: torch 2.13.0+cpu (CUDA 13.0) cannot use this machine's CUDA driver 13.0"),
+    ],
+)
+def test_a_node_without_a_usable_gpu_is_one_line_exit_2(missing, message, cuda_node, monkeypatch, tmp_path, capsys):
+    if missing == "torch":
+        monkeypatch.setattr(torch.version, "cuda", None)
+    elif missing in ("driver", "old_driver"):
+        monkeypatch.setattr(cuda_node, "get_cuda_driver_version", lambda: None if missing == "driver" else (12, 8))
+    elif missing == "device":
+        monkeypatch.setattr(cuda_node, "get_cuda_device_count", lambda: 0)
+    else:
+        monkeypatch.setattr(torch.cuda, "is_available", lambda: False)
+    monkeypatch.setattr(torch, "__version__", "2.13.0+cpu")
+    runs = tmp_path / "runs"
+    assert ps.main([*TINY, "--sim", "warp", "--device", "cuda", "--runs-dir", str(runs)]) == 2
+    err = capsys.readouterr().err
+    assert err.startswith("error: " + message) and len(err.strip().splitlines()) == 1, err
+    if missing in ("driver", "old_driver"):
+        assert "needs a CUDA 13.0 driver or newer (R580 or newer)" in err
+    assert not runs.exists()
+    with pytest.raises(ps.ConfigError, match="^--device cuda"):  # the env checks too: no RuntimeError from Warp
+        pw.WarpVecEnv(ps.TASKS["cartpole"], 2, device="cuda")
+
+
+def test_gpu_check_without_a_gpu_writes_the_device_block_and_the_reason(tmp_path):
+    if torch.version.cuda is not None:
+        pytest.skip("torch's CUDA build: this is the no-GPU path of a CPU-only torch")
+    out = tmp_path / "gpu_check.json"
+    done = subprocess.run(
+        ["bash", "benchmarks/gpu_check.sh", "cuda", str(out)], cwd=ROOT, capture_output=True, text=True
+    )
+    assert done.returncode == 2, done.stderr
+    result = json.loads(out.read_text(), parse_constant=lambda c: pytest.fail(f"not strict JSON: {c}"))
+    assert result["device"]["torch"] == torch.__version__ and result["device"]["mujoco_warp"] == "4.0.0"
+    assert result["reason"].startswith("--device cuda: this torch") and result["steps"]["device"]["rc"] != 0
+    assert result["parity"] == [] and result["failures"] == ["step device: exit status 1"]
+
+
+@pytest.mark.slow  # a few minutes of Warp's CPU device: every step of gpu_check.sh at toy sizes
+def test_gpu_check_runs_every_step_on_the_cpu_device(tmp_path):
+    out = tmp_path / "gpu_check.json"
+    sizes = dict(GPU_CHECK_WORLDS="4", GPU_CHECK_PARITY_WORLDS="4", GPU_CHECK_TASKS="cartpole")
+    sizes.update(GPU_CHECK_OVERFLOW_STEPS="20", GPU_CHECK_THROUGHPUT_STEPS="5", GPU_CHECK_TRAIN_NUM_STEPS="8")
+    sizes.update(GPU_CHECK_PRESET="cpu")
+    done = subprocess.run(
+        ["bash", "benchmarks/gpu_check.sh", "cpu", str(out)],
+        cwd=ROOT,
+        capture_output=True,
+        text=True,
+        env={**os.environ, **sizes},
+    )
+    result = json.loads(out.read_text(), parse_constant=lambda c: pytest.fail(f"not strict JSON: {c}"))
+    assert done.returncode == 0 and result["failures"] == [], (done.stderr, result["failures"])
+    assert all(step["rc"] == 0 for step in result["steps"].values())
+    assert [r["task"] for r in result["parity"]] == ["cartpole"] == [r["task"] for r in result["parity_repeat"]]
+    assert result["parity_run_to_run"]["cartpole"]["identical"]  # the CPU device repeats itself
+    assert all(r["run_to_run_identical"] for r in result["parity_deterministic"])
+    (humanoid,) = result["humanoid_buffers"]
+    assert humanoid["overflow_worlds"] == 4 and 0 < humanoid["max_nefc_per_world"] <= humanoid["njmax"]
+    (speed,) = result["throughput"]
+    assert speed["task"] == "cartpole" and speed["sim"] == "warp" and speed["preset"] == "cpu"
+
+
+# --- CUDA-graph capture: the garbage collector off during it, and no graph without Warp's memory pool ---
+class FakeWarp:
+    """The part of warp that capture_graph uses, on a machine without a GPU."""
+
+    def __init__(self, mempool: bool):
+        self.mempool, self.launched = mempool, []
+
+    def is_mempool_enabled(self, device):
+        return self.mempool
+
+    def ScopedDevice(self, device):
+        return contextlib.nullcontext()
+
+    def ScopedCapture(self, device):
+        return contextlib.nullcontext(SimpleNamespace(graph="graph"))
+
+
+def test_capture_suspends_garbage_collection_and_falls_back_without_a_mempool(capsys):
+    seen = []
+    assert pw.capture_graph(FakeWarp(mempool=True), "cuda:0", lambda: seen.append(gc.isenabled())) == "graph"
+    assert seen == [False] and gc.isenabled() and capsys.readouterr().out == ""
+
+    def fails():
+        raise RuntimeError("capture failed")
+
+    with pytest.raises(RuntimeError):
+        pw.capture_graph(FakeWarp(mempool=True), "cuda:0", fails)
+    assert gc.isenabled()  # re-enabled on the way out
+    assert pw.capture_graph(FakeWarp(mempool=False), "cuda:0", lambda: seen.append("ran")) is None
+    out = capsys.readouterr().out
+    assert seen == [False] and len(out.strip().splitlines()) == 1 and "without a CUDA graph" in out
+
+
+# --- the warp-only flags: MuJoCo Warp's deterministic mode and the compiled post-physics step ---
+def test_warp_only_flags_are_absent_from_the_config_unless_set(tmp_path, capsys):
+    default = ps.resolve_config(ps.Args(task="cartpole", sim="warp"))
+    assert "deterministic" not in default and "compile_env" not in default
+    assert "deterministic" not in ps.resolve_config(ps.Args(task="cartpole"))
+    cfg = ps.resolve_config(ps.Args(task="cartpole", sim="warp", deterministic=True, compile_env=True))
+    assert cfg["deterministic"] is True and cfg["compile_env"] is True
+    assert ps.default_run_name(cfg) != ps.default_run_name(default)
+    assert ps.parse_cli(ps.Args, ps.config_argv(cfg)).deterministic is True  # --resume's flags parse back
+    runs = tmp_path / "runs"
+    assert ps.main([*TINY, "--deterministic", "True", "--runs-dir", str(runs)]) == 2
+    err = capsys.readouterr().err
+    assert err == "error: --deterministic and --compile-env are for --sim warp (the C backend is deterministic)\n"
+    assert not runs.exists()
+
+
+def trajectory(env, steps=30, seed=0):
+    """obs, reward, terminated, truncated, r0 and final_obs of `steps` random-action steps from reset(seed), half
+    of the worlds timing out at the 5th step (autoresets drawn on the device)."""
+    env.reset(seed=seed)
+    env.episode_step[::2] = env.task.episode_steps - 5
+    out = []
+    for action in warp_parity.random_actions(seed, steps, env.num_envs, env.model.nu):
+        obs, reward, terminated, truncated, info = env.step(torch.as_tensor(action))
+        out.append([x.clone() for x in (obs, reward, terminated, truncated, info["r0"], info["final_obs"])])
+    assert any(step[3].any() for step in out)  # the reset branch ran
+    return out
+
+
+@pytest.mark.parametrize("name", ["quadcopter", pytest.param("humanoid", marks=pytest.mark.slow)])
+def test_deterministic_mode_on_the_cpu_device(name):
+    import mujoco_warp as mjw
+
+    env = pw.WarpVecEnv(ps.TASKS[name], N, deterministic=True)
+    assert env.warp_model.opt.deterministic == int(mjw.DeterminismType.ALL)
+    assert env_pair(name)[1].warp_model.opt.deterministic == 0
+    # sorted contacts and canonical rows: the same physics to float32 rounding, and a run repeats bit for bit
+    for got, expected in zip(trajectory(env), trajectory(env_pair(name)[1])):
+        for a, b in zip(got, expected):
+            torch.testing.assert_close(a, b, rtol=1e-5, atol=1e-5)
+    assert warp_parity.run_to_run(env, steps=10)["run_to_run_identical"]
+
+
+@pytest.mark.parametrize("name", ["cartpole", pytest.param("humanoid", marks=pytest.mark.slow)])
+def test_compiled_post_physics_step_matches_the_eager_one(name):
+    # torch.compile of observation, reward, success and autoresets (--compile-env): same numbers to float32 rounding
+    eager, compiled = (
+        pw.WarpVecEnv(ps.TASKS[name], N, seed=3),
+        pw.WarpVecEnv(ps.TASKS[name], N, seed=3, compile_env=True),
+    )
+    assert compiled._post_physics is not None and eager._post_physics is None
+    for got, expected in zip(trajectory(compiled, seed=4), trajectory(eager, seed=4)):
+        for a, b in zip(got, expected):
+            torch.testing.assert_close(a, b, rtol=1e-6, atol=1e-6)
+    assert compiled.diverged_total == eager.diverged_total

@@ -1,6 +1,6 @@
 """The Franka late chatter (RESULTS.md section 1): how much the joints of a trained policy oscillate at the target.
 
-  python benchmarks/franka_chatter.py runs/<franka run>/checkpoints/model_299.pt [--out results/franka_chatter.json]
+  python analysis/franka_chatter.py runs/<franka run>/checkpoints/model_299.pt [--out results/franka_chatter.json]
 
 Replays the deterministic policy of one checkpoint on the evaluation bank (128 starts, 600 steps at 30 Hz, as
 ppo_stabilize.evaluate) and, over the second half of the episode, reports per joint the fraction of steps whose
@@ -10,15 +10,12 @@ joint speed changes sign from the previous step (a period-2 chatter gives ~1, a 
 
 import argparse
 import json
-import os
-import sys
 
 import numpy as np
 import torch
 
-sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
-import ppo_stabilize as ps  # noqa: E402
-from probe_critic import load_agent  # noqa: E402  (the checkpoint -> Agent loader of the probes)
+import ppo_stabilize as ps
+from probe_critic import load_agent  # the checkpoint -> Agent loader of the probes
 
 
 def chatter_metrics(qvel: np.ndarray):
@@ -41,7 +38,7 @@ def chatter(ckpt_path: str) -> dict:
     obs, _ = env.reset_to(*bank)
     qvel, p_pr, p_v = [], [], []
     for _ in range(task.episode_steps - 1):  # no resets: Franka has no termination; the time-out is step 600
-        action = agent.act_deterministic(torch.as_tensor(obs))
+        action = agent.policy_mean(torch.as_tensor(obs))
         if cfg["action_clip"] is not None:
             action = action.clamp(-cfg["action_clip"], cfg["action_clip"])
         obs, _, _, truncated, info = env.step(action.numpy())

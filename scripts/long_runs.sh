@@ -1,7 +1,8 @@
 #!/usr/bin/env bash
 # The long runs (--preset cpu-long), two at a time (one per core), in priority order: a run saved in
-# results/long/ is continued exactly (results/long.py continue), a missing one is started. Finished runs (budget or
-# stopping rule) return at once; a run finished and recorded by sweep.py in another results/ folder is skipped.
+# results/long/ is continued exactly (analysis/long_runs.py continue), a missing one is started. Finished runs
+# (budget or stopping rule) return at once; a run finished and recorded by sweep.py in another results/ folder is
+# skipped.
 # Logs: runs/logs/long_<task>_s<seed>_beta<beta>_cap<cap>_<obs>.txt.
 # Each line of the queue: task seed beta obs cap iterations [preset] (cap "none": raw e_v; iterations "-": the
 # preset's budget, cpu-long's 3e8 steps; preset: cpu-long unless given). The contrasts of Fig. 2 (beta 0.01) and
@@ -12,9 +13,10 @@
 # ablation (seed 0) runs at the CPU preset, the budget of its beta = 0 run in results/beta/. Last, the double cart at
 # beta = 0 on the paper's other two seeds (3 and 42), the task that reproduces in seeds 0-2.
 #
-#   setsid bash results/long_runs.sh & echo $! > runs/long_runs.pgid
+#   setsid bash scripts/long_runs.sh & echo $! > runs/long_runs.pgid
 #   # before the machine goes, best right after a checkpoint (every 10 iterations; a kill loses at most the 10 since):
-#   kill -- -$(cat runs/long_runs.pgid); python results/long.py save && python results/long.py report  # commit results/long/
+#   kill -- -$(cat runs/long_runs.pgid)
+#   python analysis/long_runs.py save && python analysis/long_runs.py report  # then commit results/long/
 set -euo pipefail
 cd "$(dirname "$0")/.."
 mkdir -p runs/logs
@@ -49,7 +51,7 @@ while read -r task seed beta obs cap iterations preset; do
   if [ -z "$saved" ] && [ -n "$recorded" ]; then  # finished and recorded by sweep.py (e.g. results/no-velocity/)
     echo "$task seed $seed beta $beta $obs cap $cap $preset: recorded in $(dirname "$recorded")"
   elif [ -n "$saved" ]; then
-    jobs+=("python results/long.py continue $(basename "$saved") --no-progress > $log 2>&1")
+    jobs+=("python analysis/long_runs.py continue $(basename "$saved") --no-progress > $log 2>&1")
   else
     budget=""; [ "$iterations" != "-" ] && budget="--iterations $iterations"
     [ "$cap" != "none" ] && budget="$budget --velocity-cap $cap"

@@ -2,10 +2,11 @@
 # Cartpole seed 3 (it never leaves the bottom at any beta): does a larger initial action std avoid such a
 # start? Held-out seeds 100-109 only (never the reported 0 1 2 3 42), full CPU-preset runs at beta = 0 with
 # --init-std 0.7 (the preset's value) and 1.0, two at a time (one core each); each std in a runs folder of its own,
-# then one `sweep.py collect` table per std (results/cartpole_init_std/std<value>/table.md). About 90 min on 2 cores.
-#   bash results/cartpole_init_std.sh
-#   SEEDS="100 101" EXTRA="--iterations 2 --num-steps 16" RUNS=/tmp/r OUT=/tmp/o bash results/cartpole_init_std.sh
-#   COLLECT_ONLY=1 bash results/cartpole_init_std.sh     # the tables again from the runs already in $RUNS
+# then one `analysis/grid_tables.py collect` table per std (results/cartpole_init_std/std<value>/table.md). About
+# 90 min on 2 cores.
+#   bash scripts/cartpole_init_std.sh
+#   SEEDS="100 101" EXTRA="--iterations 2 --num-steps 16" RUNS=/tmp/r OUT=/tmp/o bash scripts/cartpole_init_std.sh
+#   COLLECT_ONLY=1 bash scripts/cartpole_init_std.sh     # the tables again from the runs already in $RUNS
 # Besides the tables, $OUT/per_seed.md: each seed's best evaluation under each std (from the runs' summary.json).
 set -euo pipefail
 cd "$(dirname "$0")/.."
@@ -22,7 +23,7 @@ if [ -z "${COLLECT_ONLY:-}" ]; then
 fi
 for std in $STDS; do
   # shellcheck disable=SC2086
-  python sweep.py collect --runs-dir "$RUNS/std$std" --out "$OUT/std$std" --seeds $SEEDS
+  python analysis/grid_tables.py collect --runs-dir "$RUNS/std$std" --out "$OUT/std$std" --seeds $SEEDS
 done
 STDS="$STDS" SEEDS="$SEEDS" python - > "$OUT/per_seed.md" <<'PY'
 import glob, json, os

@@ -1,15 +1,16 @@
 """Render the generated tables of RESULTS.md (and README.md's verdict table) from the committed records in results/.
 
-  python results/results_tables.py              # rewrite every generated block of RESULTS.md and README.md in place
-  python results/results_tables.py --check      # exit 1 and name the blocks that differ from the records
-  python results/results_tables.py --print fig3 # print one block's text (or several: --print fig3 verdict)
+  python analysis/results_tables.py              # rewrite every generated block of RESULTS.md and README.md in place
+  python analysis/results_tables.py --check      # exit 1 and name the blocks that differ from the records
+  python analysis/results_tables.py --print fig3 # print one block's text (or several: --print fig3 verdict)
 
 A generated block is the text between `<!-- BEGIN GENERATED: <name> -->` and `<!-- END GENERATED: <name> -->`;
 nothing outside the blocks is touched. Every block is computed from the records alone:
-results/<experiment>/<run name>/{config.json, summary.json, curves.csv} (through sweep.py's load_records, aggregate
-and markdown_table, the code of `python sweep.py report`), results/to_ipopt/records.jsonl (to_ipopt.py's summarize
-and format_table), results/probe/table2.csv and results/physics/speed_limit/probe/table2.csv (probe_critic.py's
-table2.md format), results/physics/{speed_limit,cart_damping}/<run>/ (`sweep.py collect`'s table, computed in a
+results/<experiment>/<run name>/{config.json, summary.json, curves.csv} (through analysis/grid_tables.py's
+load_records, aggregate and markdown_table, the code of `python analysis/grid_tables.py report`),
+results/to_ipopt/records.jsonl (to_ipopt.py's summarize and format_table), results/probe/table2.csv and
+results/physics/speed_limit/probe/table2.csv (probe_critic.py's table2.md format),
+results/physics/{speed_limit,cart_damping}/<run>/ (`python analysis/grid_tables.py collect`'s table, computed in a
 scratch folder), results/toy/*.json, and results/speed/ (benchmarks' records, through their own report code).
 README.md holds only the `verdict` block, docs/to_ipopt.md and docs/ppo_stabilize.md their speed tables, RESULTS.md
 every other block (BLOCKS below); the verdict words (the judgments) are the one hand-written column, kept in
@@ -19,7 +20,6 @@ status 2.
 
 import contextlib
 import csv
-import importlib.util
 import io
 import json
 import math
@@ -32,14 +32,14 @@ from typing import Callable, Dict, List, Optional, Tuple
 
 import numpy as np
 
-ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
-sys.path.insert(0, ROOT)
+import ppo_stabilize
+import sweep
+from analysis import grid_tables, long_runs
+from benchmarks import compare
+from stabilize_utils.cli import parse_cli
+from stabilize_utils.statistics import RULE_DWELL, RULE_SUCCESS, meets_rule, run_statistics
 
-import ppo_stabilize  # noqa: E402
-import sweep  # noqa: E402
-
-sys.path.insert(0, os.path.join(ROOT, "results"))
-import long as long_runs  # noqa: E402
+ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))  # the repository (this file is in analysis/)
 
 
 @dataclass
@@ -97,14 +97,17 @@ class Records:
     def sweep_records(self, experiment: str) -> List[dict]:
         def load():
             try:
-                return sweep.load_records(experiment, sweep.Report(experiment=experiment, results_dir=self.dir))
+                report = grid_tables.Report(experiment=experiment, results_dir=self.dir)
+                return grid_tables.load_records(experiment, report)
             except sweep.SweepError as exc:
                 raise TablesError(str(exc)) from None
 
         return self._once(("sweep", experiment), load)
 
     def sweep_rows(self, experiment: str) -> List[dict]:
-        return self._once(("rows", experiment), lambda: sweep.aggregate(experiment, self.sweep_records(experiment)))
+        return self._once(
+            ("rows", experiment), lambda: grid_tables.aggregate(experiment, self.sweep_records(experiment))
+        )
 
     def pooled(self) -> Dict[tuple, Dict[int, dict]]:
         """Every PPO run of the sweep folders, each run once (runs are shared between folders by name), keyed by
@@ -163,10 +166,10 @@ class Records:
 # Section tables
 # ----------------------------------------------------------------------------------------------------------------
 def sweep_table(rec: Records, experiment: str, keep: Callable[[dict], bool] = lambda row: True) -> str:
-    """`python sweep.py report <experiment>`'s table (results/<experiment>/table.md) for the rows kept, without its
-    fixed footnote (RESULTS.md says once what best, final and ± mean)."""
+    """`python analysis/grid_tables.py report <experiment>`'s table (results/<experiment>/table.md) for the rows
+    kept, without its fixed footnote (RESULTS.md says once what best, final and ± mean)."""
     rows = [r for r in rec.sweep_rows(experiment) if keep(r)]
-    lines = sweep.markdown_table(experiment, rows).splitlines()
+    lines = grid_tables.markdown_table(experiment, rows).splitlines()
     return "\n".join(line for line in lines if not line.startswith("Mean ± population std over seeds")) + "\n"
 
 
@@ -233,13 +236,13 @@ def probe_table(rec: Records, *parts) -> str:
 
 
 def collect_table(rec: Records, folder: str, **filters) -> str:
-    """`sweep.py collect`'s table (the physics folders' table.md) of the records in one folder; nothing is
-    copied or written."""
+    """`python analysis/grid_tables.py collect`'s table (the physics folders' table.md) of the records in one
+    folder; nothing is copied or written."""
     if not os.path.isdir(rec.path(folder)):
         raise TablesError(f"no records in {rec.path(folder)}")
     with tempfile.TemporaryDirectory() as tmp:  # collect_runs copies records into out: a scratch folder
-        args = sweep.Collect(runs_dir=(rec.path(folder),), out=tmp, **filters)
-        return sweep.collect_table(sweep.collect_runs(args))[1]
+        args = grid_tables.Collect(runs_dir=(rec.path(folder),), out=tmp, **filters)
+        return grid_tables.collect_table(grid_tables.collect_runs(args))[1]
 
 
 def ipopt_solve_time_table(rec: Records) -> str:
@@ -247,12 +250,9 @@ def ipopt_solve_time_table(rec: Records) -> str:
     path = rec.path(os.path.join("speed", "ipopt_solve_time.jsonl"))
     if not os.path.isfile(path):
         raise TablesError(f"no records in {path}")
-    spec = importlib.util.spec_from_file_location(
-        "ipopt_solve_time", os.path.join(ROOT, "benchmarks", "ipopt_solve_time.py")
-    )
-    module = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(module)
-    return module.report(path) + "\n"
+    from benchmarks import ipopt_solve_time  # imports to_ipopt (CasADi): only when this table is asked for
+
+    return ipopt_solve_time.report(path) + "\n"
 
 
 def speed_table(rec: Records, before: str, after: str) -> str:
@@ -262,12 +262,9 @@ def speed_table(rec: Records, before: str, after: str) -> str:
     for path in paths:
         if not os.path.isfile(path):
             raise TablesError(f"no records in {path}")
-    spec = importlib.util.spec_from_file_location("compare", os.path.join(ROOT, "benchmarks", "compare.py"))
-    module = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(module)
     out = io.StringIO()
     with contextlib.redirect_stdout(out):
-        module.main(*paths)
+        compare.main(*paths)
     return out.getvalue()
 
 
@@ -285,14 +282,14 @@ def span(seeds) -> str:
 
 def ms(mean: float, std: float, n: int = 2) -> str:
     """mean ± std as the section tables write it; one seed: the value alone."""
-    return f"{mean:.2f}" if n == 1 else sweep.fmt(mean, std)
+    return f"{mean:.2f}" if n == 1 else grid_tables.mean_pm_std(mean, std)
 
 
 def minus(text: str) -> str:
     return text.replace("-", "−")
 
 
-PAPER = sweep.PAPER_TEXT[("beta", "full", 0.0)]  # (success, dwell s) at beta = 0, the paper's Section 5 text
+PAPER = grid_tables.PAPER_TEXT[("beta", "full", 0.0)]  # (success, dwell s) at beta = 0, the paper's Section 5 text
 NAMES = {"double_cartpole": "double cart"}
 
 
@@ -414,14 +411,14 @@ def paired_brief(a: Dict[int, float], b: Dict[int, float], unit: str = "s") -> s
 
 def rule_tally(items: List[Optional[dict]]) -> str:
     """'k of n': how many of these statistics meet the reproduction rule."""
-    return f"{sum(ppo_stabilize.meets_rule(e) for e in items)} of {len(items)}"
+    return f"{sum(meets_rule(e) for e in items)} of {len(items)}"
 
 
-RULE_TEXT = f"success ≥ {ppo_stabilize.RULE_SUCCESS:g} and dwell ≥ {ppo_stabilize.RULE_DWELL:g} s"
+RULE_TEXT = f"success ≥ {RULE_SUCCESS:g} and dwell ≥ {RULE_DWELL:g} s"
 
 
 def long_runs_of(rec: Records, select: Callable[[dict], bool]) -> List[dict]:
-    """results/long/<run>/ (results/long.py read_run) whose config `select` takes, with their statistics."""
+    """results/long/<run>/ (analysis/long_runs.py read_run) whose config `select` takes, with their statistics."""
     folder = rec.path("long")
     if not os.path.isdir(folder):
         raise TablesError(f"no records in {folder}")
@@ -430,7 +427,7 @@ def long_runs_of(rec: Records, select: Callable[[dict], bool]) -> List[dict]:
         if os.path.isfile(os.path.join(folder, name_, "config.json")):
             run = long_runs.read_run(os.path.join(folder, name_))
             if select(run["cfg"]):
-                run["stats"] = ppo_stabilize.run_statistics(run["evals"])
+                run["stats"] = run_statistics(run["evals"])
                 run["test"] = (run["summary"] or {}).get("best_test")
                 runs.append(run)
     if not runs:
@@ -440,7 +437,7 @@ def long_runs_of(rec: Records, select: Callable[[dict], bool]) -> List[dict]:
 
 def dwell_ms(items: List[Optional[dict]]) -> str:
     values = [e["dwell"] for e in items if e is not None]
-    return ms(*sweep.mean_std(values), len(values)) if values else "-"
+    return ms(*grid_tables.mean_std(values), len(values)) if values else "-"
 
 
 def long_tally(runs: List[dict]) -> str:
@@ -472,8 +469,8 @@ def is_long_beta0(cfg: dict) -> bool:
 def held_word(runs: List[dict]) -> str:
     """yes: every seed meets the rule on its last-10 median; reaches the set, not held: some only at the
     paper-cadence best; no: none."""
-    held = sum(ppo_stabilize.meets_rule(r["stats"]["last10_median"]) for r in runs)
-    reached = sum(ppo_stabilize.meets_rule(r["stats"]["paper_cadence_best"]) for r in runs)
+    held = sum(meets_rule(r["stats"]["last10_median"]) for r in runs)
+    reached = sum(meets_rule(r["stats"]["paper_cadence_best"]) for r in runs)
     return "yes" if held == len(runs) else ("reaches the set, not held" if reached else "no")
 
 
@@ -520,7 +517,7 @@ def long_contrast_verdict(rec):
 def long_contrast_numbers(rec):
     small = long_runs_of(rec, lambda c: is_long_contrast(c) and c["obs"] == "full")
     blind = long_runs_of(rec, lambda c: is_long_contrast(c) and c["obs"] != "full")
-    paper = sweep.PAPER_TEXT[("no-velocity", "no-velocity", 0.0)]["double_cartpole"]
+    paper = grid_tables.PAPER_TEXT[("no-velocity", "no-velocity", 0.0)]["double_cartpole"]
     return (
         f"dwell, β = 0.01: {long_dwells(small)}; no-velocity: {long_dwells(blind)} (paper, no-velocity: "
         f"{paper[0]:.3f} / {paper[1]:.3f} s)",
@@ -571,7 +568,8 @@ def long_runs_block(rec):
         "best is that evaluation. The same checkpoints give "
         f"{min(tests):.2f}-{max(tests):.2f} s on the held-out test bank, and the median of their last 10 "
         f"evaluations is {min(last10):.2f}-{max(last10):.2f} s: they reach the set but the records do not show "
-        "it held. Under the median rule they are unfinished and continue (`python results/long.py continue RUN`).",
+        "it held. Under the median rule they are unfinished and continue "
+        "(`python analysis/long_runs.py continue RUN`).",
     ]
     return "\n".join(lines) + "\n"
 
@@ -610,18 +608,18 @@ def dwells(runs: Dict[int, dict]) -> Dict[int, float]:
 
 def tally(runs: Dict[int, dict]) -> Tuple[int, int, str]:
     """(k, n, text): seeds meeting the rule at the headline, with the test bank and last-10 median counts."""
-    k = sum(ppo_stabilize.meets_rule(headline(r)) for r in runs.values())
+    k = sum(meets_rule(headline(r)) for r in runs.values())
     tested = [r["stats"]["test"] for r in runs.values() if r["stats"]["test"]]
-    last = sum(ppo_stabilize.meets_rule(r["stats"]["last10_median"]) for r in runs.values())
+    last = sum(meets_rule(r["stats"]["last10_median"]) for r in runs.values())
     text = f"{k} of {len(runs)} at the paper-cadence best, {last} of {len(runs)} on the last-10 median"
     if tested:
-        text += f", {sum(map(ppo_stabilize.meets_rule, tested))} of {len(tested)} on the test bank"
+        text += f", {sum(map(meets_rule, tested))} of {len(tested)} on the test bank"
     return k, len(runs), text
 
 
 def dwell_cell(runs: Dict[int, dict]) -> str:
     values = list(dwells(runs).values())
-    return f"{ms(*sweep.mean_std(values), len(values))} s"
+    return f"{ms(*grid_tables.mean_std(values), len(values))} s"
 
 
 def stabilizes(tasks) -> Callable[[Records], Assessment]:
@@ -633,12 +631,12 @@ def stabilizes(tasks) -> Callable[[Records], Assessment]:
             runs = runs_at(rec, task, 0.0)
             k, n, text = tally(runs)
             note = " (one seed)" if n == 1 else ""
-            if PAPER[task][0] < ppo_stabilize.RULE_SUCCESS:
+            if PAPER[task][0] < RULE_SUCCESS:
                 note += f" (the paper's own success, {PAPER[task][0]:g}, is under the rule too)"
             short.append(f"{name(task)}: **{verdict_word(k, n)}**, {k} of {n}{note}")
             long_.append(f"{name(task)}: **{verdict_word(k, n)}**, {text}{note}")
             success = [headline(r)["success_rate"] for r in runs.values()]
-            success = f"{success[0]:.2f}" if n == 1 else sweep.fmt(*sweep.mean_std(success))
+            success = f"{success[0]:.2f}" if n == 1 else grid_tables.mean_pm_std(*grid_tables.mean_std(success))
             key.append(f"{name(task)} {dwell_cell(runs)} / {success} (paper {PAPER[task][1]:.2f} / {PAPER[task][0]:g})")
             seeds.append(f"{name(task)} {span(runs)}")
         rule = f" (rule: {RULE_TEXT})"
@@ -682,8 +680,8 @@ def hurts(tasks) -> Callable[[Records], Assessment]:
                 f"{name(task)}: no seed above β = 0, one or more below, {where}; dwell never rises with β in "
                 f"{monotone} of {len(everywhere)} seeds run at every β; against β = 0: {pairs}"
             )
-            cells = [ms(*sweep.mean_std(list(base.values())), len(base))]
-            cells += [ms(*sweep.mean_std(list(v.values())), len(v)) for v in per_beta.values()]
+            cells = [ms(*grid_tables.mean_std(list(base.values())), len(base))]
+            cells += [ms(*grid_tables.mean_std(list(v.values())), len(v)) for v in per_beta.values()]
             key.append(f"{name(task)} " + " / ".join(cells) + " s")
             short_key.append(f"{name(task)} " + " / ".join(cells[i] for i in README_BETAS))
             seeds.append(
@@ -717,7 +715,9 @@ def repairs(task: str) -> Callable[[Records], Assessment]:
                 above.append(f"{beta:g}" + (" (one seed)" if len(common) == 1 else ""))
             long_.append(f"β = {beta:g}: {paired_brief(capped, raw)}")
             c, r = [capped[s] for s in common], [raw[s] for s in common]
-            key.append(f"β = {beta:g}: {ms(*sweep.mean_std(c), len(c))} vs {ms(*sweep.mean_std(r), len(r))}")
+            key.append(
+                f"β = {beta:g}: {ms(*grid_tables.mean_std(c), len(c))} vs {ms(*grid_tables.mean_std(r), len(r))}"
+            )
             seeds.append(f"β = {beta:g}: {span(common)}")
         verdict = (
             f"capped above raw in every seed at β = {', '.join(above)}"
@@ -748,7 +748,7 @@ def needs_velocity(rec) -> Assessment:
         short.append(f"{name(task)} lower in {lower} of {len(common)}" + (" (one seed)" if len(common) == 1 else ""))
         long_.append(f"{name(task)}: {paired_brief(blind, full)}")
         b, f = [blind[s] for s in common], [full[s] for s in common]
-        key.append(f"{name(task)} {ms(*sweep.mean_std(b), len(b))} vs {ms(*sweep.mean_std(f), len(f))}")
+        key.append(f"{name(task)} {ms(*grid_tables.mean_std(b), len(b))} vs {ms(*grid_tables.mean_std(f), len(f))}")
         seeds.append(f"{name(task)} {span(common)}")
     return Assessment(
         "dwell without velocities below with them: " + "; ".join(short),
@@ -770,9 +770,9 @@ def completeness(rec) -> Assessment:
         short.append(f"Full above Partial in {higher} of {len(common)} at β = {beta:g}")
         long_.append(f"β = {beta:g}: {paired_brief(full, partial)}")
         f, p_ = [full[s] for s in common], [partial[s] for s in common]
-        key.append(f"β = {beta:g}: {ms(*sweep.mean_std(f), len(f))} vs {ms(*sweep.mean_std(p_), len(p_))}")
+        key.append(f"β = {beta:g}: {ms(*grid_tables.mean_std(f), len(f))} vs {ms(*grid_tables.mean_std(p_), len(p_))}")
         seeds.append(f"β = {beta:g}: {span(common)}")
-    paper = sweep.PAPER_TEXT[("completeness", "Partial", 1e-3)]["franka"][1]
+    paper = grid_tables.PAPER_TEXT[("completeness", "Partial", 1e-3)]["franka"][1]
     k, n, text = tally(runs_at(rec, "franka", 1e-3, target="partial"))
     return Assessment(
         "; ".join(short) + f"; Partial at β = 10⁻³ meets the rule in {k} of {n}",
@@ -797,7 +797,7 @@ def long_pendubot(rec) -> Assessment:
     paper = (
         f" (paper, seed 42 at β = 1: capped {TABLE2_PAPER['pendubot'][3]:g} s vs raw {TABLE2_PAPER['pendubot'][2]:g} s)"
     )
-    k = sum(ppo_stabilize.meets_rule(r["stats"]["paper_cadence_best"]) for rs in runs.values() for r in rs)
+    k = sum(meets_rule(r["stats"]["paper_cadence_best"]) for rs in runs.values() for r in rs)
     seeds = span(sorted({r["cfg"]["seed"] for rs in runs.values() for r in rs}))
     word = "no" if k == 0 else "partly"
     return Assessment(
@@ -1134,7 +1134,7 @@ def verdict_detail_table(rec: Records) -> str:
         )
     lines += [
         "",
-        f"Every word and number above is written by `python results/results_tables.py` from the records. Rule: a "
+        f"Every word and number above is written by `python analysis/results_tables.py` from the records. Rule: a "
         f"seed reproduces a claim of stabilization when its paper-cadence best has {RULE_TEXT}; the test-bank and "
         "last-10 median counts stand beside it. Paired comparisons: seeds (or, for Fig. 1, starts) run in both "
         "conditions; 'higher in w of n' with the mean difference, a percentile bootstrap interval of it "
@@ -1226,7 +1226,7 @@ def update(text: str, path: str, rendered: Dict[str, str]) -> Tuple[str, List[st
 
 
 def main(argv=None) -> int:
-    args = ppo_stabilize.parse_cli(Args, argv, description=__doc__.split("\n\n")[0])
+    args = parse_cli(Args, argv, description=__doc__.split("\n\n")[0])
     args.results_dir = os.path.join(ROOT, args.results_dir)
     args.files = tuple(os.path.join(ROOT, p) for p in args.files)
     try:
@@ -1259,7 +1259,7 @@ def main(argv=None) -> int:
         for line in problems:
             print(line)
         if problems:
-            print("run `python results/results_tables.py` to regenerate", file=sys.stderr)
+            print("run `python analysis/results_tables.py` to regenerate", file=sys.stderr)
             return 1
         print(f"{sum(len(find_blocks(t, p)) for p, t in texts.items())} generated blocks match the records")
         return 0

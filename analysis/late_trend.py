@@ -1,11 +1,11 @@
 """Late-training trend of every recorded run: is mean r0 (and evaluation dwell) still rising at the end?
 
-  python results/late_trend.py                      # writes results/late_trend.md and results/late_trend.csv
+  python analysis/late_trend.py                      # writes results/late_trend.md and results/late_trend.csv
 
 For each run folder under the given experiment folders (default: results/beta, results/no-velocity, results/cap,
 results/completeness; a run recorded in several is listed once) it reads the committed per-iteration curve
-(`curves.csv`, or `metrics.csv` + `eval.jsonl` for records made by `sweep.py collect`) and fits a least-squares
-line over the last `--last` iterations (default 100; all of a shorter run) to
+(`curves.csv`, or `metrics.csv` + `eval.jsonl` for records made by `analysis/grid_tables.py collect`) and fits a
+least-squares line over the last `--last` iterations (default 100; all of a shorter run) to
 
 - mean r0: the training rollout's mean zeroth-order reward per step (`mean_r0`, one value per iteration);
 - eval dwell: the deterministic evaluation's dwell (`eval_dwell`, one value per evaluation in the window).
@@ -16,7 +16,7 @@ is too small. It is widened for AR(1) residuals: rho = the residuals' lag-1 auto
 bias (1 + 3 rho) / n, clipped to [0, 0.99]; SE x sqrt((1 + rho) / (1 - rho)); Student's t with n_eff - 2 degrees of
 freedom, n_eff = n (1 - rho) / (1 + rho). The evaluation fits have 6-11 points, too few to estimate their own
 autocorrelation, so they take rho from the r0 residuals at the evaluation spacing (10 or 20 iterations), i.e. they
-assume the evaluations are correlated as the training curve is. `python results/late_trend.py --check-coverage 2000`
+assume the evaluations are correlated as the training curve is. `python analysis/late_trend.py --check-coverage 2000`
 simulates AR(1) noise around a flat line (100 points) and writes how often the interval holds 0 to
 results/late_trend_coverage.txt. Verdict: "rising" if the interval lies above 0, "falling" if below, "flat" if it
 contains 0 (no trend that this window can show). Reads only committed records; no checkpoints.
@@ -167,7 +167,7 @@ def coverage(series: int, seed: int = 0):
 
 def command_line(args: Args) -> str:
     """The command that writes these tables (the defaults left out)."""
-    parts = ["python results/late_trend.py"]
+    parts = ["python analysis/late_trend.py"]
     if args.experiments != Args().experiments:
         parts.append("--experiments " + " ".join(args.experiments))
     if args.last != Args().last:
@@ -183,7 +183,7 @@ def main(args: Args):
         if args.out:
             with open(args.out + "_coverage.txt", "w") as f:
                 f.write(
-                    f"python results/late_trend.py --check-coverage {args.check_coverage}\n" + "\n".join(lines) + "\n"
+                    f"python analysis/late_trend.py --check-coverage {args.check_coverage}\n" + "\n".join(lines) + "\n"
                 )
         return
     runs = {}

@@ -1,11 +1,11 @@
 """Long runs that outlive one machine's uptime: commit each run's latest and best checkpoints with its records, and
 continue it exactly on any machine, also a fresh one without runs/.
 
-  python results/long.py save                  # every cpu-long run in runs/ -> results/long/<run>/ (commit it)
-  python results/long.py save --runs RUN ...   # only these runs (any preset)
-  python results/long.py continue RUN          # results/long/RUN -> runs/RUN if that is newer, then train on
-  python results/long.py report                # results/long/<task>.png (success, dwell, r0 vs env steps) + table.md
-  python results/long.py test-bank             # best_test / final_test into each saved run's summary.json, by replay
+  python analysis/long_runs.py save               # every cpu-long run in runs/ -> results/long/<run>/ (commit it)
+  python analysis/long_runs.py save --runs RUN ... # only these runs (any preset)
+  python analysis/long_runs.py continue RUN       # results/long/RUN -> runs/RUN if that is newer, then train on
+  python analysis/long_runs.py report             # results/long/<task>.png (success, dwell, r0 vs env steps) + table.md
+  python analysis/long_runs.py test-bank          # best_test / final_test into each saved run's summary.json, by replay
 
 results/long/<run>/ holds config.json, metrics.csv, eval.jsonl, summary.json (once finished), segments.jsonl
 (which machine trained which iterations: one line per save, see save_run) and checkpoints/{best.pt, model_<it>.pt}
@@ -13,9 +13,10 @@ with only the latest model_<it>.pt (each about 150 kB for the CPU preset's [64, 
 grows by about 0.24 kB per iteration). `continue` copies it back and runs
 `python ppo_stabilize.py <the run's config as flags> --resume runs/<run>`: the checkpoint holds the networks,
 optimizer, env state and every RNG, so the run continues exactly as if it had never stopped on a machine with the
-same numerics signature (ppo_stabilize.numerics_signature: CPU vendor and SIMD kernels) and thread count
-(tests/test_long.py); with another thread count or kind of CPU, numpy's and torch's kernels may round differently,
-so it continues from the same state but its numbers drift apart from an uninterrupted run's at rounding level.
+same numerics signature (stabilize_utils.numerics.numerics_signature: CPU vendor, SIMD kernels, library versions)
+and thread count (tests/test_long.py); with another thread count or kind of CPU, numpy's and torch's kernels may
+round differently, so it continues from the same state but its numbers drift apart from an uninterrupted run's at
+rounding level.
 Nothing is lost: save never replaces a record with an older one, and continue sets an older runs/<run> aside.
 """
 
@@ -30,9 +31,13 @@ from typing import Annotated, Optional, Tuple, Union
 
 import tyro
 
-ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
-sys.path.insert(0, ROOT)
-import ppo_stabilize as ps  # noqa: E402
+import ppo_stabilize as ps
+from stabilize_utils.cli import ConfigError, parse_cli
+from stabilize_utils.numerics import cpu_info, numerics_signature
+from stabilize_utils.run_folder import atomic_write_json, latest_checkpoint
+from stabilize_utils.statistics import best_of, run_statistics
+
+ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))  # the repository (this file is in analysis/)
 
 RECORDS = ("config.json", "metrics.csv", "eval.jsonl", "summary.json")
 SEGMENTS = "segments.jsonl"
@@ -94,7 +99,7 @@ class LongError(ValueError):
 
 
 def latest_iteration(run_dir: str) -> int:
-    path = ps.latest_checkpoint(run_dir)
+    path = latest_checkpoint(run_dir)
     return -1 if path is None else int(os.path.basename(path)[6:-3])
 
 
@@ -113,8 +118,8 @@ def segments_after_save(dest: str, saved_until: int, run_until: int) -> list:
         lines.append(
             dict(
                 iterations=[saved_until + 1, run_until],
-                machine=ps.numerics_signature(),
-                cpu=ps.cpu_info("model name"),
+                machine=numerics_signature(),
+                cpu=cpu_info("model name"),
                 saved=time.strftime("%Y-%m-%d %H:%M:%S UTC", time.gmtime()),
             )
         )
@@ -125,7 +130,7 @@ def save_run(run_dir: str, dest: str) -> str:
     """Copy one run's records and its best and latest checkpoints to dest, atomically (a temporary folder renamed
     over the old copy), unless dest already holds a later checkpoint, or the same one with every record file the run
     has; segments.jsonl gains the iterations saved."""
-    latest = ps.latest_checkpoint(run_dir)
+    latest = latest_checkpoint(run_dir)
     if latest is None:
         return f"{os.path.basename(run_dir)}: no checkpoint yet, not saved"
     saved_until, run_until = latest_iteration(dest), latest_iteration(run_dir)
@@ -244,14 +249,14 @@ def read_run(folder: str) -> dict:
         with open(os.path.join(folder, "summary.json")) as f:
             summary = json.load(f)
     evals.sort(key=lambda e: e["iteration"])
-    best = ps.best_of(evals)  # the run's own choice of its best evaluation
+    best = best_of(evals)  # the run's own choice of its best evaluation
     return dict(name=os.path.basename(folder), cfg=cfg, evals=evals, wall_s=wall, summary=summary, best=best)
 
 
 def single_evaluation_rule_met(cfg: dict, evals: list) -> bool:
     """The stopping rule before the median one: one evaluation with success >= stop_success and dwell >= stop_dwell.
     Runs it stopped keep their records; their standing is read with the median rule."""
-    return "stop_success" in cfg and any(
+    return ps.has_stopping_rule(cfg) and any(
         e["success_rate"] >= cfg["stop_success"] and e["dwell"] >= cfg["stop_dwell"] for e in evals
     )
 
@@ -309,7 +314,7 @@ def cmd_report(args: Report) -> int:
             axes[0].plot(steps, [e["success_rate"] for e in r["evals"]], **style)
             axes[1].plot(steps, [e["dwell"] for e in r["evals"]], **style)
             axes[2].plot(steps, [e["mean_r0"] for e in r["evals"]], **style)  # shows a run that moves outside the set
-            stats = ps.run_statistics(r["evals"])
+            stats = run_statistics(r["evals"])
             test = r["summary"] or {}
             done = r["evals"][-1]["iteration"] + 1 if r["evals"] else 0
             cap = "-" if r["cfg"]["velocity_cap"] is None else f"{r['cfg']['velocity_cap']:g}"
@@ -362,7 +367,7 @@ def cmd_test_bank(args: ReplayTestBank) -> int:
         summary.update(ps.test_bank_evaluation(cfg, folder, latest_iteration(folder), sim_threads=1))
         summary.pop("run_dir", None)  # an absolute path of the machine that trained it
         summary["run_name"] = name
-        ps.atomic_write_json(summary, path)
+        atomic_write_json(summary, path)
         b, f_ = summary["best_test"], summary["final_test"]
         print(
             f"{name}: test bank, best (it {b['iteration']}) {b['success_rate']:.3f} / {b['dwell']:.2f} s, "
@@ -380,11 +385,11 @@ Cli = Union[
 
 
 def main(argv=None) -> int:
-    args = ps.parse_cli(Cli, argv)
+    args = parse_cli(Cli, argv)
     command = {Save: cmd_save, Continue: cmd_continue, Report: cmd_report, ReplayTestBank: cmd_test_bank}[type(args)]
     try:
         return command(args)
-    except (LongError, ps.ConfigError) as exc:
+    except (LongError, ConfigError) as exc:
         print(f"error: {exc}", file=sys.stderr)
         return 2
 

@@ -1,10 +1,10 @@
 """Where two runs' training curves part: one metrics.csv (or curves.csv) column of both runs, side by side at chosen
 iterations, and the first iteration at which they differ by more than a relative tolerance.
 
-  python results/compare_metrics.py RUN_A RUN_B --column mean_return --iterations 0 1 2 4 9 19 39 59
+  python analysis/compare_metrics.py RUN_A RUN_B --column mean_return --iterations 0 1 2 4 9 19 39 59
 
 RUN_A, RUN_B: run folders holding metrics.csv (runs/<run> or a committed record) or curves.csv (a record of
-`sweep.py collect`, whose values are rounded to 6 significant digits). For two runs of one config on
+`analysis/grid_tables.py collect`, whose values are rounded to 6 significant digits). For two runs of one config on
 different machines or thread counts, iteration 0 agrees to rounding and the first large difference says when the
 rounding has grown into another trajectory.
 """
@@ -33,7 +33,8 @@ class Args:
 
 
 def read_column(run: str, column: str) -> dict:
-    """One column by iteration, from metrics.csv or else from curves.csv (a `sweep.py collect` record, rounded)."""
+    """One column by iteration, from metrics.csv or else from curves.csv (an `analysis/grid_tables.py collect`
+    record, rounded)."""
     path = os.path.join(run, "metrics.csv")
     if not os.path.isfile(path):
         path = os.path.join(run, "curves.csv")

@@ -1,14 +1,14 @@
 """Why Cartpole seed 3 never leaves the bottom: its first PPO iterations against the other reported seeds.
 
-  python results/cartpole_seed3.py --iterations 15 --out results/cartpole_seed3
+  python analysis/cartpole_seed3.py --iterations 15 --out results/cartpole_seed3
 
 Re-runs the first --iterations of `ppo_stabilize.py --task cartpole --beta 0` (CPU preset) for each seed and
 records, per iteration, what the training logs do not: the scale of the critic's values and of the returns, the
 unnormalized advantages (mean, std, share > 0), how hard the policy pushes (mean |action mean|, the std) and how
 much the cart and pole move (mean e_v, the largest |pole angle - pi| reached in the rollout, the share of steps with
 the pole above the horizontal). The training is ppo_stabilize's own
-(its collect_rollout is wrapped to read the rollout it returns), so each seed's metrics.csv equals the recorded
-run's wherever the thread count matches; the script says whether it does. Writes <out>/first_iterations.csv and
+(its on_iteration hook reads the rollout of each iteration), so each seed's metrics.csv equals the recorded run's
+wherever the thread count matches; the script says whether it does. Writes <out>/first_iterations.csv and
 <out>/table.md (per seed, the mean over the first iterations) and prints the table.
 """
 
@@ -25,9 +25,10 @@ from typing import Optional, Tuple
 import numpy as np
 import torch
 
-ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
-sys.path.insert(0, ROOT)
-import ppo_stabilize as ps  # noqa: E402
+import ppo_stabilize as ps
+from stabilize_utils.cli import parse_cli
+
+ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))  # the repository (this file is in analysis/)
 
 RECORDED = os.path.join(ROOT, "results", "beta")  # the Fig. 2 records of cartpole at beta = 0 (curves.csv)
 
@@ -66,24 +67,18 @@ def rollout_row(batch, stats) -> dict:
 
 
 def run_seed(seed: int, args: Args) -> list:
-    rows, collect = [], ps.collect_rollout
+    rows = []
 
-    def recording_collect(agent, env, *rest):
-        obs_t, batch, stats = collect(agent, env, *rest)
-        rows.append(rollout_row(batch, stats))
-        return obs_t, batch, stats
+    def record(trace: ps.IterationTrace):
+        rows.append(rollout_row(trace.batch, trace.rollout_stats))
 
     with tempfile.TemporaryDirectory() as tmp:
         argv = ["--task", "cartpole", "--beta", "0", "--seed", str(seed), "--iterations", str(args.iterations)]
         argv += ["--runs-dir", tmp, "--run-name", "r", "--no-progress", "--sim-threads", str(args.threads)]
         argv += ["--torch-threads", str(args.threads)]
         argv += [] if args.init_std is None else ["--init-std", str(args.init_std)]
-        ps.collect_rollout = recording_collect  # train() looks the name up at call time
-        try:
-            with contextlib.redirect_stdout(io.StringIO()):
-                assert ps.main(argv) == 0
-        finally:
-            ps.collect_rollout = collect
+        with contextlib.redirect_stdout(io.StringIO()):
+            assert ps.main(argv, on_iteration=record) == 0
         with open(os.path.join(tmp, "r", "metrics.csv")) as f:
             metrics = list(csv.DictReader(f))
     for row, m in zip(rows, metrics):
@@ -109,7 +104,7 @@ def matches_record(seed: int, rows: list) -> str:
 
 
 def main(argv=None) -> int:
-    args = ps.parse_cli(Args, argv)
+    args = parse_cli(Args, argv)
     if args.iterations < 1 or not args.seeds:
         print(f"error: --iterations {args.iterations} / --seeds: needs >= 1 iteration and a seed", file=sys.stderr)
         return 2
@@ -141,7 +136,7 @@ def main(argv=None) -> int:
     ]
     lines = [
         f"Cartpole, beta = 0, CPU preset: mean over iterations 0-{args.iterations - 1} per seed "
-        f"(`python results/cartpole_seed3.py --iterations {args.iterations}`"
+        f"(`python analysis/cartpole_seed3.py --iterations {args.iterations}`"
         + ("" if args.init_std is None else f" `--init-std {args.init_std:g}`")
         + f", {args.threads} thread(s)).",
         "",

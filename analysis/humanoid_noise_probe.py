@@ -2,7 +2,7 @@
 (a = mu + scale * std * N(0, 1), std the policy's learned std), on the run's own evaluation bank and metrics (eq. 7).
 scale 0 is the paper's deterministic evaluation; scale 1 is the training (stochastic) policy.
 
-  python results/humanoid/noise_probe.py --run runs/<humanoid run> --iteration 240
+  python analysis/humanoid_noise_probe.py --run runs/<humanoid run> --iteration 240
 
 Writes results/humanoid/noise_probe_<run name>_it<iteration>.json (one record per scale) and prints a table.
 """
@@ -16,8 +16,10 @@ from typing import Optional, Tuple
 import torch
 import tyro
 
-sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.dirname(os.path.abspath(__file__)))))
-import ppo_stabilize as ps  # noqa: E402
+import ppo_stabilize as ps
+from stabilize_utils.run_folder import latest_checkpoint
+
+ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))  # the repository (this file is in analysis/)
 
 
 @dataclass
@@ -32,7 +34,7 @@ class Args:
     """evaluation bank size (None: the run's)"""
     seed: int = 0
     """torch seed of the noise"""
-    out_dir: str = os.path.dirname(os.path.abspath(__file__))
+    out_dir: str = os.path.join(ROOT, "results", "humanoid")
     """folder of the JSON record"""
 
 
@@ -41,8 +43,8 @@ class NoisyPolicy(torch.nn.Module):
         super().__init__()
         self.agent, self.scale = agent, scale
 
-    def act_deterministic(self, obs):
-        mu = self.agent.act_deterministic(obs)
+    def policy_mean(self, obs):
+        mu = self.agent.policy_mean(obs)
         return mu + self.scale * self.agent.std * torch.randn_like(mu)
 
 
@@ -52,7 +54,7 @@ def main(args: Args):
     path = (
         os.path.join(args.run, "checkpoints", f"model_{args.iteration}.pt")
         if args.iteration is not None
-        else ps.latest_checkpoint(args.run)
+        else latest_checkpoint(args.run)
     )
     if path is None or not os.path.isfile(path):
         sys.exit(f"error: no checkpoint {path!r} in {args.run}")

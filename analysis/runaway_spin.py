@@ -1,6 +1,6 @@
 """Why the planar tasks clamp joint speeds: bang-bang pumping (torque along the motion) on the undamped MJCFs.
 
-  python benchmarks/runaway_spin.py
+  python analysis/runaway_spin.py
 
 For each model, 10 s of a pumping controller at the task's 60 Hz / two-substep rate, with MuJoCo's Euler and RK4
 integrators, without a clamp, with the 20 rad/s (10 m/s cart) clamp of ppo_stabilize.py, and with the 200 rad/s
@@ -11,22 +11,19 @@ stops Euler's blow-up.
 """
 
 import os
-import sys
 
 import mujoco
 import numpy as np
 
-sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
-import ppo_stabilize as ps  # noqa: E402
+import ppo_stabilize as ps
+from stabilize_utils import ASSETS
 
 for name in ("acrobot", "pendubot", "cartpole", "double_cartpole"):
     task = ps.TASKS[name]
     for integrator in ("Euler", "RK4"):
         for clamp in ("off", "on", "200"):
             xml = (
-                open(os.path.join(ps.ASSETS, task.xml))
-                .read()
-                .replace('integrator="Euler"', f'integrator="{integrator}"')
+                open(os.path.join(ASSETS, task.xml)).read().replace('integrator="Euler"', f'integrator="{integrator}"')
             )
             m = mujoco.MjModel.from_xml_string(xml)
             d = mujoco.MjData(m)

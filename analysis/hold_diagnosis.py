@@ -1,7 +1,7 @@
 """Why a planar swing-up policy reaches Table 4's set but does not stay: where each visit to it ends.
 
-  python results/hold_diagnosis.py                # every beta = 0, full-observation planar run in results/long/
-  python results/hold_diagnosis.py --runs results/long/<run> ... --out <folder>
+  python analysis/hold_diagnosis.py               # every beta = 0, full-observation planar run in results/long/
+  python analysis/hold_diagnosis.py --runs results/long/<run> ... --out <folder>
 
 Replays a run's checkpoints (best.pt and the latest model_<it>.pt) on its evaluation bank with the deterministic
 policy, as ppo_stabilize.evaluate does, records every step's state, and splits Table 4's set C into its conditions:
@@ -32,10 +32,13 @@ from typing import List, Tuple
 import numpy as np
 import torch
 
-ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
-sys.path.insert(0, ROOT)
-import play  # noqa: E402
-import ppo_stabilize as ps  # noqa: E402
+import play
+import ppo_stabilize as ps
+from stabilize_utils.arrays import PhysState
+from stabilize_utils.cli import ConfigError, parse_cli
+from stabilize_utils.run_folder import atomic_write_json, latest_checkpoint
+
+ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))  # the repository (this file is in analysis/)
 
 PLANAR_TASKS = ("acrobot", "pendubot", "cartpole", "double_cartpole")
 
@@ -61,7 +64,7 @@ def condition_names(task: ps.Task) -> List[str]:
 def condition_table(task: ps.Task, qpos: np.ndarray, qvel: np.ndarray) -> np.ndarray:
     """Which of Table 4's conditions hold (ppo_stabilize.planar_conditions), (..., conditions) booleans from qpos
     (..., nq) and qvel (..., nv), in condition_names' order."""
-    flat = ps.PhysState(qpos.reshape(-1, qpos.shape[-1]), qvel.reshape(-1, qvel.shape[-1]), None, None)
+    flat = PhysState(qpos.reshape(-1, qpos.shape[-1]), qvel.reshape(-1, qvel.shape[-1]), None, None)
     angles_ok, speeds_ok = ps.planar_conditions(flat, task.hinge_dofs[0], len(task.hinge_dofs))
     return np.concatenate([angles_ok, speeds_ok], axis=-1).reshape(*qpos.shape[:-1], -1)
 
@@ -175,7 +178,7 @@ def diagnose(task: ps.Task, qpos, qvel, success, counted, dt: float) -> dict:
 def checkpoints_of(run_dir: str) -> List[str]:
     """best.pt (if any) and the latest model_<it>.pt of a run folder (main replays an iteration once)."""
     best = os.path.join(run_dir, "checkpoints", "best.pt")
-    return [p for p in (best if os.path.isfile(best) else None, ps.latest_checkpoint(run_dir)) if p]
+    return [p for p in (best if os.path.isfile(best) else None, latest_checkpoint(run_dir)) if p]
 
 
 def default_runs() -> List[str]:
@@ -232,10 +235,10 @@ def table_md(rows: List[dict]) -> str:
 def check_runs(args: Args) -> List[Tuple[str, dict]]:
     """(run folder, config) of each run to replay; ConfigError (one line) on bad input."""
     if args.threads < 1:
-        raise ps.ConfigError(f"--threads {args.threads}: must be at least 1")
+        raise ConfigError(f"--threads {args.threads}: must be at least 1")
     runs = args.runs or default_runs()
     if not runs:
-        raise ps.ConfigError("no run given and no beta = 0, full-observation planar run in results/long/")
+        raise ConfigError("no run given and no beta = 0, full-observation planar run in results/long/")
     checked = []
     for run_dir in runs:
         try:
@@ -243,25 +246,25 @@ def check_runs(args: Args) -> List[Tuple[str, dict]]:
                 cfg = json.load(f)
             task = cfg["task"]
         except (OSError, ValueError, KeyError, TypeError):
-            raise ps.ConfigError(
+            raise ConfigError(
                 f"--runs {run_dir}: not a ppo_stabilize.py run folder (no readable config.json)"
             ) from None
         if task not in PLANAR_TASKS or cfg["obs"] != "full":
-            raise ps.ConfigError(
+            raise ConfigError(
                 f"--runs {run_dir}: task {task!r}, observation {cfg['obs']!r}; allowed: a full-observation run of "
                 + ", ".join(PLANAR_TASKS)
             )
         if not checkpoints_of(run_dir):
-            raise ps.ConfigError(f"--runs {run_dir}: no checkpoints/best.pt or model_<it>.pt")
+            raise ConfigError(f"--runs {run_dir}: no checkpoints/best.pt or model_<it>.pt")
         checked.append((run_dir, cfg))
     return checked
 
 
 def main(argv=None) -> int:
-    args = ps.parse_cli(Args, argv)
+    args = parse_cli(Args, argv)
     try:
         runs = check_runs(args)
-    except ps.ConfigError as exc:
+    except ConfigError as exc:
         print(f"error: {exc}", file=sys.stderr)
         return 2
     rows, replayed = [], set()
@@ -290,7 +293,7 @@ def main(argv=None) -> int:
             print(f"{rows[-1]['run']} {rows[-1]['checkpoint']} (iteration {ckpt['iteration']}): eval.jsonl {verdict}")
     os.makedirs(args.out, exist_ok=True)
     text = table_md(rows)
-    ps.atomic_write_json(rows, os.path.join(args.out, "hold_diagnosis.json"))
+    atomic_write_json(rows, os.path.join(args.out, "hold_diagnosis.json"))
     with open(os.path.join(args.out, "table.md.tmp"), "w") as f:
         f.write(text)
     os.replace(os.path.join(args.out, "table.md.tmp"), os.path.join(args.out, "table.md"))

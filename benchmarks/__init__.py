@@ -1,0 +1,1 @@
+"""Speed and parity measurements; each runs as `python benchmarks/<name>.py`."""

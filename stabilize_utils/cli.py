@@ -1,0 +1,93 @@
+"""Command-line errors shared by the experiment scripts: bad input is one line, exit status 2, nothing written."""
+
+import contextlib
+import io
+import os
+import re
+import sys
+import tempfile
+from typing import Optional
+
+import torch
+import tyro
+
+
+class ConfigError(ValueError):
+    """Bad user input: reported as one line, exit status 2, nothing written."""
+
+
+def choices_in_order(match: "re.Match") -> str:
+    """tyro's 'Expected one of (...)' of a choice flag, its choices sorted and without the 'None' of an optional
+    tuple (tyro lists a set, in an order that changes from run to run)."""
+    choices = sorted(c for c in re.findall(r"'([^']*)'", match.group(1)) if c != "None")
+    return "Expected one of: " + ", ".join(choices)
+
+
+def parse_cli(cls, argv=None, **kwargs):
+    """tyro.cli, except that a bad command line (an unknown choice, a malformed number) is reported as one line,
+    'error: <tyro's message>', with tyro's exit status 2, instead of tyro's framed box. Used by every script."""
+    captured = io.StringIO()
+    try:
+        with contextlib.redirect_stderr(captured):
+            return tyro.cli(cls, args=argv, **kwargs)
+    except SystemExit as exc:
+        text = captured.getvalue()
+        if exc.code:
+            message = []
+            for line in text.splitlines()[1:]:  # the first line is the frame's top, with the error's title
+                line = re.sub(r"^\s*[│|]\s?|\s*[│|]\s*$", "", line).strip()
+                if re.fullmatch(r"[─\-+╰╯ ]*", line):  # the separator before tyro's help hint, or the frame's bottom
+                    if message:
+                        break
+                    continue
+                message.append(line)
+            text = "error: " + " ".join(message or [text.strip()]) + "\n"
+            text = re.sub(r"Expected one of \((.*?)\)\s*(?=[.,]|$)", choices_in_order, text)
+        sys.stderr.write(text)
+        raise
+
+
+def unwritable_reason(path: str) -> Optional[str]:
+    """Why `path` cannot be an output folder (None: it is a writable directory or can be created), so that a bad
+    folder flag fails with one line before anything is written. Used by every script that writes."""
+    if os.path.lexists(path):
+        if not os.path.isdir(path):
+            return "it exists and is not a directory"
+        return None if can_create_in(path) else "it is not writable"
+    parent = os.path.dirname(os.path.abspath(path))
+    while not os.path.lexists(parent):  # the nearest existing ancestor decides whether the folder can be made
+        parent = os.path.dirname(parent)
+    if not os.path.isdir(parent):
+        return f"{parent} is not a directory, so the folder cannot be created"
+    if not can_create_in(parent):
+        return f"{parent} is not writable, so the folder cannot be created"
+    return None
+
+
+def can_create_in(folder: str) -> bool:
+    """Can a file be created in this folder? Tried, not read off the permission bits (root passes os.access on
+    /proc and on read-only mounts); the probe file is removed at once."""
+    if not os.access(folder, os.W_OK | os.X_OK):
+        return False
+    try:
+        fd, probe = tempfile.mkstemp(dir=folder, prefix=".write_probe_")
+    except OSError:
+        return False
+    os.close(fd)
+    os.remove(probe)
+    return True
+
+
+def torch_device(spec: str) -> torch.device:
+    """--device: a torch device this machine has (cpu, cuda, cuda:N); ConfigError naming what is missing."""
+    try:
+        device = torch.device(spec)
+    except RuntimeError:
+        raise ConfigError(f"--device {spec!r} is not a torch device (e.g. cpu, cuda, cuda:0)") from None
+    if device.type == "cuda" and not torch.cuda.is_available():
+        raise ConfigError(f"--device {spec}: CUDA is not available on this machine; use --device cpu")
+    if device.type == "cuda" and (device.index or 0) >= torch.cuda.device_count():
+        raise ConfigError(f"--device {spec}: this machine has {torch.cuda.device_count()} CUDA device(s)")
+    if device.type not in ("cpu", "cuda"):
+        raise ConfigError(f"--device {spec}: only cpu and cuda are supported")
+    return device
