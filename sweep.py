@@ -84,14 +84,18 @@ class GridArgs:
     """Ray starts a crashed run again up to this many times (max_retries), while the others go on"""
     runs_dir: str = "runs"
     """run folders (checkpoints, logs; not committed); relative: from the current folder (ray: the repository's)"""
-    results_dir: str = "results"
-    """committed records: <results-dir>/<experiment>/<run name>/; a relative path is taken from the current folder"""
+    results_dir: Optional[str] = None
+    """records: <results-dir>/<experiment>/<run>/ (None: results/; <runs-dir>/records/ if a budget is overridden)"""
     dry_run: bool = False
     """list the grid points, which are finished and the commands of the others; run and write nothing"""
     progress: bool = True
     """show a progress bar over the grid (done / failed / running / left)"""
     script: str = "ppo_stabilize.py"
     """expert/testing: the training script of each point (ppo_stabilize.py's flags; tests use a stand-in that fails)"""
+
+    def __post_init__(self):  # a budget override is a trial: its records go beside its runs, not into results/
+        trial = any(getattr(self, f) is not None for f in BUDGET_FIELDS)
+        self.results_dir = self.results_dir or (os.path.join(self.runs_dir, "records") if trial else "results")
 
 
 @dataclass
@@ -124,13 +128,9 @@ class SweepError(ValueError):
 
 # Grid table. One row per experiment: its figure, its default tasks (None: every task of ppo_stabilize.TASKS), its
 # beta grid and its conditions (the ppo_stabilize.py flags that distinguish the curves of one figure).
-# The beta grid spans zero, small, moderate and dominant penalties. On the planar tasks r0 lies in [-11, 1] (double
-# cart [-10, 2]) per step, and e_v is about 10-100 during a swing-up (bounded by the joint-speed clamp at 500-900,
-# docs/tasks.md), so beta = 0.01 is a small correction, 0.1 comparable to r0, 1 and 10 dominant (Table 2: pendubot and
-# franka already fail at beta = 1 raw). One grid for every task, so the figures share an x axis. Fig. 6's grid adds
-# the paper's 1e-3, which repairs Franka Partial, and stops at 1.
-# At beta = 0 the capped reward is the raw one (r0 - 0 * min(e_v, c) = r0), so `cap` trains beta = 0 once (raw) and
-# the report draws both curves from it (same_at_beta0).
+# beta spans zero, small, moderate and dominant penalties, one grid for every task (docs/sweep.md, Implementation
+# details 1); Fig. 6's adds the paper's 1e-3 and stops at 1. At beta = 0 the capped reward is the raw one, so `cap`
+# trains beta = 0 once (raw) and the report draws both curves from it (same_at_beta0).
 BETAS = (0.0, 0.01, 0.1, 1.0, 10.0)
 COMPLETENESS_BETAS = (0.0, 1e-3, 0.01, 0.1, 1.0)
 VELOCITY_CAP = 4.0  # eq. 3 (eq:main_velocity_cap): c = 4
@@ -242,9 +242,8 @@ def runtime_flags(args: GridArgs) -> List[str]:
     return flags + ["--no-progress", "--device", args.device]
 
 
-# One run, a Ray task on whichever node Ray picks: the training script as a child process, its output logged next to
-# its run folder (<runs-dir>/<name>.log, appended per attempt); returns the run's record files as text, so the driver
-# writes the records (no shared filesystem needed). A crash raises RunFailed, which Ray retries (retry_exceptions).
+# One run, a Ray task on any node: the training script as a child, logged to <runs-dir>/<name>.log (one block per
+# attempt); it returns the record files as text for the driver to write (no shared filesystem). A crash: RunFailed.
 RECORD_SOURCES = ("summary.json", "config.json", "metrics.csv", "eval.jsonl")
 # Started as `python -c UNBLOCK_SIGINT script flags...`, which becomes `python script flags...` (exec): a Ray worker
 # blocks SIGINT and a blocked signal stays blocked across exec, which would make the run deaf to stop_child.
@@ -514,8 +513,8 @@ def run_grid(experiment: str, args: GridArgs) -> int:
     at_once = "every run submitted" if capacity >= 10**9 else f"{capacity} run(s) at a time"
     print(
         f"backend: ray at {ray.get_runtime_context().gcs_address}{private}, {resources.get('CPU', 0):g} CPUs, "
-        f"{resources.get('GPU', 0):g} GPUs; "
-        f"{at_once}; {args.threads_per_run} thread(s) per run; logs: {os.path.join(args.runs_dir, '<run>.log')}"
+        f"{resources.get('GPU', 0):g} GPUs; {at_once}; {args.threads_per_run} thread(s) per run; logs: "
+        f"{os.path.join(args.runs_dir, '<run>.log')}"
     )
     if __name__ != "__main__":  # imported (tests, notebooks): ship this module's functions by value
         ray.cloudpickle.register_pickle_by_value(sys.modules[__name__])
@@ -587,7 +586,7 @@ def run_grid(experiment: str, args: GridArgs) -> int:
 
 def main(argv=None) -> int:
     args = parse_cli(Cli, argv)
-    args.results_dir = os.path.abspath(args.results_dir)  # folder flags: from the current folder, as ppo_stabilize.py's
+    args.results_dir = os.path.abspath(args.results_dir)  # folder flags: from the current folder, as ppo_stabilize's
     args.runs_dir = os.path.abspath(args.runs_dir) if args.backend == "local" else args.runs_dir  # ray: on the nodes
     try:
         return run_grid(EXPERIMENT_OF[type(args)], args)

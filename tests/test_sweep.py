@@ -464,3 +464,48 @@ def test_folder_flags_are_taken_from_the_current_folder(tmp_path):
     assert f"--runs-dir {tmp_path / 'here'} " in done.stdout  # not the script's folder
     assert "0 finished, 1 to run" in done.stdout  # results/ of tmp_path: no records there
     assert not (tmp_path / "here").exists() and not (tmp_path / "results").exists()
+
+
+def test_ctrl_c_checkpoints_a_real_run_and_the_same_grid_resumes_it(ray_address, tmp_path):
+    # the real ppo_stabilize.py as the child: Ctrl-C of the sweep reaches it through ray.cancel, it checkpoints the
+    # iteration it is in and exits; the same grid command then resumes that run from its checkpoint and finishes it
+    flags = ["--iterations", "30", "--num-envs", "4", "--num-steps", "8", "--eval-bank-size", "4"]
+    argv = [sys.executable, os.path.join(ROOT, "sweep.py"), "beta", "--tasks", "cartpole", "--betas", "0", "--seeds"]
+    argv += ["0", *flags, "--checkpoint-interval", "5", "--jobs", "1", "--no-progress", *dirs(tmp_path)]
+    proc = subprocess.Popen(argv, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True, preexec_fn=ctrl_c_on)
+    runs, deadline = tmp_path / "runs", time.time() + 180
+    metrics = lambda: [p for p in runs.glob("*/metrics.csv")]  # noqa: E731
+    while (
+        time.time() < deadline
+        and proc.poll() is None
+        and not (metrics() and len(metrics()[0].read_text().splitlines()) > 3)
+    ):
+        time.sleep(0.1)
+    assert proc.poll() is None, proc.communicate(timeout=30)[0]
+    proc.send_signal(signal.SIGINT)
+    out = proc.communicate(timeout=120)[0]
+    assert proc.returncode == 130, out
+    (run,) = [p.parent for p in metrics()]
+    stopped_at = max(int(p.stem[len("model_") :]) for p in (run / "checkpoints").glob("model_*.pt"))
+    assert stopped_at < 29 and not (run / "summary.json").exists(), out  # stopped inside the run, checkpointed
+    assert not (tmp_path / "results" / "beta").exists() or not os.listdir(tmp_path / "results" / "beta")
+    done = subprocess.run(
+        argv + ["--backend", "ray", "--address", ray_address], capture_output=True, text=True, timeout=240
+    )
+    assert done.returncode == 0, done.stdout + done.stderr
+    log = (runs / f"{run.name}.log").read_text()
+    assert "resuming" in log and f"from iteration {stopped_at}" in log
+    rows = [line.split(",")[0] for line in (run / "metrics.csv").read_text().splitlines()[1:]]
+    assert rows == [str(i) for i in range(30)]  # every iteration once: the ones before the stop kept, the rest added
+    summary = json.loads((tmp_path / "results" / "beta" / run.name / "summary.json").read_text())
+    assert summary["final"]["iteration"] == 29
+
+
+def test_a_grid_with_a_budget_override_keeps_its_records_out_of_results(tmp_path):
+    # the committed records are the presets' budgets: a trial's records go beside its runs unless --results-dir is given
+    assert sweep.Beta().results_dir == "results"
+    assert sweep.Beta(iterations=5).results_dir == os.path.join("runs", "records")
+    assert sweep.Cap(num_envs=8, runs_dir=str(tmp_path)).results_dir == str(tmp_path / "records")
+    assert sweep.Beta(iterations=5, results_dir="mine").results_dir == "mine"
+    parsed = sweep.parse_cli(sweep.Cli, ["beta", "--eval-bank-size", "4"])
+    assert parsed.results_dir == os.path.join("runs", "records")
