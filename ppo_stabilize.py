@@ -1253,15 +1253,8 @@ def evaluate(agent: Agent, env: StabilizeVecEnv, bank, device, action_clip: Opti
 # ----------------------------------------------------------------------------------------------------------------
 # Configuration, run folder and checkpoints
 # ----------------------------------------------------------------------------------------------------------------
-RUNTIME_FIELDS = (
-    "device",
-    "run_name",
-    "runs_dir",
-    "resume",
-    "progress",
-    "sim_threads",
-    "torch_threads",
-    "capture_video",
+RUNTIME_FIELDS = tuple(  # Args fields that are not part of the run's config (where and how it runs, not what)
+    "device run_name runs_dir resume progress sim_threads torch_threads capture_video".split()
 )
 
 
@@ -1335,15 +1328,7 @@ def resolve_config(args: Args) -> dict:
     if cfg["eval_bank_size"] is None:
         cfg["eval_bank_size"] = task.eval_bank_size
     cfg["hidden"] = list(cfg["hidden"])
-    for key in (
-        "num_envs",
-        "num_steps",
-        "iterations",
-        "checkpoint_interval",
-        "eval_bank_size",
-        "epochs",
-        "minibatches",
-    ):
+    for key in "num_envs num_steps iterations checkpoint_interval eval_bank_size epochs minibatches".split():
         if not cfg[key] >= 1:
             raise ConfigError(f"--{key.replace('_', '-')} must be >= 1, got {cfg[key]}")
     batch = cfg["num_envs"] * cfg["num_steps"]
