@@ -63,7 +63,8 @@ def test_profile_update_benchmark_smoke(capsys):
 
     profile_update.main(tyro.cli(profile_update.Args, args=["--rows", "256", "--repeats", "1", "--threads", "1"]))
     out = capsys.readouterr().out
-    assert "ppo_update, 256 rows, 1 threads:" in out and "aten::mm" in out
+    # the table's rows are the top operators by self CPU time, which depend on the load: any aten operator will do
+    assert "ppo_update, 256 rows, 1 threads:" in out and "Self CPU" in out and "aten::" in out
 
 
 def test_profile_update_levers_smoke(capsys):
