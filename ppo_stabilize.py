@@ -960,30 +960,16 @@ def env_for(cfg: dict, num_envs: int, sim_threads: Optional[int] = None, seed: i
     """The environment of a resolved config (task, observation, reward, discount), with num_envs copies, on the
     config's physics backend (or `sim`): a StabilizeVecEnv, or a ppo_stabilize_warp.WarpVecEnv on `device`."""
     task, sim = task_of(cfg), sim or cfg.get("sim", "mujoco")
+    common = dict(seed=seed, gamma=cfg["gamma"])
     if sim == "warp":
         import ppo_stabilize_warp
 
+        flags = dict(deterministic=bool(cfg.get("deterministic")), compile_env=bool(cfg.get("compile_env")))
         return ppo_stabilize_warp.WarpVecEnv(
-            task,
-            num_envs,
-            cfg["obs"],
-            cfg["beta"],
-            cfg["velocity_cap"],
-            seed=seed,
-            device=device,
-            gamma=cfg["gamma"],
-            deterministic=bool(cfg.get("deterministic")),
-            compile_env=bool(cfg.get("compile_env")),
+            task, num_envs, cfg["obs"], cfg["beta"], cfg["velocity_cap"], device=device, **common, **flags
         )
     return StabilizeVecEnv(
-        task,
-        num_envs,
-        cfg["obs"],
-        cfg["beta"],
-        cfg["velocity_cap"],
-        seed=seed,
-        sim_threads=sim_threads,
-        gamma=cfg["gamma"],
+        task, num_envs, cfg["obs"], cfg["beta"], cfg["velocity_cap"], sim_threads=sim_threads, **common
     )
 
 

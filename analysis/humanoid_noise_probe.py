@@ -61,17 +61,7 @@ def main(args: Args):
     ckpt = torch.load(path, map_location="cpu", weights_only=False)
     task = ps.task_of(cfg)
     size = args.bank_size or cfg["eval_bank_size"]
-    env = ps.StabilizeVecEnv(
-        task, size, cfg["obs"], cfg["beta"], cfg["velocity_cap"], sim_threads=1, gamma=cfg["gamma"]
-    )
-    agent = ps.Agent(
-        env.single_observation_space.shape[0],
-        env.single_action_space.shape[0],
-        tuple(cfg["hidden"]),
-        cfg["activation"],
-        cfg["init_std"],
-    )
-    agent.load_state_dict(ckpt["agent"])
+    env, agent = ps.env_for(cfg, size, sim_threads=1), ps.agent_from_checkpoint(ckpt, cfg)
     records = []
     for scale in args.scales:
         torch.manual_seed(args.seed)
