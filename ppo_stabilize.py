@@ -204,21 +204,19 @@ class Task:
     episode_steps: int  # control steps per episode (time-out)
     eval_bank_size: int  # paper: 128 (640 for humanoid)
     goal_dim: int
-    observe: Callable[[PhysState, bool], Array]  # (state, with_velocity) -> obs
-    reward_terms: Callable[[PhysState], Tuple[Array, Array]]  # -> (r0, e_v), Table 1
-    success: Callable[[PhysState], Array]  # Table 4 predicate C_{i,t}
+    # the formulas of a post-step state, batched; `features` is what the other three share (the hand pose, the torso
+    # frame, ...), computed once per step and passed to them
+    features: Callable[[PhysState], Any]
+    observation: Callable[[PhysState, Any, bool], Array]  # (state, features, with_velocity) -> obs
+    reward: Callable[[PhysState, Any], Tuple[Array, Array]]  # (state, features) -> (r0, e_v), Table 1
+    conditions: Callable[[PhysState, Any], Dict[str, Array]]  # Table 4's conditions; C_{i,t} is their conjunction
     # (rng, n) -> (qpos, qvel, goal); rng: a numpy Generator (float64 arrays) or a TorchGenerator (its tensors)
     sample_initial: Callable[[Any, int], Tuple[Array, Array, Array]]
     terminated: Optional[Callable[[PhysState], Array]]  # None: no termination (time-outs only)
     speed_limit: Optional[np.ndarray]  # per-dof |qvel| clamp after each control step (PhysX-style max joint velocity)
     cpu_preset: Dict[str, object]  # per-task overrides of CPU_PRESET
-    # named parts of the success predicate whose occupancies evaluation also reports (Fig. 6: P_pR, P_v); when set,
-    # the env takes C as their conjunction, which `success` must equal
-    success_parts: Optional[Callable[[PhysState], Dict[str, Array]]] = None
-    # (r0, e_v, success parts) in one pass, where reward and success share work (Franka: the hand pose); the same
-    # values as reward_terms and success_parts, so a variant that replaces those replaces it too (None: step_outcome
-    # calls those)
-    step_terms: Optional[Callable[[PhysState], Tuple[Array, Array, Dict[str, Array]]]] = None
+    reported_conditions: Tuple[str, ...] = ()  # conditions whose occupancies evaluation reports (Fig. 6: P_pR, P_v)
+    observation_uses_features: bool = True  # False: observation ignores them (Franka), and observe() skips them
     # reward of a terminating step per unit of 1 / (1 - gamma): the step's reward is replaced by
     # fall_reward_rate / (1 - gamma), the value of paying fall_reward_rate for ever (see humanoid_task)
     fall_reward_rate: float = 0.0
@@ -227,20 +225,27 @@ class Task:
     cart_dof: Optional[int] = None  # cart tasks: the slider's dof, damped by --cart-damping
     cart_damping: float = 0.0  # viscous damping (N s/m) set on the slider's dof when the env loads the model
 
-    def step_outcome(self, s: PhysState):
-        """r0 and e_v (Table 1), the success predicate C_{i,t} (Table 4) and its named parts (None for a task
-        without) of post-step states: what both backends' step reports. C of a task with parts is their
-        conjunction."""
-        if self.step_terms is not None:
-            r0, e_v, parts = self.step_terms(s)
-        else:
-            (r0, e_v), parts = self.reward_terms(s), self.success_parts(s) if self.success_parts is not None else None
-        if parts is None:
-            return r0, e_v, self.success(s), None
-        success, *others = parts.values()
-        for part in others:
-            success = success & part
-        return r0, e_v, success, parts
+    def observe(self, s: PhysState, with_velocity: bool) -> Array:
+        return self.observation(s, self.features(s) if self.observation_uses_features else None, with_velocity)
+
+    def reward_terms(self, s: PhysState) -> Tuple[Array, Array]:
+        return self.reward(s, self.features(s))
+
+    def success(self, s: PhysState) -> Array:
+        return self.step_outcome(s)[2]
+
+    def step_outcome(self, s: PhysState, features=None):
+        """r0 and e_v (Table 1), the success predicate C_{i,t} (Table 4) and the reported conditions (None for a
+        task without) of post-step states: what both backends' step reports. `features`: task.features(s), if the
+        caller has it."""
+        features = self.features(s) if features is None else features
+        r0, e_v = self.reward(s, features)
+        conditions = self.conditions(s, features)
+        success, *others = conditions.values()
+        for condition in others:
+            success = success & condition
+        reported = {name: conditions[name] for name in self.reported_conditions} or None
+        return r0, e_v, success, reported
 
 
 def planar_absolute_angles(qpos: Array, first_hinge: int, n_links: int) -> Array:
@@ -248,12 +253,11 @@ def planar_absolute_angles(qpos: Array, first_hinge: int, n_links: int) -> Array
     return namespace(qpos).cumulative_sum(qpos[:, first_hinge : first_hinge + n_links], axis=1)
 
 
-def planar_conditions(s: PhysState, first_hinge: int, n_links: int) -> Tuple[Array, Array]:
+def planar_conditions(angles: Array, qvel: Array) -> Tuple[Array, Array]:
     """Table 4's conditions of a planar task: (N, n_links) absolute angles within 0.15 rad of upright, (N, nv) joint
     speeds (cart included) under 0.5; C is the conjunction of all of them (analysis/hold_diagnosis.py splits it)."""
-    xp = namespace(s.qpos)
-    angles_ok = xp.abs(wrap_angle(planar_absolute_angles(s.qpos, first_hinge, n_links))) < 0.15
-    return angles_ok, xp.abs(s.qvel) < 0.5
+    xp = namespace(qvel)
+    return xp.abs(wrap_angle(angles)) < 0.15, xp.abs(qvel) < 0.5
 
 
 def planar_task(
@@ -274,25 +278,26 @@ def planar_task(
     dissipation near the target (the paper's Assumption 1)."""
     first_hinge = 1 if cart else 0
 
-    def observe(s: PhysState, with_velocity: bool):
+    def features(s: PhysState):
+        return planar_absolute_angles(s.qpos, first_hinge, n_links)
+
+    def observation(s: PhysState, angles, with_velocity: bool):
         xp, hinge = namespace(s.qpos), s.qpos[:, first_hinge:]
         parts = ([s.qpos[:, :1]] if cart else []) + [xp.cos(hinge), xp.sin(hinge)]  # wrap-safe angles
         if with_velocity:
             parts.append(s.qvel)
         return xp.concat(parts, axis=1)
 
-    def reward_terms(s: PhysState):
+    def reward(s: PhysState, angles):
         # Table 1: r0 = offset - 3 * sum_i e_c(absolute angle i); e_v = sum of squared joint velocities
         # (acrobot/pendubot: th1'^2 + th2'^2; cartpole: v_c^2 + th'^2; double cart: v_c^2 + th1'^2 + th2'^2)
         xp = namespace(s.qpos)
-        r0 = r0_offset - 3.0 * xp.sum(e_c(planar_absolute_angles(s.qpos, first_hinge, n_links)), axis=1)
-        e_v = xp.sum(xp.square(s.qvel), axis=1)
-        return r0, e_v
+        return r0_offset - 3.0 * xp.sum(e_c(angles), axis=1), xp.sum(xp.square(s.qvel), axis=1)
 
-    def success(s: PhysState):
+    def conditions(s: PhysState, angles):
         xp = namespace(s.qpos)
-        angles_ok, speeds_ok = planar_conditions(s, first_hinge, n_links)  # Table 4
-        return xp.all(angles_ok, axis=1) & xp.all(speeds_ok, axis=1)
+        angles_ok, speeds_ok = planar_conditions(angles, s.qvel)  # Table 4
+        return {"angles": xp.all(angles_ok, axis=1), "speeds": xp.all(speeds_ok, axis=1)}
 
     def sample_initial(rng, n: int):
         # swing-up starts: near hanging down (theta1 = pi), randomized angles and velocities
@@ -311,14 +316,16 @@ def planar_task(
         episode_steps=600,
         eval_bank_size=128,
         goal_dim=0,
-        observe=observe,
-        reward_terms=reward_terms,
-        success=success,
+        features=features,
+        observation=observation,
+        reward=reward,
+        conditions=conditions,
         sample_initial=sample_initial,
         terminated=None,
         cpu_preset=cpu_preset,
         speed_limit=np.array([cart_speed_limit] * cart + [hinge_speed_limit] * n_links),
         hinge_dofs=tuple(range(first_hinge, first_hinge + n_links)),
+        observation_uses_features=False,
         cart_dof=0 if cart else None,
     )
 
@@ -342,31 +349,30 @@ def quadcopter_task(cpu_preset) -> Task:
         v_body = einsum("nji,nj->ni", rot, s.qvel[:, :3])  # R^T v
         return rot, v_body, s.qvel[:, 3:6]
 
-    def observe(s: PhysState, with_velocity: bool):
-        rot, v_body, omega = body_frame(s)
+    def observation(s: PhysState, frame, with_velocity: bool):
+        rot, v_body, omega = frame
         gravity_body = -rot[:, 2, :]  # R^T (0, 0, -1)
         heading = rot[:, :, 0]  # body x axis in the world frame: the yaw that e_R penalizes (not in Isaac Lab's obs)
         goal_body = einsum("nji,nj->ni", rot, s.goal - s.qpos[:, :3])
         parts = ([v_body, omega] if with_velocity else []) + [gravity_body, heading, goal_body]
         return namespace(rot).concat(parts, axis=1)
 
-    def reward_terms(s: PhysState):
+    def reward(s: PhysState, frame):
         # Table 1: r0 = 1 - 3 tanh(d_p / 0.8) - e_R, e_R = 1 - (q . q*)^2; e_v = ||v_body||^2
-        xp, (_, v_body, _) = namespace(s.qpos), body_frame(s)
+        xp, (_, v_body, _) = namespace(s.qpos), frame
         d_p = xp.linalg.vector_norm(s.goal - s.qpos[:, :3], axis=1)
         e_rot = 1.0 - xp.square(s.qpos[:, 3])  # q* = (1, 0, 0, 0): q . q* = qw
         return 1.0 - 3.0 * xp.tanh(d_p / 0.8) - e_rot, xp.sum(xp.square(v_body), axis=1)
 
-    def success(s: PhysState):
+    def conditions(s: PhysState, frame):
         # Table 4: d_p < 0.10 m, ||v_body|| < 0.20 m/s, ||omega_body|| < 0.30 rad/s, tilt < 0.15 rad
-        xp, (rot, v_body, omega) = namespace(s.qpos), body_frame(s)
-        tilt = xp.acos(xp.clip(rot[:, 2, 2], -1.0, 1.0))
-        return (
-            (xp.linalg.vector_norm(s.goal - s.qpos[:, :3], axis=1) < 0.10)
-            & (xp.linalg.vector_norm(v_body, axis=1) < 0.20)
-            & (xp.linalg.vector_norm(omega, axis=1) < 0.30)
-            & (tilt < 0.15)
-        )
+        xp, (rot, v_body, omega) = namespace(s.qpos), frame
+        return {
+            "position": xp.linalg.vector_norm(s.goal - s.qpos[:, :3], axis=1) < 0.10,
+            "speed": xp.linalg.vector_norm(v_body, axis=1) < 0.20,
+            "spin": xp.linalg.vector_norm(omega, axis=1) < 0.30,
+            "tilt": xp.acos(xp.clip(rot[:, 2, 2], -1.0, 1.0)) < 0.15,
+        }
 
     def sample_initial(rng, n: int):
         # Isaac Lab: start at rest at (0, 0, 0.5), level; goal xy ~ U(-2, 2) m, z ~ U(0.5, 1.5) m
@@ -382,9 +388,10 @@ def quadcopter_task(cpu_preset) -> Task:
         episode_steps=600,
         eval_bank_size=128,
         goal_dim=3,
-        observe=observe,
-        reward_terms=reward_terms,
-        success=success,
+        features=body_frame,
+        observation=observation,
+        reward=reward,
+        conditions=conditions,
         sample_initial=sample_initial,
         terminated=None,
         cpu_preset=cpu_preset,
@@ -462,38 +469,30 @@ def franka_task(target: str, cpu_preset) -> Task:
     only in r0: 'full' penalizes the joint error e_q, 'partial' the hand orientation error d_R.
     goal = [q* (7), target position (3), target quaternion (4)]."""
 
-    def errors(s: PhysState):
+    def hand_errors(s: PhysState):
         pos, rot = panda_hand_pose(s.qpos)
         d_p = namespace(pos).linalg.vector_norm(pos - s.goal[:, 7:10], axis=1)
         d_rot = geodesic_angle(rot, quat_to_matrix(s.goal[:, 10:14]))
         return d_p, d_rot
 
-    def observe(s: PhysState, with_velocity: bool):
+    def observation(s: PhysState, hand_errors, with_velocity: bool):
         parts = [s.qpos] + ([s.qvel] if with_velocity else []) + [s.goal[:, 7:14], s.goal[:, :7]]
         return namespace(s.qpos).concat(parts, axis=1)
 
-    def reward_terms(s: PhysState, hand_errors=None):
+    def reward(s: PhysState, hand_errors):
         # Table 1 / eqs. of Fig. 6: Full r0 = 1 - 3 tanh(d_p / 0.8) - 3 e_q, e_q = sqrt(mean_j (q_j - q*_j)^2);
         # Partial r0 = 1 - 3 tanh(d_p / 0.8) - 3 d_R / pi; e_v = ||qdot||^2
-        xp, (d_p, d_rot) = namespace(s.qpos), hand_errors or errors(s)
+        xp, (d_p, d_rot) = namespace(s.qpos), hand_errors
         if target == "full":
             config_error = xp.sqrt(xp.mean(xp.square(s.qpos - s.goal[:, :7]), axis=1))
         else:
             config_error = d_rot / math.pi
         return 1.0 - 3.0 * xp.tanh(d_p / 0.8) - 3.0 * config_error, xp.sum(xp.square(s.qvel), axis=1)
 
-    def success_parts(s: PhysState, hand_errors=None):
+    def conditions(s: PhysState, hand_errors):
         # Table 4: C_p (d_p < 0.05 m), C_R (d_R < 0.20 rad), C_v (||qdot|| < 0.25 rad/s); Fig. 6: P_pR, P_v
-        d_p, d_rot = hand_errors or errors(s)
+        d_p, d_rot = hand_errors
         return {"P_pR": (d_p < 0.05) & (d_rot < 0.20), "P_v": namespace(d_p).linalg.vector_norm(s.qvel, axis=1) < 0.25}
-
-    def success(s: PhysState):
-        parts = success_parts(s)
-        return parts["P_pR"] & parts["P_v"]
-
-    def step_terms(s: PhysState):
-        hand_errors = errors(s)  # the hand pose once per step, for the reward and for the success parts
-        return (*reward_terms(s, hand_errors), success_parts(s, hand_errors))
 
     def sample_initial(rng, n: int):
         # start: Isaac Lab's reset_joints_by_scale, q = q_default * U(0.5, 1.5) clamped to the limits, at rest.
@@ -515,15 +514,16 @@ def franka_task(target: str, cpu_preset) -> Task:
         episode_steps=600,
         eval_bank_size=128,
         goal_dim=14,
-        observe=observe,
-        reward_terms=reward_terms,
-        success=success,
+        features=hand_errors,
+        observation=observation,
+        reward=reward,
+        conditions=conditions,
         sample_initial=sample_initial,
         terminated=None,
         speed_limit=PANDA_MAX_SPEED,
         cpu_preset=cpu_preset,
-        success_parts=success_parts,
-        step_terms=step_terms,
+        reported_conditions=("P_pR", "P_v"),
+        observation_uses_features=False,
     )
 
 
@@ -612,8 +612,8 @@ def humanoid_task(cpu_preset, paper_preset) -> Task:
         )
         return xp.mean(pseudo_huber(xp.clip(x, -3.0, 3.0)), axis=1)
 
-    def observe(s: PhysState, with_velocity: bool):
-        xp, (rot, forward, to_target, d_xy, heading_proj, joint_scaled) = namespace(s.qpos), features(s)
+    def observation(s: PhysState, f, with_velocity: bool):
+        xp, (rot, forward, to_target, d_xy, heading_proj, joint_scaled) = namespace(s.qpos), f
         target_heading_frame = xp.stack(
             [
                 forward[:, 0] * to_target[:, 0] + forward[:, 1] * to_target[:, 1],
@@ -637,10 +637,10 @@ def humanoid_task(cpu_preset, paper_preset) -> Task:
             parts.append(HUMANOID_QVEL_SCALE * s.qvel[:, 6:])
         return xp.concat(parts, axis=1)
 
-    def reward_terms(s: PhysState):
+    def reward(s: PhysState, f):
         # Table 1: r0 = r_default,ZO - alpha(d) tanh(d / s_p) + 2 sigma((0.35 - d) / 0.04) - 3 b(d) e_stand;
         # e_v = ||v_root||^2 + ||s_omega omega_root||^2 + sum ||s_q qdot||^2
-        xp, (rot, _, _, d_xy, heading_proj, joint_scaled) = namespace(s.qpos), features(s)
+        xp, (rot, _, _, d_xy, heading_proj, joint_scaled) = namespace(s.qpos), f
         up_proj, dtype = rot[:, 2, 2], s.qpos.dtype
         ctrl = s.ctrl if s.ctrl is not None else zeros_like(s.qpos, (s.qpos.shape[0], len(joint_lo)))
         gate = braking_gate(d_xy)
@@ -665,14 +665,14 @@ def humanoid_task(cpu_preset, paper_preset) -> Task:
         )
         return r0, e_v
 
-    def success(s: PhysState):
+    def conditions(s: PhysState, f):
         # Table 4: d_xy < 0.35 m, ||v_root|| < 0.35 m/s, ||omega_root|| < 0.75 rad/s
-        norm = namespace(s.qpos).linalg.vector_norm
-        return (
-            (norm(s.goal - s.qpos[:, :2], axis=1) < 0.35)
-            & (norm(s.qvel[:, :3], axis=1) < 0.35)
-            & (norm(s.qvel[:, 3:6], axis=1) < 0.75)
-        )
+        norm, d_xy = namespace(s.qpos).linalg.vector_norm, f[3]
+        return {
+            "position": d_xy < 0.35,
+            "speed": norm(s.qvel[:, :3], axis=1) < 0.35,
+            "spin": norm(s.qvel[:, 3:6], axis=1) < 0.75,
+        }
 
     def fallen(s: PhysState):
         return s.qpos[:, 2] < HUMANOID_FALL_HEIGHT
@@ -691,9 +691,10 @@ def humanoid_task(cpu_preset, paper_preset) -> Task:
         episode_steps=600,
         eval_bank_size=640,
         goal_dim=2,
-        observe=observe,
-        reward_terms=reward_terms,
-        success=success,
+        features=features,
+        observation=observation,
+        reward=reward,
+        conditions=conditions,
         sample_initial=sample_initial,
         terminated=fallen,
         speed_limit=None,
@@ -815,16 +816,19 @@ class StabilizeVecEnv(gym.vector.VectorEnv):
         self.action_space = gym.vector.utils.batch_space(self.single_action_space, num_envs)
 
     # --- state views ---
-    def physics_state(self) -> PhysState:
-        """Every env's current physics state, as the task formulas take it (views of the env's arrays)."""
+    def physics_state(self, idx: Optional[np.ndarray] = None) -> PhysState:
+        """Every env's current physics state (views of the env's arrays), or the envs idx's (copies), as the task
+        formulas take it."""
         nq, nv = self.model.nq, self.model.nv
-        return PhysState(
+        s = PhysState(
             self.state[:, 1 : 1 + nq], self.state[:, 1 + nq : 1 + nq + nv], self.sensor, self.goal, self.applied_ctrl
         )
+        return s if idx is None else PhysState(*(x[idx] for x in s))
 
-    def observe(self) -> np.ndarray:
-        """The policy observation of every env's current state (what reset/step returned last, after autoreset)."""
-        return self.task.observe(self.physics_state(), self.with_velocity).astype(np.float32)
+    def observe(self, idx: Optional[np.ndarray] = None) -> np.ndarray:
+        """The policy observation of every env's current state (what reset/step returned last, after autoreset), or
+        of the envs idx."""
+        return self.task.observe(self.physics_state(idx), self.with_velocity).astype(np.float32)
 
     def _set_states(self, idx: np.ndarray, qpos: np.ndarray, qvel: np.ndarray, goal: np.ndarray):
         nq, nv = self.model.nq, self.model.nv
@@ -887,7 +891,8 @@ class StabilizeVecEnv(gym.vector.VectorEnv):
             qvel = self.state[:, 1 + m.nq : 1 + m.nq + m.nv]
             np.clip(qvel, -task.speed_limit, task.speed_limit, out=qvel)
         s = self.physics_state()
-        r0, e_v, success, parts = task.step_outcome(s)
+        features = task.features(s)  # once per step, for the observation, reward and success
+        r0, e_v, success, parts = task.step_outcome(s, features)
         e_v_used = e_v if self.velocity_cap is None else np.minimum(e_v, self.velocity_cap)
         reward = r0 - self.beta * e_v_used  # Table 1 / eq. 3: r_beta,c = r0 - beta * min(e_v, c)
         if diverged.any():  # only a non-finite state given to step() can leave non-finite values here
@@ -898,7 +903,7 @@ class StabilizeVecEnv(gym.vector.VectorEnv):
         terminated &= ~diverged
         if terminated.any():  # a fall: the step pays fall_reward_rate / (1 - gamma) (Task.fall_reward_rate)
             reward = np.where(terminated, self.fall_reward, reward)
-        obs = self.observe()
+        obs = task.observation(s, features, self.with_velocity).astype(np.float32)
         done = terminated | truncated
         info = {"r0": r0, "e_v": e_v, "success": success, "diverged": diverged}
         if parts is not None:
@@ -910,7 +915,7 @@ class StabilizeVecEnv(gym.vector.VectorEnv):
             info["final_obs"], info["_final_obs"] = obs.copy(), done
             self._reset_envs(idx)
             self.diverged_total += int(diverged.sum())
-            obs[idx] = self.observe()[idx]
+            obs[idx] = self.observe(idx)
         return obs, reward.astype(np.float32), terminated, truncated, info
 
     def _next_step_autoreset(self, obs, reward, terminated, truncated, info):
@@ -919,7 +924,7 @@ class StabilizeVecEnv(gym.vector.VectorEnv):
         idx = np.flatnonzero(self._next_step_reset)
         if len(idx):
             self._reset_envs(idx)
-            obs[idx] = self.observe()[idx]
+            obs[idx] = self.observe(idx)
             reward, terminated, truncated = reward.copy(), terminated.copy(), truncated.copy()
             reward[idx], terminated[idx], truncated[idx] = 0.0, False, False
             for key in ("r0", "e_v", "success", "diverged"):

@@ -359,7 +359,8 @@ class WarpVecEnv(gym.vector.VectorEnv):
         if self._speed_limit is not None:
             torch.clamp(self.qvel, -self._speed_limit, self._speed_limit, out=self.qvel)
         s = self.physics_state()
-        r0, e_v, success, parts = task.step_outcome(s)
+        features = task.features(s)  # once per step, for the observation, reward and success
+        r0, e_v, success, parts = task.step_outcome(s, features)
         e_v_used = e_v if self.velocity_cap is None else torch.clamp(e_v, max=self.velocity_cap)
         reward = r0 - self.beta * e_v_used  # Table 1 / eq. 3: r_beta,c = r0 - beta * min(e_v, c)
         reward, r0, e_v = (torch.nan_to_num(x, nan=0.0, posinf=0.0, neginf=0.0) for x in (reward, r0, e_v))
@@ -370,7 +371,7 @@ class WarpVecEnv(gym.vector.VectorEnv):
         self.episode_step += 1
         truncated = (self.episode_step >= task.episode_steps) | diverged
         reward = torch.where(terminated, self.fall_reward, reward)
-        obs = self.observe()
+        obs = task.observation(s, features, self.with_velocity).to(torch.float32)
         info = {"r0": r0, "e_v": e_v, "success": success, "diverged": diverged}
         if parts is not None:
             info["success_parts"] = parts

@@ -119,7 +119,7 @@ PAPER_NOTES = {
     "completeness": "paper, Fig. 6 text: Partial at beta 0 P_v = 0.088 +- 0.030 vs Full 0.759 +- 0.016; beta 1e-3 "
     "repairs Partial to 15.13 +- 1.31 s dwell, P_v = 0.775 +- 0.071",
 }
-# Fig. 6 occupancies, evaluation keys of the Franka task (its success_parts): P_pR = E_{i,t}[C_p C_R] and
+# Fig. 6 occupancies, evaluation keys of the Franka task (its reported conditions): P_pR = E_{i,t}[C_p C_R] and
 # P_v = E_{i,t}[C_v] (missing keys give empty cells and empty panels).
 OCCUPANCY_KEYS = ("P_pR", "P_v")
 

@@ -65,7 +65,8 @@ def condition_table(task: ps.Task, qpos: np.ndarray, qvel: np.ndarray) -> np.nda
     """Which of Table 4's conditions hold (ppo_stabilize.planar_conditions), (..., conditions) booleans from qpos
     (..., nq) and qvel (..., nv), in condition_names' order."""
     flat = PhysState(qpos.reshape(-1, qpos.shape[-1]), qvel.reshape(-1, qvel.shape[-1]), None, None)
-    angles_ok, speeds_ok = ps.planar_conditions(flat, task.hinge_dofs[0], len(task.hinge_dofs))
+    angles = ps.planar_absolute_angles(flat.qpos, task.hinge_dofs[0], len(task.hinge_dofs))
+    angles_ok, speeds_ok = ps.planar_conditions(angles, flat.qvel)
     return np.concatenate([angles_ok, speeds_ok], axis=-1).reshape(*qpos.shape[:-1], -1)
 
 

@@ -549,9 +549,9 @@ def test_physics_threads_give_the_numbers_of_one_call_over_all_envs(task):
         assert not any(thread.is_alive() for thread in helpers)
 
 
-def test_franka_step_terms_equal_reward_terms_and_success_parts():
-    # step_terms computes the hand pose once for the reward and the success parts: the same values as the two
-    for task in (ps.TASKS["franka"], ps.FRANKA_TARGETS["partial"]):
+def test_step_outcome_is_the_conjunction_of_the_conditions_and_reports_franka_parts():
+    # C_{i,t} is the conjunction of the task's Table 4 conditions; only Franka reports its parts (Fig. 6)
+    for name, task in [*ps.TASKS.items(), ("franka_partial", ps.FRANKA_TARGETS["partial"])]:
         rng = np.random.default_rng(4)
         qpos, qvel, goal = task.sample_initial(rng, 64)
         s = PhysState(
@@ -559,14 +559,36 @@ def test_franka_step_terms_equal_reward_terms_and_success_parts():
             rng.normal(scale=0.2, size=qvel.shape),
             np.zeros((64, 0)),
             goal,
-            rng.uniform(-1, 1, (64, 7)),
+            rng.uniform(-1, 1, (64, 7 if "franka" in name else 21)),
         )
-        r0, e_v, success, parts = task.step_outcome(s)
-        r0_ref, e_v_ref = task.reward_terms(s)
-        parts_ref = task.success_parts(s)
+        features = task.features(s)
+        r0, e_v, success, parts = task.step_outcome(s, features)
+        r0_ref, e_v_ref = task.reward(s, features)
+        conditions = task.conditions(s, features)
         assert np.array_equal(r0, r0_ref) and np.array_equal(e_v, e_v_ref)
-        assert parts.keys() == parts_ref.keys() and all(np.array_equal(parts[k], parts_ref[k]) for k in parts)
-        assert np.array_equal(success, task.success(s))
+        assert np.array_equal(success, np.logical_and.reduce(list(conditions.values())))
+        assert np.array_equal(task.success(s), success) and np.array_equal(task.reward_terms(s)[0], r0)
+        if "franka" in name:
+            assert list(parts) == ["P_pR", "P_v"] and all(np.array_equal(parts[k], conditions[k]) for k in parts)
+        else:
+            assert parts is None
+
+
+@pytest.mark.parametrize("task_name", ["cartpole", "quadcopter", "franka", "humanoid"])
+def test_step_computes_the_task_features_once(task_name):
+    # observation, reward and success of a step share one features() call; a reset adds one for the reset envs'
+    # observation, if it uses them
+    calls = []
+    task = ps.TASKS[task_name]
+    counted = dataclasses.replace(task, features=lambda s: calls.append(len(s.qpos)) or task.features(s))
+    env = ps.StabilizeVecEnv(counted, 4, sim_threads=1)
+    env.reset(seed=0)
+    env.episode_step[:] = [0, 0, 0, task.episode_steps - 1]  # env 3 times out at this step
+    calls.clear()
+    obs, *_ = env.step(np.zeros((4, env.single_action_space.shape[0])))
+    env.close()
+    assert calls == ([4, 1] if task.observation_uses_features else [4])
+    np.testing.assert_array_equal(obs, env.observe())
 
 
 # --- CLI ---

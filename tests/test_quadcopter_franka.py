@@ -187,7 +187,7 @@ def test_franka_success_parts():
         [np.zeros(7), np.full(7, 0.1), np.zeros(7)],
         np.repeat(goal, 3, axis=0),
     )
-    parts = FRANKA.success_parts(s)
+    parts = FRANKA.step_outcome(s)[3]
     assert parts["P_pR"].tolist() == [True, True, False] and parts["P_v"].tolist() == [True, False, True]
     assert FRANKA.success(s).tolist() == [True, False, False]
 

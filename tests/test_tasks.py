@@ -65,8 +65,7 @@ def outputs(task, s):
     """Everything the environment computes from a state, as a dict of arrays."""
     r0, e_v = task.reward_terms(s)
     out = dict(obs=task.observe(s, True), obs_nv=task.observe(s, False), r0=r0, e_v=e_v, success=task.success(s))
-    if task.success_parts is not None:
-        out.update(task.success_parts(s))
+    out.update(task.step_outcome(s)[3] or {})
     if task.terminated is not None:
         out["terminated"] = task.terminated(s)
     return out

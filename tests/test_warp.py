@@ -464,3 +464,14 @@ def test_compiled_post_physics_step_matches_the_eager_one(name):
         for a, b in zip(got, expected):
             torch.testing.assert_close(a, b, rtol=1e-6, atol=1e-6)
     assert compiled.diverged_total == eager.diverged_total
+
+
+def test_step_ops_benchmark_counts_the_torch_work_of_a_step(tmp_path, capsys):
+    # benchmarks/step_ops.py: the quadcopter's post-physics work, counted, with views told apart
+    from benchmarks import step_ops
+
+    out = tmp_path / "ops.jsonl"
+    step_ops.main(step_ops.Args(task="quadcopter", num_envs=4, steps=2, warmup=1, out=str(out)))
+    rec = json.loads(out.read_text())
+    assert rec["task"] == "quadcopter" and 100 < rec["computing_ops_per_step"] < rec["ops_per_step"] < 1000
+    assert rec["by_op"]["aten.where"] >= 1 and "torch ops per step" in capsys.readouterr().out
