@@ -544,32 +544,11 @@ HUMANOID_OMEGA_SCALE, HUMANOID_QVEL_SCALE = 0.25, 0.1  # s_omega, s_q: Isaac Lab
 def humanoid_task(cpu_preset, paper_preset) -> Task:
     """Walk to a target on the floor and stand there (assets/humanoid.xml: 21 actuated joints, Isaac Lab's gears).
     qpos = [torso position (3), torso quaternion (4), 21 joints], qvel = [world linear velocity, body angular
-    velocity, 21 joint speeds]; goal = target xy (2). Start: standing still at the origin facing +x with the joints at
-    0 (Isaac Lab's deterministic reset); target 0.75-1.5 m away, bearing within +-60 deg of the facing direction.
-
-    Reward (Table 1): r0 = r_default,ZO - alpha(d) tanh(d / s_p) + 2 sigma((0.35 - d) / 0.04) - 3 b(d) e_stand, with
-      r_default,ZO = Isaac Lab's direct-humanoid reward with every velocity-dependent term removed (progress, which
-        is a potential difference, i.e. the speed towards the target, and the electricity cost a * qdot):
-        alive 2 + up 0.1 [up_proj > 0.93] + (1 - b(d)) heading 0.5 min(1, heading_proj / 0.8) - 0.01 sum a^2 -
-        #joints at their upper limit (scaled position > 0.98, one-sided as Isaac Lab's). The heading term fades out
-        in the braking zone (our choice): at the target the direction to it is undefined, and facing it would pay
-        for turning on the spot while Table 4 asks |omega| < 0.75;
-      alpha(d) = 2 - b(d) (2 while walking, easing to 1 inside the braking zone, where e_stand takes over), s_p = 1 m;
-      b(d) = 1[d <= 0.55] clip((0.55 - d) / 0.20, 0, 1) (the paper's braking gate);
-      e_stand = mean of pseudo-Huber terms of the torso tilt / 0.3 rad, (torso height - calibrated standing height)
-        / 0.15 m, mean |q_j| / 0.3 rad and max |q_j| / 0.8 rad (joint errors from the standing posture q = 0), each
-        clipped to +-3 so that e_stand <= 2.16. The standing height is calibrated from the model: the torso height
-        at which the box feet of the q = 0 posture rest on the floor.
-      e_v = ||v_root||^2 + ||0.25 omega_root||^2 + sum_j (0.1 qdot_j)^2 (s_omega, s_q: Isaac Lab's observation scales).
-    Falls: torso below 0.8 m terminates (Isaac Lab's rule); the step's reward is replaced by -2 / (1 - gamma), the
-    value of losing the alive bonus for ever a second time (Isaac Lab: -1). So a fall is never cheaper than any
-    continuation whose reward stays >= -2 per step (-200 vs >= -200 at gamma 0.99); a bound over every state would
-    need -28 / (1 - gamma), dominated by the 21-joint limit count, and would make fall targets 14x the return scale.
-    Observation (57-D; no-velocity drops the 27 velocities): torso height, torso-frame linear velocity, 0.25 x body
-    angular velocity, projected gravity, target xy in the torso's heading frame and its distance, up_proj,
-    heading_proj, joint positions scaled to [-1, 1] over their ranges, 0.1 x joint velocities. Isaac Lab's previous
-    actions are left out: the actor stays memoryless (the paper's Assumption 1) and no-velocity gets no velocity
-    proxy."""
+    velocity, 21 joint speeds]; goal = target xy (2). Start: standing still at the origin facing +x, joints at 0;
+    target 0.75-1.5 m away within +-60 deg of the facing direction. r0 (Table 1) is Isaac Lab's direct-humanoid
+    reward without its velocity terms, a distance term, a target bonus and the braking-gated e_stand; a fall (torso
+    below 0.8 m) terminates and pays -2 / (1 - gamma). The 57-D observation leaves out Isaac Lab's previous actions
+    (the actor stays memoryless, Assumption 1). Every term and choice: docs/tasks.md, Humanoid."""
     model = mujoco.MjModel.from_xml_path(os.path.join(ASSETS, "humanoid.xml"))
     joint_lo, joint_hi = model.jnt_range[1:, 0].copy(), model.jnt_range[1:, 1].copy()
     data = mujoco.MjData(model)
