@@ -111,6 +111,10 @@ class Args:
     compile_env: Optional[bool] = None
     """--sim warp only: 'True' runs the step after the physics (observation, reward, success, autoresets) through
     torch.compile (the same numbers to float32 rounding); part of the run's config and name when set"""
+    compile: Optional[bool] = None
+    """'True' runs the rollout's policy forward and the PPO minibatch loss (and its backward) through torch.compile,
+    as LeanRL does (the same algorithm; numbers equal to rounding, not bit for bit); part of the run's config and name
+    when set"""
     run_name: Optional[str] = None
     """run folder name under --runs-dir; default: task, beta, cap, obs, preset, seed and a hash of the config"""
     runs_dir: str = "runs"
@@ -1107,10 +1111,44 @@ def adaptive_lr(lr: float, kl_mean: float, desired_kl: float) -> float:
     return lr
 
 
+def minibatch_losses(agent: Agent, mb: dict, eps: float, value_loss_coef: float, entropy_coef: float) -> dict:
+    """PPO's losses of one minibatch (rsl_rl §19-24), as tensors: the loss to minimize and what is logged."""
+    mean, values = agent.mean_and_value(mb["obs"])
+    std = agent.action_std(mean)
+    log_prob = gaussian_log_prob(mb["actions"], mean, std).sum(-1)
+    entropy = gaussian_entropy(std).sum(-1)
+    with torch.no_grad():  # KL(old || new), summed over action dims, mean over the minibatch (rsl_rl §24)
+        kl = gaussian_kl(mb["mu"], mb["sigma"], mean, std).sum(-1).mean()
+    adv = mb["advantages"]
+    ratio = torch.exp(log_prob - mb["log_prob"])
+    surrogate = torch.max(-adv * ratio, -adv * ratio.clamp(1 - eps, 1 + eps)).mean()  # rsl_rl §19
+    old_values, returns = mb["values"], mb["returns"]
+    v_clipped = old_values + (values - old_values).clamp(-eps, eps)
+    value_loss = torch.max((values - returns).square(), (v_clipped - returns).square()).mean()  # rsl_rl §20
+    loss = surrogate + value_loss_coef * value_loss - entropy_coef * entropy.mean()
+    with torch.no_grad():
+        clip_fraction = ((ratio - 1).abs() > eps).float().mean()
+    return dict(
+        loss=loss,
+        policy_loss=surrogate,
+        value_loss=value_loss,
+        entropy=entropy.mean(),
+        kl=kl,
+        clip_fraction=clip_fraction,
+    )
+
+
 def ppo_update(
-    agent: Agent, optimizer: torch.optim.Optimizer, batch: dict, cfg: dict, lr: float, generator: torch.Generator
+    agent: Agent,
+    optimizer: torch.optim.Optimizer,
+    batch: dict,
+    cfg: dict,
+    lr: float,
+    generator: torch.Generator,
+    losses_of=minibatch_losses,
 ):
-    """5 epochs x 4 minibatches over one randperm reused every epoch (rsl_rl §17). Returns (lr, stats)."""
+    """5 epochs x 4 minibatches over one randperm reused every epoch (rsl_rl §17). losses_of: minibatch_losses, or
+    its torch.compile (--compile). Returns (lr, stats)."""
     n = batch["obs"].shape[0]
     mb_size = n // cfg["minibatches"]
     perm = torch.randperm(n, generator=generator).to(batch["obs"].device)
@@ -1121,37 +1159,21 @@ def ppo_update(
     ]
     stats = {"policy_loss": 0.0, "value_loss": 0.0, "entropy": 0.0, "kl": 0.0, "clip_fraction": 0.0}
     n_updates = 0
-    eps = cfg["clip_param"]
     for _ in range(cfg["epochs"]):
         for mb in minibatches:
-            obs, actions = mb["obs"], mb["actions"]
-            mean, values = agent.mean_and_value(obs)
-            std = agent.action_std(mean)
-            log_prob = gaussian_log_prob(actions, mean, std).sum(-1)
-            entropy = gaussian_entropy(std).sum(-1)
-            with torch.no_grad():  # KL(old || new), summed over action dims, mean over the minibatch (rsl_rl §24)
-                kl_mean = gaussian_kl(mb["mu"], mb["sigma"], mean, std).sum(-1).mean().item()
-            if cfg["desired_kl"] is not None:
+            losses = losses_of(agent, mb, cfg["clip_param"], cfg["value_loss_coef"], cfg["entropy_coef"])
+            kl_mean = losses["kl"].item()
+            if cfg["desired_kl"] is not None:  # the step below takes the learning rate of this minibatch's KL
                 lr = adaptive_lr(lr, kl_mean, cfg["desired_kl"])
                 for g in optimizer.param_groups:
                     g["lr"] = lr
-            adv = mb["advantages"]
-            ratio = torch.exp(log_prob - mb["log_prob"])
-            surrogate = torch.max(-adv * ratio, -adv * ratio.clamp(1 - eps, 1 + eps)).mean()  # rsl_rl §19
-            old_values, returns = mb["values"], mb["returns"]
-            v_clipped = old_values + (values - old_values).clamp(-eps, eps)
-            value_loss = torch.max((values - returns).square(), (v_clipped - returns).square()).mean()  # rsl_rl §20
-            loss = surrogate + cfg["value_loss_coef"] * value_loss - cfg["entropy_coef"] * entropy.mean()
             optimizer.zero_grad()
-            loss.backward()
+            losses["loss"].backward()
             nn.utils.clip_grad_norm_(agent.actor_parameters(), cfg["max_grad_norm"])  # rsl_rl §22 (v4/v5)
             nn.utils.clip_grad_norm_(agent.critic.parameters(), cfg["max_grad_norm"])
             optimizer.step()
-            stats["policy_loss"] += surrogate.item()
-            stats["value_loss"] += value_loss.item()
-            stats["entropy"] += entropy.mean().item()
-            stats["kl"] += kl_mean
-            stats["clip_fraction"] += ((ratio - 1).abs() > eps).float().mean().item()
+            for key in stats:
+                stats[key] += kl_mean if key == "kl" else losses[key].item()
             n_updates += 1
     return lr, {k: v / n_updates for k, v in stats.items()}
 
@@ -1278,7 +1300,7 @@ def resolve_config(args: Args) -> dict:
     else:
         del cfg["franka_target"]  # absent, so the configs (and run names) of the other tasks are unchanged
     # absent unless set (or the preset's): every earlier run keeps its config and name
-    for key in ("speed_limit", "cart_damping", "stop_success", "stop_dwell", "deterministic", "compile_env"):
+    for key in ("speed_limit", "cart_damping", "stop_success", "stop_dwell", "deterministic", "compile_env", "compile"):
         if cfg[key] is None:
             del cfg[key]
     if cfg["sim"] == "mujoco":
@@ -1435,17 +1457,20 @@ def collect_rollout(
     episode_sums: np.ndarray,
     cfg: dict,
     device,
+    policy=None,
 ):
     """One PPO rollout: num_steps stochastic steps of every env into buf (the normalizer is updated on post-step
     observations), then GAE returns and whole-batch normalized advantages. episode_sums (2, N) holds each env's
     running return and r0 sum and is updated in place. Returns (next obs, flat batch for ppo_update, rollout stats
-    with the unnormalized advantages and episode boundaries, for logging and for probe_critic.py)."""
+    with the unnormalized advantages and episode boundaries, for logging and for probe_critic.py). policy:
+    agent.mean_and_value (None), or its torch.compile (--compile)."""
     T, N = buf["rewards"].shape
+    policy = policy or agent.mean_and_value
     clip, outputs = cfg["action_clip"], []  # the env's per-step outputs, in its array type until the rollout ends
     with torch.inference_mode(), torch_threads_for(N):
         sigma = agent.action_std(buf["mu"][0])  # state-independent: one std for the whole rollout
         for t in range(T):
-            mean, value = agent.mean_and_value(obs_t)
+            mean, value = policy(obs_t)
             action = torch.normal(mean, sigma)  # = Normal(mean, sigma).sample(), the same draws
             buf["obs"][t], buf["actions"][t], buf["mu"][t], buf["values"][t] = obs_t, action, mean, value
             env_action = action if clip is None else action.clamp(-clip, clip)
@@ -1655,6 +1680,9 @@ def train(args: Args, cfg: dict, run_dir: str, ckpt: Optional[dict], on_iteratio
     agent = agent_for(cfg, obs_dim, act_dim).to(device)
     optimizer = torch.optim.Adam(agent.parameters(), lr=cfg["learning_rate"])
     generator = torch.Generator().manual_seed(cfg["seed"])
+    compiled = bool(cfg.get("compile"))  # LeanRL's torch.compile of the policy forward and the minibatch loss
+    policy = torch.compile(agent.mean_and_value) if compiled else agent.mean_and_value
+    losses_of = torch.compile(minibatch_losses) if compiled else minibatch_losses
     loop, obs_t = start_or_resume(run_dir, ckpt, cfg, agent, optimizer, generator, env, device)
     log = RunLog(run_dir, cfg, METRIC_FIELDS, None if ckpt is None else ckpt["iteration"], args.progress)
     buf, start_time, wall_before = rollout_storage(T, N, obs_dim, act_dim, device), time.time(), loop.wall_s
@@ -1663,9 +1691,10 @@ def train(args: Args, cfg: dict, run_dir: str, ckpt: Optional[dict], on_iteratio
             if stop_rule_met(cfg, loop.evaluations):  # cpu-long: the last evaluations are good enough (also on resume)
                 break
             it_start, physics_before = time.time(), env.physics_s
-            obs_t, batch, rollout = collect_rollout(agent, env, obs_t, buf, loop.episode_sums, cfg, device)
+            obs_t, batch, rollout = collect_rollout(agent, env, obs_t, buf, loop.episode_sums, cfg, device, policy)
             collected = time.time()
-            loop.learning_rate, losses = ppo_update(agent, optimizer, batch, cfg, loop.learning_rate, generator)
+            lr = loop.learning_rate
+            loop.learning_rate, losses = ppo_update(agent, optimizer, batch, cfg, lr, generator, losses_of)
             now, physics_s = time.time(), env.physics_s - physics_before
             loop.iteration, loop.env_steps = it, loop.env_steps + T * N
             loop.returns_window = (loop.returns_window + rollout["finished_returns"])[-100:]

@@ -65,6 +65,7 @@ from typing import Optional
 
 import mujoco
 import numpy as np
+import torch
 import tyro
 from mujoco import rollout as mj_rollout
 
@@ -101,6 +102,9 @@ class Args:
     """ppo_stabilize.py preset of the training measurement (its network and rollout): 'paper' for the GPU figures"""
     compile_env: bool = False
     """--sim warp: the env's post-physics step through torch.compile (ppo_stabilize.py --compile-env True)"""
+    compile: bool = False
+    """also time training with ppo_stabilize.py --compile True, interleaved with the eager training measurement:
+    train_compiled_sps, update_compiled_s and their ratios to the eager figures"""
 
 
 def train_once(
@@ -111,9 +115,11 @@ def train_once(
     backend=("--sim", "mujoco"),
     num_steps=None,
     preset: str = "cpu",
+    compile: bool = False,
 ):
     """ppo_stabilize's own training loop in this process: (mean SPS column, MuJoCo call seconds per control step,
-    ppo_update seconds per iteration, the config), over the iterations after the first."""
+    ppo_update seconds per iteration, the config), over the iterations after the first (which, with compile, also
+    compiles)."""
     physics, update_s = [], []  # the training env's seconds inside MuJoCo per rollout; ppo_update's per iteration
 
     def timed(trace: ps.IterationTrace):
@@ -143,6 +149,9 @@ def train_once(
             preset,
             *backend,
         ] + ([] if num_steps is None else ["--num-steps", str(num_steps)])
+        if compile:
+            argv += ["--compile", "True"]
+            torch._dynamo.reset()  # a fresh agent each time: no guard failures piling up to dynamo's recompile limit
         train_args = tyro.cli(ps.Args, args=argv)
         cfg = ps.resolve_config(train_args)
         run_dir, _, _ = ps.prepare_run(train_args, cfg)
@@ -153,6 +162,15 @@ def train_once(
     sps = float(np.mean([float(r["sps"]) for r in rows[1:]]))
     physics_per_step = float(np.mean(physics[1:])) / cfg["num_steps"]
     return sps, physics_per_step, float(np.mean(update_s[1:])), cfg
+
+
+def train_compiled(samples: dict, task_name: str, N: int, threads: int, args: Args, backend):
+    """One training measurement with --compile True, into samples (train_compiled_sps, update_compiled_s)."""
+    sps, _, update_s, _ = train_once(
+        task_name, N, threads, args.train_iterations, backend, args.train_num_steps, args.preset, compile=True
+    )
+    samples.setdefault("train_compiled_sps", []).append(sps)
+    samples.setdefault("update_compiled_s", []).append(update_s)
 
 
 def measure(task_name: str, args: Args) -> dict:
@@ -206,6 +224,8 @@ def measure(task_name: str, args: Args) -> dict:
         samples["train_sps"].append(sps)
         samples["train_physics_us"].append(physics_s * 1e6)
         samples["update_s"].append(update_s)
+        if args.compile:
+            train_compiled(samples, task_name, N, threads, args, ("--sim", "mujoco"))
     pool.close()
     env.close()
 
@@ -214,7 +234,6 @@ def measure(task_name: str, args: Args) -> dict:
 
 def measure_warp(task_name: str, args: Args) -> dict:
     """measure() for the MuJoCo Warp backend on args.device (see the module docstring)."""
-    import torch
 
     import ppo_stabilize_warp as pw
 
@@ -291,6 +310,8 @@ def measure_warp(task_name: str, args: Args) -> dict:
         samples["train_sps"].append(sps)
         samples["train_physics_us"].append(physics_s * 1e6)
         samples["update_s"].append(update_s)
+        if args.compile:
+            train_compiled(samples, task_name, N, threads, args, backend)
     env.close()
     rec = record(task_name, N, threads, sub, args, cfg)
     rec.update(
@@ -327,6 +348,7 @@ def record(task_name: str, N: int, threads: int, substeps: int, args: Args, cfg:
         train_num_steps=cfg["num_steps"],
         train_hidden=cfg["hidden"],
         train_iterations=args.train_iterations,
+        compile=args.compile,
         machine=f"{platform.machine()} {os.cpu_count()} cores",
         mujoco=mujoco.__version__,
     )
@@ -348,6 +370,9 @@ def derived(rec: dict, samples: dict) -> dict:
     # the ceiling of train/env that the update alone leaves: one iteration's env steps over those plus the update
     env_s = N * rec["train_num_steps"] / rec["env_sps"]
     rec["train_over_env_bound"] = env_s / (env_s + rec["update_s"])
+    if "train_compiled_sps" in rec:  # --compile: compiled over eager, medians of the interleaved repeats
+        rec["train_compiled_over_eager"] = rec["train_compiled_sps"] / rec["train_sps"]
+        rec["update_compiled_over_eager"] = rec["update_compiled_s"] / rec["update_s"]
     return rec
 
 
@@ -377,6 +402,12 @@ def report(rec: dict):
         f"  ppo_update {rec['update_s']:.2f} s per iteration ({rec['update_spread']:.0%}): train/env could reach at "
         f"most {rec['train_over_env_bound']:.2f} even if the rollout cost nothing but the env's steps"
     )
+    if "train_compiled_sps" in rec:
+        print(
+            f"  --compile: train_sps {rec['train_compiled_sps']:,.0f} ({rec['train_compiled_spread']:.0%}), "
+            f"{rec['train_compiled_over_eager']:.2f}x eager; ppo_update {rec['update_compiled_s']:.2f} s, "
+            f"{rec['update_compiled_over_eager']:.2f}x eager's time"
+        )
 
 
 def markdown_row(rec: dict) -> str:

@@ -1347,3 +1347,21 @@ def test_resume_takes_the_runs_own_settings(six_iteration_run, tmp_path):
     assert cfg == dict(json.load(open(six_iteration_run / "config.json")), iterations=8)
     metrics, _, _ = timing_free(run)
     assert [int(r[0]) for r in metrics[1:]] == list(range(8)) and metrics[:7] == timing_free(six_iteration_run)[0]
+
+
+def test_compile_trains_as_eager_to_rounding(tmp_path):
+    # --compile (the rollout's policy forward and the minibatch loss through torch.compile): its own config and run
+    # name, and the eager run's metrics to rounding over two iterations (same draws, fused float32 arithmetic)
+    rows = {}
+    for flags in ([], ["--compile", "True"]):
+        out = run_cli("--task", "cartpole", "--runs-dir", str(tmp_path), *TINY, *flags)
+        assert out.returncode == 0, out.stderr
+        (run_dir,) = [d for d in glob.glob(str(tmp_path / "*")) if d not in rows]
+        rows[run_dir] = list(csv.DictReader(open(os.path.join(run_dir, "metrics.csv"))))
+    (eager_dir, eager), (compiled_dir, compiled) = rows.items()
+    assert "compile" not in json.load(open(os.path.join(eager_dir, "config.json")))
+    assert json.load(open(os.path.join(compiled_dir, "config.json")))["compile"] is True
+    assert len(eager) == len(compiled) == 2
+    for a, b in zip(eager, compiled):
+        for key in ("mean_r0", "policy_loss", "value_loss", "entropy", "kl", "action_std"):
+            assert float(b[key]) == pytest.approx(float(a[key]), rel=1e-3, abs=1e-6), key

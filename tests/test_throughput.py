@@ -91,3 +91,16 @@ def test_records_are_strict_json_and_gpu_records_drop_cpu_only_figures():
     gpu = throughput.for_device(rec, "cuda:0")
     assert not set(throughput.CPU_ONLY) & set(gpu) and gpu["train_sps"] == 10.0
     assert throughput.for_device(rec, "cpu") == rec
+
+
+def test_throughput_compile_measures_compiled_training_beside_eager(tmp_path, capsys):
+    # --compile: a compiled training measurement interleaved with the eager one, and their ratios
+    out = tmp_path / "t.jsonl"
+    argv = ["--task", "cartpole", *TINY, "--repeats", "1", "--threads", "1", "--compile", "--out", str(out)]
+    throughput.main(tyro.cli(throughput.Args, args=argv))
+    (rec,) = [json.loads(line, parse_constant=no_constant) for line in out.read_text().splitlines()]
+    check_record(rec, "cartpole", repeats=1)
+    assert rec["compile"] is True and rec["train_compiled_sps"] > 0 and rec["update_compiled_s"] > 0
+    assert rec["train_compiled_over_eager"] == rec["train_compiled_sps"] / rec["train_sps"]
+    assert rec["update_compiled_over_eager"] == rec["update_compiled_s"] / rec["update_s"]
+    assert "--compile: train_sps" in capsys.readouterr().out
