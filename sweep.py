@@ -67,6 +67,8 @@ class GridArgs:
     """override the preset's checkpoint + evaluation interval of every run (enters the run's config and name)"""
     eval_bank_size: Optional[int] = None
     """override the evaluation bank size of every run (enters the run's config and name; the paper uses 128)"""
+    compile: Optional[bool] = None
+    """'True': every run with ppo_stabilize.py --compile True (enters the run's config and name, as the overrides)"""
     backend: Backend = "local"
     """'local': a private Ray instance on this machine, bound to 127.0.0.1; 'ray': the Ray cluster at --address"""
     address: Optional[str] = None
@@ -85,7 +87,7 @@ class GridArgs:
     runs_dir: str = "runs"
     """run folders (checkpoints, logs; not committed); relative: from the current folder (ray: the repository's)"""
     results_dir: Optional[str] = None
-    """records: <results-dir>/<experiment>/<run>/ (None: results/; <runs-dir>/records/ if a budget is overridden)"""
+    """records: <results-dir>/<experiment>/<run>/ (None: results/; <runs-dir>/records/ if an override or --compile)"""
     dry_run: bool = False
     """list the grid points, which are finished and the commands of the others; run and write nothing"""
     progress: bool = True
@@ -155,7 +157,7 @@ GRIDS: Dict[str, Experiment] = {
     "completeness": Experiment("Fig. 6", ("franka",), COMPLETENESS_BETAS, TARGETS),
 }
 assert tuple(GRIDS) == get_args(ExperimentName) == tuple(EXPERIMENT_OF.values())
-BUDGET_FIELDS = ("iterations", "num_envs", "num_steps", "checkpoint_interval", "eval_bank_size")  # enter the config
+BUDGET_FIELDS = ("iterations", "num_envs", "num_steps", "checkpoint_interval", "eval_bank_size", "compile")  # trials
 
 
 # Grid expansion and checks: everything is validated (tasks, flags, every point's resolved config) before any run.
@@ -261,8 +263,7 @@ class RunFailed(Exception):
 
 
 def read_run_files(run_dir: str) -> Dict[str, str]:
-    paths = {name: os.path.join(run_dir, name) for name in RECORD_SOURCES}
-    return {name: read_text(path) for name, path in paths.items() if os.path.exists(path)}
+    return {n: read_text(os.path.join(run_dir, n)) for n in RECORD_SOURCES if os.path.exists(os.path.join(run_dir, n))}
 
 
 def stop_child(proc: subprocess.Popen, grace_s: float = 30.0):

@@ -1143,6 +1143,40 @@ def verdict_detail_table(rec: Records) -> str:
     return "\n".join(lines) + "\n"
 
 
+def compile_check_block(rec: Records) -> str:
+    """ppo_stabilize.py --compile True against the eager Fig. 2 runs of the same task, beta = 0 and seed
+    (results/compile/beta/, written by `python sweep.py beta ... --compile True --results-dir results/compile`)."""
+    try:
+        report = grid_tables.Report(experiment="beta", results_dir=rec.path("compile"))
+        compiled = grid_tables.load_records("beta", report)
+    except sweep.SweepError as exc:
+        raise TablesError(str(exc)) from None
+    cols = "paper-cadence best: dwell (s), success | last-10 median dwell (s) | final dwell (s)"
+    lines = [f"| task | seed | eager: {cols} | compiled: {cols} |", "|---|---|---|---|---|---|---|---|"]
+    readings = []
+    for task in sorted({r["task"] for r in compiled}):
+        mine = {r["seed"]: dict(r["summary"], stats=r["stats"]) for r in compiled if r["task"] == task}
+        eager = {s: r for s, r in runs_at(rec, task, 0.0).items() if s in mine}
+        if not eager:
+            raise TablesError(f"no eager Fig. 2 run of {task} at beta = 0 for the compiled seeds {sorted(mine)}")
+        for seed in sorted(eager):
+            cells = []
+            for run in (eager[seed], mine[seed]):
+                best, stats = headline(run), run["stats"]
+                cells.append(f"{best['dwell']:.2f}, {best['success_rate']:.3f}")
+                cells.append(f"{stats['last10_median']['dwell']:.2f}")
+                cells.append(f"{stats['final']['dwell']:.2f}")
+            lines.append(f"| {name(task)} | {seed} | " + " | ".join(cells) + " |")
+        paired = {s: mine[s] for s in eager}
+        difference = paired_brief(dwells(paired), dwells(eager))
+        readings.append(
+            f"- {name(task)}: compiled − eager, paper-cadence best dwell: {difference}; "
+            f"the rule met by {sum(meets_rule(headline(r)) for r in eager.values())} of {len(eager)} eager and "
+            f"{sum(meets_rule(headline(r)) for r in paired.values())} of {len(paired)} compiled seeds."
+        )
+    return "\n".join(lines + [""] + readings) + "\n"
+
+
 # ----------------------------------------------------------------------------------------------------------------
 # Blocks
 # ----------------------------------------------------------------------------------------------------------------

@@ -3,6 +3,7 @@ average and population std against hand values, records, skip-finished and Ray's
 fails once or always, Ctrl-C, the report, and a two-run grid end to end at tiny scale, on a private Ray instance of
 its own and on this module's Ray instance (started once, bound to 127.0.0.1)."""
 
+import dataclasses
 import json
 import math
 import os
@@ -509,3 +510,8 @@ def test_a_grid_with_a_budget_override_keeps_its_records_out_of_results(tmp_path
     assert sweep.Beta(iterations=5, results_dir="mine").results_dir == "mine"
     parsed = sweep.parse_cli(sweep.Cli, ["beta", "--eval-bank-size", "4"])
     assert parsed.results_dir == os.path.join("runs", "records")
+    # --compile True is a trial too: compiled runs never land among the eager records, and their flag is in the argv
+    compiled = sweep.parse_cli(sweep.Cli, ["beta", "--compile", "True", "--tasks", "cartpole", "--seeds", "0"])
+    assert compiled.results_dir == os.path.join("runs", "records")
+    (point,) = sweep.expand_grid("beta", dataclasses.replace(compiled, betas=(0.0,)))
+    assert point.argv[-2:] == ["--compile", "True"] and point.cfg["compile"] is True
