@@ -15,7 +15,8 @@
 # Exit status 0: every step ran and every figure is within its bound; 1: not (the JSON's "failures" says which).
 # Sizes, for a small run (e.g. on Warp's CPU device, where the defaults would take days): GPU_CHECK_WORLDS (4096),
 # GPU_CHECK_PARITY_WORLDS (64), GPU_CHECK_TASKS (every task), GPU_CHECK_OVERFLOW_STEPS (600),
-# GPU_CHECK_THROUGHPUT_STEPS (200), GPU_CHECK_TRAIN_NUM_STEPS (the preset's 600), GPU_CHECK_PRESET (paper).
+# GPU_CHECK_THROUGHPUT_STEPS (200), GPU_CHECK_TRAIN_NUM_STEPS (the preset's 600), GPU_CHECK_PRESET (paper),
+# GPU_CHECK_COMPILE_TASKS (humanoid: the tasks whose training is also timed with --compile True, beside eager).
 # Takes about 10-30 min on a GPU, most of it kernel compilation on the first run (cached in ~/.cache/warp).
 set -uo pipefail # no -e: a failed step is recorded and the next one runs
 cd "$(dirname "$0")/.."
@@ -27,6 +28,7 @@ TASKS="${GPU_CHECK_TASKS:-acrobot pendubot cartpole double_cartpole quadcopter f
 OVERFLOW_STEPS="${GPU_CHECK_OVERFLOW_STEPS:-600}"
 THROUGHPUT_STEPS="${GPU_CHECK_THROUGHPUT_STEPS:-200}"
 PRESET="${GPU_CHECK_PRESET:-paper}"
+COMPILE_TASKS=" ${GPU_CHECK_COMPILE_TASKS-humanoid} "
 TRAIN_NUM_STEPS=()
 [ -n "${GPU_CHECK_TRAIN_NUM_STEPS:-}" ] && TRAIN_NUM_STEPS=(--train-num-steps "$GPU_CHECK_TRAIN_NUM_STEPS")
 PARTS="$(mktemp -d)" # the steps' outputs; removed only once merged into $OUT (no trap deletes them)
@@ -184,9 +186,11 @@ step humanoid python benchmarks/warp_parity.py --device "$DEVICE" --tasks humano
   --skip-parity --overflow-steps "$OVERFLOW_STEPS" --out "$PARTS/humanoid.jsonl"
 # throughput of the model a GPU run trains, at the paper's 4096 envs, task by task (each a step of its own)
 for task in $TASKS; do
+  COMPILE=()
+  [[ "$COMPILE_TASKS" == *" $task "* ]] && COMPILE=(--compile)
   step "throughput_$task" python benchmarks/throughput.py --task "$task" --sim warp --device "$DEVICE" \
     --preset "$PRESET" --num-envs "$WORLDS" --steps "$THROUGHPUT_STEPS" --train-iterations 2 --repeats 1 \
-    "${TRAIN_NUM_STEPS[@]}" --out "$PARTS/throughput.jsonl"
+    "${TRAIN_NUM_STEPS[@]}" "${COMPILE[@]}" --out "$PARTS/throughput.jsonl"
 done
 merge
 status=$?

@@ -356,7 +356,7 @@ def test_gpu_check_runs_every_step_on_the_cpu_device(tmp_path):
     out = tmp_path / "gpu_check.json"
     sizes = dict(GPU_CHECK_WORLDS="4", GPU_CHECK_PARITY_WORLDS="4", GPU_CHECK_TASKS="cartpole")
     sizes.update(GPU_CHECK_OVERFLOW_STEPS="20", GPU_CHECK_THROUGHPUT_STEPS="5", GPU_CHECK_TRAIN_NUM_STEPS="8")
-    sizes.update(GPU_CHECK_PRESET="cpu")
+    sizes.update(GPU_CHECK_PRESET="cpu", GPU_CHECK_COMPILE_TASKS="cartpole")
     done = subprocess.run(
         ["bash", "benchmarks/gpu_check.sh", "cpu", str(out)],
         cwd=ROOT,
@@ -374,6 +374,7 @@ def test_gpu_check_runs_every_step_on_the_cpu_device(tmp_path):
     assert humanoid["overflow_worlds"] == 4 and 0 < humanoid["max_nefc_per_world"] <= humanoid["njmax"]
     (speed,) = result["throughput"]
     assert speed["task"] == "cartpole" and speed["sim"] == "warp" and speed["preset"] == "cpu"
+    assert speed["compile"] and speed["train_compiled_sps"] > 0  # --compile timed beside eager
 
 
 # --- CUDA-graph capture: the garbage collector off during it, and no graph without Warp's memory pool ---
