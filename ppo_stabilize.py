@@ -113,8 +113,8 @@ class Args:
     torch.compile (the same numbers to float32 rounding); part of the run's config and name when set"""
     compile: Optional[bool] = None
     """'True' runs the rollout's policy forward and the PPO minibatch loss (and its backward) through torch.compile,
-    as LeanRL does (the same algorithm; numbers equal to rounding, not bit for bit); part of the run's config and name
-    when set"""
+    as LeanRL does, and with --sim warp the env's step after the physics too (--compile-env); the same algorithm,
+    numbers equal to rounding, not bit for bit; part of the run's config and name when set"""
     run_name: Optional[str] = None
     """run folder name under --runs-dir; default: task, beta, cap, obs, preset, seed and a hash of the config"""
     runs_dir: str = "runs"
@@ -952,7 +952,8 @@ def env_for(cfg: dict, num_envs: int, sim_threads: Optional[int] = None, seed: i
     if sim == "warp":
         import ppo_stabilize_warp
 
-        flags = dict(deterministic=bool(cfg.get("deterministic")), compile_env=bool(cfg.get("compile_env")))
+        compile_env = bool(cfg.get("compile_env") or cfg.get("compile"))  # --compile: the env's block too
+        flags = dict(deterministic=bool(cfg.get("deterministic")), compile_env=compile_env)
         return ppo_stabilize_warp.WarpVecEnv(
             task, num_envs, cfg["obs"], cfg["beta"], cfg["velocity_cap"], device=device, **common, **flags
         )

@@ -424,6 +424,10 @@ def test_warp_only_flags_are_absent_from_the_config_unless_set(tmp_path, capsys)
     err = capsys.readouterr().err
     assert err == "error: --deterministic and --compile-env are for --sim warp (the C backend is deterministic)\n"
     assert not runs.exists()
+    # --compile on warp compiles the env's post-physics step too, as --compile-env does
+    compiled = ps.env_for(ps.resolve_config(ps.Args(task="cartpole", sim="warp", compile=True)), 2, device="cpu")
+    eager = ps.env_for(default, 2, device="cpu")
+    assert compiled._post_physics is not None and eager._post_physics is None
 
 
 def trajectory(env, steps=30, seed=0):
