@@ -540,8 +540,8 @@ def run_grid(experiment: str, args: GridArgs) -> int:
             last = f"{result.get('attempts', 1)} attempt(s), last exit {result.get('returncode')}"
             bar.write(f"failed: {point.label()} ({last}); log: {result.get('log') or '-'}")
 
-    main_thread = threading.current_thread() is threading.main_thread()  # SIGTERM / SIGHUP: stop as on Ctrl-C
-    signals = (signal.SIGTERM, signal.SIGHUP) if main_thread else ()
+    main_thread = threading.current_thread() is threading.main_thread()  # SIGTERM, SIGHUP: as Ctrl-C unless nohup'd
+    signals = [s for s in (signal.SIGTERM, signal.SIGHUP) if main_thread and signal.getsignal(s) != signal.SIG_IGN]
     previous = {sig: signal.signal(sig, signal.default_int_handler) for sig in signals}
     interrupted = False
     try:

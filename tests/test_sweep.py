@@ -453,6 +453,24 @@ def test_ctrl_c_keeps_finished_records_and_stops_running_runs_then_a_cluster_fin
     assert not (results / "failures.jsonl").exists()
 
 
+def test_sigterm_stops_a_grid_and_an_ignored_sighup_stays_ignored(tmp_path):
+    # nohup: SIGHUP ignored before the sweep starts stays ignored (the grid goes on); SIGTERM stops it as Ctrl-C does
+    def nohup():
+        signal.signal(signal.SIGHUP, signal.SIG_IGN)
+
+    argv = [sys.executable, os.path.join(ROOT, "sweep.py"), "beta", "--tasks", "cartpole", "--betas", "0", "--seeds"]
+    argv += ["0", "1", *TINY, "--jobs", "2", "--no-progress", "--script", stand_in(tmp_path, "sleep"), *dirs(tmp_path)]
+    proc = subprocess.Popen(argv, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True, preexec_fn=nohup)
+    sleeper = wait_for_sleeper_and_record(tmp_path, proc)
+    proc.send_signal(signal.SIGHUP)
+    time.sleep(3)
+    assert proc.poll() is None
+    os.kill(sleeper, 0)  # the run goes on
+    proc.send_signal(signal.SIGTERM)
+    out = proc.communicate(timeout=120)[0]
+    assert proc.returncode == 130 and "run the same command again" in out, out
+
+
 def test_folder_flags_are_taken_from_the_current_folder(tmp_path):
     done = subprocess.run(
         [sys.executable, os.path.join(ROOT, "sweep.py"), "beta", "--tasks", "cartpole", "--seeds", "0", "--betas", "0"]
