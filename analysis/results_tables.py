@@ -69,9 +69,9 @@ EXPECTED = {
     "RESULTS.md": None,
     "README.md": ("verdict", "task-clock"),
     "to_ipopt.md": ("ipopt-solve-time",),
-    "ppo_stabilize.md": SPEED_BLOCKS,
+    "ppo_stabilize.md": (*SPEED_BLOCKS, "compile-check"),
 }
-HOMED_ELSEWHERE = ("verdict", "task-clock", "ipopt-solve-time", *SPEED_BLOCKS)
+HOMED_ELSEWHERE = ("verdict", "task-clock", "ipopt-solve-time", *SPEED_BLOCKS, "compile-check")
 
 
 # ----------------------------------------------------------------------------------------------------------------
@@ -1144,35 +1144,49 @@ def verdict_detail_table(rec: Records) -> str:
 
 
 def compile_check_block(rec: Records) -> str:
-    """ppo_stabilize.py --compile True against the eager Fig. 2 runs of the same task, beta = 0 and seed
-    (results/compile/beta/, written by `python sweep.py beta ... --compile True --results-dir results/compile`)."""
-    try:
-        report = grid_tables.Report(experiment="beta", results_dir=rec.path("compile"))
-        compiled = grid_tables.load_records("beta", report)
-    except sweep.SweepError as exc:
-        raise TablesError(str(exc)) from None
-    cols = "paper-cadence best: dwell (s), success | last-10 median dwell (s) | final dwell (s)"
-    lines = [f"| task | seed | eager: {cols} | compiled: {cols} |", "|---|---|---|---|---|---|---|---|"]
+    """ppo_stabilize.py --compile True against eager, paired by seed, at beta = 0: the compiled runs
+    (results/compile/beta/), the eager Fig. 2 records of the same seeds and, where run, the same eager command again
+    beside the compiled runs (results/compile/eager/beta/: same numerics as the compiled runs)."""
+
+    def records(*parts) -> List[dict]:
+        try:
+            return grid_tables.load_records("beta", grid_tables.Report(experiment="beta", results_dir=rec.path(*parts)))
+        except sweep.SweepError as exc:
+            raise TablesError(str(exc)) from None
+
+    def by_seed(recs, task) -> Dict[int, dict]:
+        return {r["seed"]: dict(r["summary"], stats=r["stats"]) for r in recs if r["task"] == task}
+
+    compiled = records("compile")
+    reruns = records("compile", "eager") if os.path.isdir(rec.path("compile", "eager", "beta")) else []
+    lines = [
+        "| task | seed | paper-cadence best dwell (s), success: eager record | eager rerun | compiled | "
+        "last-10 median dwell (s): eager record | eager rerun | compiled |",
+        "|---|---|---|---|---|---|---|---|",
+    ]
     readings = []
     for task in sorted({r["task"] for r in compiled}):
-        mine = {r["seed"]: dict(r["summary"], stats=r["stats"]) for r in compiled if r["task"] == task}
+        mine, again = by_seed(compiled, task), by_seed(reruns, task)
         eager = {s: r for s, r in runs_at(rec, task, 0.0).items() if s in mine}
         if not eager:
             raise TablesError(f"no eager Fig. 2 run of {task} at beta = 0 for the compiled seeds {sorted(mine)}")
         for seed in sorted(eager):
-            cells = []
-            for run in (eager[seed], mine[seed]):
-                best, stats = headline(run), run["stats"]
-                cells.append(f"{best['dwell']:.2f}, {best['success_rate']:.3f}")
-                cells.append(f"{stats['last10_median']['dwell']:.2f}")
-                cells.append(f"{stats['final']['dwell']:.2f}")
-            lines.append(f"| {name(task)} | {seed} | " + " | ".join(cells) + " |")
+            runs = (eager[seed], again.get(seed), mine[seed])
+            best = [f"{headline(r)['dwell']:.2f}, {headline(r)['success_rate']:.3f}" if r else "-" for r in runs]
+            last = [f"{r['stats']['last10_median']['dwell']:.2f}" if r else "-" for r in runs]
+            lines.append(f"| {name(task)} | {seed} | " + " | ".join(best + last) + " |")
         paired = {s: mine[s] for s in eager}
         difference = paired_brief(dwells(paired), dwells(eager))
         readings.append(
-            f"- {name(task)}: compiled − eager, paper-cadence best dwell: {difference}; "
-            f"the rule met by {sum(meets_rule(headline(r)) for r in eager.values())} of {len(eager)} eager and "
-            f"{sum(meets_rule(headline(r)) for r in paired.values())} of {len(paired)} compiled seeds."
+            f"- {name(task)}: compiled − eager record, paper-cadence best dwell: {difference}; the rule met by "
+            f"{sum(meets_rule(headline(r)) for r in eager.values())} of {len(eager)} eager records and "
+            f"{sum(meets_rule(headline(r)) for r in paired.values())} of {len(paired)} compiled runs"
+            + (
+                f"; eager reruns: {sum(meets_rule(headline(r)) for r in again.values())} of {len(again)} "
+                f"(seeds {' '.join(map(str, sorted(again)))})."
+                if again
+                else "."
+            )
         )
     return "\n".join(lines + [""] + readings) + "\n"
 
@@ -1207,6 +1221,7 @@ BLOCKS: Dict[str, Callable[[Records], str]] = {
     "physics-speed-limit-probe": lambda rec: probe_table(rec, "physics", "speed_limit", "probe"),
     "physics-cart-damping": lambda rec: collect_table(rec, os.path.join("physics", "cart_damping"), obs="any"),
     "ipopt-solve-time": lambda rec: ipopt_solve_time_table(rec),
+    "compile-check": compile_check_block,
     "speed-round1": lambda rec: speed_table(rec, "before.jsonl", "after.jsonl"),
     "speed-round2-run1": lambda rec: speed_table(rec, "round2/run1_before.jsonl", "round2/run1_after.jsonl"),
     "speed-round2-run2": lambda rec: speed_table(rec, "round2/run2_before.jsonl", "round2/run2_after.jsonl"),
