@@ -236,7 +236,7 @@ class Task:
         return self.reward(s, self.features(s))
 
     def success(self, s: PhysState) -> Array:
-        return self.step_outcome(s)[2]
+        return conjunction(self.conditions(s, self.features(s)))
 
     def step_outcome(self, s: PhysState, features=None):
         """r0 and e_v (Table 1), the success predicate C_{i,t} (Table 4) and the reported conditions (None for a
@@ -245,11 +245,16 @@ class Task:
         features = self.features(s) if features is None else features
         r0, e_v = self.reward(s, features)
         conditions = self.conditions(s, features)
-        success, *others = conditions.values()
-        for condition in others:
-            success = success & condition
         reported = {name: conditions[name] for name in self.reported_conditions} or None
-        return r0, e_v, success, reported
+        return r0, e_v, conjunction(conditions), reported
+
+
+def conjunction(conditions: Dict[str, Array]) -> Array:
+    """C_{i,t}: every named condition of Table 4 holds."""
+    success, *others = conditions.values()
+    for condition in others:
+        success = success & condition
+    return success
 
 
 def planar_absolute_angles(qpos: Array, first_hinge: int, n_links: int) -> Array:
@@ -1126,14 +1131,15 @@ def minibatch_losses(agent: Agent, mb: dict, eps: float, value_loss_coef: float,
     old_values, returns = mb["values"], mb["returns"]
     v_clipped = old_values + (values - old_values).clamp(-eps, eps)
     value_loss = torch.max((values - returns).square(), (v_clipped - returns).square()).mean()  # rsl_rl §20
-    loss = surrogate + value_loss_coef * value_loss - entropy_coef * entropy.mean()
+    entropy_mean = entropy.mean()
+    loss = surrogate + value_loss_coef * value_loss - entropy_coef * entropy_mean
     with torch.no_grad():
         clip_fraction = ((ratio - 1).abs() > eps).float().mean()
     return dict(
         loss=loss,
         policy_loss=surrogate,
         value_loss=value_loss,
-        entropy=entropy.mean(),
+        entropy=entropy_mean,
         kl=kl,
         clip_fraction=clip_fraction,
     )
