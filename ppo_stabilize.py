@@ -11,8 +11,9 @@
 #
 # Layout, top to bottom: Args -> task table (Tables 1 and 4) -> batched MuJoCo environment (gymnasium VectorEnv)
 # -> agent (actor, critic, observation normalizer) -> PPO (GAE, losses, adaptive-KL schedule) -> evaluation (eq. 7)
-# -> configuration and run folder -> training loop -> main. What is not the experiment (CLI errors, run-folder
-# plumbing, thread pools, logs, video, statistics of records) is in stabilize_utils/.
+# -> configuration and run folder -> training loop -> main. What is not the experiment (CLI errors and checks,
+# run-folder plumbing, checkpoints and exact resume, thread pools, logs, video, statistics of records) is in
+# stabilize_utils/.
 import dataclasses
 import hashlib
 import json
@@ -30,7 +31,7 @@ import numpy as np
 import torch
 import torch.nn as nn
 
-from stabilize_utils import ASSETS
+from stabilize_utils import ASSETS, checkpoints
 from stabilize_utils.arrays import (
     Array,
     PhysState,
@@ -41,19 +42,16 @@ from stabilize_utils.arrays import (
     quat_to_matrix,
     zeros_like,
 )
-from stabilize_utils.cli import ConfigError, parse_cli, torch_device
+from stabilize_utils.checkpoints import LoopState, checkpoint_state, start_or_resume
+from stabilize_utils.cli import ConfigError, check_choices, check_ranges, parse_cli, torch_device
 from stabilize_utils.numerics import machine_description
 from stabilize_utils.run_folder import (
     StopRequest,
     atomic_write_json,
-    latest_checkpoint,
     lock_run_folder,
     prepare_run_folder,
     print_summary,
-    read_evaluations,
     recorded_settings,
-    set_aside_later_checkpoints,
-    truncate_log,
 )
 from stabilize_utils.run_log import RunLog
 from stabilize_utils.statistics import RULE_DWELL, RULE_SUCCESS, STOP_WINDOW, is_better_evaluation, median_of_last
@@ -1250,54 +1248,48 @@ def evaluate(agent: Agent, env: StabilizeVecEnv, bank, device, action_clip: Opti
 
 
 # ----------------------------------------------------------------------------------------------------------------
-# Configuration, run folder and checkpoints
+# Configuration and run folder
 # ----------------------------------------------------------------------------------------------------------------
 RUNTIME_FIELDS = tuple(  # Args fields that are not part of the run's config (where and how it runs, not what)
     "device run_name runs_dir resume progress sim_threads torch_threads capture_video".split()
+)
+SETTING_RANGES = (  # what resolve_config allows: (settings, what is allowed, test of a value); None passes
+    ("beta", "a finite number >= 0", lambda v: 0 <= v < math.inf),
+    ("velocity_cap", "> 0 (or None for no cap)", lambda v: 0 < v < math.inf),
+    ("seed", "an integer in [0, 2**63)", lambda v: 0 <= v < 2**63),
+    ("speed_limit", "> 0 rad/s (or None for the task's)", lambda v: v > 0),  # inf is allowed: no clamp
+    ("cart_damping", "a finite number >= 0 N s/m", lambda v: 0 <= v < math.inf),
+    ("stop_success", "in (0, 1]", lambda v: 0 < v <= 1),
+    ("stop_dwell", "a finite number >= 0 s", lambda v: 0 <= v < math.inf),
+    ("num_envs num_steps iterations checkpoint_interval eval_bank_size epochs minibatches", ">= 1", lambda v: v >= 1),
+    ("learning_rate init_std clip_param max_grad_norm", "> 0", lambda v: v > 0),
+    ("gamma", "in (0, 1]", lambda v: 0 < v <= 1),
+    ("gae_lambda", "in [0, 1]", lambda v: 0 <= v <= 1),
+    ("entropy_coef value_loss_coef", ">= 0", lambda v: v >= 0),
+    ("desired_kl", "> 0 (or None for a fixed learning rate)", lambda v: v > 0),
+    ("action_clip", "> 0 (or None)", lambda v: v > 0),
 )
 
 
 def resolve_config(args: Args) -> dict:
     """Validate the arguments and fill every None from the preset. Raises ConfigError with a one-line message."""
-    if args.task not in TASKS:
-        raise ConfigError(f"unknown task {args.task!r}; choose one of: {', '.join(TASKS)}")
-    if not (args.beta >= 0.0 and math.isfinite(args.beta)):
-        raise ConfigError(f"--beta must be a finite number >= 0, got {args.beta}")
-    if args.velocity_cap is not None and not (args.velocity_cap > 0.0 and math.isfinite(args.velocity_cap)):
-        raise ConfigError(f"--velocity-cap must be > 0 (or None for no cap), got {args.velocity_cap}")
-    if args.obs not in OBS_MODES:
-        raise ConfigError(f"unknown --obs {args.obs!r}; choose one of: {', '.join(OBS_MODES)}")
-    if args.preset not in PRESETS:
-        raise ConfigError(f"unknown --preset {args.preset!r}; choose one of: {', '.join(PRESETS)}")
-    if not 0 <= args.seed < 2**63:
-        raise ConfigError(f"--seed must be an integer in [0, 2**63), got {args.seed}")
-    if args.run_name is not None and (
-        args.run_name in ("", ".", "..") or "/" in args.run_name or os.sep in args.run_name
-    ):
+    choices = dict(task=TASKS, obs=OBS_MODES, preset=PRESETS, activation=ACTIVATIONS, franka_target=FRANKA_TARGETS)
+    check_choices(dataclasses.asdict(args), choices)
+    if args.run_name in ("", ".", "..") or "/" in (args.run_name or "") or os.sep in (args.run_name or ""):
         raise ConfigError(
             f"--run-name {args.run_name!r}: a run name is one folder name under --runs-dir (no '/', not '.' or '..')"
         )
+    task = TASKS[args.task]
     if args.task != "franka" and args.franka_target is not None:
         raise ConfigError(f"--franka-target {args.franka_target} is only for --task franka, not {args.task}")
-    if args.speed_limit is not None:
-        if not TASKS[args.task].hinge_dofs:
-            raise ConfigError(
-                f"--speed-limit is only for the planar tasks "
-                f"({', '.join(t for t in TASKS if TASKS[t].hinge_dofs)}), not {args.task}"
-            )
-        if not args.speed_limit > 0:  # inf is allowed: no clamp
-            raise ConfigError(f"--speed-limit must be > 0 rad/s (or None for the task's), got {args.speed_limit}")
-    if args.cart_damping is not None:
-        if TASKS[args.task].cart_dof is None:
-            raise ConfigError(
-                f"--cart-damping is only for the tasks with a cart "
-                f"({', '.join(t for t in TASKS if TASKS[t].cart_dof is not None)}), not {args.task}"
-            )
-        if not (args.cart_damping >= 0 and math.isfinite(args.cart_damping)):
-            raise ConfigError(f"--cart-damping must be a finite number >= 0 N s/m, got {args.cart_damping}")
-    if args.franka_target not in (None, *FRANKA_TARGETS):
-        raise ConfigError(f"unknown --franka-target {args.franka_target!r}; choose one of: {', '.join(FRANKA_TARGETS)}")
-    task = TASKS[args.task]
+    planar = [t for t, row in TASKS.items() if row.hinge_dofs]
+    with_cart = [t for t, row in TASKS.items() if row.cart_dof is not None]
+    for flag, value, tasks, which in (
+        ("--speed-limit", args.speed_limit, planar, "the planar tasks"),
+        ("--cart-damping", args.cart_damping, with_cart, "the tasks with a cart"),
+    ):
+        if value is not None and args.task not in tasks:
+            raise ConfigError(f"{flag} is only for {which} ({', '.join(tasks)}), not {args.task}")
     preset = {**PAPER_PRESET, **task.paper_preset} if args.preset == "paper" else {**CPU_PRESET, **task.cpu_preset}
     if args.preset == "cpu-long":
         preset.update(LONG_STOP, iterations=None)  # iterations: LONG_BUDGET_STEPS over the resolved batch, below
@@ -1319,17 +1311,10 @@ def resolve_config(args: Args) -> dict:
         cfg["iterations"] = math.ceil(LONG_BUDGET_STEPS / (cfg["num_envs"] * cfg["num_steps"]))
     if ("stop_success" in cfg) != ("stop_dwell" in cfg):
         raise ConfigError("--stop-success and --stop-dwell go together (the rule needs both), or neither")
-    if "stop_success" in cfg and not (0 < cfg["stop_success"] <= 1 and 0 <= cfg["stop_dwell"] < math.inf):
-        raise ConfigError(
-            f"--stop-success must be in (0, 1] and --stop-dwell a finite number >= 0 s, got "
-            f"{cfg['stop_success']}, {cfg['stop_dwell']}"
-        )
     if cfg["eval_bank_size"] is None:
         cfg["eval_bank_size"] = task.eval_bank_size
     cfg["hidden"] = list(cfg["hidden"])
-    for key in "num_envs num_steps iterations checkpoint_interval eval_bank_size epochs minibatches".split():
-        if not cfg[key] >= 1:
-            raise ConfigError(f"--{key.replace('_', '-')} must be >= 1, got {cfg[key]}")
+    check_ranges(cfg, SETTING_RANGES)
     batch = cfg["num_envs"] * cfg["num_steps"]
     if batch < cfg["minibatches"]:
         raise ConfigError(f"num_envs * num_steps = {batch} is smaller than --minibatches {cfg['minibatches']}")
@@ -1340,41 +1325,12 @@ def resolve_config(args: Args) -> dict:
         )
     if not cfg["hidden"] or min(cfg["hidden"]) < 1:
         raise ConfigError(f"--hidden needs one or more positive widths, got {cfg['hidden']}")
-    if cfg["activation"] not in ACTIVATIONS:
-        raise ConfigError(f"unknown --activation {cfg['activation']!r}; choose one of: {', '.join(ACTIVATIONS)}")
-    for key in ("learning_rate", "init_std", "gamma", "clip_param", "max_grad_norm"):
-        if not cfg[key] > 0:
-            raise ConfigError(f"--{key.replace('_', '-')} must be > 0, got {cfg[key]}")
     if task.fall_reward_rate and cfg["gamma"] == 1:
         raise ConfigError(
             f"--gamma 1 is not allowed for {args.task}: its fall reward is "
             f"{task.fall_reward_rate:g} / (1 - gamma); choose gamma < 1"
         )
-    if not 0 < cfg["gamma"] <= 1 or not 0 <= cfg["gae_lambda"] <= 1:
-        raise ConfigError(
-            f"--gamma must be in (0, 1] and --gae-lambda in [0, 1], got {cfg['gamma']}, {cfg['gae_lambda']}"
-        )
-    for key in ("entropy_coef", "value_loss_coef"):
-        if not cfg[key] >= 0:
-            raise ConfigError(f"--{key.replace('_', '-')} must be >= 0, got {cfg[key]}")
-    if cfg["desired_kl"] is not None and not cfg["desired_kl"] > 0:
-        raise ConfigError(f"--desired-kl must be > 0 (or None for a fixed learning rate), got {cfg['desired_kl']}")
-    if cfg["action_clip"] is not None and not cfg["action_clip"] > 0:
-        raise ConfigError(f"--action-clip must be > 0 (or None), got {cfg['action_clip']}")
     return cfg
-
-
-def config_argv(cfg: dict) -> list:
-    """The ppo_stabilize.py flags that resolve to `cfg` (a resolved config, e.g. a run's config.json): every
-    field explicit, so that `--resume` of that run accepts them on any machine (analysis/long_runs.py continue)."""
-    argv = []
-    for key, value in cfg.items():
-        flag = "--" + key.replace("_", "-")
-        if isinstance(value, (list, tuple)):
-            argv += [flag, *map(str, value)]
-        else:
-            argv += [flag, "None" if value is None else repr(value) if isinstance(value, float) else str(value)]
-    return argv
 
 
 def default_run_name(cfg: dict) -> str:
@@ -1388,38 +1344,9 @@ def default_run_name(cfg: dict) -> str:
 
 
 def load_checkpoint(path: str, cfg: dict, flag: str = "--resume") -> dict:
-    """Load a checkpoint and check it belongs to the same experiment; ConfigError otherwise, its message starting
-    with `flag` and the path (--resume here; play.py names the checkpoint it replays)."""
-    if os.path.isdir(path):
-        found = latest_checkpoint(path)
-        if found is None:
-            raise ConfigError(f"{flag} {path}: no checkpoints/model_*.pt in that folder")
-        path = found
-    if not os.path.isfile(path):
-        raise ConfigError(f"{flag} {path}: no such checkpoint file or run folder")
-    try:
-        ckpt = torch.load(path, map_location="cpu", weights_only=False)
-        saved = ckpt["config"]
-    except Exception as exc:  # a foreign or truncated file
-        raise ConfigError(f"{flag} {path}: not a ppo_stabilize checkpoint ({type(exc).__name__})") from None
-    if saved["task"] != cfg["task"]:
-        raise ConfigError(f"{flag} {path}: checkpoint is for task {saved['task']!r}, not {cfg['task']!r}")
-    if ckpt["obs_dim"] != observation_dim(cfg):
-        raise ConfigError(
-            f"{flag} {path}: checkpoint observation size {ckpt['obs_dim']} (obs={saved['obs']!r}) "
-            f"does not match {observation_dim(cfg)} (obs={cfg['obs']!r})"
-        )
-    # both configs' keys: a flag absent unless set (--speed-limit, --cart-damping) must match too. --sim may change:
-    # both backends hold the same physics state (float32 on warp), so a run continues from it on the other one
-    may_change = ("iterations", "sim")
-    differing = sorted(k for k in set(saved) | set(cfg) if k not in may_change and saved.get(k) != cfg.get(k))
-    if differing:
-        raise ConfigError(
-            f"{flag} {path}: config differs from the checkpoint's in {', '.join(differing)} "
-            f"(only --iterations and --sim may change when resuming)"
-        )
-    ckpt["path"] = path
-    return ckpt
+    """A checkpoint of this experiment (stabilize_utils.checkpoints.load_checkpoint): ConfigError, its message
+    starting with `flag` and the path, unless task, observation and config match (--iterations and --sim aside)."""
+    return checkpoints.load_checkpoint(path, cfg, observation_dim(cfg), flag)
 
 
 def observation_dim(cfg: dict) -> int:
@@ -1571,75 +1498,6 @@ def test_bank_evaluation(cfg: dict, run_dir: str, final_iteration: int, sim_thre
     finally:
         env.close()
     return out
-
-
-@dataclass
-class LoopState:
-    """The training loop's counters besides networks, optimizer and env: what a checkpoint saves with them."""
-
-    learning_rate: float
-    iteration: int = -1  # the last finished iteration
-    best: Optional[dict] = None  # the best evaluation so far (is_better_evaluation)
-    wall_s: float = 0.0  # wall-clock before this process started (a resumed run's earlier stretches)
-    env_steps: int = 0
-    returns_window: List[float] = dataclasses.field(default_factory=list)  # the last 100 finished episodes' returns
-    episode_sums: Optional[np.ndarray] = None  # (2, N): each env's running return and r0 sum of its current episode
-    last_eval: Optional[dict] = None
-    evaluations: List[dict] = dataclasses.field(default_factory=list)
-
-
-def checkpoint_state(agent, optimizer, generator, env, device, cfg, loop: LoopState, wall_s: float) -> dict:
-    """Everything a resume needs to continue exactly: networks, optimizer, learning rate, the env's physics state
-    and RNG, torch's RNGs (sampling, minibatch order), the episode bookkeeping and the best evaluation so far."""
-    return dict(
-        agent=agent.state_dict(),
-        optimizer=optimizer.state_dict(),
-        learning_rate=loop.learning_rate,
-        iteration=loop.iteration,
-        config=cfg,
-        obs_dim=env.single_observation_space.shape[0],
-        best=loop.best,
-        wall_s=wall_s,
-        env_steps=loop.env_steps,
-        returns_window=loop.returns_window,
-        episode_sums=loop.episode_sums.copy(),
-        generator=generator.get_state(),
-        torch_rng=torch.get_rng_state(),
-        env=env.snapshot(),
-        eval=loop.last_eval,
-        cuda_rng=torch.cuda.get_rng_state(device) if device.type == "cuda" else None,
-    )
-
-
-def start_or_resume(run_dir: str, ckpt: Optional[dict], cfg: dict, agent, optimizer, generator, env, device):
-    """A fresh start (reset envs, randomized episode clocks, no logs) or the inverse of checkpoint_state (the logs
-    truncated to the checkpoint, later checkpoints set aside). Returns the loop state and the first observation."""
-    os.makedirs(os.path.join(run_dir, "checkpoints"), exist_ok=True)
-    if ckpt is None:
-        obs, _ = env.reset()
-        env.randomize_episode_clock()
-        for name in ("metrics.csv", "eval.jsonl"):  # no checkpoint: nothing to keep from an earlier attempt
-            if os.path.exists(os.path.join(run_dir, name)):
-                os.remove(os.path.join(run_dir, name))
-        loop = LoopState(cfg["learning_rate"], episode_sums=np.zeros((2, cfg["num_envs"])))
-        return loop, torch.as_tensor(obs, device=device)
-    agent.load_state_dict(ckpt["agent"])
-    optimizer.load_state_dict(ckpt["optimizer"])
-    generator.set_state(ckpt["generator"])
-    torch.set_rng_state(ckpt["torch_rng"])
-    if device.type == "cuda" and ckpt.get("cuda_rng") is not None:
-        torch.cuda.set_rng_state(ckpt["cuda_rng"], device)
-    env.restore(ckpt["env"])
-    obs = env.observe()
-    for name in ("metrics.csv", "eval.jsonl"):
-        truncate_log(os.path.join(run_dir, name), ckpt["iteration"])
-    set_aside_later_checkpoints(run_dir, ckpt)
-    print(f"resuming {run_dir} from iteration {ckpt['iteration']} ({ckpt['path']})")
-    loop = LoopState(
-        ckpt["learning_rate"], ckpt["iteration"], ckpt["best"], ckpt["wall_s"], ckpt["env_steps"],
-        ckpt["returns_window"], ckpt["episode_sums"], ckpt["eval"], read_evaluations(run_dir),
-    )  # fmt: skip
-    return loop, torch.as_tensor(obs, device=device)
 
 
 def iteration_row(loop: LoopState, rollout: dict, losses: dict, agent, env, wall_s: float, sps: float) -> dict:

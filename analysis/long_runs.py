@@ -32,7 +32,7 @@ from typing import Annotated, Optional, Tuple, Union
 import tyro
 
 import ppo_stabilize as ps
-from stabilize_utils.cli import ConfigError, parse_cli
+from stabilize_utils.cli import ConfigError, config_argv, parse_cli
 from stabilize_utils.numerics import cpu_info, numerics_signature
 from stabilize_utils.run_folder import atomic_write_json, latest_checkpoint
 from stabilize_utils.statistics import best_of, run_statistics
@@ -203,7 +203,7 @@ def cmd_continue(args: Continue) -> int:
         cfg = json.load(f)
     if args.iterations is not None:
         cfg["iterations"] = args.iterations
-    argv = ps.config_argv(cfg) + ["--resume", run_dir, "--runs-dir", args.runs_dir]
+    argv = config_argv(cfg) + ["--resume", run_dir, "--runs-dir", args.runs_dir]
     argv += ["--sim-threads", str(args.sim_threads), "--torch-threads", str(args.torch_threads)]
     argv += ["--progress" if args.progress else "--no-progress"]
     print("python ppo_stabilize.py " + " ".join(argv))

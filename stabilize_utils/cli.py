@@ -91,3 +91,34 @@ def torch_device(spec: str) -> torch.device:
     if device.type not in ("cpu", "cuda"):
         raise ConfigError(f"--device {spec}: only cpu and cuda are supported")
     return device
+
+
+def check_choices(settings: dict, choices: dict):
+    """ConfigError for the first setting that is not one of its choices ({name: allowed}); None passes (unset).
+    tyro refuses these on a command line already; this checks settings built in code (sweep.py)."""
+    for name, allowed in choices.items():
+        if settings.get(name) is not None and settings[name] not in allowed:
+            flag = name.replace("_", "-")
+            raise ConfigError(f"unknown --{flag} {settings[name]!r}; choose one of: {', '.join(allowed)}")
+
+
+def check_ranges(settings: dict, ranges):
+    """ConfigError for the first setting outside its range: rows (names, what is allowed, test of a value), the
+    message '--name must be <allowed>, got <value>'; None passes (unset, or off where the flag says so)."""
+    for names, allowed, test in ranges:
+        for name in names.split():
+            if settings.get(name) is not None and not test(settings[name]):
+                raise ConfigError(f"--{name.replace('_', '-')} must be {allowed}, got {settings[name]}")
+
+
+def config_argv(cfg: dict) -> list:
+    """The flags that resolve to `cfg` (a resolved config, e.g. a run's config.json): every field explicit, so
+    that `--resume` of that run accepts them on any machine (analysis/long_runs.py continue)."""
+    argv = []
+    for key, value in cfg.items():
+        flag = "--" + key.replace("_", "-")
+        if isinstance(value, (list, tuple)):
+            argv += [flag, *map(str, value)]
+        else:
+            argv += [flag, "None" if value is None else repr(value) if isinstance(value, float) else str(value)]
+    return argv

@@ -27,7 +27,7 @@ from tiny import tiny_run_flags
 import ppo_stabilize as ps
 from stabilize_utils import ASSETS
 from stabilize_utils.arrays import PhysState
-from stabilize_utils.cli import ConfigError, parse_cli
+from stabilize_utils.cli import ConfigError, check_choices, check_ranges, parse_cli
 from stabilize_utils.run_folder import truncate_log
 from stabilize_utils.run_log import RunLog
 from stabilize_utils.statistics import is_better_evaluation
@@ -1285,6 +1285,28 @@ def test_a_signal_between_checkpoints_keeps_its_iteration_and_resumes_exactly(
     monkeypatch.setattr(RunLog, "log_iteration", logged)
     assert ps.main([*SIX, "--runs-dir", str(runs), "--run-name", "ref"]) == 0  # the same command resumes
     assert timing_free(run) == timing_free(six_iteration_run)
+
+
+def test_range_and_choice_checks_name_the_first_bad_setting_and_pass_none():
+    ranges = (("a b", ">= 1", lambda v: v >= 1), ("c", "in (0, 1]", lambda v: 0 < v <= 1))
+    check_ranges(dict(a=1, b=None, c=1.0), ranges)  # None: unset, passes
+    for settings, message in (
+        (dict(a=0, b=0, c=2.0), "--a must be >= 1, got 0"),  # the first bad one, in table order
+        (dict(a=1, b=0.5, c=0.5), "--b must be >= 1, got 0.5"),
+        (dict(a=1, c=math.nan), "--c must be in (0, 1], got nan"),  # nan fails every comparison
+    ):
+        with pytest.raises(ConfigError) as info:
+            check_ranges(settings, ranges)
+        assert str(info.value) == message
+    check_choices(dict(obs="full", franka_target=None), dict(obs=ps.OBS_MODES, franka_target=ps.FRANKA_TARGETS))
+    with pytest.raises(ConfigError) as info:
+        check_choices(dict(task="walker"), dict(task=ps.TASKS))
+    assert str(info.value) == f"unknown --task 'walker'; choose one of: {', '.join(ps.TASKS)}"
+    # resolve_config applies them to an Args built in code (sweep.py), where tyro does not check
+    with pytest.raises(ConfigError, match="^unknown --obs 'position'; choose one of: full, no-velocity$"):
+        ps.resolve_config(ps.Args(obs="position"))
+    with pytest.raises(ConfigError, match=r"^--gae-lambda must be in \[0, 1\], got 1.5$"):
+        ps.resolve_config(ps.Args(gae_lambda=1.5))
 
 
 @pytest.mark.parametrize(
