@@ -1,5 +1,5 @@
-"""What the experiment scripts share that is not the experiment: CLI errors, run folders, the physics thread pool,
-the numerics signature, video and the record readers (CleanRL's cleanrl_utils/)."""
+"""What the experiment scripts share that is not the experiment: CLI errors and checks, run folders, checkpoints,
+the physics thread pool, the numerics signature, video and the record readers (CleanRL's cleanrl_utils/)."""
 
 import os
 
