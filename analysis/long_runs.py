@@ -7,7 +7,8 @@ continue it exactly on any machine, also a fresh one without runs/.
   python analysis/long_runs.py report             # results/long/<task>.png (success, dwell, r0 vs env steps) + table.md
   python analysis/long_runs.py test-bank          # best_test / final_test into each saved run's summary.json, by replay
 
-results/long/<run>/ holds config.json, metrics.csv, eval.jsonl, summary.json (once finished), segments.jsonl
+results/long/<run>/ holds config.json, metrics.csv, eval.jsonl, summary.json (once finished; a continued run's
+earlier one as summary_ended_at_<iteration>.json), segments.jsonl
 (which machine trained which iterations: one line per save, see save_run) and checkpoints/{best.pt, model_<it>.pt}
 with only the latest model_<it>.pt (each about 150 kB for the CPU preset's [64, 64] nets and 128 envs; metrics.csv
 grows by about 0.24 kB per iteration). `continue` copies it back and runs
@@ -137,6 +138,7 @@ def save_run(run_dir: str, dest: str) -> str:
     if saved_until > run_until:
         return f"{os.path.basename(run_dir)}: {dest} holds a later checkpoint, left as it is"
     records = [n for n in RECORDS if os.path.exists(os.path.join(run_dir, n))]
+    records += sorted(n for n in os.listdir(run_dir) if n.startswith("summary_ended_at_"))  # set aside by a resume
     if saved_until == run_until and all(os.path.exists(os.path.join(dest, n)) for n in records):
         # nothing new to continue from (a finished run that a queue touched again rewrites only its clock)
         return f"{os.path.basename(run_dir)}: {dest} holds iteration {saved_until} already, left as it is"

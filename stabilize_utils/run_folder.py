@@ -99,6 +99,23 @@ def set_aside_later_checkpoints(run_dir: str, ckpt: dict):
     print(f"checkpoints after iteration {ckpt['iteration']} moved to {aside}")
 
 
+def set_aside_summary(run_dir: str):
+    """Resuming a finished run (more --iterations, or an older checkpoint): it is no longer finished, so its
+    summary.json moves to summary_ended_at_<its last iteration>.json, never deleted; the plain command then resumes
+    the run instead of reporting it finished, and a new summary.json is written when it ends."""
+    path = os.path.join(run_dir, "summary.json")
+    if not os.path.exists(path):
+        return
+    with open(path) as f:
+        summary = json.load(f)
+    last = summary.get("last_iteration", (summary.get("final") or {}).get("iteration", summary.get("iterations")))
+    aside = os.path.join(run_dir, f"summary_ended_at_{last}.json")
+    if os.path.exists(aside):  # the same stretch set aside before: keep both
+        aside = aside[: -len(".json")] + f"_{int(time.time())}.json"
+    os.replace(path, aside)
+    print(f"the run's summary.json (ended at iteration {last}) moved to {aside}")
+
+
 def lock_run_folder(run_dir: str):
     """One training process per run folder: a second one (the same command started again while the first still
     runs) would resume from the same checkpoint, truncate the logs the first is appending to and interleave its own.

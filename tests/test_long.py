@@ -122,6 +122,10 @@ def test_save_then_continue_on_a_fresh_machine_reproduces_the_uninterrupted_run(
     # save never replaces a later checkpoint by an older one; continue sets an older runs/ copy aside
     assert long_runs.main(["save", "--runs-dir", runs, "--long-dir", saved]) == 0
     assert "model_3.pt" in os.listdir(os.path.join(saved, name, "checkpoints"))
+    # the summary of the run as it first ended (iteration 1), set aside by the resume, is saved with it
+    for record, last in (("summary_ended_at_1.json", 1), ("summary.json", 3)):
+        with open(os.path.join(saved, name, record)) as f:
+            assert json.load(f)["last_iteration"] == last
     # segments.jsonl: which machine trained which iterations, one line per save that added iterations
     with open(os.path.join(saved, name, "segments.jsonl")) as f:
         segments = [json.loads(line) for line in f]

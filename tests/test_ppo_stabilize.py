@@ -1287,6 +1287,30 @@ def test_a_signal_between_checkpoints_keeps_its_iteration_and_resumes_exactly(
     assert timing_free(run) == timing_free(six_iteration_run)
 
 
+def test_resuming_a_finished_run_sets_its_summary_aside_until_the_run_ends_again(tmp_path, monkeypatch, capsys):
+    runs, logged = tmp_path / "runs", RunLog.log_iteration
+    named = ["--task", "cartpole", "--runs-dir", str(runs), "--run-name", "a"]
+    assert ps.main([*TINY, *named]) == 0  # 2 iterations: finished
+    first = (runs / "a" / "summary.json").read_text()
+
+    def log_then_stop(log, row, physics_ms):
+        logged(log, row, physics_ms)
+        if row["iteration"] == 2:
+            os.kill(os.getpid(), signal.SIGTERM)
+
+    monkeypatch.setattr(RunLog, "log_iteration", log_then_stop)
+    assert ps.main(["--resume", str(runs / "a"), "--iterations", "4", "--no-progress"]) == 128 + signal.SIGTERM
+    # interrupted while continuing: not finished, so no summary.json; the earlier one kept beside it
+    assert not (runs / "a" / "summary.json").exists()
+    assert (runs / "a" / "summary_ended_at_1.json").read_text() == first
+    monkeypatch.setattr(RunLog, "log_iteration", logged)
+    capsys.readouterr()
+    assert ps.main([*tiny_run_flags(iterations=4), *named]) == 0  # the plain command resumes it, not "finished"
+    assert "resuming" in capsys.readouterr().out
+    assert json.loads((runs / "a" / "summary.json").read_text())["final"]["iteration"] == 3
+    assert (runs / "a" / "summary_ended_at_1.json").read_text() == first
+
+
 def test_range_and_choice_checks_name_the_first_bad_setting_and_pass_none():
     ranges = (("a b", ">= 1", lambda v: v >= 1), ("c", "in (0, 1]", lambda v: 0 < v <= 1))
     check_ranges(dict(a=1, b=None, c=1.0), ranges)  # None: unset, passes
