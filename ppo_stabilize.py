@@ -1253,28 +1253,28 @@ def evaluate(agent: Agent, env: StabilizeVecEnv, bank, device, action_clip: Opti
 RUNTIME_FIELDS = tuple(  # Args fields that are not part of the run's config (where and how it runs, not what)
     "device run_name runs_dir resume progress sim_threads torch_threads capture_video".split()
 )
-SETTING_RANGES = (  # what resolve_config allows: (settings, what is allowed, test of a value); None passes
-    ("beta", "a finite number >= 0", lambda v: 0 <= v < math.inf),
-    ("velocity_cap", "> 0 (or None for no cap)", lambda v: 0 < v < math.inf),
+SETTING_RANGES = (  # what resolve_config allows: (settings, what is allowed, test of a value; None: unset)
+    ("beta", "a finite number >= 0", lambda v: v >= 0 and math.isfinite(v)),
+    ("velocity_cap", "> 0 (or None for no cap)", lambda v: v is None or v > 0 and math.isfinite(v)),
     ("seed", "an integer in [0, 2**63)", lambda v: 0 <= v < 2**63),
-    ("speed_limit", "> 0 rad/s (or None for the task's)", lambda v: v > 0),  # inf is allowed: no clamp
-    ("cart_damping", "a finite number >= 0 N s/m", lambda v: 0 <= v < math.inf),
-    ("stop_success", "in (0, 1]", lambda v: 0 < v <= 1),
-    ("stop_dwell", "a finite number >= 0 s", lambda v: 0 <= v < math.inf),
+    ("speed_limit", "> 0 rad/s (or None for the task's)", lambda v: v is None or v > 0),  # inf: no clamp
+    ("cart_damping", "a finite number >= 0 N s/m", lambda v: v is None or v >= 0 and math.isfinite(v)),
+    ("stop_success", "in (0, 1]", lambda v: v is None or 0 < v <= 1),
+    ("stop_dwell", "a finite number >= 0 s", lambda v: v is None or v >= 0 and math.isfinite(v)),
     ("num_envs num_steps iterations checkpoint_interval eval_bank_size epochs minibatches", ">= 1", lambda v: v >= 1),
     ("learning_rate init_std clip_param max_grad_norm", "> 0", lambda v: v > 0),
     ("gamma", "in (0, 1]", lambda v: 0 < v <= 1),
     ("gae_lambda", "in [0, 1]", lambda v: 0 <= v <= 1),
     ("entropy_coef value_loss_coef", ">= 0", lambda v: v >= 0),
-    ("desired_kl", "> 0 (or None for a fixed learning rate)", lambda v: v > 0),
-    ("action_clip", "> 0 (or None)", lambda v: v > 0),
+    ("desired_kl", "> 0 (or None for a fixed learning rate)", lambda v: v is None or v > 0),
+    ("action_clip", "> 0 (or None)", lambda v: v is None or v > 0),
 )
 
 
 def resolve_config(args: Args) -> dict:
     """Validate the arguments and fill every None from the preset. Raises ConfigError with a one-line message."""
     choices = dict(task=TASKS, obs=OBS_MODES, preset=PRESETS, activation=ACTIVATIONS, franka_target=FRANKA_TARGETS)
-    check_choices(dataclasses.asdict(args), choices)
+    check_choices(dataclasses.asdict(args), choices, optional=("activation", "franka_target"))
     if args.run_name in ("", ".", "..") or "/" in (args.run_name or "") or os.sep in (args.run_name or ""):
         raise ConfigError(
             f"--run-name {args.run_name!r}: a run name is one folder name under --runs-dir (no '/', not '.' or '..')"
@@ -1307,8 +1307,8 @@ def resolve_config(args: Args) -> dict:
     for key, value in preset.items():
         if cfg.get(key) is None:
             cfg[key] = value
-    if cfg["iterations"] is None:  # cpu-long: the budget in env steps over the resolved batch
-        cfg["iterations"] = math.ceil(LONG_BUDGET_STEPS / (cfg["num_envs"] * cfg["num_steps"]))
+    if cfg["iterations"] is None:  # cpu-long: the budget in env steps over the resolved batch (< 1: refused below)
+        cfg["iterations"] = math.ceil(LONG_BUDGET_STEPS / max(1, cfg["num_envs"] * cfg["num_steps"]))
     if ("stop_success" in cfg) != ("stop_dwell" in cfg):
         raise ConfigError("--stop-success and --stop-dwell go together (the rule needs both), or neither")
     if cfg["eval_bank_size"] is None:

@@ -14,7 +14,6 @@ from stabilize_utils.run_folder import (
     latest_checkpoint,
     read_evaluations,
     set_aside_later_checkpoints,
-    set_aside_summary,
     truncate_log,
 )
 
@@ -95,8 +94,8 @@ def checkpoint_state(agent, optimizer, generator, env, device, cfg, loop: LoopSt
 
 def start_or_resume(run_dir: str, ckpt: Optional[dict], cfg: dict, agent, optimizer, generator, env, device):
     """A fresh start (reset envs, randomized episode clocks, no logs) or the inverse of checkpoint_state (the logs
-    truncated to the checkpoint, later checkpoints and a finished run's summary.json set aside). Returns the loop
-    state and the first observation."""
+    truncated to the checkpoint, later checkpoints set aside; a finished run's summary.json is set aside once it
+    trains on, run_log.RunLog). Returns the loop state and the first observation."""
     os.makedirs(os.path.join(run_dir, "checkpoints"), exist_ok=True)
     if ckpt is None:
         obs, _ = env.reset()
@@ -117,7 +116,6 @@ def start_or_resume(run_dir: str, ckpt: Optional[dict], cfg: dict, agent, optimi
     for name in RUN_LOGS:
         truncate_log(os.path.join(run_dir, name), ckpt["iteration"])
     set_aside_later_checkpoints(run_dir, ckpt)
-    set_aside_summary(run_dir)
     print(f"resuming {run_dir} from iteration {ckpt['iteration']} ({ckpt['path']})")
     loop = LoopState(
         ckpt["learning_rate"], ckpt["iteration"], ckpt["best"], ckpt["wall_s"], ckpt["env_steps"],

@@ -93,22 +93,30 @@ def torch_device(spec: str) -> torch.device:
     return device
 
 
-def check_choices(settings: dict, choices: dict):
-    """ConfigError for the first setting that is not one of its choices ({name: allowed}); None passes (unset).
-    tyro refuses these on a command line already; this checks settings built in code (sweep.py)."""
+def check_choices(settings: dict, choices: dict, optional=()):
+    """ConfigError for the first setting that is not one of its choices ({name: allowed}); None passes only for
+    the names in `optional` (unset: the preset's or the task's). tyro refuses these on a command line already; this
+    checks settings built in code (sweep.py)."""
     for name, allowed in choices.items():
-        if settings.get(name) is not None and settings[name] not in allowed:
+        value = settings.get(name)
+        if value not in allowed and not (value is None and name in optional):
             flag = name.replace("_", "-")
-            raise ConfigError(f"unknown --{flag} {settings[name]!r}; choose one of: {', '.join(allowed)}")
+            raise ConfigError(f"unknown --{flag} {value!r}; choose one of: {', '.join(allowed)}")
 
 
 def check_ranges(settings: dict, ranges):
     """ConfigError for the first setting outside its range: rows (names, what is allowed, test of a value), the
-    message '--name must be <allowed>, got <value>'; None passes (unset, or off where the flag says so)."""
+    message '--name must be <allowed>, got <value>'. The test decides whether None is allowed (an absent setting
+    is None); a value it cannot compare (None where a number is needed, an int beyond float range) is refused."""
     for names, allowed, test in ranges:
         for name in names.split():
-            if settings.get(name) is not None and not test(settings[name]):
-                raise ConfigError(f"--{name.replace('_', '-')} must be {allowed}, got {settings[name]}")
+            value = settings.get(name)
+            try:
+                ok = test(value)
+            except (TypeError, OverflowError):
+                ok = False
+            if not ok:
+                raise ConfigError(f"--{name.replace('_', '-')} must be {allowed}, got {value}")
 
 
 def config_argv(cfg: dict) -> list:

@@ -100,20 +100,25 @@ def set_aside_later_checkpoints(run_dir: str, ckpt: dict):
 
 
 def set_aside_summary(run_dir: str):
-    """Resuming a finished run (more --iterations, or an older checkpoint): it is no longer finished, so its
-    summary.json moves to summary_ended_at_<its last iteration>.json, never deleted; the plain command then resumes
-    the run instead of reporting it finished, and a new summary.json is written when it ends."""
+    """A finished run trains on (resumed with more --iterations, or from an older checkpoint): it is no longer
+    finished, so its summary.json moves to summary_ended_at_<its last iteration>.json, never deleted. The plain
+    command then resumes the run instead of reporting it finished; a new summary.json is written when it ends.
+    Called when the first new iteration is logged (run_log.RunLog), so that a resume that trains nothing (its
+    stopping rule already met) leaves the summary where it is."""
     path = os.path.join(run_dir, "summary.json")
     if not os.path.exists(path):
         return
-    with open(path) as f:
-        summary = json.load(f)
-    last = summary.get("last_iteration", (summary.get("final") or {}).get("iteration", summary.get("iterations")))
+    try:
+        with open(path) as f:
+            summary = json.load(f)
+        last = summary.get("last_iteration", (summary.get("final") or {}).get("iteration", "unknown"))
+    except (OSError, ValueError, AttributeError):  # unreadable or not a summary: set aside all the same
+        last = "unknown"
     aside = os.path.join(run_dir, f"summary_ended_at_{last}.json")
     if os.path.exists(aside):  # the same stretch set aside before: keep both
         aside = aside[: -len(".json")] + f"_{int(time.time())}.json"
     os.replace(path, aside)
-    print(f"the run's summary.json (ended at iteration {last}) moved to {aside}")
+    print(f"the run's summary.json (ended at iteration {last}) moved to {aside}: the run trains on")
 
 
 def lock_run_folder(run_dir: str):

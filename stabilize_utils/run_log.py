@@ -9,7 +9,7 @@ from typing import List, Optional
 
 import numpy as np
 
-from stabilize_utils.run_folder import atomic_torch_save, atomic_write_json
+from stabilize_utils.run_folder import atomic_torch_save, atomic_write_json, set_aside_summary
 
 
 class RunLog:
@@ -19,7 +19,7 @@ class RunLog:
     def __init__(self, run_dir: str, cfg: dict, fields: List[str], resumed_at: Optional[int], progress: bool):
         from torch.utils.tensorboard import SummaryWriter
 
-        self.run_dir, self.fields = run_dir, fields
+        self.run_dir, self.fields, self.trained_on = run_dir, fields, False
         atomic_write_json(cfg, os.path.join(run_dir, "config.json"))
         self.writer = SummaryWriter(run_dir, purge_step=None if resumed_at is None else resumed_at + 1)
         if resumed_at is None:
@@ -40,6 +40,9 @@ class RunLog:
     def log_iteration(self, row: dict, physics_ms_per_step: float):
         """One metrics.csv row and the iteration's TensorBoard scalars."""
         it, writer = row["iteration"], self.writer
+        if not self.trained_on:  # the first new iteration: a finished run that trains on is no longer finished
+            set_aside_summary(self.run_dir)
+            self.trained_on = True
         self.metrics_csv.writerow({k: row[k] for k in self.fields})
         self.metrics_file.flush()
         for key in ("mean_return", "mean_episode_r0", "mean_r0", "mean_e_v"):

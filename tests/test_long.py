@@ -67,6 +67,11 @@ def test_a_met_stopping_rule_ends_the_run_after_its_evaluation(tmp_path, monkeyp
     assert summary["stop_rule_met"] and summary["last_iteration"] == 0 and summary["iterations"] == 5
     with open(os.path.join(runs, run, "metrics.csv")) as f:
         assert [r["iteration"] for r in csv.DictReader(f)] == ["0"]
+    # resumed with its rule met, it trains nothing: its summary stays summary.json, nothing is set aside
+    assert ps.main(["--resume", os.path.join(runs, run), "--no-progress"]) == 0
+    assert not [n for n in os.listdir(os.path.join(runs, run)) if n.startswith("summary_ended_at_")]
+    with open(os.path.join(runs, run, "summary.json")) as f:
+        assert json.load(f)["last_iteration"] == 0
 
 
 def test_standing_reads_the_median_rule_and_names_runs_the_single_evaluation_rule_stopped():

@@ -28,7 +28,7 @@ import ppo_stabilize as ps
 from stabilize_utils import ASSETS
 from stabilize_utils.arrays import PhysState
 from stabilize_utils.cli import ConfigError, check_choices, check_ranges, parse_cli
-from stabilize_utils.run_folder import truncate_log
+from stabilize_utils.run_folder import set_aside_summary, truncate_log
 from stabilize_utils.run_log import RunLog
 from stabilize_utils.statistics import is_better_evaluation
 
@@ -1309,20 +1309,28 @@ def test_resuming_a_finished_run_sets_its_summary_aside_until_the_run_ends_again
     assert "resuming" in capsys.readouterr().out
     assert json.loads((runs / "a" / "summary.json").read_text())["final"]["iteration"] == 3
     assert (runs / "a" / "summary_ended_at_1.json").read_text() == first
+    # an unreadable summary is set aside all the same, under "unknown"
+    (runs / "b").mkdir()
+    (runs / "b" / "summary.json").write_text("{trunc")
+    set_aside_summary(str(runs / "b"))
+    assert os.listdir(runs / "b") == ["summary_ended_at_unknown.json"]
 
 
 def test_range_and_choice_checks_name_the_first_bad_setting_and_pass_none():
-    ranges = (("a b", ">= 1", lambda v: v >= 1), ("c", "in (0, 1]", lambda v: 0 < v <= 1))
-    check_ranges(dict(a=1, b=None, c=1.0), ranges)  # None: unset, passes
+    ranges = (("a", ">= 1", lambda v: v >= 1), ("b", ">= 1 (or None)", lambda v: v is None or v >= 1))
+    ranges += (("c", "in (0, 1]", lambda v: 0 < v <= 1),)
+    check_ranges(dict(a=1, b=None, c=1.0), ranges)  # None where the test allows it
     for settings, message in (
         (dict(a=0, b=0, c=2.0), "--a must be >= 1, got 0"),  # the first bad one, in table order
-        (dict(a=1, b=0.5, c=0.5), "--b must be >= 1, got 0.5"),
+        (dict(a=1, b=0.5, c=0.5), "--b must be >= 1 (or None), got 0.5"),
         (dict(a=1, c=math.nan), "--c must be in (0, 1], got nan"),  # nan fails every comparison
+        (dict(b=2, c=0.5), "--a must be >= 1, got None"),  # absent, and the test does not allow None
     ):
         with pytest.raises(ConfigError) as info:
             check_ranges(settings, ranges)
         assert str(info.value) == message
-    check_choices(dict(obs="full", franka_target=None), dict(obs=ps.OBS_MODES, franka_target=ps.FRANKA_TARGETS))
+    choices = dict(obs=ps.OBS_MODES, franka_target=ps.FRANKA_TARGETS)
+    check_choices(dict(obs="full", franka_target=None), choices, optional=("franka_target",))
     with pytest.raises(ConfigError) as info:
         check_choices(dict(task="walker"), dict(task=ps.TASKS))
     assert str(info.value) == f"unknown --task 'walker'; choose one of: {', '.join(ps.TASKS)}"
@@ -1331,6 +1339,17 @@ def test_range_and_choice_checks_name_the_first_bad_setting_and_pass_none():
         ps.resolve_config(ps.Args(obs="position"))
     with pytest.raises(ConfigError, match=r"^--gae-lambda must be in \[0, 1\], got 1.5$"):
         ps.resolve_config(ps.Args(gae_lambda=1.5))
+    # None only where the setting may be unset; a batch below 1 is refused before cpu-long divides by it
+    for args, message in (
+        (ps.Args(obs=None), "unknown --obs None; choose one of: full, no-velocity"),
+        (ps.Args(seed=None), "--seed must be an integer in [0, 2**63), got None"),
+        (ps.Args(beta=10**400), f"--beta must be a finite number >= 0, got {10**400}"),
+        (ps.Args(preset="cpu-long", num_envs=0, beta=-1.0), "--beta must be a finite number >= 0, got -1.0"),
+        (ps.Args(preset="cpu-long", num_envs=0), "--num-envs must be >= 1, got 0"),
+    ):
+        with pytest.raises(ConfigError) as info:
+            ps.resolve_config(args)
+        assert str(info.value) == message
 
 
 @pytest.mark.parametrize(
