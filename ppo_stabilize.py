@@ -1274,7 +1274,8 @@ SETTING_RANGES = (  # what resolve_config allows: (settings, what is allowed, te
 def resolve_config(args: Args) -> dict:
     """Validate the arguments and fill every None from the preset. Raises ConfigError with a one-line message."""
     choices = dict(task=TASKS, obs=OBS_MODES, preset=PRESETS, activation=ACTIVATIONS, franka_target=FRANKA_TARGETS)
-    check_choices(dataclasses.asdict(args), choices, optional=("activation", "franka_target"))
+    settings = dataclasses.asdict(args)
+    check_choices(settings, choices, optional=("activation", "franka_target"))
     if args.run_name in ("", ".", "..") or "/" in (args.run_name or "") or os.sep in (args.run_name or ""):
         raise ConfigError(
             f"--run-name {args.run_name!r}: a run name is one folder name under --runs-dir (no '/', not '.' or '..')"
@@ -1293,7 +1294,7 @@ def resolve_config(args: Args) -> dict:
     preset = {**PAPER_PRESET, **task.paper_preset} if args.preset == "paper" else {**CPU_PRESET, **task.cpu_preset}
     if args.preset == "cpu-long":
         preset.update(LONG_STOP, iterations=None)  # iterations: LONG_BUDGET_STEPS over the resolved batch, below
-    cfg = {k: v for k, v in dataclasses.asdict(args).items() if k not in RUNTIME_FIELDS}
+    cfg = {k: v for k, v in settings.items() if k not in RUNTIME_FIELDS}
     if args.task == "franka":
         cfg["franka_target"] = args.franka_target or "full"
     else:

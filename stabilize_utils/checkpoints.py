@@ -18,12 +18,14 @@ from stabilize_utils.run_folder import (
 )
 
 RUN_LOGS = ("metrics.csv", "eval.jsonl")  # the logs a resume truncates to its checkpoint's iteration
+# what a resume may change: the budget, and the backend (both hold the same physics state, float32 on warp)
+MAY_CHANGE = ("iterations", "sim")
 
 
-def load_checkpoint(path: str, cfg: dict, obs_dim: int, flag: str = "--resume", may_change=("iterations", "sim")):
+def load_checkpoint(path: str, cfg: dict, obs_dim: int, flag: str = "--resume"):
     """Load a checkpoint (a file, or a run folder's latest) and check it belongs to the same experiment: the same
-    task, observation size `obs_dim` and config except `may_change`. ConfigError otherwise, its message starting
-    with `flag` and the path. --sim may change: both backends hold the same physics state (float32 on warp)."""
+    task, observation size `obs_dim` and config except MAY_CHANGE. ConfigError otherwise, its message starting
+    with `flag` and the path."""
     if os.path.isdir(path):
         found = latest_checkpoint(path)
         if found is None:
@@ -44,11 +46,11 @@ def load_checkpoint(path: str, cfg: dict, obs_dim: int, flag: str = "--resume", 
             f"does not match {obs_dim} (obs={cfg['obs']!r})"
         )
     # both configs' keys: a flag absent unless set (--speed-limit, --cart-damping) must match too
-    differing = sorted(k for k in set(saved) | set(cfg) if k not in may_change and saved.get(k) != cfg.get(k))
+    differing = sorted(k for k in set(saved) | set(cfg) if k not in MAY_CHANGE and saved.get(k) != cfg.get(k))
     if differing:
         raise ConfigError(
             f"{flag} {path}: config differs from the checkpoint's in {', '.join(differing)} "
-            f"(only {' and '.join('--' + k for k in may_change)} may change when resuming)"
+            f"(only {' and '.join('--' + k for k in MAY_CHANGE)} may change when resuming)"
         )
     ckpt["path"] = path
     return ckpt
