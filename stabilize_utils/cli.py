@@ -30,6 +30,9 @@ def parse_cli(cls, argv=None, **kwargs):
     try:
         with contextlib.redirect_stderr(captured):
             return tyro.cli(cls, args=argv, **kwargs)
+    except BrokenPipeError:  # --help into a reader that closed early (| head): quiet, as a C program's SIGPIPE
+        os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())  # the exit's flush would raise again
+        raise SystemExit(128 + 13) from None
     except SystemExit as exc:
         text = captured.getvalue()
         if exc.code:

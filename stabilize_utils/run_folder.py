@@ -230,7 +230,8 @@ def recorded_settings(args, runtime_fields: Tuple[str, ...], may_change: Tuple[s
 def prepare_run_folder(resume: Optional[str], runs_dir: str, run_name: str, cfg: dict, load: Callable[[str], dict]):
     """Decide the run folder and whether to resume; every check happens before anything is written. `load(path)`
     loads a checkpoint of this experiment (ConfigError otherwise) and sets its "path". Returns (run_dir, checkpoint
-    or None, finished summary or None): --resume's checkpoint; or <runs_dir>/<run_name>, refused if it holds a run
+    or None, finished summary or None): --resume's checkpoint (refused if it is the latest and the budget is below
+    what the run has done, or equal to it with a summary written); or <runs_dir>/<run_name>, refused if it holds a run
     with another config, finished if it has a summary, continued from its latest checkpoint if it has one."""
     if resume is not None:
         ckpt = load(resume)
@@ -238,8 +239,11 @@ def prepare_run_folder(resume: Optional[str], runs_dir: str, run_name: str, cfg:
         problem = unwritable_reason(run_dir)
         if problem:
             raise ConfigError(f"--resume {resume}: run folder {run_dir}: {problem}")
-        done = ckpt["iteration"] + 1
-        if cfg["iterations"] <= done and ckpt["path"] == latest_checkpoint(run_dir):
+        done, latest = ckpt["iteration"] + 1, ckpt["path"] == latest_checkpoint(run_dir)
+        # a run stopped after its last iteration but before its summary (the test-bank replay) is finished: the
+        # loop trains nothing and the summary is written as at the end of the run
+        ended = os.path.exists(os.path.join(run_dir, "summary.json"))
+        if latest and (cfg["iterations"] < done or (cfg["iterations"] == done and ended)):
             raise ConfigError(
                 f"--resume {resume}: the run has done {done} iterations; give --iterations above {done} to "
                 f"continue it (given {cfg['iterations']}); nothing changed"

@@ -666,6 +666,18 @@ def test_malformed_number_is_one_line(capsys):
     ]
 
 
+def test_help_into_a_closed_pipe_exits_quietly(tmp_path):
+    # `--help | head`: the reader is gone before the help is written; no traceback, the status of a SIGPIPE
+    read_end, write_end = os.pipe()
+    os.close(read_end)
+    with open(tmp_path / "stderr", "w") as err:
+        proc = subprocess.run(
+            [sys.executable, os.path.join(ROOT, "ppo_stabilize.py"), "--help"], stdout=write_end, stderr=err
+        )
+    os.close(write_end)
+    assert proc.returncode == 128 + signal.SIGPIPE and (tmp_path / "stderr").read_text() == ""
+
+
 def test_resume_incompatible_checkpoint_and_run_name_clash(tmp_path):
     runs = str(tmp_path / "runs")
     assert run_cli("--task", "cartpole", "--runs-dir", runs, "--run-name", "a", *TINY).returncode == 0
@@ -1381,6 +1393,21 @@ def test_resume_with_a_budget_the_run_has_done_is_refused_and_changes_nothing(
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and "the run has done 6 iterations; give --iterations above 6" in err[0]
     assert file_digests(run) == before
+
+
+@pytest.mark.parametrize("how", ["--resume", "the same command"])
+def test_a_run_stopped_before_its_summary_is_finished_without_training(six_iteration_run, tmp_path, capsys, how):
+    # a kill after the last checkpoint, during the test-bank replay: every checkpoint and log, no summary.json
+    run = tmp_path / "ref"
+    shutil.copytree(six_iteration_run, run)
+    os.remove(run / "summary.json")
+    before = file_digests(run)
+    where = ["--resume", str(run)] if how == "--resume" else ["--runs-dir", str(tmp_path), "--run-name", "ref"]
+    assert ps.main([*SIX, *where]) == 0
+    assert "the run trains on" not in capsys.readouterr().out
+    after = {k: v for k, v in file_digests(run).items() if k in before or k == "summary.json"}  # (and an event file)
+    assert after.pop("summary.json") and after == before  # no iteration trained: logs and checkpoints as they were
+    assert timing_free(run) == timing_free(six_iteration_run)  # the summary the uninterrupted run wrote, test bank too
 
 
 def test_a_runs_dir_where_no_file_can_be_made_is_one_line(tmp_path, capsys):
