@@ -501,17 +501,27 @@ def long_contrast_verdict(rec):
     }
     small = long_runs_of(rec, lambda c: is_long_contrast(c) and c["obs"] == "full")
     blind = long_runs_of(rec, lambda c: is_long_contrast(c) and c["obs"] != "full")
-    stop_it = lambda runs: {r["cfg"]["seed"]: r["evals"][-1]["iteration"] for r in runs}  # noqa: E731
+    stop_it = lambda runs: {r["cfg"]["seed"]: first_over_thresholds(r) for r in runs}  # noqa: E731
     last10 = lambda runs: {r["cfg"]["seed"]: r["stats"]["last10_median"]["dwell"] for r in runs}  # noqa: E731
     test = lambda runs: {r["cfg"]["seed"]: r["test"]["dwell"] for r in runs if r["test"]}  # noqa: E731
     base_runs = [base[r["cfg"]["seed"]] for r in small if r["cfg"]["seed"] in base]
     return (
-        f"**β = 0.01: {long_tally(small)}**; paired with β = 0 by seed, its last iteration (where the "
-        f"single-evaluation rule stopped both): {paired_brief(stop_it(small), stop_it(base_runs), 'iterations')}; "
+        f"**β = 0.01: {long_tally(small)}**; paired with β = 0 by seed, the iteration of its first evaluation over "
+        "the rule's thresholds (where the single-evaluation rule stopped both): "
+        f"{paired_brief(stop_it(small), stop_it(base_runs), 'iterations')}; "
         f"its last-10 median dwell: {paired_brief(last10(small), last10(base_runs))}; "
         f"**without velocities: {long_tally(blind)}**; test-bank dwell against β = 0 with velocities: "
         f"{paired_brief(test(blind), test(list(base.values())))}"
     )
+
+
+def first_over_thresholds(run: dict) -> int:
+    """The iteration of a long run's first evaluation over the rule's thresholds (where the single-evaluation
+    rule stopped it; a continued run keeps it)."""
+    over = [e["iteration"] for e in run["evals"] if meets_rule(e)]
+    if not over:
+        raise TablesError(f"{long_runs.run_label(run['cfg'])}: no evaluation over the rule's thresholds")
+    return over[0]
 
 
 def long_contrast_numbers(rec):
@@ -559,19 +569,36 @@ def long_runs_block(rec):
         raise TablesError("a long run in no contrast of the long-run tables")
     del lines[-1]
     dc = [r for r in runs if is_long_beta0(r["cfg"]) and r["cfg"]["task"] == "double_cartpole"]
-    tests = [r["test"]["dwell"] for r in dc]
-    last10 = [r["stats"]["last10_median"]["dwell"] for r in dc]
-    lines += [
-        "",
-        f"Success / dwell (s); rule: {RULE_TEXT}. The {len(dc)} double cart runs at β = 0 ended at the first "
-        "evaluation over the rule's thresholds (the single-evaluation rule they ran under), so their paper-cadence "
-        "best is that evaluation. The same checkpoints give "
-        f"{min(tests):.2f}-{max(tests):.2f} s on the held-out test bank, and the median of their last 10 "
-        f"evaluations is {min(last10):.2f}-{max(last10):.2f} s: they reach the set but the records do not show "
-        "it held. Under the median rule they are unfinished and continue "
-        "(`python analysis/long_runs.py continue RUN`).",
-    ]
+    lines += ["", f"Success / dwell (s); rule: {RULE_TEXT}. " + double_cart_reading(dc)]
     return "\n".join(lines) + "\n"
+
+
+def double_cart_reading(dc: List[dict]) -> str:
+    """Where the double cart's long runs at beta = 0 stand: those the single-evaluation rule stopped (their
+    paper-cadence best is that evaluation), and those continued under the median rule."""
+    seeds = lambda rs: ("seed " if len(rs) == 1 else "seeds ") + ", ".join(str(r["cfg"]["seed"]) for r in rs)  # noqa: E731
+    span_of = lambda values: f"{min(values):.2f}-{max(values):.2f} s"  # noqa: E731
+    stopped = [r for r in dc if long_runs.standing(r) == "stopped at one evaluation"]
+    text = []
+    if stopped:
+        text.append(
+            f"The double cart runs at β = 0 of {seeds(stopped)} ended at the first evaluation over the rule's "
+            "thresholds (the single-evaluation rule they ran under), so their paper-cadence best is that evaluation. "
+            f"The same checkpoints give {span_of([r['test']['dwell'] for r in stopped])} on the held-out test bank, "
+            f"and the median of their last 10 evaluations is "
+            f"{span_of([r['stats']['last10_median']['dwell'] for r in stopped])}: they reach the set but the records "
+            "do not show it held. Under the median rule they are unfinished and continue "
+            "(`python analysis/long_runs.py continue RUN`)."
+        )
+    for r in (r for r in dc if r not in stopped):
+        last = r["evals"][-1]
+        test = f"; best.pt on the test bank {long_runs.success_dwell(r['test'])}" if r["test"] else ""
+        text.append(
+            f"Seed {r['cfg']['seed']}, continued under the median rule: {long_runs.standing(r)} at iteration "
+            f"{last['iteration']} ({last['env_steps'] / 1e6:.0f}M steps), last-10 median "
+            f"{long_runs.success_dwell(r['stats']['last10_median'])}{test}."
+        )
+    return " ".join(text)
 
 
 HARD_TASKS = ("acrobot", "double_cartpole")  # the two that need a longer budget at beta = 0

@@ -12,6 +12,7 @@ import numpy as np
 import pytest
 
 from analysis import results_tables as rt
+from stabilize_utils.statistics import run_statistics
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 
@@ -163,6 +164,33 @@ def test_reproduction_rule_and_its_words():
     assert not rt.meets_rule(dict(success_rate=0.89, dwell=9.0)) and not rt.meets_rule(dict(success_rate=1, dwell=4.9))
     assert [rt.verdict_word(k, 3) for k in (0, 1, 3)] == ["no", "partly", "yes"]
     assert rt.rule_tally([dict(success_rate=1.0, dwell=6.0), None, dict(success_rate=1.0, dwell=1.0)]) == "1 of 3"
+
+
+def test_the_double_cart_reading_follows_each_runs_standing():
+    cfg = lambda seed: dict(task="double_cartpole", beta=0.0, obs="full", seed=seed, stop_success=0.9, stop_dwell=5.0)  # noqa: E731
+    test_bank = dict(success_rate=1.0, dwell=5.5)
+
+    def run(seed, dwells, summary):  # an evaluation every 10 iterations of 128 envs x 600 steps
+        evals = [
+            dict(success_rate=1.0, dwell=d, occupancy=0.5, iteration=10 * i, env_steps=76800 * (10 * i + 1))
+            for i, d in enumerate(dwells)
+        ]
+        return dict(cfg=cfg(seed), evals=evals, summary=summary, stats=run_statistics(evals), test=test_bank)
+
+    stopped = run(0, [1.0, 6.0], dict(stop_rule_met=True))  # ended at its first evaluation over the thresholds
+    held = run(1, [1.0, 6.0] + [6.0] * 5, dict(stop_rule_met=True))  # continued: the median of the last 5 meets it
+    spent = run(2, [1.0, 6.0] + [1.0] * 5, dict(stop_rule_met=False))  # continued to its budget
+    going = run(3, [1.0, 6.0, 1.0], None)  # continuing, no summary yet
+    text = rt.double_cart_reading([stopped, held, spent, going])
+    assert text.startswith("The double cart runs at β = 0 of seed 0 ended at the first evaluation over")
+    assert "5.50-5.50 s on the held-out test bank, and the median of their last 10 evaluations is 3.50-3.50 s" in text
+    assert (
+        "Seed 1, continued under the median rule: stopping rule met at iteration 60 (5M steps), last-10 median "
+        "1.000 / 6.00 s; best.pt on the test bank 1.000 / 5.50 s." in text
+    )
+    assert "Seed 2, continued under the median rule: budget spent at iteration 60 (5M steps)" in text
+    assert "Seed 3, continued under the median rule: in progress at iteration 20" in text
+    assert "single-evaluation" not in rt.double_cart_reading([held])  # none stopped at one evaluation: no such sentence
 
 
 def test_readme_and_results_sizes_and_no_history_words():
