@@ -185,10 +185,10 @@ def test_the_double_cart_reading_follows_each_runs_standing():
     assert text.startswith("The double cart runs at β = 0 of seed 0 ended at the first evaluation over")
     assert "5.50-5.50 s on the held-out test bank, and the median of their last 10 evaluations is 3.50-3.50 s" in text
     assert (
-        "Seed 1, continued under the median rule: stopping rule met at iteration 60 (5M steps), last-10 median "
-        "1.000 / 6.00 s; best.pt on the test bank 1.000 / 5.50 s." in text
+        "Seed 1, continued under the median rule: stopping rule met at iteration 60 (5M steps; median of the last 5 "
+        "evaluations 1.000 / 6.00 s), last-10 median 1.000 / 6.00 s; best.pt on the test bank 1.000 / 5.50 s." in text
     )
-    assert "Seed 2, continued under the median rule: budget spent at iteration 60 (5M steps)" in text
+    assert "Seed 2, continued under the median rule: budget spent at iteration 60 (5M steps; median" in text
     assert "Seed 3, continued under the median rule: in progress at iteration 20" in text
     assert "single-evaluation" not in rt.double_cart_reading([held])  # none stopped at one evaluation: no such sentence
 
