@@ -4,6 +4,7 @@ import contextlib
 import io
 import os
 import re
+import signal
 import sys
 import tempfile
 from typing import Optional
@@ -32,7 +33,7 @@ def parse_cli(cls, argv=None, **kwargs):
             return tyro.cli(cls, args=argv, **kwargs)
     except BrokenPipeError:  # --help into a reader that closed early (| head): quiet, as a C program's SIGPIPE
         os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())  # the exit's flush would raise again
-        raise SystemExit(128 + 13) from None
+        raise SystemExit(128 + signal.SIGPIPE) from None
     except SystemExit as exc:
         text = captured.getvalue()
         if exc.code:
