@@ -1,5 +1,7 @@
 """analysis/late_trend.py: the t quantile, the widened slope interval and its verdicts, and the table it writes."""
 
+import os
+
 import numpy as np
 import pytest
 
@@ -45,3 +47,22 @@ def test_table_from_committed_style_records(tmp_path):
     # a run shorter than the window is fitted over all of it, and its window says so
     lt.main(lt.Args(experiments=[str(tmp_path / "beta")], last=1000, out=out))
     assert "| cartpole | full | none | 0 | 0 | 0-149 |" in open(out + ".md").read()
+
+
+ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+
+
+@pytest.mark.parametrize(
+    "experiments,last,committed",
+    [(lt.Args().experiments, 100, "results/late_trend"), (["results/long"], 1000, "results/long/late_trend")],
+)
+def test_the_committed_trend_tables_match_the_records(tmp_path, monkeypatch, experiments, last, committed):
+    # the commands of results/README.md, written to a temporary place: a record added without them fails here
+    monkeypatch.chdir(ROOT)
+    out = str(tmp_path / "trend")
+    lt.main(lt.Args(experiments=experiments, last=last, out=out))
+    written = (
+        open(out + ".md").read().replace(f" --out {out}", "" if committed == lt.Args().out else f" --out {committed}")
+    )
+    assert written == open(committed + ".md").read()  # the command in its header: the committed one
+    assert open(out + ".csv").read() == open(committed + ".csv").read()
