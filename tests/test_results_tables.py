@@ -11,6 +11,7 @@ import shutil
 import numpy as np
 import pytest
 
+from analysis import grid_tables, long_runs
 from analysis import results_tables as rt
 from stabilize_utils.statistics import run_statistics
 
@@ -64,6 +65,21 @@ def fake_run(folder, seed, best_dwell, best_success, task="cartpole", beta=0.0):
         f"100,7756800,1.0,{best_success},{best_dwell},0.5\n"
         f"199,15360000,1.0,{best_success},{best_dwell / 2},0.25\n"
     )
+
+
+@pytest.mark.parametrize("folder", ["beta", "no-velocity", "cap", "completeness", "long"])
+def test_the_committed_reports_match_their_records(tmp_path, folder):
+    # each folder's report command (results/README.md), run on a copy: its tables and CSVs are the committed ones
+    shutil.copytree(os.path.join(ROOT, "results", folder), tmp_path / folder)
+    if folder == "long":
+        assert long_runs.main(["report", "--long-dir", str(tmp_path / folder)]) == 0
+    else:
+        assert grid_tables.main(["report", folder, "--results-dir", str(tmp_path)]) == 0
+    written = sorted(n for n in os.listdir(tmp_path / folder) if n.endswith((".md", ".csv")) and n != "README.md")
+    assert written
+    for name in written:
+        committed = open(os.path.join(ROOT, "results", folder, name)).read()
+        assert (tmp_path / folder / name).read_text() == committed, f"results/{folder}/{name}"
 
 
 def test_synthetic_records_give_mean_and_population_std(tmp_path):
