@@ -12,10 +12,10 @@ results/to_ipopt/records.jsonl (to_ipopt.py's summarize and format_table), resul
 results/physics/speed_limit/probe/table2.csv (probe_critic.py's table2.md format),
 results/physics/{speed_limit,cart_damping}/<run>/ (`python analysis/grid_tables.py collect`'s table, computed in a
 scratch folder), results/toy/*.json, and results/speed/ (benchmarks' records, through their own report code).
-README.md holds only the `verdict` block, docs/to_ipopt.md and docs/ppo_stabilize.md their speed tables, RESULTS.md
-every other block (BLOCKS below); the verdict words (the judgments) are the one hand-written column, kept in
-VERDICTS below. Bad input (a missing record folder, an unknown or unclosed block) is one line on stderr and exit
-status 2.
+README.md holds the `findings` (its summary), `verdict` and `task-clock` blocks, docs/to_ipopt.md and
+docs/ppo_stabilize.md their speed tables, RESULTS.md every other block (BLOCKS below); the claims' wording is the
+one hand-written column, kept in VERDICTS below. Bad input (a missing record folder, an unknown or unclosed block)
+is one line on stderr and exit status 2.
 """
 
 import contextlib
@@ -67,11 +67,11 @@ MARKER = re.compile(r"<!-- (BEGIN|END) GENERATED: ([A-Za-z0-9_.-]+) -->")
 SPEED_BLOCKS = ("speed-round1", "speed-round2-run1", "speed-round2-run2")
 EXPECTED = {
     "RESULTS.md": None,
-    "README.md": ("verdict", "task-clock"),
+    "README.md": ("findings", "verdict", "task-clock"),
     "to_ipopt.md": ("ipopt-solve-time",),
     "ppo_stabilize.md": (*SPEED_BLOCKS, "compile-check"),
 }
-HOMED_ELSEWHERE = ("verdict", "task-clock", "ipopt-solve-time", *SPEED_BLOCKS, "compile-check")
+HOMED_ELSEWHERE = ("findings", "verdict", "task-clock", "ipopt-solve-time", *SPEED_BLOCKS, "compile-check")
 
 
 # ----------------------------------------------------------------------------------------------------------------
@@ -680,6 +680,18 @@ def stabilizes(tasks) -> Callable[[Records], Assessment]:
 README_BETAS = (0, 2, 4)  # positions in sweep.BETAS of README's key numbers over β: 0, 0.1, 10
 
 
+def penalty_onset(rec: Records, task: str):
+    """(dwell by seed at β = 0, the same at each β > 0, the smallest β from which every larger one has no paired
+    seed above β = 0 and one or more below it; None: no such β)."""
+    base = dwells(runs_at(rec, task, 0.0))
+    per_beta = {b: dwells(runs_at(rec, task, b)) for b in sweep.BETAS[1:]}
+    below_all = {  # no paired seed above its beta = 0 run, and at least one below it
+        b: all(v[s] <= base[s] for s in set(v) & set(base)) and any(v[s] < base[s] for s in set(v) & set(base))
+        for b, v in per_beta.items()
+    }
+    return base, per_beta, next((b for b in per_beta if all(below_all[c] for c in per_beta if c >= b)), None)
+
+
 def hurts(tasks) -> Callable[[Records], Assessment]:
     """Fig. 2 over β: per task, each β against β = 0 paired by seed; the smallest β from which every larger one
     is below β = 0 in every seed; how many seeds are monotone (dwell never rises with β)."""
@@ -687,13 +699,7 @@ def hurts(tasks) -> Callable[[Records], Assessment]:
     def assess(rec):
         short, long_, key, short_key, seeds = [], [], [], [], []
         for task in tasks:
-            base = dwells(runs_at(rec, task, 0.0))
-            per_beta = {b: dwells(runs_at(rec, task, b)) for b in sweep.BETAS[1:]}
-            below_all = {  # no paired seed above its beta = 0 run, and at least one below it
-                b: all(v[s] <= base[s] for s in set(v) & set(base)) and any(v[s] < base[s] for s in set(v) & set(base))
-                for b, v in per_beta.items()
-            }
-            start = next((b for b in per_beta if all(below_all[c] for c in per_beta if c >= b)), None)
+            base, per_beta, start = penalty_onset(rec, task)
             n = {b: len(set(v) & set(base)) for b, v in per_beta.items()}
             everywhere = [s for s in base if all(s in v for v in per_beta.values())]
             monotone = sum(
@@ -729,19 +735,30 @@ def hurts(tasks) -> Callable[[Records], Assessment]:
     return assess
 
 
+def capped_above_raw(rec: Records, task: str) -> List[Tuple[float, int]]:
+    """(β, seeds paired) for each β > 0 at which the capped run's dwell is above the raw one's in every seed."""
+    above = []
+    for beta in sweep.BETAS[1:]:
+        capped = dwells(runs_at(rec, task, beta, cap=sweep.VELOCITY_CAP))
+        raw = dwells(runs_at(rec, task, beta))
+        common = sorted(set(capped) & set(raw))
+        if common and all(capped[s] > raw[s] for s in common):
+            above.append((beta, len(common)))
+    return above
+
+
 def repairs(task: str) -> Callable[[Records], Assessment]:
     """Fig. 4: capped against raw at each β > 0, paired by seed."""
 
     def assess(rec):
-        above, _short_n, long_, key, seeds = [], [], [], [], []
+        long_, key, seeds = [], [], []
+        above = [f"{beta:g}" + (" (one seed)" if n == 1 else "") for beta, n in capped_above_raw(rec, task)]
         for beta in sweep.BETAS[1:]:
             capped = dwells(runs_at(rec, task, beta, cap=sweep.VELOCITY_CAP))
             raw = dwells(runs_at(rec, task, beta))
             common = sorted(set(capped) & set(raw))
             if not common:
                 continue
-            if all(capped[s] > raw[s] for s in common):
-                above.append(f"{beta:g}" + (" (one seed)" if len(common) == 1 else ""))
             long_.append(f"β = {beta:g}: {paired_brief(capped, raw)}")
             c, r = [capped[s] for s in common], [raw[s] for s in common]
             key.append(
@@ -764,6 +781,12 @@ def repairs(task: str) -> Callable[[Records], Assessment]:
     return assess
 
 
+def below_in(a: Dict[int, float], b: Dict[int, float]) -> Tuple[int, int]:
+    """(seeds where a is below b, seeds run in both)."""
+    common = set(a) & set(b)
+    return sum(a[s] < b[s] for s in common), len(common)
+
+
 def needs_velocity(rec) -> Assessment:
     """Fig. 3: without against with velocities at β = 0, paired by seed."""
     short, long_, key, seeds = [], [], [], []
@@ -773,7 +796,7 @@ def needs_velocity(rec) -> Assessment:
         common = sorted(set(blind) & set(full))
         if not common:
             continue
-        lower = sum(blind[s] < full[s] for s in common)
+        lower = below_in(blind, full)[0]
         short.append(f"{name(task)} lower in {lower} of {len(common)}" + (" (one seed)" if len(common) == 1 else ""))
         long_.append(f"{name(task)}: {paired_brief(blind, full)}")
         b, f = [blind[s] for s in common], [full[s] for s in common]
@@ -795,7 +818,7 @@ def completeness(rec) -> Assessment:
         full = dwells(runs_at(rec, "franka", beta, target="full"))
         partial = dwells(runs_at(rec, "franka", beta, target="partial"))
         common = sorted(set(full) & set(partial))
-        higher = sum(full[s] > partial[s] for s in common)
+        higher = below_in(partial, full)[0]
         short.append(f"Full above Partial in {higher} of {len(common)} at β = {beta:g}")
         long_.append(f"β = {beta:g}: {paired_brief(full, partial)}")
         f, p_ = [full[s] for s in common], [partial[s] for s in common]
@@ -1134,6 +1157,74 @@ def task_clock_table(rec: Records) -> str:
 README_CELL = 250  # README's verdict table: no cell longer than this
 
 
+SUMMARY_NAMES = dict(
+    acrobot="Acrobot", pendubot="Pendubot", cartpole="Cartpole", double_cartpole="the double cart",
+    quadcopter="the Quadcopter", franka="Franka", humanoid="the Humanoid",
+)  # fmt: skip
+
+
+def listing(items: List[str], conjunction: str = "and") -> str:
+    return items[0] if len(items) == 1 else ", ".join(items[:-1]) + f" {conjunction} " + items[-1]
+
+
+def samples_of(task: str, preset: str) -> int:
+    cfg = ppo_stabilize.resolve_config(ppo_stabilize.Args(task=task, preset=preset))
+    return cfg["iterations"] * cfg["num_envs"] * cfg["num_steps"]
+
+
+def findings(rec: Records) -> str:
+    """README's summary: what was found, in words, from the same counts and paired comparisons as the verdict
+    table (which gives the k of n behind each word)."""
+    share = [samples_of(t, "cpu") / samples_of(t, "paper") for t in ppo_stabilize.TASKS]
+    most, some, nots, later = [], [], [], []
+    for task in ppo_stabilize.TASKS:
+        k, n, _ = tally(runs_at(rec, task, 0.0))
+        who = SUMMARY_NAMES[task]
+        if 2 * k > n or k:
+            (most if 2 * k > n else some).append(who)
+        elif task not in HARD_TASKS:
+            under = PAPER[task][0] < RULE_SUCCESS
+            nots.append(who + (f" (its success rate is under {RULE_SUCCESS:g}, as the paper's is)" if under else ""))
+        else:  # none at the CPU budget: what the longer one shows
+            word = held_word(long_runs_of(rec, lambda c, t=task: is_long_beta0(c) and c["task"] == t))
+            if word == "no":
+                nots.append(f"{who} (also not with a longer budget)")
+            else:
+                held = ", without holding it" if word != "yes" else ", and holds it"
+                later.append(f"{who} only reaches the set with a longer budget{held}")
+    text = f"r0 alone stabilizes {listing(most)} in most seeds" + (f", {listing(some)} in some" if some else "")
+    text += (f", but not {listing(nots, 'or')}" if nots else "") + "".join(f"; {x}" for x in later)
+    onsets = {t: penalty_onset(rec, t)[2] for t in ppo_stabilize.TASKS if len(runs_at(rec, t, sweep.BETAS[-1])) > 1}
+    spared = [SUMMARY_NAMES[t] for t, b in onsets.items() if b is None]  # (tasks with β > 0 in two seeds or more)
+    text += "; a velocity penalty lowers dwell" + (
+        " from a task-dependent β on" if len(set(onsets.values())) > 1 else ""
+    )
+    text += f" (not in {listing(spared)})" if spared else ""
+    blind = [
+        (SUMMARY_NAMES[t], below_in(dwells(runs_at(rec, t, 0.0, obs="no-velocity")), dwells(runs_at(rec, t, 0.0))))
+        for t in ppo_stabilize.TASKS
+    ]
+    exceptions = [who for who, (k, n) in blind if n and 2 * k <= n]
+    text += ", and so does removing velocity from the observation"
+    text += f" (not in most seeds of {listing(exceptions)})" if exceptions else ""
+    cap = [(SUMMARY_NAMES[t], [f"{b:g}" for b, _ in capped_above_raw(rec, t)]) for t in ("franka", "pendubot")]
+    text += "; capping e_v raises dwell in every seed: " + ", ".join(
+        f"{who}'s at β = {listing(betas)}" if betas else f"{who}'s at no β" for who, betas in cap
+    )
+    full = [
+        below_in(dwells(runs_at(rec, "franka", b, target="partial")), dwells(runs_at(rec, "franka", b)))
+        for b in (0.0, 1e-3)
+    ]
+    every = all(k == n for k, n in full)
+    text += "; Franka's Full reward beats Partial " + (
+        "in every seed" if every else " and ".join(f"in {k} of {n}" for k, n in full) + " seeds at β = 0 and 10⁻³"
+    )
+    return (
+        f"**What was found**, at {100 * min(share):.1f}-{100 * max(share):.1f} % of the paper's samples (the verdict "
+        f"table below says by how many seeds): {text}.\n"
+    )
+
+
 def verdict_table(rec: Records) -> str:
     """README's table: one line of verdict and one key number per claim; the detail is in RESULTS."""
     lines = ["| paper claim | reproduces here? | key number | figure |", "|---|---|---|---|"]
@@ -1225,6 +1316,7 @@ def compile_check_block(rec: Records) -> str:
 # ----------------------------------------------------------------------------------------------------------------
 BLOCKS: Dict[str, Callable[[Records], str]] = {
     "verdict": verdict_table,
+    "findings": findings,
     "verdict-detail": verdict_detail_table,
     "coverage": coverage_table,
     "task-clock": task_clock_table,

@@ -32,7 +32,7 @@ def test_committed_blocks_match_the_records(capsys):
     claims = lambda text: re.findall(r"^\| (.+?) \| ", text, re.M)[2:]  # noqa: E731 (first cells, past the header)
     assert claims(block_text(results, "verdict-detail")) == claims(block_text(readme, "verdict"))  # same claims
     assert set(re.findall(r"BEGIN GENERATED: (\S+) -->", results)) == set(rt.BLOCKS) - set(rt.HOMED_ELSEWHERE)
-    assert re.findall(r"BEGIN GENERATED: (\S+) -->", readme) == ["task-clock", "verdict"]
+    assert re.findall(r"BEGIN GENERATED: (\S+) -->", readme) == ["findings", "task-clock", "verdict"]
     with open(os.path.join(ROOT, "docs", "to_ipopt.md")) as f:  # the solve-time table's home
         assert re.findall(r"BEGIN GENERATED: (\S+) -->", f.read()) == ["ipopt-solve-time"]
 
@@ -207,6 +207,31 @@ def test_the_double_cart_reading_follows_each_runs_standing():
     assert "Seed 2, continued under the median rule: budget spent at iteration 60 (5M steps; median" in text
     assert "Seed 3, continued under the median rule: in progress at iteration 20" in text
     assert "single-evaluation" not in rt.double_cart_reading([held])  # none stopped at one evaluation: no such sentence
+
+
+def test_the_findings_follow_the_counts(monkeypatch):
+    rec = rt.Records(os.path.join(ROOT, "results"))
+    text = rt.findings(rec)
+    assert text.startswith(
+        "**What was found**, at 0.3-1.0 % of the paper's samples"
+    )  # 15.4M of 5.65G ... 38.4M of 3.69G
+    assert "stabilizes Pendubot, Cartpole, the Quadcopter and the Humanoid in most seeds" in text
+    assert rt.listing(["a"]) == "a" and rt.listing(["a", "b", "c"], "or") == "a, b or c"
+    # the humanoid meeting the rule in 1 of 3 seeds, Cartpole in none: the words follow
+    tally = rt.tally
+    counts = {"humanoid": (1, 3), "cartpole": (0, 5)}
+
+    def fake_tally(runs):
+        task = next(iter(runs.values()))["task"] if runs else None
+        k, n, words = tally(runs)
+        return (*counts.get(task, (k, n)), words)
+
+    monkeypatch.setattr(rt, "tally", fake_tally)
+    text = rt.findings(rec)
+    assert (
+        "stabilizes Pendubot and the Quadcopter in most seeds, the Humanoid in some, but not Acrobot (also not " in text
+    )
+    assert "longer budget), Cartpole or Franka (its success rate is under 0.9, as the paper's is); the double" in text
 
 
 def test_readme_and_results_sizes_and_no_history_words():
