@@ -50,7 +50,7 @@ class Args:
     """folder holding the committed records (<experiment>/<run name>/, to_ipopt/, probe/, physics/, toy/); relative
     paths are taken from the repository root"""
     files: Tuple[str, ...] = ("RESULTS.md", "README.md", "docs/to_ipopt.md", "docs/ppo_stabilize.md")
-    """markdown files whose generated blocks to rewrite or check (README.md: the verdict block only; to_ipopt.md:
+    """markdown files whose generated blocks to rewrite or check (README.md: findings, verdict, task clock; to_ipopt.md:
     its solve-time table; ppo_stabilize.md: its speed tables); relative to the repository root"""
     print: Optional[Tuple[str, ...]] = None
     """print these blocks' text to stdout and write nothing"""
