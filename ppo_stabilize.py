@@ -147,7 +147,7 @@ class Args:
     eval_bank_size: Optional[int] = None
     """number of fixed initial states in the evaluation bank (None: the task's, 128 as the paper)"""
     stop_success: Optional[float] = None
-    """end the run once the median success rate of the last 5 evaluations reaches this and their median dwell
+    """end the run once the median success rate of the last 10 evaluations reaches this and their median dwell
     --stop-dwell (None: the preset's; only cpu-long has one: 0.9)"""
     stop_dwell: Optional[float] = None
     """dwell in seconds of the stopping rule (None: the preset's; cpu-long: 5.0)"""

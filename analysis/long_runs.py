@@ -264,7 +264,7 @@ def single_evaluation_rule_met(cfg: dict, evals: list) -> bool:
 
 
 def standing(run: dict) -> str:
-    """Where a run (read_run) stands: 'stopping rule met' (the median of its last 5 evaluations), 'stopped at one
+    """Where a run (read_run) stands: 'stopping rule met' (the median of its last 10 evaluations), 'stopped at one
     evaluation' (by the single-evaluation rule, the median one not met), 'budget spent' (finished without either)
     or 'in progress'."""
     if ps.stop_rule_met(run["cfg"], run["evals"]):

@@ -37,7 +37,7 @@ import sweep
 from analysis import grid_tables, long_runs
 from benchmarks import compare
 from stabilize_utils.cli import parse_cli
-from stabilize_utils.statistics import RULE_DWELL, RULE_SUCCESS, STOP_WINDOW, median_of_last, meets_rule, run_statistics
+from stabilize_utils.statistics import RULE_DWELL, RULE_SUCCESS, meets_rule, run_statistics
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))  # the repository (this file is in analysis/)
 
@@ -593,11 +593,9 @@ def double_cart_reading(dc: List[dict]) -> str:
     for r in (r for r in dc if r not in stopped):
         last = r["evals"][-1]
         test = f"; best.pt on the test bank {long_runs.success_dwell(r['test'])}" if r["test"] else ""
-        last5 = long_runs.success_dwell(median_of_last(r["evals"], STOP_WINDOW))
         text.append(
             f"Seed {r['cfg']['seed']}, continued under the median rule: {long_runs.standing(r)} at iteration "
-            f"{last['iteration']} ({last['env_steps'] / 1e6:.0f}M steps; median of the last {STOP_WINDOW} "
-            f"evaluations {last5}), last-10 median "
+            f"{last['iteration']} ({last['env_steps'] / 1e6:.0f}M steps), last-10 median (what the rule reads) "
             f"{long_runs.success_dwell(r['stats']['last10_median'])}{test}."
         )
     return " ".join(text)

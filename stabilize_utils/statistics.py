@@ -7,11 +7,12 @@ import numpy as np
 
 # The reproduction rule: a seed reproduces "PPO stabilizes the task" when its headline statistic has success rate
 # >= RULE_SUCCESS and dwell >= RULE_DWELL s; the cpu-long stopping rule applies the same thresholds to the median of
-# the last STOP_WINDOW evaluations
+# the last STOP_WINDOW evaluations: the last-10 median, so that a run ends only once it holds the set by the statistic
+# its "held" verdict reads (a shorter window ends a run as soon as 3 of 5 evaluations are over, not yet held)
 RULE_SUCCESS, RULE_DWELL = 0.9, 5.0
 PAPER_CHECKPOINTS = 16  # the paper's checkpoints: every 150 of 2299 iterations, the last included
 LAST_EVALUATIONS = 10  # the "last-10 median"
-STOP_WINDOW = 5  # the stopping rule reads the median of this many last evaluations
+STOP_WINDOW = LAST_EVALUATIONS  # the stopping rule reads the median of this many last evaluations
 
 
 def is_better_evaluation(new: dict, best: Optional[dict]) -> bool:

@@ -42,19 +42,23 @@ def evals_of(pairs):
     return [dict(iteration=10 * i, success_rate=sr, dwell=d, occupancy=0.0) for i, (sr, d) in enumerate(pairs)]
 
 
-def test_stop_rule_is_the_median_of_the_last_five_evaluations_on_both_thresholds():
+def test_stop_rule_is_the_median_of_the_last_ten_evaluations_on_both_thresholds():
     cfg = dict(stop_success=0.9, stop_dwell=5.0)
     assert not ps.stop_rule_met(cfg, [])
-    # one evaluation over the thresholds after four below (double cart seed 0's last five): not met
-    spike = evals_of([(0.99, 0.25), (0.99, 0.68), (0.99, 0.69), (0.99, 4.19), (0.99, 5.52)])
-    assert not ps.stop_rule_met(cfg, spike)
-    held = evals_of([(0.0, 0.0), (0.95, 5.1), (0.92, 5.2), (0.5, 4.0), (0.97, 6.0), (0.9, 5.0)])
-    assert ps.stop_rule_met(cfg, held)  # medians of the last five: success 0.92, dwell 5.1
-    assert not ps.stop_rule_met(cfg, held[:4])  # fewer than five evaluations: never
-    assert not ps.stop_rule_met(cfg, evals_of([(0.89, 8.0)] * 5))
-    assert not ps.stop_rule_met(cfg, evals_of([(0.95, 4.99)] * 5))
-    assert ps.stop_rule_met(cfg, evals_of([(0.9, 5.0)] * 5))
-    assert not ps.stop_rule_met({}, evals_of([(1.0, 10.0)] * 5))  # no rule: never
+    # the double cart seed 2's last ten when 3 of its last 5 were over the thresholds (their median: 0.922 / 5.09 s):
+    # the last ten's median dwell is 3.96 s, not met
+    last10 = [(0.906, 2.05), (0.898, 3.54), (0.883, 0.44), (0.883, 3.6), (0.875, 4.31)]
+    last10 += [(0.906, 3.39), (0.906, 5.09), (0.945, 5.2), (0.93, 4.9), (0.922, 5.3)]
+    assert not ps.stop_rule_met(cfg, evals_of(last10))
+    successes = [0.95, 0.92, 0.5, 0.97, 0.9, 0.93, 0.91, 0.96, 0.94, 0.99]
+    dwells = [5.1, 5.2, 4.0, 6.0, 5.0, 5.3, 4.9, 5.5, 5.05, 6.2]
+    held = evals_of([(0.0, 0.0)] + list(zip(successes, dwells)))
+    assert ps.stop_rule_met(cfg, held)  # medians of the last ten: success (0.93 + 0.94) / 2, dwell (5.1 + 5.2) / 2
+    assert not ps.stop_rule_met(cfg, held[:9])  # fewer than ten evaluations: never
+    assert not ps.stop_rule_met(cfg, evals_of([(0.89, 8.0)] * 10))
+    assert not ps.stop_rule_met(cfg, evals_of([(0.95, 4.99)] * 10))
+    assert ps.stop_rule_met(cfg, evals_of([(0.9, 5.0)] * 10))
+    assert not ps.stop_rule_met({}, evals_of([(1.0, 10.0)] * 10))  # no rule: never
 
 
 def test_a_met_stopping_rule_ends_the_run_after_its_evaluation(tmp_path, monkeypatch):
@@ -77,7 +81,7 @@ def test_a_met_stopping_rule_ends_the_run_after_its_evaluation(tmp_path, monkeyp
 def test_standing_reads_the_median_rule_and_names_runs_the_single_evaluation_rule_stopped():
     cfg = dict(stop_success=0.9, stop_dwell=5.0)
     spike = evals_of([(0.99, 0.25), (0.99, 0.68), (0.99, 0.69), (0.99, 4.19), (0.99, 5.52)])
-    held = evals_of([(0.95, 5.1)] * 5)
+    held = evals_of([(0.95, 5.1)] * 10)
     assert long_runs.standing(dict(cfg=cfg, evals=held, summary=None)) == "stopping rule met"
     assert long_runs.standing(dict(cfg=cfg, evals=spike, summary=None)) == "in progress"
     stopped = dict(stop_rule_met=True)

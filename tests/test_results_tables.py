@@ -194,17 +194,17 @@ def test_the_double_cart_reading_follows_each_runs_standing():
         return dict(cfg=cfg(seed), evals=evals, summary=summary, stats=run_statistics(evals), test=test_bank)
 
     stopped = run(0, [1.0, 6.0], dict(stop_rule_met=True))  # ended at its first evaluation over the thresholds
-    held = run(1, [1.0, 6.0] + [6.0] * 5, dict(stop_rule_met=True))  # continued: the median of the last 5 meets it
-    spent = run(2, [1.0, 6.0] + [1.0] * 5, dict(stop_rule_met=False))  # continued to its budget
+    held = run(1, [1.0, 6.0] + [6.0] * 10, dict(stop_rule_met=True))  # continued: the median of the last 10 meets it
+    spent = run(2, [1.0, 6.0] + [1.0] * 10, dict(stop_rule_met=False))  # continued to its budget
     going = run(3, [1.0, 6.0, 1.0], None)  # continuing, no summary yet
     text = rt.double_cart_reading([stopped, held, spent, going])
     assert text.startswith("The double cart runs at β = 0 of seed 0 ended at the first evaluation over")
     assert "5.50-5.50 s on the held-out test bank, and the median of their last 10 evaluations is 3.50-3.50 s" in text
     assert (
-        "Seed 1, continued under the median rule: stopping rule met at iteration 60 (5M steps; median of the last 5 "
-        "evaluations 1.000 / 6.00 s), last-10 median 1.000 / 6.00 s; best.pt on the test bank 1.000 / 5.50 s." in text
+        "Seed 1, continued under the median rule: stopping rule met at iteration 110 (9M steps), last-10 median (what "
+        "the rule reads) 1.000 / 6.00 s; best.pt on the test bank 1.000 / 5.50 s." in text
     )
-    assert "Seed 2, continued under the median rule: budget spent at iteration 60 (5M steps; median" in text
+    assert "Seed 2, continued under the median rule: budget spent at iteration 110 (9M steps), last" in text
     assert "Seed 3, continued under the median rule: in progress at iteration 20" in text
     assert "single-evaluation" not in rt.double_cart_reading([held])  # none stopped at one evaluation: no such sentence
 
