@@ -1178,7 +1178,7 @@ def findings(rec: Records) -> str:
     for task in ppo_stabilize.TASKS:
         k, n, _ = tally(runs_at(rec, task, 0.0))
         who = SUMMARY_NAMES[task]
-        if 2 * k > n or k:
+        if k:
             (most if 2 * k > n else some).append(who)
         elif task not in HARD_TASKS:
             under = PAPER[task][0] < RULE_SUCCESS
