@@ -467,11 +467,13 @@ def is_long_beta0(cfg: dict) -> bool:
 
 
 def held_word(runs: List[dict]) -> str:
-    """yes: every seed meets the rule on its last-10 median; reaches the set, not held: some only at the
-    paper-cadence best; no: none."""
+    """yes: every seed meets the rule on its last-10 median; partly: some do; reaches the set, not held: none does,
+    some at the paper-cadence best; no: none at either."""
     held = sum(meets_rule(r["stats"]["last10_median"]) for r in runs)
     reached = sum(meets_rule(r["stats"]["paper_cadence_best"]) for r in runs)
-    return "yes" if held == len(runs) else ("reaches the set, not held" if reached else "no")
+    if held:
+        return "yes" if held == len(runs) else "partly"
+    return "reaches the set, not held" if reached else "no"
 
 
 def long_beta0_verdict(rec):
@@ -593,10 +595,17 @@ def double_cart_reading(dc: List[dict]) -> str:
     for r in (r for r in dc if r not in stopped):
         last = r["evals"][-1]
         test = f"; best.pt on the test bank {long_runs.success_dwell(r['test'])}" if r["test"] else ""
+        final_test = (r["summary"] or {}).get("final_test")
+        test += f", its last checkpoint {long_runs.success_dwell(final_test)}" if final_test else ""
         text.append(
             f"Seed {r['cfg']['seed']}, continued under the median rule: {long_runs.standing(r)} at iteration "
             f"{last['iteration']} ({last['env_steps'] / 1e6:.0f}M steps), last-10 median (what the rule reads) "
             f"{long_runs.success_dwell(r['stats']['last10_median'])}{test}."
+        )
+    if any(long_runs.standing(r) == "stopping rule met" for r in dc):
+        text.append(
+            "The rule ends a run at the first evaluation where its last-10 median meets the thresholds, so that median "
+            "sits near them; its last checkpoint on the held-out test bank is the figure not selected on."
         )
     return " ".join(text)
 
@@ -1188,7 +1197,9 @@ def findings(rec: Records) -> str:
             if word == "no":
                 nots.append(f"{who} (also not with a longer budget)")
             else:
-                held = ", without holding it" if word != "yes" else ", and holds it"
+                held = {"yes": ", and holds it", "partly": ", and holds it in some seeds"}.get(
+                    word, ", without holding it"
+                )
                 later.append(f"{who} only reaches the set with a longer budget{held}")
     text = f"r0 alone stabilizes {listing(most)} in most seeds" + (f", {listing(some)} in some" if some else "")
     text += (f", but not {listing(nots, 'or')}" if nots else "") + "".join(f"; {x}" for x in later)

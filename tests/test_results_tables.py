@@ -207,6 +207,7 @@ def test_the_double_cart_reading_follows_each_runs_standing():
     assert "Seed 2, continued under the median rule: budget spent at iteration 110 (9M steps), last" in text
     assert "Seed 3, continued under the median rule: in progress at iteration 20" in text
     assert "single-evaluation" not in rt.double_cart_reading([held])  # none stopped at one evaluation: no such sentence
+    assert "is the figure not selected on" in text and "not selected" not in rt.double_cart_reading([stopped, spent])
 
 
 def test_the_findings_follow_the_counts(monkeypatch):
