@@ -578,18 +578,21 @@ def long_runs_block(rec):
 def double_cart_reading(dc: List[dict]) -> str:
     """Where the double cart's long runs at beta = 0 stand: those the single-evaluation rule stopped (their
     paper-cadence best is that evaluation), and those continued under the median rule."""
-    seeds = lambda rs: ("seed " if len(rs) == 1 else "seeds ") + ", ".join(str(r["cfg"]["seed"]) for r in rs)  # noqa: E731
-    span_of = lambda values: f"{min(values):.2f}-{max(values):.2f} s"  # noqa: E731
+    span_of = lambda v: f"{min(v):.2f} s" if min(v) == max(v) else f"{min(v):.2f}-{max(v):.2f} s"  # noqa: E731
     stopped = [r for r in dc if long_runs.standing(r) == "stopped at one evaluation"]
     text = []
     if stopped:
+        one = len(stopped) == 1
+        they, their, seeds = ("it", "its", "seed ") if one else ("they", "their", "seeds ")
+        seeds += ", ".join(str(r["cfg"]["seed"]) for r in stopped)
         text.append(
-            f"The double cart runs at β = 0 of {seeds(stopped)} ended at the first evaluation over the rule's "
-            "thresholds (the single-evaluation rule they ran under), so their paper-cadence best is that evaluation. "
-            f"The same checkpoints give {span_of([r['test']['dwell'] for r in stopped])} on the held-out test bank, "
-            f"and the median of their last 10 evaluations is "
-            f"{span_of([r['stats']['last10_median']['dwell'] for r in stopped])}: they reach the set but the records "
-            "do not show it held. Under the median rule they are unfinished and continue "
+            f"The double cart {'run' if one else 'runs'} at β = 0 of {seeds} ended at the first evaluation over the "
+            f"rule's thresholds (the single-evaluation rule {they} ran under), so {their} paper-cadence best is that "
+            f"evaluation. The same {'checkpoint gives' if one else 'checkpoints give'} "
+            f"{span_of([r['test']['dwell'] for r in stopped])} on the held-out test bank, and the median of {their} "
+            f"last 10 evaluations is {span_of([r['stats']['last10_median']['dwell'] for r in stopped])}: "
+            f"{they} {'reaches' if one else 'reach'} the set but the records do not show it held. Under the median "
+            f"rule {'it is' if one else 'they are'} unfinished and {'continues' if one else 'continue'} "
             "(`python analysis/long_runs.py continue RUN`)."
         )
     for r in (r for r in dc if r not in stopped):

@@ -198,8 +198,10 @@ def test_the_double_cart_reading_follows_each_runs_standing():
     spent = run(2, [1.0, 6.0] + [1.0] * 10, dict(stop_rule_met=False))  # continued to its budget
     going = run(3, [1.0, 6.0, 1.0], None)  # continuing, no summary yet
     text = rt.double_cart_reading([stopped, held, spent, going])
-    assert text.startswith("The double cart runs at β = 0 of seed 0 ended at the first evaluation over")
-    assert "5.50-5.50 s on the held-out test bank, and the median of their last 10 evaluations is 3.50-3.50 s" in text
+    assert text.startswith("The double cart run at β = 0 of seed 0 ended at the first evaluation over")
+    assert "gives 5.50 s on the held-out test bank, and the median of its last 10 evaluations is 3.50 s" in text
+    two = rt.double_cart_reading([stopped, run(4, [1.0, 1.0, 6.0], dict(stop_rule_met=True))])
+    assert two.startswith("The double cart runs at β = 0 of seeds 0, 4 ended") and "evaluations is 1.00-3.50 s" in two
     assert (
         "Seed 1, continued under the median rule: stopping rule met at iteration 110 (9M steps), last-10 median (what "
         "the rule reads) 1.000 / 6.00 s; best.pt on the test bank 1.000 / 5.50 s." in text
