@@ -37,7 +37,14 @@ import sweep
 from analysis import grid_tables, long_runs
 from benchmarks import compare
 from stabilize_utils.cli import parse_cli
-from stabilize_utils.statistics import RULE_DWELL, RULE_SUCCESS, meets_rule, run_statistics
+from stabilize_utils.statistics import (
+    LAST_EVALUATIONS,
+    RULE_DWELL,
+    RULE_SUCCESS,
+    median_of_last,
+    meets_rule,
+    run_statistics,
+)
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))  # the repository (this file is in analysis/)
 
@@ -504,17 +511,32 @@ def long_contrast_verdict(rec):
     small = long_runs_of(rec, lambda c: is_long_contrast(c) and c["obs"] == "full")
     blind = long_runs_of(rec, lambda c: is_long_contrast(c) and c["obs"] != "full")
     stop_it = lambda runs: {r["cfg"]["seed"]: first_over_thresholds(r) for r in runs}  # noqa: E731
-    last10 = lambda runs: {r["cfg"]["seed"]: r["stats"]["last10_median"]["dwell"] for r in runs}  # noqa: E731
-    test = lambda runs: {r["cfg"]["seed"]: r["test"]["dwell"] for r in runs if r["test"]}  # noqa: E731
     base_runs = [base[r["cfg"]["seed"]] for r in small if r["cfg"]["seed"] in base]
     return (
         f"**β = 0.01: {long_tally(small)}**; paired with β = 0 by seed, the iteration of its first evaluation over "
         "the rule's thresholds (where the single-evaluation rule stopped both): "
         f"{paired_brief(stop_it(small), stop_it(base_runs), 'iterations')}; "
-        f"its last-10 median dwell: {paired_brief(last10(small), last10(base_runs))}; "
-        f"**without velocities: {long_tally(blind)}**; test-bank dwell against β = 0 with velocities: "
-        f"{paired_brief(test(blind), test(list(base.values())))}"
+        f"the last-10 median dwell at the last iteration both runs of a seed reached: "
+        f"{paired_brief(*last10_at_common(small, base))}; "
+        f"**without velocities: {long_tally(blind)}**; the same against β = 0 with velocities: "
+        f"{paired_brief(*last10_at_common(blind, base))}"
     )
+
+
+def last10_at_common(runs: List[dict], base: Dict[int, dict]) -> Tuple[Dict[int, float], Dict[int, float]]:
+    """(seed -> last-10 median dwell of each run, the same of its seed's β = 0 run), both read at the last
+    evaluation the shorter of the two reached: the same budget for both sides of each pair."""
+    mine, theirs = {}, {}
+    for r in runs:
+        other = base.get(r["cfg"]["seed"])
+        if other is None:
+            continue
+        common = min(r["evals"][-1]["iteration"], other["evals"][-1]["iteration"])
+        for side, run in ((mine, r), (theirs, other)):
+            side[r["cfg"]["seed"]] = median_of_last(
+                [e for e in run["evals"] if e["iteration"] <= common], LAST_EVALUATIONS
+            )["dwell"]
+    return mine, theirs
 
 
 def first_over_thresholds(run: dict) -> int:
@@ -554,7 +576,10 @@ def long_runs_block(rec):
     lines = []
     contrasts = (
         ("β = 0", lambda c: is_long_beta0(c)),
-        ("the double cart's contrasts, to the budget of its β = 0 run", is_long_contrast),
+        (
+            "the double cart's contrasts, longer budget (each run's iterations and standing in its row)",
+            is_long_contrast,
+        ),
         ("Pendubot at β = 1, raw and capped, 1200 iterations", lambda c: c["task"] == "pendubot"),
     )
     for title, select in contrasts:
@@ -1041,7 +1066,7 @@ VERDICTS = (
         "results/long/double_cartpole.png",
     ),
     Claim(
-        "... the double cart with β = 0.01 (Fig. 2) or without velocities (Fig. 3), to the budget of its β = 0 run",
+        "... the double cart with β = 0.01 (Fig. 2) or without velocities (Fig. 3), longer budget",
         long_assessment(long_contrast_verdict, long_contrast_numbers, long_contrast_short),
         "results/long/double_cartpole.png",
     ),

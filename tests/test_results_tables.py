@@ -237,6 +237,17 @@ def test_the_findings_follow_the_counts(monkeypatch):
     assert "longer budget), Cartpole or Franka (its success rate is under 0.9, as the paper's is); the double" in text
 
 
+def test_long_contrasts_pair_the_last_10_median_at_the_budget_both_runs_reached():
+    def run(seed, dwells):
+        evals = [dict(iteration=10 * i, dwell=d, success_rate=1.0, occupancy=0.5) for i, d in enumerate(dwells)]
+        return dict(cfg=dict(seed=seed), evals=evals)
+
+    short = run(0, [1.0] * 12)  # to iteration 110
+    long_ = run(0, [0.0] * 12 + [9.0] * 20)  # to 310, far better after 110
+    mine, theirs = rt.last10_at_common([short, run(7, [1.0])], {0: long_})  # seed 7 has no β = 0 run: left out
+    assert mine == {0: 1.0} and theirs == {0: 0.0}  # β = 0 read at iteration 110, not at its own end
+
+
 def test_readme_and_results_sizes_and_no_history_words():
     readme, results = (open(os.path.join(ROOT, n)).read() for n in ("README.md", "RESULTS.md"))
     assert len(readme.splitlines()) <= 200 and len(results.splitlines()) <= 500
