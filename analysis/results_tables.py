@@ -436,6 +436,7 @@ def long_runs_of(rec: Records, select: Callable[[dict], bool]) -> List[dict]:
             if select(run["cfg"]):
                 run["stats"] = run_statistics(run["evals"])
                 run["test"] = (run["summary"] or {}).get("best_test")
+                run["final_test"] = (run["summary"] or {}).get("final_test")
                 runs.append(run)
     if not runs:
         raise TablesError(f"no cpu-long run in {folder} for this verdict")
@@ -455,7 +456,8 @@ def long_tally(runs: List[dict]) -> str:
     return (
         f"{rule_tally([r['stats']['paper_cadence_best'] for r in runs])} seeds at the paper-cadence best, "
         f"{rule_tally([r['test'] for r in runs])} with best.pt on the test bank, "
-        f"{rule_tally([r['stats']['last10_median'] for r in runs])} on the last-10 median "
+        f"{rule_tally([r['stats']['last10_median'] for r in runs])} on the last-10 median, "
+        f"{rule_tally([r['final_test'] for r in runs])} with the last checkpoint on the test bank "
         f"({', '.join(f'{k}: {v}' for k, v in sorted(standings.items()))})"
     )
 
@@ -473,10 +475,16 @@ def is_long_beta0(cfg: dict) -> bool:
     return cfg["task"] in HARD_TASKS and cfg["beta"] == 0 and cfg["obs"] == "full"
 
 
+def holds(run: dict) -> bool:
+    """A long run holds the set: its last-10 median meets the rule, and so does its last checkpoint on the held-out
+    test bank (the last-10 median alone is what the stopping rule selected on: it sits at the thresholds)."""
+    return meets_rule(run["stats"]["last10_median"]) and meets_rule(run["final_test"])
+
+
 def held_word(runs: List[dict]) -> str:
-    """yes: every seed meets the rule on its last-10 median; partly: some do; reaches the set, not held: none does,
-    some at the paper-cadence best; no: none at either."""
-    held = sum(meets_rule(r["stats"]["last10_median"]) for r in runs)
+    """yes: every seed holds the set (holds); partly: some do; reaches the set, not held: none does, some at the
+    paper-cadence best; no: none at either."""
+    held = sum(holds(r) for r in runs)
     reached = sum(meets_rule(r["stats"]["paper_cadence_best"]) for r in runs)
     if held:
         return "yes" if held == len(runs) else "partly"
@@ -633,7 +641,8 @@ def double_cart_reading(dc: List[dict]) -> str:
     if any(long_runs.standing(r) == "stopping rule met" for r in dc):
         text.append(
             "The rule ends a run at the first evaluation where its last-10 median meets the thresholds, so that median "
-            "sits near them; its last checkpoint on the held-out test bank is the figure not selected on."
+            "sits near them; its last checkpoint on the held-out test bank is the figure not selected on, and a run "
+            "holds the set where both meet the rule."
         )
     return " ".join(text)
 
@@ -1003,11 +1012,12 @@ def double_integrator(rec) -> Assessment:
     return Assessment(verdict, verdict, numbers.split("; q-only")[0], numbers, seeds)
 
 
+HELD_TEXT = "held: last-10 median and last checkpoint on the test bank"
+
+
 def short_tally(runs: List[dict]) -> str:
-    return (
-        f"{rule_tally([r['stats']['paper_cadence_best'] for r in runs])} at the paper-cadence best, "
-        f"{rule_tally([r['stats']['last10_median'] for r in runs])} on the last-10 median"
-    )
+    cadence = rule_tally([r["stats"]["paper_cadence_best"] for r in runs])
+    return f"{cadence} at the paper-cadence best, {sum(holds(r) for r in runs)} of {len(runs)} held"
 
 
 def long_beta0_short(rec) -> Tuple[str, str]:
@@ -1018,6 +1028,7 @@ def long_beta0_short(rec) -> Tuple[str, str]:
         key.append(
             f"{name(task)} {dwell_ms([r['stats']['last10_median'] for r in runs])} s (paper {PAPER[task][1]:.2f})"
         )
+    verdict[-1] += f" ({HELD_TEXT})"
     return "; ".join(verdict), "dwell, last-10 median: " + "; ".join(key)
 
 
@@ -1025,7 +1036,7 @@ def long_contrast_short(rec) -> Tuple[str, str]:
     small = long_runs_of(rec, lambda c: is_long_contrast(c) and c["obs"] == "full")
     blind = long_runs_of(rec, lambda c: is_long_contrast(c) and c["obs"] != "full")
     return (
-        f"β = 0.01: {short_tally(small)}; no velocities: {short_tally(blind)}",
+        f"β = 0.01: {short_tally(small)}; no velocities: {short_tally(blind)} ({HELD_TEXT})",
         f"dwell, last-10 median: β = 0.01 {dwell_ms([r['stats']['last10_median'] for r in small])} s; no "
         f"velocities {dwell_ms([r['stats']['last10_median'] for r in blind])} s",
     )
@@ -1221,13 +1232,13 @@ def findings(rec: Records) -> str:
             under = PAPER[task][0] < RULE_SUCCESS
             nots.append(who + (f" (its success rate is under {RULE_SUCCESS:g}, as the paper's is)" if under else ""))
         else:  # none at the CPU budget: what the longer one shows
-            word = held_word(long_runs_of(rec, lambda c, t=task: is_long_beta0(c) and c["task"] == t))
+            runs = long_runs_of(rec, lambda c, t=task: is_long_beta0(c) and c["task"] == t)
+            word, most_held = held_word(runs), 2 * sum(holds(r) for r in runs) > len(runs)
             if word == "no":
                 nots.append(f"{who} (also not with a longer budget)")
             else:
-                held = {"yes": ", and holds it", "partly": ", and holds it in some seeds"}.get(
-                    word, ", without holding it"
-                )
+                partly = f", and holds it in {'most' if most_held else 'some'} seeds"
+                held = {"yes": ", and holds it", "partly": partly}.get(word, ", without holding it")
                 later.append(f"{who} only reaches the set with a longer budget{held}")
     text = f"r0 alone stabilizes {listing(most)} in most seeds" + (f", {listing(some)} in some" if some else "")
     text += (f", but not {listing(nots, 'or')}" if nots else "") + "".join(f"; {x}" for x in later)
