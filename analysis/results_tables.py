@@ -524,11 +524,25 @@ def long_contrast_verdict(rec):
         f"**β = 0.01: {long_tally(small)}**; paired with β = 0 by seed, the iteration of its first evaluation over "
         "the rule's thresholds (where the single-evaluation rule stopped both): "
         f"{paired_brief(stop_it(small), stop_it(base_runs), 'iterations')}; "
-        f"the last-10 median dwell at the last iteration both runs of a seed reached: "
-        f"{paired_brief(*last10_at_common(small, base))}; "
-        f"**without velocities: {long_tally(blind)}**; the same against β = 0 with velocities: "
-        f"{paired_brief(*last10_at_common(blind, base))}"
+        f"{rule_met_pairing(small, base_runs)}"
+        f"**without velocities: {long_tally(blind)}**; against β = 0 with velocities, the last-10 median dwell at "
+        f"the last iteration both runs of a seed reached: {paired_brief(*last10_at_common(blind, base))}"
     )
+
+
+def rule_met_pairing(runs: List[dict], base_runs: List[dict]) -> str:
+    """The iteration at which the stopping rule ended each run, paired by seed with its β = 0 run, over the seeds
+    where both met it ('' where none did)."""
+
+    def met(rs):
+        return {
+            r["cfg"]["seed"]: r["evals"][-1]["iteration"] for r in rs if long_runs.standing(r) == "stopping rule met"
+        }
+
+    mine, theirs = met(runs), met(base_runs)
+    if not set(mine) & set(theirs):
+        return ""
+    return f"the iteration at which the stopping rule ended it: {paired_brief(mine, theirs, 'iterations')}; "
 
 
 def last10_at_common(runs: List[dict], base: Dict[int, dict]) -> Tuple[Dict[int, float], Dict[int, float]]:

@@ -248,6 +248,20 @@ def test_long_contrasts_pair_the_last_10_median_at_the_budget_both_runs_reached(
     assert mine == {0: 1.0} and theirs == {0: 0.0}  # β = 0 read at iteration 110, not at its own end
 
 
+def test_long_contrasts_pair_the_iteration_at_which_the_rule_ended_both_runs():
+    cfg = lambda seed: dict(seed=seed, stop_success=0.9, stop_dwell=5.0)  # noqa: E731
+
+    def run(seed, dwells, ended):
+        evals = [dict(iteration=10 * i, dwell=d, success_rate=1.0, occupancy=0.5) for i, d in enumerate(dwells)]
+        return dict(cfg=cfg(seed), evals=evals, summary=dict(stop_rule_met=ended))
+
+    early, late = run(0, [1.0] * 2 + [6.0] * 10, True), run(0, [1.0] * 20 + [6.0] * 10, True)  # ended at 110, 290
+    assert rt.rule_met_pairing([early], [late]).startswith(
+        "the iteration at which the stopping rule ended it: −180.00 iterations"
+    )
+    assert rt.rule_met_pairing([run(0, [1.0] * 12, False)], [late]) == ""  # its budget ran out first: no pair
+
+
 def test_readme_and_results_sizes_and_no_history_words():
     readme, results = (open(os.path.join(ROOT, n)).read() for n in ("README.md", "RESULTS.md"))
     assert len(readme.splitlines()) <= 200 and len(results.splitlines()) <= 500
