@@ -12,6 +12,7 @@ import hashlib
 import json
 import math
 import os
+import re
 import shutil
 import signal
 import subprocess
@@ -919,6 +920,14 @@ def test_committed_records_resolve_to_their_own_config_and_name():
         args = ps.Args(**{k: tuple(v) if k == "hidden" else v for k, v in cfg.items() if k in fields})
         assert ps.resolve_config(args) == cfg, path
         name = os.path.basename(os.path.dirname(path))
+        ended = {  # the summaries of earlier stretches (a run continued with a larger --iterations)
+            int(n[17:-5]): n
+            for n in os.listdir(os.path.dirname(path))
+            if re.fullmatch(r"summary_ended_at_\d+\.json", n)
+        }
+        if ended:  # its name is that of its first budget
+            with open(os.path.join(os.path.dirname(path), ended[min(ended)])) as f:
+                cfg = dict(cfg, iterations=json.load(f)["iterations"])
         if len(name.split("__")) == 7:  # a default run name (not a --run-name)
             assert ps.default_run_name(cfg) == name, path
         checked += 1
