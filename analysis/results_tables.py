@@ -1073,6 +1073,9 @@ class Claim:
     figure: str  # PNG under results/
 
 
+PENALTY_TASKS = (("cartpole", "pendubot", "acrobot"), ("franka", "quadcopter"), ("double_cartpole",))  # Fig. 2's rows
+CAP_TASKS = ("franka", "pendubot")  # Fig. 4's rows
+
 VERDICTS = (
     Claim(
         "PPO with r0 alone stabilizes the task (Fig. 2, β = 0): Cartpole, Pendubot, Quadcopter",
@@ -1097,17 +1100,17 @@ VERDICTS = (
     ),
     Claim(
         "A velocity penalty hurts as β grows (Fig. 2): Cartpole, Pendubot, Acrobot",
-        hurts(("cartpole", "pendubot", "acrobot")),
+        hurts(PENALTY_TASKS[0]),
         "results/beta/fig2_beta.png",
     ),
-    Claim("... Franka, Quadcopter", hurts(("franka", "quadcopter")), "results/beta/fig2_beta.png"),
-    Claim("... double cart pendulum", hurts(("double_cartpole",)), "results/beta/fig2_beta.png"),
+    Claim("... Franka, Quadcopter", hurts(PENALTY_TASKS[1]), "results/beta/fig2_beta.png"),
+    Claim("... double cart pendulum", hurts(PENALTY_TASKS[2]), "results/beta/fig2_beta.png"),
     Claim(
         "Capping e_v at c = 4 repairs the penalty (Fig. 4, eq. 3): Franka",
-        repairs("franka"),
+        repairs(CAP_TASKS[0]),
         "results/cap/fig4_cap.png",
     ),
-    Claim("... Pendubot", repairs("pendubot"), "results/cap/fig4_cap.png"),
+    Claim("... Pendubot", repairs(CAP_TASKS[1]), "results/cap/fig4_cap.png"),
     Claim(
         "... Pendubot at β = 1 with 3× the budget (1200 iterations, 9.2·10⁷ steps)",
         long_pendubot,
@@ -1256,8 +1259,8 @@ def findings(rec: Records) -> str:
                 later.append(f"{who} only reaches the set with a longer budget{held}")
     text = f"r0 alone stabilizes {listing(most)} in most seeds" + (f", {listing(some)} in some" if some else "")
     text += (f", but not {listing(nots, 'or')}" if nots else "") + "".join(f"; {x}" for x in later)
-    onsets = {t: penalty_onset(rec, t)[2] for t in ppo_stabilize.TASKS if len(runs_at(rec, t, sweep.BETAS[-1])) > 1}
-    spared = [SUMMARY_NAMES[t] for t, b in onsets.items() if b is None]  # (tasks with β > 0 in two seeds or more)
+    onsets = {t: penalty_onset(rec, t)[2] for row in PENALTY_TASKS for t in row}  # the verdict table's tasks
+    spared = [SUMMARY_NAMES[t] for t, b in onsets.items() if b is None]
     text += "; a velocity penalty lowers dwell" + (
         " from a task-dependent β on" if len(set(onsets.values())) > 1 else ""
     )
@@ -1269,7 +1272,7 @@ def findings(rec: Records) -> str:
     exceptions = [who for who, (k, n) in blind if n and 2 * k <= n]
     text += ", and so does removing velocity from the observation"
     text += f" (not in most seeds of {listing(exceptions)})" if exceptions else ""
-    cap = [(SUMMARY_NAMES[t], [f"{b:g}" for b, _ in capped_above_raw(rec, t)]) for t in ("franka", "pendubot")]
+    cap = [(SUMMARY_NAMES[t], [f"{b:g}" for b, _ in capped_above_raw(rec, t)]) for t in CAP_TASKS]
     text += "; capping e_v raises dwell in every seed: " + ", ".join(
         f"{who}'s at β = {listing(betas)}" if betas else f"{who}'s at no β" for who, betas in cap
     )
