@@ -246,6 +246,16 @@ class Task:
         reported = {name: conditions[name] for name in self.reported_conditions} or None
         return r0, e_v, conjunction(conditions), reported
 
+    def shaped_reward(self, r0: Array, e_v: Array, terminated: Array, beta: float, velocity_cap, gamma: float):
+        """The training reward of both backends: r_beta,c = r0 - beta * min(e_v, c) (Table 1, eq. 3; no cap:
+        velocity_cap None), and a terminating step pays fall_reward_rate / (1 - gamma) instead."""
+        xp = namespace(e_v)
+        e_v_used = e_v if velocity_cap is None else xp.clip(e_v, None, velocity_cap)
+        reward = r0 - beta * e_v_used
+        if self.terminated is None:  # time-outs only: no step terminates
+            return reward
+        return xp.where(terminated, constant_like(reward, self.fall_reward_rate / (1.0 - gamma)), reward)
+
 
 def conjunction(conditions: Dict[str, Array]) -> Array:
     """C_{i,t}: every named condition of Table 4 holds."""
@@ -771,8 +781,7 @@ class StabilizeVecEnv(gym.vector.VectorEnv):
         self.metadata = {**self.metadata, "autoreset_mode": autoreset_mode}
         self._next_step_reset = np.zeros(num_envs, dtype=bool)  # NEXT_STEP: envs whose episode ended last step
         self.task, self.num_envs, self.beta, self.velocity_cap = task, num_envs, beta, velocity_cap
-        self.fall_reward = task.fall_reward_rate / (1.0 - gamma) if task.fall_reward_rate else 0.0
-        self.with_velocity = obs_mode == "full"
+        self.gamma, self.with_velocity = gamma, obs_mode == "full"
         self.model = mujoco.MjModel.from_xml_path(os.path.join(ASSETS, task.xml))
         m = self.model
         if task.cart_dof is not None:
@@ -879,16 +888,13 @@ class StabilizeVecEnv(gym.vector.VectorEnv):
         s = self.physics_state()
         features = task.features(s)  # once per step, for the observation, reward and success
         r0, e_v, success, parts = task.step_outcome(s, features)
-        e_v_used = e_v if self.velocity_cap is None else np.minimum(e_v, self.velocity_cap)
-        reward = r0 - self.beta * e_v_used  # Table 1 / eq. 3: r_beta,c = r0 - beta * min(e_v, c)
-        if diverged.any():  # only a non-finite state given to step() can leave non-finite values here
-            reward, r0, e_v = (np.nan_to_num(x, nan=0.0, posinf=0.0, neginf=0.0) for x in (reward, r0, e_v))
         terminated = task.terminated(s) if task.terminated is not None else np.zeros(self.num_envs, dtype=bool)
         self.episode_step += 1
         truncated = (self.episode_step >= task.episode_steps) | diverged
         terminated &= ~diverged
-        if terminated.any():  # a fall: the step pays fall_reward_rate / (1 - gamma) (Task.fall_reward_rate)
-            reward = np.where(terminated, self.fall_reward, reward)
+        reward = task.shaped_reward(r0, e_v, terminated, self.beta, self.velocity_cap, self.gamma)
+        if diverged.any():  # only a non-finite state given to step() can leave non-finite values here
+            reward, r0, e_v = (np.nan_to_num(x, nan=0.0, posinf=0.0, neginf=0.0) for x in (reward, r0, e_v))
         obs = task.observation(s, features, self.with_velocity).astype(np.float32)
         done = terminated | truncated
         info = {"r0": r0, "e_v": e_v, "success": success, "diverged": diverged}

@@ -208,7 +208,7 @@ class WarpVecEnv(gym.vector.VectorEnv):
         self._wp, self._mjw = wp, mjw
         self.metadata = {**self.metadata, "autoreset_mode": autoreset_mode}
         self.task, self.num_envs, self.beta, self.velocity_cap = task, num_envs, beta, velocity_cap
-        self.fall_reward = task.fall_reward_rate / (1.0 - gamma) if task.fall_reward_rate else 0.0
+        self.gamma = gamma
         self.with_velocity = obs_mode == "full"
         self.model, self.warp_model = load_model(task, self.device, deterministic)
         m = self.model
@@ -361,16 +361,14 @@ class WarpVecEnv(gym.vector.VectorEnv):
         s = self.physics_state()
         features = task.features(s)  # once per step, for the observation, reward and success
         r0, e_v, success, parts = task.step_outcome(s, features)
-        e_v_used = e_v if self.velocity_cap is None else torch.clamp(e_v, max=self.velocity_cap)
-        reward = r0 - self.beta * e_v_used  # Table 1 / eq. 3: r_beta,c = r0 - beta * min(e_v, c)
-        reward, r0, e_v = (torch.nan_to_num(x, nan=0.0, posinf=0.0, neginf=0.0) for x in (reward, r0, e_v))
         if task.terminated is not None:
             terminated = task.terminated(s) & ~diverged
         else:
             terminated = torch.zeros(n, dtype=torch.bool, device=self.device)
         self.episode_step += 1
         truncated = (self.episode_step >= task.episode_steps) | diverged
-        reward = torch.where(terminated, self.fall_reward, reward)
+        reward = task.shaped_reward(r0, e_v, terminated, self.beta, self.velocity_cap, self.gamma)
+        reward, r0, e_v = (torch.nan_to_num(x, nan=0.0, posinf=0.0, neginf=0.0) for x in (reward, r0, e_v))
         obs = task.observation(s, features, self.with_velocity).to(torch.float32)
         info = {"r0": r0, "e_v": e_v, "success": success, "diverged": diverged}
         if parts is not None:

@@ -146,6 +146,20 @@ def test_env_reward_is_r0_minus_beta_times_capped_e_v():
     np.testing.assert_allclose(reward_raw, info_raw["r0"] - 2.0 * info_raw["e_v"], rtol=1e-6)
 
 
+@pytest.mark.parametrize("as_array", [np.asarray, torch.tensor])  # the C backend's arrays and the warp backend's
+def test_shaped_reward_by_hand_on_both_array_kinds(as_array):
+    # r_beta,c = r0 - beta * min(e_v, c) (eq. 3); a fall pays fall_reward_rate / (1 - gamma): humanoid -2 / 0.01
+    r0, e_v, fell = as_array([1.0, 0.5, 2.0]), as_array([3.0, 10.0, 10.0]), as_array([False, False, True])
+    raw = ps.TASKS["pendubot"].shaped_reward(r0, e_v, fell, 0.5, None, 0.99)
+    capped = ps.TASKS["pendubot"].shaped_reward(r0, e_v, fell, 0.5, 4.0, 0.99)
+    humanoid = ps.TASKS["humanoid"].shaped_reward(r0, e_v, fell, 0.5, 4.0, 0.99)
+    assert np.asarray(raw).tolist() == [-0.5, -4.5, -3.0]  # no termination: a fall flag changes nothing
+    assert np.asarray(capped).tolist() == [-0.5, -1.5, 0.0]
+    assert np.asarray(humanoid)[:2].tolist() == [-0.5, -1.5]
+    assert float(humanoid[2]) == pytest.approx(-200.0)
+    assert type(raw) is type(r0) and type(humanoid) is type(r0)
+
+
 # --- Table 4: success predicates ---
 @pytest.mark.parametrize(
     "task,qpos,qvel,inside",
@@ -1297,12 +1311,13 @@ def test_a_signal_between_checkpoints_keeps_its_iteration_and_resumes_exactly(
             os.kill(os.getpid(), sig)
 
     monkeypatch.setattr(RunLog, "log_iteration", log_then_signal)
+    handlers = [signal.getsignal(s) for s in (signal.SIGINT, signal.SIGTERM)]  # SIG_IGN in a background job
     assert ps.main([*SIX, "--runs-dir", str(runs), "--run-name", "ref"]) == 128 + sig
     out = capsys.readouterr().out.strip().splitlines()
     assert out[-1].startswith(f"{signal.Signals(sig).name}: stopped after iteration 3") and "resume" in out[-1]
     run = runs / "ref"
     assert (run / "checkpoints" / "model_3.pt").exists() and not (run / "summary.json").exists()
-    assert signal.getsignal(signal.SIGINT) is signal.default_int_handler  # the handlers are put back
+    assert [signal.getsignal(s) for s in (signal.SIGINT, signal.SIGTERM)] == handlers  # the handlers are put back
     monkeypatch.setattr(RunLog, "log_iteration", logged)
     assert ps.main([*SIX, "--runs-dir", str(runs), "--run-name", "ref"]) == 0  # the same command resumes
     assert timing_free(run) == timing_free(six_iteration_run)
