@@ -20,8 +20,8 @@ Design (what the NLP is, exactly):
 - Objective: minimize -sum_{t=1..T} R_beta^TO(s_t) (rewards of the post-step states, as in RL); M = 0.
 - Bounds: |tau| <= gear * ctrlrange (MJCF), initial state fixed, and |joint speed| <= 20 rad/s: ppo_stabilize.py
   clamps speeds there after every step, so here the clamp becomes a state bound and no optimized trajectory needs it.
-- Starts: a bank of hanging-down states drawn like ppo_stabilize.py's (theta1 = pi, every angle and speed
-  perturbed by U(-0.2, 0.2)) from a fixed seed, identical for every beta.
+- Starts: a bank of hanging-down states from ppo_stabilize.py's own sampler (theta1 = pi, every angle and speed
+  perturbed by U(-0.2, 0.2)) and a fixed seed, identical for every beta.
 - Initial guesses: an optimizer's answer depends on its start, so every (plant, beta, start) is solved from each of
   four guesses and each record says which ("init"): hold (the start held, zero torque), swing (angles ramped
   linearly to upright over 3 s, then held; zero torque; the same for every beta), warm-up (the previous beta's
@@ -30,7 +30,8 @@ Design (what the NLP is, exactly):
   A solve is valid when IPOPT converged and the dynamics hold to 1e-6; only valid solves enter a dwell mean, and
   every mean says how many of the starts it covers.
 - Dwell: Table 4 (|theta1|, |theta2a| < 0.15 rad wrapped, |theta1'|, |theta2'| < 0.5 rad/s), longest contiguous
-  run x dt (eq. 7), measured on the NLP's own trajectory and again by replaying its open-loop torques in MuJoCo.
+  run x dt (eq. 7), both by ppo_stabilize.py's definitions, measured on the NLP's own trajectory and again by
+  replaying its open-loop torques in MuJoCo.
 
 Outputs in --out-dir: config.json, records.jsonl (one line per solve, appended as it finishes, so an interrupted
 sweep resumes where it stopped), records.csv, summary.json and table.md (per task, beta and guess, and the best
@@ -52,6 +53,8 @@ import casadi as ca
 import mujoco
 import numpy as np
 
+import ppo_stabilize as ps
+from stabilize_utils.arrays import PhysState
 from stabilize_utils.cli import parse_cli, unwritable_reason
 
 ASSETS = os.path.join(os.path.dirname(os.path.abspath(__file__)), "assets")
@@ -103,11 +106,10 @@ class Args:
     --out-dir (e.g. of a sweep stopped part-way, which the same command without this flag resumes)"""
 
 
-CONTROL_HZ = 60.0  # Table 1: Acrobot / Pendubot control rate (as ppo_stabilize.py)
-SUCCESS_ANGLE, SUCCESS_SPEED = 0.15, 0.5  # Table 4: Acrobot / Pendubot predicate
-INIT_NOISE = 0.2  # hanging-down start perturbation, as ppo_stabilize.py's planar sampler
-TASK_XML = {"acrobot": "acrobot.xml", "pendubot": "pendubot.xml"}
-assert tuple(TASK_XML) == get_args(Plant)
+# the plants of ppo_stabilize.py's task table: its MJCF, control rate, starts and success predicate
+TASK_XML = {task: ps.TASKS[task].xml for task in get_args(Plant)}
+CONTROL_HZ = ps.TASKS["acrobot"].control_hz  # Table 1: 60 Hz, both plants
+assert all(ps.TASKS[task].control_hz == CONTROL_HZ for task in TASK_XML)
 
 
 class ConfigError(ValueError):
@@ -207,12 +209,10 @@ def mujoco_replay(plant: Plant, s0: np.ndarray, torques: np.ndarray) -> np.ndarr
     return states
 
 
-def hanging_bank(size: int, seed: int) -> np.ndarray:
-    """Initial states (theta1, theta2, theta1', theta2') near hanging down, as ppo_stabilize.py samples them."""
-    rng = np.random.default_rng(seed)
-    qpos = rng.uniform(-INIT_NOISE, INIT_NOISE, size=(size, 2))
-    qpos[:, 0] += np.pi
-    qvel = rng.uniform(-INIT_NOISE, INIT_NOISE, size=(size, 2))
+def hanging_bank(task: str, size: int, seed: int) -> np.ndarray:
+    """Initial states (theta1, theta2, theta1', theta2') near hanging down: ppo_stabilize.py's own start sampler of
+    the task (the same for both plants), drawn from np.random.default_rng(seed)."""
+    qpos, qvel, _ = ps.TASKS[task].sample_initial(np.random.default_rng(seed), size)
     return np.concatenate([qpos, qvel], axis=1)
 
 
@@ -227,22 +227,19 @@ def reward_to(s, beta):
     return 1 - 3 * (theta1**2 + theta2a**2) - beta * (s[2, :] ** 2 + s[3, :] ** 2)
 
 
-def inside_success_set(states: np.ndarray) -> np.ndarray:
-    """Table 4 (Acrobot / Pendubot): |theta1|, |theta2a| < 0.15 rad (wrapped) and |theta1'|, |theta2'| < 0.5 rad/s.
-    states: (T, 4); NaN rows (a diverged replay) are outside."""
-    absolute = np.stack([states[:, 0], states[:, 0] + states[:, 1]], axis=1)
-    wrapped = np.abs((absolute + np.pi) % (2 * np.pi) - np.pi)
+def inside_success_set(task: str, states: np.ndarray) -> np.ndarray:
+    """Table 4 (Acrobot / Pendubot), ppo_stabilize.py's predicate of the task: |theta1|, |theta2a| < 0.15 rad
+    (wrapped) and |theta1'|, |theta2'| < 0.5 rad/s. states: (T, 4); NaN rows (a diverged replay) are outside."""
+    none = np.zeros((len(states), 0))
     with np.errstate(invalid="ignore"):
-        return (wrapped < SUCCESS_ANGLE).all(axis=1) & (np.abs(states[:, 2:]) < SUCCESS_SPEED).all(axis=1)
+        return ps.TASKS[task].success(PhysState(states[:, :2], states[:, 2:], none, none))
 
 
-def stable_dwell(inside: np.ndarray, dt: float) -> float:
-    """eq. 7 for one trajectory: dt x the longest contiguous run of steps inside the success set."""
-    longest = run = 0
-    for flag in inside:
-        run = run + 1 if flag else 0
-        longest = max(longest, run)
-    return longest * dt
+def stable_dwell(task: str, states: np.ndarray) -> Tuple[float, bool]:
+    """eq. 7 of one trajectory (T, 4), by ppo_stabilize.py's success_metrics: (dwell in s, whether it ever enters
+    the success set), at the task's control period."""
+    metrics = ps.success_metrics(inside_success_set(task, states)[:, None], 1.0 / CONTROL_HZ)
+    return metrics["dwell"], metrics["success_rate"] > 0
 
 
 # ----------------------------------------------------------------------------------------------------------------
@@ -531,16 +528,18 @@ def solve_one(nlp: SwingUpNLP, s0: np.ndarray, beta: float, w0: np.ndarray, anal
     """One IPOPT solve and every measurement the issue asks for; returns (record, solution)."""
     out = nlp.solve(s0, beta, w0)
     w = out.pop("w")
-    dt = 1.0 / CONTROL_HZ
     states, torques = nlp.trajectory(w)
     replay = mujoco_replay(nlp.plant, s0, torques)
+    (dwell_nlp, success_nlp), (dwell_replay, success_replay) = (
+        stable_dwell(nlp.plant.name, x) for x in (states, replay)
+    )
     record = dict(
         out,
         beta=beta,
-        dwell_nlp_s=stable_dwell(inside_success_set(states), dt),
-        dwell_replay_s=stable_dwell(inside_success_set(replay), dt),
-        success_nlp=bool(inside_success_set(states).any()),
-        success_replay=bool(inside_success_set(replay).any()),
+        dwell_nlp_s=dwell_nlp,
+        dwell_replay_s=dwell_replay,
+        success_nlp=success_nlp,
+        success_replay=success_replay,
         replay_max_state_error=float(np.nanmax(np.abs(replay - states))) if np.isfinite(replay).all() else math.inf,
         final_state=[float(v) for v in states[-1]],
     )
@@ -668,10 +667,9 @@ def solve_start(job) -> List[dict]:
 def run_sweep(args: Args, records: List[dict], log=print) -> List[dict]:
     """Every (plant, start) is one job: its guesses and betas in a fixed order. --jobs > 1 runs jobs in worker
     processes; each record is appended to records.jsonl as it finishes, so an interrupted sweep resumes."""
-    bank = hanging_bank(args.bank_size, args.bank_seed)
     jobs = []
     for task in args.tasks:
-        for start, s0 in enumerate(bank):
+        for start, s0 in enumerate(hanging_bank(task, args.bank_size, args.bank_seed)):  # the same for both plants
             done = {(r["init"], r["beta"]): r for r in records if r["task"] == task and r["start"] == start}
             if any((i, b) not in done for i in args.inits for b in args.betas):
                 jobs.append((args, task, start, s0, done))

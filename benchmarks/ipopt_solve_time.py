@@ -98,8 +98,8 @@ def main(argv=None) -> int:
             except ValueError:
                 options[name] = value
     # to_ipopt's default bank (its size fixes every start: the speeds are drawn after all the angles)
-    bank = to.hanging_bank(max(to.Args.bank_size, max(args.starts) + 1), 0)
     for task in args.tasks:
+        bank = to.hanging_bank(task, max(to.Args.bank_size, max(args.starts) + 1), 0)
         plant = to.load_plant(task)
         nlps = {}
         for jit in (True,) if args.jit_only else (True, False):

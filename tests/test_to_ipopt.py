@@ -46,27 +46,40 @@ def test_reward_hand_values():
     assert to.reward_to(np.zeros((4, 1)), 7.0)[0] == pytest.approx(1.0)
 
 
-def test_success_predicate_and_dwell():
-    inside = to.inside_success_set(
-        np.array(
-            [
-                [0.1, -0.05, 0.4, -0.4],  # inside
-                [2 * np.pi + 0.1, 0.0, 0.0, 0.0],  # a full turn away: wrapped, inside
-                [0.1, 0.1, 0.0, 0.0],  # theta2a = 0.2: outside
-                [0.0, 0.0, 0.0, 0.6],  # speed: outside
-                [np.nan] * 4,  # diverged replay: outside
-            ]
-        )
+@pytest.mark.parametrize("task", ["acrobot", "pendubot"])
+def test_success_predicate_and_dwell(task):
+    states = np.array(
+        [
+            [0.1, -0.05, 0.4, -0.4],  # inside
+            [2 * np.pi + 0.1, 0.0, 0.0, 0.0],  # a full turn away: wrapped, inside
+            [0.1, 0.1, 0.0, 0.0],  # theta2a = 0.2: outside
+            [0.0, 0.0, 0.0, 0.6],  # speed: outside
+            [np.nan] * 4,  # diverged replay: outside
+        ]
     )
-    assert inside.tolist() == [True, True, False, False, False]
-    assert to.stable_dwell(np.array([1, 1, 0, 1, 1, 1, 0], bool), 0.5) == 1.5
-    assert to.stable_dwell(np.zeros(5, bool), 0.5) == 0.0
+    assert to.inside_success_set(task, states).tolist() == [True, True, False, False, False]
+    inside, outside = [0.0, 0.0, 0.0, 0.0], [0.0, 0.0, 0.0, 0.6]
+    trajectory = np.array([inside, inside, outside, inside, inside, inside, outside])
+    assert to.stable_dwell(task, trajectory) == (pytest.approx(3 / 60), True)  # eq. 7: 3 steps at 60 Hz
+    assert to.stable_dwell(task, np.array([outside] * 5)) == (0.0, False)
 
 
-def test_hanging_bank_is_fixed_and_near_hanging():
-    bank = to.hanging_bank(16, 0)
-    np.testing.assert_array_equal(bank, to.hanging_bank(16, 0))
-    assert np.all(np.abs(bank[:, 0] - np.pi) <= to.INIT_NOISE) and np.all(np.abs(bank[:, 1:]) <= to.INIT_NOISE)
+def test_hanging_bank_is_fixed_near_hanging_and_the_same_for_both_plants():
+    bank = to.hanging_bank("acrobot", 16, 0)
+    np.testing.assert_array_equal(bank, to.hanging_bank("pendubot", 16, 0))
+    assert np.all(np.abs(bank[:, 0] - np.pi) <= 0.2) and np.all(np.abs(bank[:, 1:]) <= 0.2)  # U(-0.2, 0.2) noise
+
+
+def test_the_committed_records_start_where_the_bank_of_their_config_does():
+    recorded = os.path.join(os.path.dirname(__file__), os.pardir, "results", "to_ipopt")
+    with open(os.path.join(recorded, "config.json")) as f:
+        config = json.load(f)
+    with open(os.path.join(recorded, "records.jsonl")) as f:
+        records = [json.loads(line) for line in f if line.strip()]
+    for task in config["tasks"]:
+        bank = to.hanging_bank(task, config["bank_size"], config["bank_seed"])
+        for r in (r for r in records if r["task"] == task):
+            assert r["initial_state"] == bank[r["start"]].tolist()  # exactly
 
 
 def test_nullspace_analysis_on_a_known_kernel():
@@ -95,7 +108,7 @@ def short_nlp():
 
 def test_objective_hessian_is_singular_without_velocity_weight(short_nlp):
     # Appendix B: H_f has rank 2 per post-step state (angles only) at beta = 0, 4 per state for beta > 0; M = 0
-    w = short_nlp.initial_guess(to.hanging_bank(1, 0)[0])
+    w = short_nlp.initial_guess(to.hanging_bank("acrobot", 1, 0)[0])
     free = short_nlp.free_columns()
     for beta, rank in ((0.0, 2 * 30), (1.0, 4 * 30)):
         hessian = np.asarray(short_nlp.hessian_f(w, beta).full())[np.ix_(free, free)]
@@ -106,7 +119,7 @@ def test_objective_hessian_is_singular_without_velocity_weight(short_nlp):
 
 
 def test_short_solve_converges_and_satisfies_dynamics(short_nlp):
-    s0 = to.hanging_bank(1, 0)[0]
+    s0 = to.hanging_bank("acrobot", 1, 0)[0]
     record, w = to.solve_one(short_nlp, s0, 1.0, short_nlp.initial_guess(s0), analyze=True)
     assert record["success"] and record["status"] == "Solve_Succeeded"
     assert record["max_dynamics_violation"] < 1e-8
@@ -223,14 +236,16 @@ def test_jit_compiled_nlp_is_the_same_problem(short_nlp):
         np.asarray(compiled.constraint_fn(w)), np.asarray(short_nlp.constraint_fn(w)), rtol=0, atol=1e-12
     )
     assert float(compiled.objective_fn(w, 0.7)) == pytest.approx(float(short_nlp.objective_fn(w, 0.7)), rel=1e-14)
-    s0 = to.hanging_bank(1, 0)[0]
+    s0 = to.hanging_bank("acrobot", 1, 0)[0]
     fast, _ = to.solve_one(compiled, s0, 1.0, compiled.initial_guess(s0), analyze=False)
     slow, _ = to.solve_one(short_nlp, s0, 1.0, short_nlp.initial_guess(s0), analyze=False)
     assert fast["success"] and fast["objective"] == pytest.approx(slow["objective"], rel=1e-8)
 
 
 def test_banded_nullspace_spans_the_same_subspace_as_a_dense_qr(short_nlp):
-    w = short_nlp.initial_guess(to.hanging_bank(1, 0)[0]) + np.random.default_rng(1).normal(size=short_nlp.n_w)
+    w = short_nlp.initial_guess(to.hanging_bank("acrobot", 1, 0)[0]) + np.random.default_rng(1).normal(
+        size=short_nlp.n_w
+    )
     jacobian = to.dense(short_nlp.jacobian_g(w))[:, short_nlp.free_columns()]
     basis = to.nullspace_basis(jacobian)
     q, _ = np.linalg.qr(jacobian.T, mode="complete")
