@@ -314,6 +314,18 @@ def mean_pm_std(mean: float, std: float, digits: int = 2) -> str:
     return "-" if not math.isfinite(mean) else f"{mean:.{digits}f} ± {std:.{digits}f}"
 
 
+def seeds_mean_pm_std(per_seed: List[float], seeds: str, digits: int = 2) -> str:
+    """mean ± std over the seeds that have a value (NaN: none recorded); where only some have one, the cell names
+    them (one seed: its value alone), so that a mean is never read as covering seeds it does not."""
+    have = [seed for seed, v in zip(seeds.split(), per_seed) if math.isfinite(v)]
+    mean, std = mean_std(per_seed)
+    if not have or len(have) == len(per_seed):
+        return mean_pm_std(mean, std, digits)
+    if len(have) == 1:
+        return f"{mean:.{digits}f} (seed {have[0]})"
+    return f"{mean_pm_std(mean, std, digits)} (seeds {' '.join(have)})"
+
+
 def markdown_table(experiment: str, rows: List[dict]) -> str:
     occ = experiment == "completeness"
     head = (
@@ -353,7 +365,7 @@ def markdown_table(experiment: str, rows: List[dict]) -> str:
             mean_pm_std(r["last10_dwell_mean"], r["last10_dwell_std"]),
             mean_pm_std(r["final_dwell_mean"], r["final_dwell_std"]),
             mean_pm_std(r["best_dwell_mean"], r["best_dwell_std"]),
-            mean_pm_std(r["test_dwell_mean"], r["test_dwell_std"]),
+            seeds_mean_pm_std(r["test_dwell_per_seed"], r["seeds"]),
         ]
         if occ:
             cells += [mean_pm_std(r[f"cadence_{k}_mean"], r[f"cadence_{k}_std"], 3) for k in OCCUPANCY_KEYS]
@@ -363,7 +375,7 @@ def markdown_table(experiment: str, rows: List[dict]) -> str:
         "Mean ± population std over seeds. Paper-cadence best: the best of 16 evaluations evenly spaced over the "
         "run, as the paper's checkpoints (the headline); last-10 median: the median of the last 10 evaluations; "
         "final: the last; best of all: the best over every evaluation (biased upward); test bank: best.pt on the "
-        "held-out bank ('-' for records made before it)."
+        "held-out bank ('-' for records made before it; where only some seeds have it, the cell names them)."
     )
     if experiment in PAPER_NOTES:
         lines.append(PAPER_NOTES[experiment] + ".")

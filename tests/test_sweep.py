@@ -301,6 +301,14 @@ def test_population_std_hand_values():
     np.testing.assert_array_equal(count, [2, 2, 1])
 
 
+def test_a_statistic_some_seeds_lack_names_the_seeds_it_covers():
+    nan = float("nan")
+    assert grid_tables.seeds_mean_pm_std([1.0, 3.0], "0 1") == "2.00 ± 1.00"
+    assert grid_tables.seeds_mean_pm_std([nan, 2.0, 4.0], "0 1 2") == "3.00 ± 1.00 (seeds 1 2)"
+    assert grid_tables.seeds_mean_pm_std([nan, 19.17], "0 1") == "19.17 (seed 1)"  # not "19.17 ± 0.00"
+    assert grid_tables.seeds_mean_pm_std([nan, nan], "0 1") == "-"
+
+
 def test_curves_csv_joins_training_and_evaluation():
     metrics = (
         "iteration,env_steps,wall_s,sps,mean_return,value_loss,mean_r0,mean_e_v,policy_loss\n"
