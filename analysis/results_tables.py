@@ -882,11 +882,20 @@ def completeness(rec) -> Assessment:
         f, p_ = [full[s] for s in common], [partial[s] for s in common]
         key.append(f"β = {beta:g}: {ms(*grid_tables.mean_std(f), len(f))} vs {ms(*grid_tables.mean_std(p_), len(p_))}")
         seeds.append(f"β = {beta:g}: {span(common)}")
+    beyond = []  # the grid's other betas, two or more paired seeds: reported beside the verdict, not in it
+    for beta in (b for b in sweep.GRIDS["completeness"].betas if b not in (0.0, 1e-3)):
+        full = dwells(runs_at(rec, "franka", beta, target="full"))
+        partial = dwells(runs_at(rec, "franka", beta, target="partial"))
+        if len(set(full) & set(partial)) >= 2:
+            beyond.append(f"β = {beta:g}: {paired_brief(full, partial)}")
     paper = grid_tables.PAPER_TEXT[("completeness", "Partial", 1e-3)]["franka"][1]
     k, n, text = tally(runs_at(rec, "franka", 1e-3, target="partial"))
+    outside = (
+        f". At the grid's other β (not in the verdict), Full against Partial: {'; '.join(beyond)}" if beyond else ""
+    )
     return Assessment(
         "; ".join(short) + f"; Partial at β = 10⁻³ meets the rule in {k} of {n}",
-        "Full against Partial: " + "; ".join(long_) + f"; Partial at β = 10⁻³: {text}",
+        "Full against Partial: " + "; ".join(long_) + f"; Partial at β = 10⁻³: {text}" + outside,
         "dwell, Full vs Partial: " + "; ".join(key) + f" s (paper: Partial {paper:g} s at β = 10⁻³)",
         "dwell, Full vs Partial: " + "; ".join(key) + f" s (paper: Partial {paper:g} s at β = 10⁻³)",
         "; ".join(seeds),

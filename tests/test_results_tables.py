@@ -237,6 +237,31 @@ def test_the_findings_follow_the_counts(monkeypatch):
     assert "longer budget), Cartpole or Franka (its success rate is under 0.9, as the paper's is); the double" in text
 
 
+def test_fig6_reports_the_grids_other_betas_beside_its_verdict_where_two_seeds_pair(monkeypatch):
+    dwell = {  # (beta, target) -> seed -> dwell; Full beats Partial at the paper's betas, not at 0.01
+        (0.0, "full"): {0: 9.0, 1: 8.0},
+        (0.0, "partial"): {0: 4.0, 1: 5.0},
+        (1e-3, "full"): {0: 9.0, 1: 8.0},
+        (1e-3, "partial"): {0: 6.0, 1: 7.0},
+        (0.01, "full"): {0: 7.0, 1: 9.0},
+        (0.01, "partial"): {0: 9.0, 1: 11.0},
+        (0.1, "full"): {0: 5.0, 1: 5.0},
+        (0.1, "partial"): {0: 1.0},  # one pair only: left out
+    }
+    monkeypatch.setattr(rt, "runs_at", lambda rec, task, beta, target=None: dwell.get((beta, target), {}))
+    monkeypatch.setattr(rt, "dwells", lambda runs: runs)
+    monkeypatch.setattr(rt, "tally", lambda runs: (0, 2, "0 of 2"))
+    assessment = rt.completeness(None)
+    assert assessment.verdict.startswith(
+        "Full above Partial in 2 of 2 at β = 0; Full above Partial in 2 of 2 at β = 0.001"
+    )
+    assert "β = 0.01" not in assessment.verdict and "β = 0.1:" not in assessment.detail
+    assert assessment.detail.endswith(
+        "At the grid's other β (not in the verdict), Full against Partial: β = 0.01: −2.00 s [−2.00, −2.00], "
+        "0 up / 2 down of 2, p = 0.5"
+    )
+
+
 def test_long_contrasts_pair_the_last_10_median_at_the_budget_both_runs_reached():
     def run(seed, dwells):
         evals = [dict(iteration=10 * i, dwell=d, success_rate=1.0, occupancy=0.5) for i, d in enumerate(dwells)]
