@@ -1291,8 +1291,9 @@ def findings(rec: Records) -> str:
     ]
     every = all(k == n for k, n in full)
     text += "; Franka's Full reward beats Partial " + (
-        "in every seed" if every else " and ".join(f"in {k} of {n}" for k, n in full) + " seeds at β = 0 and 10⁻³"
+        "in every seed" if every else " and ".join(f"in {k} of {n}" for k, n in full) + " seeds"
     )
+    text += " at β = 0 and 10⁻³, the paper's values"
     return (
         f"**What was found**, at {100 * min(share):.1f}-{100 * max(share):.1f} % of the paper's samples (the verdict "
         f"table below says by how many seeds): {text}.\n"
