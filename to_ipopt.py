@@ -235,7 +235,7 @@ def inside_success_set(task: str, states: np.ndarray) -> np.ndarray:
         return ps.TASKS[task].success(PhysState(states[:, :2], states[:, 2:], none, none))
 
 
-def stable_dwell(task: str, states: np.ndarray) -> Tuple[float, bool]:
+def dwell_and_success(task: str, states: np.ndarray) -> Tuple[float, bool]:
     """eq. 7 of one trajectory (T, 4), by ppo_stabilize.py's success_metrics: (dwell in s, whether it ever enters
     the success set), at the task's control period."""
     metrics = ps.success_metrics(inside_success_set(task, states)[:, None], 1.0 / CONTROL_HZ)
@@ -531,7 +531,7 @@ def solve_one(nlp: SwingUpNLP, s0: np.ndarray, beta: float, w0: np.ndarray, anal
     states, torques = nlp.trajectory(w)
     replay = mujoco_replay(nlp.plant, s0, torques)
     (dwell_nlp, success_nlp), (dwell_replay, success_replay) = (
-        stable_dwell(nlp.plant.name, x) for x in (states, replay)
+        dwell_and_success(nlp.plant.name, x) for x in (states, replay)
     )
     record = dict(
         out,

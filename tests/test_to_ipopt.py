@@ -60,8 +60,8 @@ def test_success_predicate_and_dwell(task):
     assert to.inside_success_set(task, states).tolist() == [True, True, False, False, False]
     inside, outside = [0.0, 0.0, 0.0, 0.0], [0.0, 0.0, 0.0, 0.6]
     trajectory = np.array([inside, inside, outside, inside, inside, inside, outside])
-    assert to.stable_dwell(task, trajectory) == (pytest.approx(3 / 60), True)  # eq. 7: 3 steps at 60 Hz
-    assert to.stable_dwell(task, np.array([outside] * 5)) == (0.0, False)
+    assert to.dwell_and_success(task, trajectory) == (pytest.approx(3 / 60), True)  # eq. 7: 3 steps at 60 Hz
+    assert to.dwell_and_success(task, np.array([outside] * 5)) == (0.0, False)
 
 
 def test_hanging_bank_is_fixed_near_hanging_and_the_same_for_both_plants():
