@@ -525,7 +525,7 @@ def read_records(out_dir: str) -> List[dict]:
 
 
 def solve_one(nlp: SwingUpNLP, s0: np.ndarray, beta: float, w0: np.ndarray, analyze: bool) -> Tuple[dict, np.ndarray]:
-    """One IPOPT solve and every measurement the issue asks for; returns (record, solution)."""
+    """One IPOPT solve and every measurement of its record (dwell, replay, Appendix B); returns (record, solution)."""
     out = nlp.solve(s0, beta, w0)
     w = out.pop("w")
     states, torques = nlp.trajectory(w)

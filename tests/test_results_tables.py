@@ -16,6 +16,7 @@ from analysis import results_tables as rt
 from stabilize_utils.statistics import run_statistics
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+PACKAGES = ("stabilize_utils", "analysis", "benchmarks", "tests")  # with the scripts at the top: the code
 
 FILES = [os.path.join(ROOT, "RESULTS.md"), os.path.join(ROOT, "README.md")]
 
@@ -294,7 +295,9 @@ def test_readme_and_results_sizes_and_no_history_words():
         cells = re.split(r"(?<!\\)\|", row)[1:-1]
         assert all(len(c.strip()) <= rt.README_CELL for c in cells), row[:80]
     docs = [os.path.join(ROOT, "docs", n) for n in os.listdir(os.path.join(ROOT, "docs")) if n.endswith(".md")]
-    for path in [os.path.join(ROOT, "README.md"), os.path.join(ROOT, "RESULTS.md"), *docs]:
+    code = [os.path.join(d, n) for d in (ROOT, *(os.path.join(ROOT, f) for f in PACKAGES)) for n in os.listdir(d)]
+    code = [p for p in code if p.endswith(".py") and os.path.basename(p) != "test_results_tables.py"]
+    for path in [os.path.join(ROOT, "README.md"), os.path.join(ROOT, "RESULTS.md"), *docs, *code]:
         text = open(path).read()
-        for word in (r"\bsession\b", r"\bissue \d+", r"earlier machine"):
+        for word in (r"\bsession\b", r"\bissue \d+", r"\b(the|this) issue\b", r"earlier machine"):
             assert not re.search(word, text, re.I), f"{os.path.basename(path)}: {word}"
