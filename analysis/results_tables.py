@@ -809,7 +809,7 @@ def repairs(task: str) -> Callable[[Records], Assessment]:
     """Fig. 4: capped against raw at each β > 0, paired by seed."""
 
     def assess(rec):
-        long_, key, seeds = [], [], []
+        long_, key, seeds, wins = [], [], [], []
         above = [f"{beta:g}" + (" (one seed)" if n == 1 else "") for beta, n in capped_above_raw(rec, task)]
         for beta in sweep.BETAS[1:]:
             capped = dwells(runs_at(rec, task, beta, cap=sweep.VELOCITY_CAP))
@@ -817,6 +817,7 @@ def repairs(task: str) -> Callable[[Records], Assessment]:
             common = sorted(set(capped) & set(raw))
             if not common:
                 continue
+            wins.append(f"{beta:g}: {sum(capped[s] > raw[s] for s in common)} of {len(common)}")
             long_.append(f"β = {beta:g}: {paired_brief(capped, raw)}")
             c, r = [capped[s] for s in common], [raw[s] for s in common]
             key.append(
@@ -826,8 +827,8 @@ def repairs(task: str) -> Callable[[Records], Assessment]:
         verdict = (
             f"capped above raw in every seed at β = {', '.join(above)}"
             if above
-            else "capped never above raw in every seed"
-        )
+            else "at no β capped above raw in every seed"
+        ) + f" (seeds capped above raw, by β: {'; '.join(wins)})"
         return Assessment(
             verdict,
             verdict + "; capped against raw: " + "; ".join(long_),
