@@ -765,9 +765,9 @@ def hurts(tasks) -> Callable[[Records], Assessment]:
                 for seq in ([base[s]] + [per_beta[b][s] for b in per_beta] for s in everywhere)
             )
             lo, hi = min(n.values()), max(n.values())
-            seeds_n = f"{lo}" if lo == hi else f"{lo}-{hi}"
+            seeds_n = "one seed" if lo == hi == 1 else (f"{lo} seeds" if lo == hi else f"{lo}-{hi} seeds")
             where = f"from β = {start:g}" if start is not None else "at no β"
-            short.append(f"{name(task)}: {where} ({seeds_n} seeds)")
+            short.append(f"{name(task)}: {where} ({seeds_n})")
             pairs = "; ".join(f"β = {b:g}: {paired_brief(v, base)}" for b, v in per_beta.items())
             long_.append(
                 f"{name(task)}: no seed above β = 0, one or more below, {where}; dwell never rises with β in "
@@ -1083,7 +1083,7 @@ class Claim:
     figure: str  # PNG under results/
 
 
-PENALTY_TASKS = (("cartpole", "pendubot", "acrobot"), ("franka", "quadcopter"), ("double_cartpole",))  # Fig. 2's rows
+PENALTY_TASKS = (("cartpole", "pendubot", "acrobot"), ("franka", "quadcopter", "humanoid"), ("double_cartpole",))
 CAP_TASKS = ("franka", "pendubot")  # Fig. 4's rows
 
 VERDICTS = (
@@ -1113,7 +1113,7 @@ VERDICTS = (
         hurts(PENALTY_TASKS[0]),
         "results/beta/fig2_beta.png",
     ),
-    Claim("... Franka, Quadcopter", hurts(PENALTY_TASKS[1]), "results/beta/fig2_beta.png"),
+    Claim("... Franka, Quadcopter, Humanoid", hurts(PENALTY_TASKS[1]), "results/beta/fig2_beta.png"),
     Claim("... double cart pendulum", hurts(PENALTY_TASKS[2]), "results/beta/fig2_beta.png"),
     Claim(
         "Capping e_v at c = 4 repairs the penalty (Fig. 4, eq. 3): Franka",
@@ -1397,7 +1397,7 @@ BLOCKS: Dict[str, Callable[[Records], str]] = {
     "coverage": coverage_table,
     "task-clock": task_clock_table,
     "reading-fig2-beta0": reading("PPO with r0 alone", "... Humanoid", "... Acrobot, double cart pendulum (CPU"),
-    "reading-fig2-beta": reading("A velocity penalty hurts", "... Franka, Quadcopter", "... double cart pendulum"),
+    "reading-fig2-beta": reading("A velocity penalty hurts", "... Franka, Quadcopter, Humanoid", "... double cart"),
     "reading-fig3": reading("Velocity must be in"),
     "reading-fig1": reading("Trajectory optimization", "Without the velocity term"),
     "reading-fig4": reading("Capping e_v", "... Pendubot", "... Pendubot at β = 1", "Uncapped, the critic"),
