@@ -54,11 +54,9 @@ import mujoco
 import numpy as np
 
 import ppo_stabilize as ps
+from stabilize_utils import ASSETS
 from stabilize_utils.arrays import PhysState
 from stabilize_utils.cli import parse_cli, unwritable_reason
-
-ASSETS = os.path.join(os.path.dirname(os.path.abspath(__file__)), "assets")
-
 
 Plant = Literal["acrobot", "pendubot"]  # the keys of TASK_XML
 Init = Literal["hold", "swing", "warm-up", "warm-down"]
@@ -231,8 +229,7 @@ def inside_success_set(task: str, states: np.ndarray) -> np.ndarray:
     """Table 4 (Acrobot / Pendubot), ppo_stabilize.py's predicate of the task: |theta1|, |theta2a| < 0.15 rad
     (wrapped) and |theta1'|, |theta2'| < 0.5 rad/s. states: (T, 4); NaN rows (a diverged replay) are outside."""
     none = np.zeros((len(states), 0))
-    with np.errstate(invalid="ignore"):
-        return ps.TASKS[task].success(PhysState(states[:, :2], states[:, 2:], none, none))
+    return ps.TASKS[task].success(PhysState(states[:, :2], states[:, 2:], none, none))
 
 
 def dwell_and_success(task: str, states: np.ndarray) -> Tuple[float, bool]:
