@@ -793,31 +793,36 @@ def hurts(tasks) -> Callable[[Records], Assessment]:
     return assess
 
 
-def capped_above_raw(rec: Records, task: str) -> List[Tuple[float, int]]:
-    """(β, seeds paired) for each β > 0 at which the capped run's dwell is above the raw one's in every seed."""
-    above = []
+def capped_wins(rec: Records, task: str) -> List[Tuple[float, int, int]]:
+    """(β, seeds where the capped run's dwell is above the raw one's, seeds paired) for each β > 0 run both ways."""
+    wins = []
     for beta in sweep.BETAS[1:]:
         capped = dwells(runs_at(rec, task, beta, cap=sweep.VELOCITY_CAP))
         raw = dwells(runs_at(rec, task, beta))
         common = sorted(set(capped) & set(raw))
-        if common and all(capped[s] > raw[s] for s in common):
-            above.append((beta, len(common)))
-    return above
+        if common:
+            wins.append((beta, sum(capped[s] > raw[s] for s in common), len(common)))
+    return wins
+
+
+def capped_above_raw(rec: Records, task: str) -> List[Tuple[float, int]]:
+    """(β, seeds paired) for each β > 0 at which the capped run's dwell is above the raw one's in every seed."""
+    return [(beta, n) for beta, k, n in capped_wins(rec, task) if k == n]
 
 
 def repairs(task: str) -> Callable[[Records], Assessment]:
     """Fig. 4: capped against raw at each β > 0, paired by seed."""
 
     def assess(rec):
-        long_, key, seeds, wins = [], [], [], []
+        long_, key, seeds = [], [], []
         above = [f"{beta:g}" + (" (one seed)" if n == 1 else "") for beta, n in capped_above_raw(rec, task)]
+        wins = [f"{beta:g}: {k} of {n}" for beta, k, n in capped_wins(rec, task)]
         for beta in sweep.BETAS[1:]:
             capped = dwells(runs_at(rec, task, beta, cap=sweep.VELOCITY_CAP))
             raw = dwells(runs_at(rec, task, beta))
             common = sorted(set(capped) & set(raw))
             if not common:
                 continue
-            wins.append(f"{beta:g}: {sum(capped[s] > raw[s] for s in common)} of {len(common)}")
             long_.append(f"β = {beta:g}: {paired_brief(capped, raw)}")
             c, r = [capped[s] for s in common], [raw[s] for s in common]
             key.append(
@@ -870,12 +875,16 @@ def needs_velocity(rec) -> Assessment:
     )
 
 
+def full_and_partial(rec: Records, beta: float) -> Tuple[Dict[int, float], Dict[int, float]]:
+    """Fig. 6's two conditions at one β: seed -> headline dwell of Franka Full, the same of Franka Partial."""
+    return tuple(dwells(runs_at(rec, "franka", beta, target=target)) for target in ("full", "partial"))
+
+
 def completeness(rec) -> Assessment:
     """Fig. 6: Full against Partial at β = 0 and 10⁻³, paired by seed."""
     short, long_, key, seeds = [], [], [], []
     for beta in (0.0, 1e-3):
-        full = dwells(runs_at(rec, "franka", beta, target="full"))
-        partial = dwells(runs_at(rec, "franka", beta, target="partial"))
+        full, partial = full_and_partial(rec, beta)
         common = sorted(set(full) & set(partial))
         higher = below_in(partial, full)[0]
         short.append(f"Full above Partial in {higher} of {len(common)} at β = {beta:g}")
@@ -885,8 +894,7 @@ def completeness(rec) -> Assessment:
         seeds.append(f"β = {beta:g}: {span(common)}")
     beyond = []  # the grid's other betas, two or more paired seeds: reported beside the verdict, not in it
     for beta in (b for b in sweep.GRIDS["completeness"].betas if b not in (0.0, 1e-3)):
-        full = dwells(runs_at(rec, "franka", beta, target="full"))
-        partial = dwells(runs_at(rec, "franka", beta, target="partial"))
+        full, partial = full_and_partial(rec, beta)
         if len(set(full) & set(partial)) >= 2:
             beyond.append(f"β = {beta:g}: {paired_brief(full, partial)}")
     paper = grid_tables.PAPER_TEXT[("completeness", "Partial", 1e-3)]["franka"][1]
@@ -1286,10 +1294,7 @@ def findings(rec: Records) -> str:
     text += "; capping e_v raises dwell in every seed: " + ", ".join(
         f"{who}'s at β = {listing(betas)}" if betas else f"{who}'s at no β" for who, betas in cap
     )
-    full = [
-        below_in(dwells(runs_at(rec, "franka", b, target="partial")), dwells(runs_at(rec, "franka", b)))
-        for b in (0.0, 1e-3)
-    ]
+    full = [below_in(p, f) for f, p in (full_and_partial(rec, b) for b in (0.0, 1e-3))]  # Partial below Full
     every = all(k == n for k, n in full)
     text += "; Franka's Full reward beats Partial " + (
         "in every seed" if every else " and ".join(f"in {k} of {n}" for k, n in full) + " seeds"
