@@ -793,12 +793,16 @@ def hurts(tasks) -> Callable[[Records], Assessment]:
     return assess
 
 
+def capped_and_raw(rec: Records, task: str, beta: float) -> Tuple[Dict[int, float], Dict[int, float]]:
+    """Fig. 4's two conditions at one β: seed -> headline dwell with e_v capped at c, the same uncapped."""
+    return dwells(runs_at(rec, task, beta, cap=sweep.VELOCITY_CAP)), dwells(runs_at(rec, task, beta))
+
+
 def capped_wins(rec: Records, task: str) -> List[Tuple[float, int, int]]:
     """(β, seeds where the capped run's dwell is above the raw one's, seeds paired) for each β > 0 run both ways."""
     wins = []
     for beta in sweep.BETAS[1:]:
-        capped = dwells(runs_at(rec, task, beta, cap=sweep.VELOCITY_CAP))
-        raw = dwells(runs_at(rec, task, beta))
+        capped, raw = capped_and_raw(rec, task, beta)
         common = sorted(set(capped) & set(raw))
         if common:
             wins.append((beta, sum(capped[s] > raw[s] for s in common), len(common)))
@@ -818,8 +822,7 @@ def repairs(task: str) -> Callable[[Records], Assessment]:
         above = [f"{beta:g}" + (" (one seed)" if n == 1 else "") for beta, n in capped_above_raw(rec, task)]
         wins = [f"{beta:g}: {k} of {n}" for beta, k, n in capped_wins(rec, task)]
         for beta in sweep.BETAS[1:]:
-            capped = dwells(runs_at(rec, task, beta, cap=sweep.VELOCITY_CAP))
-            raw = dwells(runs_at(rec, task, beta))
+            capped, raw = capped_and_raw(rec, task, beta)
             common = sorted(set(capped) & set(raw))
             if not common:
                 continue
