@@ -1322,8 +1322,8 @@ def verdict_table(rec: Records) -> str:
     lines += [
         "",
         f"Rule: a seed reproduces a claim of stabilization when its paper-cadence best has {RULE_TEXT}; k of n "
-        "counts seeds (starts for Fig. 1). PPO dwell: mean ± population std over the paper's seeds recorded; one "
-        "without ± is one seed. Detail, paired comparisons and per-seed figures: [RESULTS.md](RESULTS.md).",
+        "counts seeds (starts for Fig. 1). PPO dwell: mean ± population std over the paper's seeds recorded (a "
+        "value without ± is one seed). Detail, paired comparisons and per-seed figures: [RESULTS.md](RESULTS.md).",
     ]
     return "\n".join(lines) + "\n"
 
