@@ -9,6 +9,9 @@ MP4 of the deterministic policy; also makes the task stills of docs/tasks.md.
 Metrics: the checkpoint's agent is evaluated by ppo_stabilize.evaluate (deterministic policy mean, one episode from
 every state of the bank ppo_stabilize.eval_bank gives for the run's config.json), so the printed `eval:` line is the
 line eval.jsonl recorded for the checkpoint's iteration; play.py compares the two and says whether they are identical.
+The `conditions:` line splits Table 4's set C into its conditions (e.g. the humanoid's position, speed and spin):
+the share of steps each one holds, counted as occupancy is (a trajectory that fell or diverged is outside from then
+on). Each is at least the occupancy of C, their conjunction; the lowest names what keeps the policy out of C.
 Replay runs on the CPU: a run trained with --device cuda may differ in the last digits.
 
 Video: the first --num-starts bank states, one episode after the other, from the MJCF camera "view" (fixed for the
@@ -32,6 +35,7 @@ import os
 
 os.environ.setdefault("MUJOCO_GL", "egl")  # headless OpenGL; read by mujoco when it is first imported
 
+import dataclasses  # noqa: E402
 import json  # noqa: E402
 import sys  # noqa: E402
 import warnings  # noqa: E402
@@ -55,6 +59,7 @@ from ppo_stabilize import (  # noqa: E402
     task_of,
 )
 from stabilize_utils import ASSETS  # noqa: E402
+from stabilize_utils.arrays import PhysState  # noqa: E402
 from stabilize_utils.cli import ConfigError, parse_cli, unwritable_reason  # noqa: E402
 from stabilize_utils.run_folder import latest_checkpoint  # noqa: E402
 
@@ -305,6 +310,15 @@ def make_agent(cfg: dict, ckpt: dict) -> Agent:
     return agent_from_checkpoint(ckpt, cfg)
 
 
+def condition_names(task: Task) -> Tuple[str, ...]:
+    """The names of Table 4's conditions of a task (the keys of task.conditions), read off one all-zero state."""
+    model = mujoco.MjModel.from_xml_path(os.path.join(ASSETS, task.xml))
+    shapes = (model.nq, model.nv, model.nsensordata, task.goal_dim)
+    with np.errstate(all="ignore"):  # a zero quaternion: only the names are used
+        s = PhysState(*(np.zeros((1, n)) for n in shapes))
+        return tuple(task.conditions(s, task.features(s)))
+
+
 def recorded_evaluation(run_dir: str, iteration: int) -> Optional[dict]:
     """The eval.jsonl line of `iteration` (the last one, if a resume wrote it again), or None."""
     found = None
@@ -380,9 +394,13 @@ def main(argv=None) -> int:
     task = task_of(cfg)
     agent = make_agent(cfg, ckpt)
     torch.set_num_threads(os.cpu_count() or 1)  # as ppo_stabilize.py's default --torch-threads
-    env = env_for(cfg, cfg["eval_bank_size"], args.sim_threads)  # as train()'s eval_env (a warp run's: on Warp's CPU)
+    names = condition_names(task)
+    every_condition = dataclasses.replace(task, reported_conditions=names)  # the same trajectories, C split
+    env = env_for(cfg, cfg["eval_bank_size"], args.sim_threads, task=every_condition)  # as train()'s eval_env
     metrics = evaluate(agent, env, eval_bank(task, cfg["eval_bank_size"]), torch.device("cpu"), cfg["action_clip"])
     env.close()
+    conditions = {name: metrics[name] for name in names}
+    metrics = {k: v for k, v in metrics.items() if k not in names or k in task.reported_conditions}
     metrics.update(iteration=ckpt["iteration"], env_steps=ckpt["env_steps"], wall_s=ckpt["wall_s"])
     print(
         f"{run_name} iteration {ckpt['iteration']} ({os.path.relpath(ckpt['path'], run_dir)}), deterministic policy "
@@ -390,6 +408,7 @@ def main(argv=None) -> int:
         f"dwell {metrics['dwell']:.2f} s, occupancy {metrics['occupancy']:.3f}"
     )
     print("eval: " + json.dumps(metrics))
+    print("conditions: " + json.dumps(conditions))
     recorded = recorded_evaluation(run_dir, ckpt["iteration"])
     if recorded is None:
         print(f"eval.jsonl: no line for iteration {ckpt['iteration']}")

@@ -953,10 +953,13 @@ def eval_bank(task: Task, size: int, seed: int = EVAL_BANK_SEED):
     return task.sample_initial(np.random.default_rng(seed), size)
 
 
-def env_for(cfg: dict, num_envs: int, sim_threads: Optional[int] = None, seed: int = 0, device="cpu", sim=None):
+def env_for(
+    cfg: dict, num_envs: int, sim_threads: Optional[int] = None, seed: int = 0, device="cpu", sim=None, task=None
+):
     """The environment of a resolved config (task, observation, reward, discount), with num_envs copies, on the
-    config's physics backend (or `sim`): a StabilizeVecEnv, or a ppo_stabilize_warp.WarpVecEnv on `device`."""
-    task, sim = task_of(cfg), sim or cfg.get("sim", "mujoco")
+    config's physics backend (or `sim`): a StabilizeVecEnv, or a ppo_stabilize_warp.WarpVecEnv on `device`.
+    task: the config's row (task_of(cfg)) unless given (play.py: the row with every condition reported)."""
+    task, sim = task or task_of(cfg), sim or cfg.get("sim", "mujoco")
     common = dict(seed=seed, gamma=cfg["gamma"])
     if sim == "warp":
         import ppo_stabilize_warp

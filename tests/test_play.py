@@ -49,10 +49,14 @@ def folder_digest(folder):
     return digest
 
 
-def printed_eval(stdout):
-    lines = [line for line in stdout.splitlines() if line.startswith("eval: ")]
+def printed_line(stdout, prefix):
+    lines = [line for line in stdout.splitlines() if line.startswith(prefix)]
     assert len(lines) == 1, stdout
-    return json.loads(lines[0][len("eval: ") :])
+    return json.loads(lines[0][len(prefix) :])
+
+
+def printed_eval(stdout):
+    return printed_line(stdout, "eval: ")
 
 
 def recorded(run_dir, iteration):
@@ -79,8 +83,31 @@ def test_replay_reproduces_eval_jsonl_without_video(tiny_run, tmp_path):
     assert metrics["iteration"] == 1
     assert metrics == recorded(tiny_run, 1)
     assert "eval.jsonl, iteration 1: identical" in proc.stdout
+    # Table 4's conditions of the same trajectories: each holds at least as often as C, their conjunction
+    conditions = printed_line(proc.stdout, "conditions: ")
+    assert list(conditions) == ["angles", "speeds"]
+    assert all(metrics["occupancy"] <= share <= 1.0 for share in conditions.values())
     assert folder_digest(tiny_run) == before
     assert os.listdir(tmp_path) == []
+
+
+def test_condition_names_are_the_keys_of_every_tasks_conditions():
+    expected = dict(
+        acrobot=("angles", "speeds"),
+        pendubot=("angles", "speeds"),
+        cartpole=("angles", "speeds"),
+        double_cartpole=("angles", "speeds"),
+        quadcopter=("position", "speed", "spin", "tilt"),
+        franka=("P_pR", "P_v"),
+        humanoid=("position", "speed", "spin"),
+    )
+    for name, task in ps.TASKS.items():
+        qpos, qvel, goal = ps.eval_bank(task, 2)
+        env = ps.StabilizeVecEnv(task, 2, sim_threads=1)
+        env.reset_to(qpos, qvel, goal)
+        s = env.physics_state()
+        assert play.condition_names(task) == tuple(task.conditions(s, task.features(s))) == expected[name], name
+        env.close()
 
 
 def test_replay_writes_video_of_documented_length(tiny_run, tmp_path):
