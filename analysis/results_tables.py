@@ -1110,7 +1110,8 @@ VERDICTS = (
         "results/beta/fig2_beta.png",
     ),
     Claim(
-        "... Acrobot, double cart pendulum, longer budget (`--preset cpu-long`: 3·10⁸ steps or the stopping rule)",
+        "... Acrobot, double cart pendulum, longer budget (`--preset cpu-long`: 3·10⁸ steps or the stopping rule, "
+        "unless continued further: each run's steps in the long-runs table)",
         long_assessment(long_beta0_verdict, long_beta0_numbers, long_beta0_short),
         "results/long/double_cartpole.png",
     ),
