@@ -396,7 +396,8 @@ def main(argv=None) -> int:
     torch.set_num_threads(os.cpu_count() or 1)  # as ppo_stabilize.py's default --torch-threads
     names = condition_names(task)
     every_condition = dataclasses.replace(task, reported_conditions=names)  # the same trajectories, C split
-    env = env_for(cfg, cfg["eval_bank_size"], args.sim_threads, task=every_condition)  # as train()'s eval_env
+    # as train()'s eval_env (a warp run's: on Warp's CPU)
+    env = env_for(cfg, cfg["eval_bank_size"], args.sim_threads, task=every_condition)
     metrics = evaluate(agent, env, eval_bank(task, cfg["eval_bank_size"]), torch.device("cpu"), cfg["action_clip"])
     env.close()
     conditions = {name: metrics[name] for name in names}
