@@ -57,9 +57,9 @@ from ppo_stabilize import (  # noqa: E402
     evaluate,
     load_checkpoint,
     task_of,
+    zero_state,
 )
 from stabilize_utils import ASSETS  # noqa: E402
-from stabilize_utils.arrays import PhysState  # noqa: E402
 from stabilize_utils.cli import ConfigError, parse_cli, unwritable_reason  # noqa: E402
 from stabilize_utils.run_folder import latest_checkpoint  # noqa: E402
 
@@ -312,10 +312,8 @@ def make_agent(cfg: dict, ckpt: dict) -> Agent:
 
 def condition_names(task: Task) -> Tuple[str, ...]:
     """The names of Table 4's conditions of a task (the keys of task.conditions), read off one all-zero state."""
-    model = mujoco.MjModel.from_xml_path(os.path.join(ASSETS, task.xml))
-    shapes = (model.nq, model.nv, model.nsensordata, task.goal_dim)
+    s = zero_state(task)
     with np.errstate(all="ignore"):  # a zero quaternion: only the names are used
-        s = PhysState(*(np.zeros((1, n)) for n in shapes))
         return tuple(task.conditions(s, task.features(s)))
 
 

@@ -1359,13 +1359,16 @@ def load_checkpoint(path: str, cfg: dict, flag: str = "--resume") -> dict:
     return checkpoints.load_checkpoint(path, cfg, observation_dim(cfg), flag)
 
 
+def zero_state(task: Task) -> PhysState:
+    """One all-zero physics state of a task's model: for what depends only on shapes (observation size, the names
+    of Table 4's conditions)."""
+    model = mujoco.MjModel.from_xml_path(os.path.join(ASSETS, task.xml))
+    return PhysState(*(np.zeros((1, n)) for n in (model.nq, model.nv, model.nsensordata, task.goal_dim)))
+
+
 def observation_dim(cfg: dict) -> int:
     task = task_of(cfg)
-    model = mujoco.MjModel.from_xml_path(os.path.join(ASSETS, task.xml))
-    s = PhysState(
-        np.zeros((1, model.nq)), np.zeros((1, model.nv)), np.zeros((1, model.nsensordata)), np.zeros((1, task.goal_dim))
-    )
-    return task.observe(s, cfg["obs"] == "full").shape[1]
+    return task.observe(zero_state(task), cfg["obs"] == "full").shape[1]
 
 
 def prepare_run(args: Args, cfg: dict):
