@@ -1006,7 +1006,7 @@ def trajectory_optimization(rec) -> Assessment:
         "NLP dwell, best of guesses: " + "; ".join(key) + f" ({paper})",
         "NLP dwell, best of guesses: " + "; ".join(key) + f" ({paper})",
         "; ".join(f"{t} {n} of {config['bank_size']} starts" for t, n in n_starts.items())
-        + f" ({len(records)} of {planned} solves)",
+        + f" ({len(records)} of {planned} solves run, {sum(map(to_ipopt.is_valid, records))} valid)",
     )
 
 
@@ -1276,9 +1276,9 @@ def findings(rec: Records) -> str:
             if word == "no":
                 nots.append(f"{who} (also not with a longer budget)")
             else:
-                partly = f", and holds it in {'most' if most_held else 'some'} seeds"
-                held = {"yes": ", and holds it", "partly": partly}.get(word, ", without holding it")
-                later.append(f"{who} only reaches the set with a longer budget{held}")
+                partly = f", and holds the set in {'most' if most_held else 'some'} seeds"
+                held = {"yes": ", and holds the set", "partly": partly}.get(word, ", without holding the set")
+                later.append(f"{who} meets the rule only with a longer budget{held}")
     text = f"r0 alone stabilizes {listing(most)} in most seeds" + (f", {listing(some)} in some" if some else "")
     text += (f", but not {listing(nots, 'or')}" if nots else "") + "".join(f"; {x}" for x in later)
     onsets = {t: penalty_onset(rec, t)[2] for row in PENALTY_TASKS for t in row}  # the verdict table's tasks
@@ -1304,9 +1304,14 @@ def findings(rec: Records) -> str:
         "in every seed" if every else " and ".join(f"in {k} of {n}" for k, n in full) + " seeds"
     )
     text += " at β = 0 and 10⁻³, the paper's values"
+    long_share = [  # the longer budgets: each run's last evaluated env steps over the paper's samples
+        r["evals"][-1]["env_steps"] / samples_of(r["cfg"]["task"], "paper")
+        for r in long_runs_of(rec, lambda c: True)
+        if r["evals"]
+    ]
     return (
-        f"**What was found**, at {100 * min(share):.1f}-{100 * max(share):.1f} % of the paper's samples (the verdict "
-        f"table below says by how many seeds): {text}.\n"
+        f"**What was found**, at {100 * min(share):.1f}-{100 * max(share):.1f} % of the paper's samples (the longer "
+        f"budgets up to {100 * max(long_share):.0f} %; the verdict table below says by how many seeds): {text}.\n"
     )
 
 
