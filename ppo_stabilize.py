@@ -40,11 +40,14 @@ from stabilize_utils.arrays import (
     matrix_to_quat,
     namespace,
     quat_to_matrix,
+    to_numpy,
     zeros_like,
 )
 from stabilize_utils.checkpoints import LoopState, checkpoint_state, start_or_resume
-from stabilize_utils.cli import ConfigError, check_choices, check_ranges, parse_cli, torch_device
+from stabilize_utils.cli import ConfigError, parse_cli, torch_device
+from stabilize_utils.config_checks import check_arguments, check_config
 from stabilize_utils.numerics import machine_description
+from stabilize_utils.panda import PANDA_DEFAULT, PANDA_LIMITS, PANDA_MAX_SPEED, panda_hand_pose
 from stabilize_utils.run_folder import (
     StopRequest,
     atomic_write_json,
@@ -103,9 +106,8 @@ class Args:
     device: str = "cpu"
     """torch device for networks and rollout storage ('cpu', 'cuda', 'cuda:1'); with --sim warp also the physics'"""
     deterministic: Optional[bool] = None
-    """--sim warp only: 'True' runs MuJoCo Warp's deterministic mode (sorted contacts, canonical constraint rows,
-    order-invariant atomic sums), so that the physics of a GPU run repeats from run to run (docs/ppo_stabilize.md,
-    Warp backend); part of the run's config and name when set"""
+    """--sim warp only: 'True' runs MuJoCo Warp's deterministic mode, so that the physics of a GPU run repeats from
+    run to run (docs/ppo_stabilize.md, Warp backend); part of the run's config and name when set"""
     compile_env: Optional[bool] = None
     """--sim warp only: 'True' runs the step after the physics (observation, reward, success, autoresets) through
     torch.compile (the same numbers to float32 rounding); part of the run's config and name when set"""
@@ -185,7 +187,6 @@ class Args:
 # physics state, written once for both backends through the array API: numpy float64 arrays (--sim mujoco) or
 # torch float32 tensors (--sim warp, ppo_stabilize_warp.py). Tasks with targets (quadcopter, Franka, humanoid) use
 # `goal`; tasks with contacts or position servos only change their MJCF and their row.
-# ----------------------------------------------------------------------------------------------------------------
 
 
 def e_c(theta: Array) -> Array:
@@ -203,9 +204,6 @@ class Task:
     name: str
     xml: str  # file in assets/
     control_hz: float  # policy rate; the MJCF timestep sets the number of physics substeps
-    episode_steps: int  # control steps per episode (time-out)
-    eval_bank_size: int  # paper: 128 (640 for humanoid)
-    goal_dim: int
     # the formulas of a post-step state, batched; `features` is what the other three share (the hand pose, the torso
     # frame, ...), computed once per step and passed to them
     features: Callable[[PhysState], Any]
@@ -214,9 +212,12 @@ class Task:
     conditions: Callable[[PhysState, Any], Dict[str, Array]]  # Table 4's conditions; C_{i,t} is their conjunction
     # (rng, n) -> (qpos, qvel, goal); rng: a numpy Generator (float64 arrays) or a TorchGenerator (its tensors)
     sample_initial: Callable[[Any, int], Tuple[Array, Array, Array]]
-    terminated: Optional[Callable[[PhysState], Array]]  # None: no termination (time-outs only)
-    speed_limit: Optional[np.ndarray]  # per-dof |qvel| clamp after each control step (PhysX-style max joint velocity)
     cpu_preset: Dict[str, object]  # per-task overrides of CPU_PRESET
+    episode_steps: int = 600  # control steps per episode (time-out)
+    eval_bank_size: int = 128  # the paper's (640 for the humanoid)
+    goal_dim: int = 0  # size of the per-episode target (`goal`)
+    terminated: Optional[Callable[[PhysState], Array]] = None  # None: no termination (time-outs only)
+    speed_limit: Optional[np.ndarray] = None  # per-dof |qvel| clamp after each control step (PhysX-style max speed)
     reported_conditions: Tuple[str, ...] = ()  # conditions whose occupancies evaluation reports (Fig. 6: P_pR, P_v)
     observation_uses_features: bool = True  # False: observation ignores them (Franka), and observe() skips them
     # reward of a terminating step per unit of 1 / (1 - gamma): the step's reward is replaced by
@@ -277,18 +278,7 @@ def planar_conditions(angles: Array, qvel: Array) -> Tuple[Array, Array]:
     return xp.abs(wrap_angle(angles)) < 0.15, xp.abs(qvel) < 0.5
 
 
-def planar_task(
-    name,
-    xml,
-    n_links,
-    cart,
-    r0_offset,
-    cpu_preset,
-    init_noise=0.2,
-    cart_noise=0.5,
-    hinge_speed_limit=20.0,
-    cart_speed_limit=10.0,
-) -> Task:
+def planar_task(name: str, xml: str, n_links: int, cart: bool, r0_offset: float, cpu_preset) -> Task:
     """The four planar swing-ups. qpos = [cart x]? + [theta1, theta2 (relative)]?; 0 is upright, pi hangs down.
     Joint speeds are clamped (20 rad/s, 10 m/s): with no damping, pumping would otherwise spin the links up without
     bound (hundreds of rad/s within an episode). The clamp is far outside the success set (0.5 rad/s), so it adds no
@@ -317,30 +307,26 @@ def planar_task(
         return {"angles": xp.all(angles_ok, axis=1), "speeds": xp.all(speeds_ok, axis=1)}
 
     def sample_initial(rng, n: int):
-        # swing-up starts: near hanging down (theta1 = pi), randomized angles and velocities
+        # swing-up starts: near hanging down (theta1 = pi), angles and velocities ~ U(-0.2, 0.2), cart x ~ U(-0.5, 0.5)
         nq = n_links + first_hinge
-        qpos = rng.uniform(-init_noise, init_noise, size=(n, nq))
+        qpos = rng.uniform(-0.2, 0.2, size=(n, nq))
         qpos[:, first_hinge] += math.pi
         if cart:
-            qpos[:, 0] = rng.uniform(-cart_noise, cart_noise, size=n)
-        qvel = rng.uniform(-init_noise, init_noise, size=(n, nq))
+            qpos[:, 0] = rng.uniform(-0.5, 0.5, size=n)
+        qvel = rng.uniform(-0.2, 0.2, size=(n, nq))
         return qpos, qvel, zeros_like(qpos, (n, 0))
 
     return Task(
         name=name,
         xml=xml,
         control_hz=60.0,
-        episode_steps=600,
-        eval_bank_size=128,
-        goal_dim=0,
         features=features,
         observation=observation,
         reward=reward,
         conditions=conditions,
         sample_initial=sample_initial,
-        terminated=None,
         cpu_preset=cpu_preset,
-        speed_limit=np.array([cart_speed_limit] * cart + [hinge_speed_limit] * n_links),
+        speed_limit=np.array([10.0] * cart + [20.0] * n_links),  # m/s, rad/s
         hinge_dofs=tuple(range(first_hinge, first_hinge + n_links)),
         observation_uses_features=False,
         cart_dof=0 if cart else None,
@@ -402,15 +388,12 @@ def quadcopter_task(cpu_preset) -> Task:
         name="quadcopter",
         xml="quadcopter.xml",
         control_hz=50.0,
-        episode_steps=600,
-        eval_bank_size=128,
         goal_dim=3,
         features=body_frame,
         observation=observation,
         reward=reward,
         conditions=conditions,
         sample_initial=sample_initial,
-        terminated=None,
         cpu_preset=cpu_preset,
         # PhysX-style velocity limits (10 m/s, 40 rad/s per component): the 0.01 N m moments give 400 rad/s^2,
         # so random actions would otherwise spin the body up until the integrator fails
@@ -418,70 +401,9 @@ def quadcopter_task(cpu_preset) -> Task:
     )
 
 
-# Panda forward kinematics: modified DH (Craig), T_i = RotX(alpha_{i-1}) TransX(a_{i-1}) RotZ(theta_i) TransZ(d_i),
-# rows (a_{i-1}, d_i, alpha_{i-1}) for joints 1-7 (Franka's modified-DH table, docs/tasks.md); then the flange
-# (d = 0.107) and the hand, which is yawed -45 degrees about the flange z (menagerie's panda_hand frame, Isaac
-# Lab's end-effector body).
-PANDA_DH = np.array(
-    [
-        [0.0, 0.333, 0.0],
-        [0.0, 0.0, -np.pi / 2],
-        [0.0, 0.316, np.pi / 2],
-        [0.0825, 0.0, np.pi / 2],
-        [-0.0825, 0.384, -np.pi / 2],
-        [0.0, 0.0, np.pi / 2],
-        [0.088, 0.0, np.pi / 2],
-    ]
-)
-PANDA_FLANGE, PANDA_HAND_YAW = 0.107, -np.pi / 4
-PANDA_DEFAULT = np.array([0.0, -0.569, 0.0, -2.810, 0.0, 3.037, 0.741])  # Isaac Lab FRANKA_PANDA_CFG
-PANDA_LIMITS = np.array(
-    [
-        [-2.8973, 2.8973],
-        [-1.7628, 1.7628],
-        [-2.8973, 2.8973],
-        [-3.0718, -0.0698],
-        [-2.8973, 2.8973],
-        [-0.0175, 3.7525],
-        [-2.8973, 2.8973],
-    ]
-)
-PANDA_MAX_SPEED = np.array([2.175] * 4 + [2.61] * 3)  # rad/s, franka_ros (Isaac Lab 2.x velocity limits)
-
-
-PANDA_ROT_X = [  # RotX(alpha_{i-1}) of each DH row
-    np.array([[1, 0, 0], [0, np.cos(alpha), -np.sin(alpha)], [0, np.sin(alpha), np.cos(alpha)]])
-    for alpha in PANDA_DH[:, 2]
-]
-PANDA_HAND_ROT = np.array(  # RotZ(PANDA_HAND_YAW)
-    [
-        [np.cos(PANDA_HAND_YAW), -np.sin(PANDA_HAND_YAW), 0.0],
-        [np.sin(PANDA_HAND_YAW), np.cos(PANDA_HAND_YAW), 0.0],
-        [0.0, 0.0, 1.0],
-    ]
-)
-
-
-def panda_hand_pose(q: Array) -> Tuple[Array, Array]:
-    """Hand position (N, 3) and rotation (N, 3, 3) in the base frame, for joint angles q (N, 7)."""
-    xp, n = namespace(q), q.shape[0]
-    rot, pos = xp.tile(constant_like(q, np.eye(3)[None]), (n, 1, 1)), zeros_like(q, (n, 3))
-    rot_z = zeros_like(q, (n, 3, 3))  # RotZ(theta_i), filled in place per joint (fewer ops than stacking; no autograd)
-    rot_z[:, 2, 2] = 1.0
-    for i, (a, d, _) in enumerate(PANDA_DH.tolist()):
-        theta = q[:, i]
-        ct, st = xp.cos(theta), xp.sin(theta)
-        rot_z[:, 0, 0], rot_z[:, 0, 1], rot_z[:, 1, 0], rot_z[:, 1, 1] = ct, -st, st, ct
-        pos = pos + rot @ constant_like(q, [a, 0.0, 0.0])  # TransX(a) after the previous frame
-        rot = rot @ constant_like(q, PANDA_ROT_X[i]) @ rot_z
-        pos = pos + rot[:, :, 2] * d  # TransZ(d)
-    pos = pos + rot[:, :, 2] * PANDA_FLANGE
-    return pos, rot @ constant_like(q, PANDA_HAND_ROT)
-
-
 def franka_task(target: str, cpu_preset) -> Task:
     """Isaac-Reach-Franka-v0 on MuJoCo (assets/franka.xml), as the paper's Full / Partial variants (Fig. 6).
-    A target posture q* is sampled in the joint limits; its hand pose by forward kinematics is the target pose, so
+    A target posture q* is sampled in the joint limits; its hand pose (stabilize_utils.panda) is the target pose, so
     both variants share targets and observation [q, qdot, target position, target quaternion, q*]; they differ
     only in r0: 'full' penalizes the joint error e_q, 'partial' the hand orientation error d_R.
     goal = [q* (7), target position (3), target quaternion (4)]."""
@@ -528,15 +450,12 @@ def franka_task(target: str, cpu_preset) -> Task:
         name="franka",
         xml="franka.xml",
         control_hz=30.0,
-        episode_steps=600,
-        eval_bank_size=128,
         goal_dim=14,
         features=hand_errors,
         observation=observation,
         reward=reward,
         conditions=conditions,
         sample_initial=sample_initial,
-        terminated=None,
         speed_limit=PANDA_MAX_SPEED,
         cpu_preset=cpu_preset,
         reported_conditions=("P_pR", "P_v"),
@@ -621,14 +540,8 @@ def humanoid_task(cpu_preset, paper_preset) -> Task:
         if with_velocity:
             v_body = einsum("nji,nj->ni", rot, s.qvel[:, :3])
             parts += [v_body, HUMANOID_OMEGA_SCALE * s.qvel[:, 3:6]]
-        parts += [
-            -rot[:, 2, :],
-            target_heading_frame,
-            d_xy[:, None],
-            rot[:, 2:3, 2],
-            heading_proj[:, None],
-            joint_scaled,
-        ]
+        parts += [-rot[:, 2, :], target_heading_frame, d_xy[:, None], rot[:, 2:3, 2], heading_proj[:, None]]
+        parts.append(joint_scaled)
         if with_velocity:
             parts.append(HUMANOID_QVEL_SCALE * s.qvel[:, 6:])
         return xp.concat(parts, axis=1)
@@ -684,7 +597,6 @@ def humanoid_task(cpu_preset, paper_preset) -> Task:
         name="humanoid",
         xml="humanoid.xml",
         control_hz=60.0,
-        episode_steps=600,
         eval_bank_size=640,
         goal_dim=2,
         features=features,
@@ -693,7 +605,6 @@ def humanoid_task(cpu_preset, paper_preset) -> Task:
         conditions=conditions,
         sample_initial=sample_initial,
         terminated=fallen,
-        speed_limit=None,
         cpu_preset=cpu_preset,
         fall_reward_rate=-HUMANOID_ALIVE,
         paper_preset=paper_preset,
@@ -757,7 +668,6 @@ def task_of(cfg: dict) -> Task:
 # Batched environment: N MuJoCo copies stepped by mujoco.rollout C threads, gymnasium VectorEnv API
 # (SAME_STEP autoreset, what PPO here uses: a finished env is reset inside step(), its last observation is in
 # info["final_obs"]; NEXT_STEP, for gymnasium's stateful vector wrappers: the step after the last one resets it).
-# ----------------------------------------------------------------------------------------------------------------
 
 
 class StabilizeVecEnv(gym.vector.VectorEnv):
@@ -974,11 +884,6 @@ def env_for(
     )
 
 
-def to_numpy(x) -> np.ndarray:
-    """A numpy array of an env output: itself (C backend) or the tensor copied to the host (warp backend)."""
-    return x.cpu().numpy() if isinstance(x, torch.Tensor) else x
-
-
 def env_actions(env, action: torch.Tensor):
     """Actions as the env takes them: a numpy array (C backend) or the tensor on its device (warp backend)."""
     return action if env.torch_arrays else action.cpu().numpy()
@@ -987,7 +892,6 @@ def env_actions(env, action: torch.Tensor):
 # ----------------------------------------------------------------------------------------------------------------
 # Agent: separate actor and critic MLPs, scalar state-independent std, empirical observation normalization
 # (rsl_rl: Table 5; docs/rsl_rl_semantics.md sections 3-12).
-# ----------------------------------------------------------------------------------------------------------------
 ACTIVATIONS = {"elu": nn.ELU, "lrelu": nn.LeakyReLU, "relu": nn.ReLU, "tanh": nn.Tanh}
 assert tuple(ACTIVATIONS) == get_args(Activation)
 
@@ -1072,7 +976,6 @@ def agent_from_checkpoint(ckpt: dict, cfg: dict) -> Agent:
 
 # ----------------------------------------------------------------------------------------------------------------
 # PPO pieces (docs/rsl_rl_semantics.md sections 13-26; "rsl_rl §N" below is its section N)
-# ----------------------------------------------------------------------------------------------------------------
 # Diagonal-Gaussian formulas, per action dimension: torch.distributions.Normal's log_prob and entropy and its
 # Normal-Normal KL, written out with the same operations in the same order (bit-identical values and gradients,
 # tests/test_identical_metrics.py), without building and validating distribution objects on every rollout step.
@@ -1152,15 +1055,7 @@ def minibatch_losses(agent: Agent, mb: dict, eps: float, value_loss_coef: float,
     )
 
 
-def ppo_update(
-    agent: Agent,
-    optimizer: torch.optim.Optimizer,
-    batch: dict,
-    cfg: dict,
-    lr: float,
-    generator: torch.Generator,
-    losses_of=minibatch_losses,
-):
+def ppo_update(agent: Agent, optimizer, batch: dict, cfg: dict, lr: float, generator, losses_of=minibatch_losses):
     """5 epochs x 4 minibatches over one randperm reused every epoch (rsl_rl §17). losses_of: minibatch_losses, or
     its torch.compile (--compile). Returns (lr, stats)."""
     n = batch["obs"].shape[0]
@@ -1194,7 +1089,6 @@ def ppo_update(
 
 # ----------------------------------------------------------------------------------------------------------------
 # Evaluation (eq. 7): deterministic policy mean, 600 steps on the fixed bank
-# ----------------------------------------------------------------------------------------------------------------
 def success_metrics(inside: np.ndarray, dt: float) -> dict:
     """eq. 7 from C_{i,t} of shape [T, N]: Success Rate = fraction of trajectories that ever enter the set;
     Dwell = dt * mean over trajectories of the longest contiguous run inside; occupancy = fraction of steps inside."""
@@ -1258,48 +1152,18 @@ def evaluate(agent: Agent, env: StabilizeVecEnv, bank, device, action_clip: Opti
 
 # ----------------------------------------------------------------------------------------------------------------
 # Configuration and run folder
-# ----------------------------------------------------------------------------------------------------------------
 RUNTIME_FIELDS = tuple(  # Args fields that are not part of the run's config (where and how it runs, not what)
     "device run_name runs_dir resume progress sim_threads torch_threads capture_video".split()
-)
-SETTING_RANGES = (  # what resolve_config allows: (settings, what is allowed, test of a value; None: unset)
-    ("beta", "a finite number >= 0", lambda v: v >= 0 and math.isfinite(v)),
-    ("velocity_cap", "> 0 (or None for no cap)", lambda v: v is None or v > 0 and math.isfinite(v)),
-    ("seed", "an integer in [0, 2**63)", lambda v: 0 <= v < 2**63),
-    ("speed_limit", "> 0 rad/s (or None for the task's)", lambda v: v is None or v > 0),  # inf: no clamp
-    ("cart_damping", "a finite number >= 0 N s/m", lambda v: v is None or v >= 0 and math.isfinite(v)),
-    ("stop_success", "in (0, 1]", lambda v: v is None or 0 < v <= 1),
-    ("stop_dwell", "a finite number >= 0 s", lambda v: v is None or v >= 0 and math.isfinite(v)),
-    ("num_envs num_steps iterations checkpoint_interval eval_bank_size epochs minibatches", ">= 1", lambda v: v >= 1),
-    ("learning_rate init_std clip_param max_grad_norm", "> 0", lambda v: v > 0),
-    ("gamma", "in (0, 1]", lambda v: 0 < v <= 1),
-    ("gae_lambda", "in [0, 1]", lambda v: 0 <= v <= 1),
-    ("entropy_coef value_loss_coef", ">= 0", lambda v: v >= 0),
-    ("desired_kl", "> 0 (or None for a fixed learning rate)", lambda v: v is None or v > 0),
-    ("action_clip", "> 0 (or None)", lambda v: v is None or v > 0),
 )
 
 
 def resolve_config(args: Args) -> dict:
-    """Validate the arguments and fill every None from the preset. Raises ConfigError with a one-line message."""
+    """The run's config: the arguments, every None filled from the preset (Tables 5-6 or the CPU preset). What is
+    refused, as a one-line ConfigError, is stabilize_utils.config_checks'."""
     choices = dict(task=TASKS, obs=OBS_MODES, preset=PRESETS, activation=ACTIVATIONS, franka_target=FRANKA_TARGETS)
     settings = dataclasses.asdict(args)
-    check_choices(settings, choices, optional=("activation", "franka_target"))
-    if args.run_name in ("", ".", "..") or "/" in (args.run_name or "") or os.sep in (args.run_name or ""):
-        raise ConfigError(
-            f"--run-name {args.run_name!r}: a run name is one folder name under --runs-dir (no '/', not '.' or '..')"
-        )
+    check_arguments(settings, choices, TASKS)
     task = TASKS[args.task]
-    if args.task != "franka" and args.franka_target is not None:
-        raise ConfigError(f"--franka-target {args.franka_target} is only for --task franka, not {args.task}")
-    planar = [t for t, row in TASKS.items() if row.hinge_dofs]
-    with_cart = [t for t, row in TASKS.items() if row.cart_dof is not None]
-    for flag, value, tasks, which in (
-        ("--speed-limit", args.speed_limit, planar, "the planar tasks"),
-        ("--cart-damping", args.cart_damping, with_cart, "the tasks with a cart"),
-    ):
-        if value is not None and args.task not in tasks:
-            raise ConfigError(f"{flag} is only for {which} ({', '.join(tasks)}), not {args.task}")
     preset = {**PAPER_PRESET, **task.paper_preset} if args.preset == "paper" else {**CPU_PRESET, **task.cpu_preset}
     if args.preset == "cpu-long":
         preset.update(LONG_STOP, iterations=None)  # iterations: LONG_BUDGET_STEPS over the resolved batch, below
@@ -1317,29 +1181,12 @@ def resolve_config(args: Args) -> dict:
     for key, value in preset.items():
         if cfg.get(key) is None:
             cfg[key] = value
-    if cfg["iterations"] is None:  # cpu-long: the budget in env steps over the resolved batch (< 1: refused below)
+    if cfg["iterations"] is None:  # cpu-long: the budget in env steps over the resolved batch (< 1 is refused)
         cfg["iterations"] = math.ceil(LONG_BUDGET_STEPS / max(1, cfg["num_envs"] * cfg["num_steps"]))
-    if ("stop_success" in cfg) != ("stop_dwell" in cfg):
-        raise ConfigError("--stop-success and --stop-dwell go together (the rule needs both), or neither")
     if cfg["eval_bank_size"] is None:
         cfg["eval_bank_size"] = task.eval_bank_size
     cfg["hidden"] = list(cfg["hidden"])
-    check_ranges(cfg, SETTING_RANGES)
-    batch = cfg["num_envs"] * cfg["num_steps"]
-    if batch < cfg["minibatches"]:
-        raise ConfigError(f"num_envs * num_steps = {batch} is smaller than --minibatches {cfg['minibatches']}")
-    if batch % cfg["minibatches"]:
-        raise ConfigError(
-            f"num_envs * num_steps = {batch} is not divisible by --minibatches {cfg['minibatches']}; "
-            f"rsl_rl's minibatch size batch // minibatches would silently drop the remainder"
-        )
-    if not cfg["hidden"] or min(cfg["hidden"]) < 1:
-        raise ConfigError(f"--hidden needs one or more positive widths, got {cfg['hidden']}")
-    if task.fall_reward_rate and cfg["gamma"] == 1:
-        raise ConfigError(
-            f"--gamma 1 is not allowed for {args.task}: its fall reward is "
-            f"{task.fall_reward_rate:g} / (1 - gamma); choose gamma < 1"
-        )
+    check_config(cfg, task.fall_reward_rate)
     return cfg
 
 
@@ -1380,7 +1227,6 @@ def prepare_run(args: Args, cfg: dict):
 
 # ----------------------------------------------------------------------------------------------------------------
 # Training
-# ----------------------------------------------------------------------------------------------------------------
 METRIC_FIELDS = (  # metrics.csv's columns
     "iteration env_steps wall_s sps mean_return mean_episode_r0 mean_r0 mean_e_v "
     "policy_loss value_loss entropy kl clip_fraction learning_rate action_std diverged_total"
@@ -1397,14 +1243,7 @@ def rollout_storage(T: int, N: int, obs_dim: int, act_dim: int, device) -> Dict[
 
 
 def collect_rollout(
-    agent: Agent,
-    env: StabilizeVecEnv,
-    obs_t: torch.Tensor,
-    buf: Dict[str, torch.Tensor],
-    episode_sums: np.ndarray,
-    cfg: dict,
-    device,
-    policy=None,
+    agent: Agent, env, obs_t: torch.Tensor, buf: dict, episode_sums: np.ndarray, cfg: dict, device, policy=None
 ):
     """One PPO rollout: num_steps stochastic steps of every env into buf (the normalizer is updated on post-step
     observations), then GAE returns and whole-batch normalized advantages. episode_sums (2, N) holds each env's
@@ -1457,16 +1296,8 @@ def collect_rollout(
     normalized = (advantages - advantages.mean()) / (advantages.std() + 1e-8)  # whole batch (rsl_rl §16)
     batch = {k: v.reshape(T * N, *v.shape[2:]) for k, v in buf.items()}
     batch["returns"], batch["advantages"] = returns.reshape(-1), normalized.reshape(-1)
-    stats = dict(
-        r0_sum=r0_sum,
-        e_v_sum=ev_sum,
-        finished_returns=finished_returns,
-        finished_r0=finished_r0,
-        returns=returns,
-        advantages=advantages,
-        dones=buf["dones"].clone(),
-        last_values=last_values,
-    )
+    stats = dict(r0_sum=r0_sum, e_v_sum=ev_sum, finished_returns=finished_returns, finished_r0=finished_r0)
+    stats.update(returns=returns, advantages=advantages, dones=buf["dones"].clone(), last_values=last_values)
     return obs_t, batch, stats
 
 
@@ -1610,25 +1441,10 @@ def finish_run(args: Args, cfg: dict, run_dir: str, loop: LoopState, wall_s: flo
     if args.capture_video:
         capture_videos(run_dir, log.writer, loop.iteration, loop.best["iteration"])
     log.close()
-    summary = dict(
-        task=cfg["task"],
-        franka_target=cfg.get("franka_target"),
-        beta=cfg["beta"],
-        velocity_cap=cfg["velocity_cap"],
-        obs=cfg["obs"],
-        preset=cfg["preset"],
-        seed=cfg["seed"],
-        iterations=cfg["iterations"],
-        env_steps=loop.env_steps,
-        wall_s=wall_s,
-        final=loop.last_eval,
-        best=loop.best,
-        diverged_total=diverged_total,
-        run_name=os.path.basename(os.path.normpath(run_dir)),
-        machine=machine_description(),
-        device=str(torch.device(args.device)),
-        sim=cfg.get("sim", "mujoco"),
-    )
+    summary = {key: cfg.get(key) for key in "task franka_target beta velocity_cap obs preset seed iterations".split()}
+    summary.update(env_steps=loop.env_steps, wall_s=wall_s, final=loop.last_eval, best=loop.best)
+    summary.update(diverged_total=diverged_total, run_name=os.path.basename(os.path.normpath(run_dir)))
+    summary.update(machine=machine_description(), device=str(torch.device(args.device)), sim=cfg.get("sim", "mujoco"))
     if has_stopping_rule(cfg):  # cpu-long: the iteration it ended at, and whether the stopping rule ended it
         summary.update(last_iteration=loop.iteration, stop_rule_met=stop_rule_met(cfg, loop.evaluations))
     if loop.last_eval is not None:

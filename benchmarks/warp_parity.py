@@ -33,6 +33,7 @@ import numpy as np
 import torch
 
 import ppo_stabilize as ps
+from stabilize_utils.arrays import to_numpy
 
 # free-running horizons: the planar swing-ups are chaotic; random thrust crashes the quadcopter by step ~20, and its
 # tumbling impacts on the floor then amplify float32 rounding (its contact steps are in the one-step figures)
@@ -119,7 +120,7 @@ def state_of(env) -> np.ndarray:
 
 def relative_errors(got, expected) -> np.ndarray:
     """|got - expected| / (1 + |expected|), per world (the largest over the world's components)."""
-    err = np.abs(ps.to_numpy(got) - expected) / (1.0 + np.abs(expected))
+    err = np.abs(to_numpy(got) - expected) / (1.0 + np.abs(expected))
     return err.reshape(len(err), -1).max(axis=1)
 
 
@@ -150,8 +151,8 @@ def one_step_errors(c_env, w_env, steps: int, seed: int = 0) -> dict:
         errors["obs"].append(relative_errors(w_obs, c_obs))
         errors["r0"].append(relative_errors(w_info["r0"], c_info["r0"]))
         errors["e_v"].append(relative_errors(w_info["e_v"], c_info["e_v"]))
-        flips["one_step_success_flips"] += int((ps.to_numpy(w_info["success"]) != c_info["success"]).sum())
-        flips["one_step_terminated_flips"] += int((ps.to_numpy(w_term) != c_term).sum())
+        flips["one_step_success_flips"] += int((to_numpy(w_info["success"]) != c_info["success"]).sum())
+        flips["one_step_terminated_flips"] += int((to_numpy(w_term) != c_term).sum())
     rec = {f"one_step_{key}": float(np.max(values)) for key, values in errors.items()}
     state = np.concatenate(errors["state"])
     rec["one_step_state_q95"] = float(np.quantile(state, 0.95))

@@ -102,3 +102,8 @@ def matrix_to_quat(rot: Array) -> Array:
     norm = xp.sqrt(xp.sum(quat * quat, axis=1, keepdims=True))  # mju_normalize4: only when |norm - 1| > mjMINVAL
     quat = xp.where(xp.abs(norm - 1) > 1e-15, quat * (1 / norm), quat)
     return quat * xp.where(quat[:, :1] < 0, constant_like(quat, -1.0), constant_like(quat, 1.0))
+
+
+def to_numpy(x) -> np.ndarray:
+    """A numpy array of an env output: itself (C backend) or the tensor copied to the host (warp backend)."""
+    return x.cpu().numpy() if isinstance(x, torch.Tensor) else x

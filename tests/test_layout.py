@@ -79,3 +79,13 @@ def test_every_results_folder_is_listed_with_its_command():
     for entry in sorted(os.listdir(os.path.join(ROOT, "results"))):
         if entry != "README.md":
             assert any(fnmatch.fnmatch(entry, pattern) for pattern in listed), f"results/{entry}: not in its README"
+
+
+def test_experiment_script_sizes():
+    """The layout's targets: the experiment in one file of at most 1,500 lines, whose train() is the PPO loop on one
+    screen (at most 60 lines), and a sweep driver of at most 600 lines."""
+    lines = {name: open(os.path.join(ROOT, f"{name}.py")).read().count("\n") for name in ("ppo_stabilize", "sweep")}
+    assert lines["ppo_stabilize"] <= 1500 and lines["sweep"] <= 600, lines
+    tree = ast.parse(open(os.path.join(ROOT, "ppo_stabilize.py")).read())
+    train = next(node for node in tree.body if isinstance(node, ast.FunctionDef) and node.name == "train")
+    assert train.end_lineno - train.lineno + 1 <= 60
