@@ -34,6 +34,7 @@ import torch
 import ppo_stabilize as ps
 from stabilize_utils.arrays import PhysState, matrix_to_quat
 from stabilize_utils.cli import parse_cli, unwritable_reason
+from stabilize_utils.panda import PANDA_DEFAULT, PANDA_LIMITS, panda_hand_pose
 from stabilize_utils.run_folder import atomic_write_json, other_settings_reason
 
 
@@ -259,14 +260,14 @@ def surface_slice(cfg: dict, grid: int):
         qvel, goal = np.zeros_like(qpos), np.zeros((len(qpos), 0))
         return PhysState(qpos, qvel, np.zeros((len(qpos), 0)), goal), x, y, ("theta1 (rad)", "theta2 (rad)"), (0, 0)
     if task.name == "franka":
-        q_star = ps.PANDA_DEFAULT
+        q_star = PANDA_DEFAULT
         j, k = 1, 3
-        x = np.linspace(max(q_star[j] - 1, ps.PANDA_LIMITS[j, 0]), min(q_star[j] + 1, ps.PANDA_LIMITS[j, 1]), grid)
-        y = np.linspace(max(q_star[k] - 1, ps.PANDA_LIMITS[k, 0]), min(q_star[k] + 1, ps.PANDA_LIMITS[k, 1]), grid)
+        x = np.linspace(max(q_star[j] - 1, PANDA_LIMITS[j, 0]), min(q_star[j] + 1, PANDA_LIMITS[j, 1]), grid)
+        y = np.linspace(max(q_star[k] - 1, PANDA_LIMITS[k, 0]), min(q_star[k] + 1, PANDA_LIMITS[k, 1]), grid)
         xx, yy = np.meshgrid(x, y)
         qpos = np.tile(q_star, (xx.size, 1))
         qpos[:, j], qpos[:, k] = xx.ravel(), yy.ravel()
-        pos, rot = ps.panda_hand_pose(q_star[None])
+        pos, rot = panda_hand_pose(q_star[None])
         goal = np.tile(np.concatenate([q_star, pos[0], matrix_to_quat(rot)[0]]), (xx.size, 1))
         return (
             PhysState(qpos, np.zeros_like(qpos), np.zeros((xx.size, 0)), goal),
