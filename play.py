@@ -24,8 +24,8 @@ has exactly
 and plays in real time. A trajectory that ends early (a humanoid fall, a divergence) holds its last state. A green
 marker shows the position part of the success set where a task has a target (quadcopter and Franka: a sphere of
 the success radius around the target; humanoid: the 0.35 m disc on the floor).
-The default output is videos/<run name>_it<iteration>.mp4 under the current folder: replaying never writes into the
-run folder (an --out inside it is refused).
+The default output is runs/videos/<run name>_it<iteration>.mp4 under the current folder: replaying never writes into
+the run folder (an --out inside it is refused).
 
 Exit status: 0, 2 on bad input (one line, nothing written), 1 if no OpenGL backend can render (one line).
 ppo_stabilize.py's --capture-video calls record_video() below.
@@ -60,7 +60,7 @@ from ppo_stabilize import (  # noqa: E402
     zero_state,
 )
 from stabilize_utils import ASSETS  # noqa: E402
-from stabilize_utils.cli import ConfigError, parse_cli, unwritable_reason  # noqa: E402
+from stabilize_utils.cli import ConfigError, parse_cli, real_path, unwritable_reason  # noqa: E402
 from stabilize_utils.run_folder import latest_checkpoint  # noqa: E402
 
 CAMERA = "view"  # the camera every assets/*.xml defines for play.py
@@ -83,8 +83,8 @@ class Args:
     height: int = 240
     """frame height in pixels (even)"""
     out: Optional[str] = None
-    """MP4 file to write (None: videos/<run name>_it<iteration>.mp4 under the current folder); never inside the run
-    folder"""
+    """MP4 file to write (None: runs/videos/<run name>_it<iteration>.mp4 under the current folder); never inside the
+    run folder"""
     video: bool = True
     """write the video (--no-video: print the metrics only)"""
     stills: Optional[str] = None
@@ -360,6 +360,7 @@ def check_args(args: Args):
 
 def main(argv=None) -> int:
     args = parse_cli(Args, argv)
+    args = dataclasses.replace(args, run=real_path(args.run), stills=real_path(args.stills))  # one form of each path
     try:
         check_args(args)
         if args.stills is None:
@@ -367,7 +368,7 @@ def main(argv=None) -> int:
             if args.num_starts > cfg["eval_bank_size"]:
                 raise ConfigError(f"--num-starts {args.num_starts}: the run's bank has {cfg['eval_bank_size']} states")
             run_name = os.path.basename(os.path.abspath(run_dir))
-            out = args.out or os.path.join("videos", f"{run_name}_it{ckpt['iteration']}.mp4")
+            out = real_path(args.out or os.path.join("runs", "videos", f"{run_name}_it{ckpt['iteration']}.mp4"))
             if args.video:
                 if inside(out, run_dir):
                     raise ConfigError(f"--out {out}: inside the run folder, which replaying never modifies")

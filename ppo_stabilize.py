@@ -44,10 +44,11 @@ from stabilize_utils.arrays import (
     zeros_like,
 )
 from stabilize_utils.checkpoints import LoopState, checkpoint_state, start_or_resume
-from stabilize_utils.cli import ConfigError, parse_cli, torch_device
+from stabilize_utils.cli import ConfigError, parse_cli, real_path, torch_device
 from stabilize_utils.config_checks import check_arguments, check_config
 from stabilize_utils.numerics import machine_description
 from stabilize_utils.panda import PANDA_DEFAULT, PANDA_LIMITS, PANDA_MAX_SPEED, panda_hand_pose
+from stabilize_utils.provenance import provenance
 from stabilize_utils.run_folder import (
     StopRequest,
     atomic_write_json,
@@ -57,7 +58,15 @@ from stabilize_utils.run_folder import (
     recorded_settings,
 )
 from stabilize_utils.run_log import RunLog
-from stabilize_utils.statistics import RULE_DWELL, RULE_SUCCESS, STOP_WINDOW, is_better_evaluation, median_of_last
+from stabilize_utils.statistics import (
+    RULE_DWELL,
+    RULE_SUCCESS,
+    STOP_WINDOW,
+    is_better_evaluation,
+    median_of_last,
+    meets_rule,
+    run_statistics,
+)
 from stabilize_utils.threads import PhysicsThreads, torch_threads_for
 from stabilize_utils.video import capture_videos
 
@@ -1107,12 +1116,16 @@ def success_metrics(inside: np.ndarray, dt: float) -> dict:
 
 
 @torch.no_grad()
-def evaluate(agent: Agent, env: StabilizeVecEnv, bank, device, action_clip: Optional[float]) -> dict:
+def evaluate(policy, env: StabilizeVecEnv, bank, device, action_clip: Optional[float]) -> dict:
+    """eq. 7 of a deterministic policy on a bank of starts: success rate, dwell, occupancy (and the means of r0 and
+    e_v, Fig. 6's parts of C). policy: an Agent (its policy mean) or any callable from an observation tensor
+    [N, obs_dim] to actions [N, act_dim] (stabilize_envs.score_policy wraps numpy policies)."""
+    policy = getattr(policy, "policy_mean", policy)
     obs, _ = env.reset_to(*bank)
     outputs = []  # per step: the env's outputs that eq. 7 and the means need, in its array type
     with torch_threads_for(env.num_envs):  # a policy step on the bank's rows
         for _ in range(env.task.episode_steps):
-            action = agent.policy_mean(torch.as_tensor(obs, device=device))
+            action = policy(torch.as_tensor(obs, device=device))
             if action_clip is not None:
                 action = action.clamp(-action_clip, action_clip)
             obs, _, terminated, _, info = env.step(env_actions(env, action))
@@ -1316,13 +1329,18 @@ def stop_rule_met(cfg: dict, evaluations: List[dict]) -> bool:
     return median["success_rate"] >= cfg["stop_success"] and median["dwell"] >= cfg["stop_dwell"]
 
 
-def test_bank_evaluation(cfg: dict, run_dir: str, final_iteration: int, sim_threads=None, device="cpu") -> dict:
-    """best_test and final_test: best.pt (selected on the selection bank) and the final checkpoint, each evaluated
-    on the held-out test bank (eq. 7: success rate, dwell, occupancy). Nothing is ever selected on this bank."""
+def test_bank_evaluation(
+    cfg: dict, run_dir: str, final_iteration: int, sim_threads=None, device="cpu", headline_iteration=None
+) -> dict:
+    """best_test, final_test and paper_cadence_best_test: best.pt (selected on the selection bank), the final
+    checkpoint and the headline's (the paper-cadence best, selected on the selection bank), each evaluated on the
+    held-out test bank (eq. 7: success rate, dwell, occupancy). Nothing is ever selected on this bank."""
     ckpt_dir = os.path.join(run_dir, "checkpoints")
     paths = dict(
         best_test=os.path.join(ckpt_dir, "best.pt"), final_test=os.path.join(ckpt_dir, f"model_{final_iteration}.pt")
     )
+    if headline_iteration is not None:
+        paths["paper_cadence_best_test"] = os.path.join(ckpt_dir, f"model_{headline_iteration}.pt")
     bank = eval_bank(task_of(cfg), cfg["eval_bank_size"], TEST_BANK_SEED)
     env = env_for(cfg, cfg["eval_bank_size"], sim_threads, device=device)
     out, done = {}, {}
@@ -1375,7 +1393,7 @@ class IterationTrace(NamedTuple):
     update_s: float  # wall-clock seconds of ppo_update
 
 
-def train(args: Args, cfg: dict, run_dir: str, ckpt: Optional[dict], on_iteration=None) -> dict:
+def train(args: Args, cfg: dict, run_dir: str, ckpt: Optional[dict], on_iteration=None, command=None) -> dict:
     """The PPO loop (rsl_rl's OnPolicyRunner.learn): rollout, update, log; every checkpoint_interval iterations and
     at the last, an evaluation (eq. 7) on the selection bank and a checkpoint. SIGINT / SIGTERM finish the current
     iteration and checkpoint it. Returns the summary (or dict(interrupted=signal, iteration=last finished))."""
@@ -1432,10 +1450,13 @@ def train(args: Args, cfg: dict, run_dir: str, ckpt: Optional[dict], on_iteratio
     if stop.signum is not None:
         log.close()
         return dict(interrupted=stop.signum, iteration=loop.iteration)
-    return finish_run(args, cfg, run_dir, loop, wall_before + time.time() - start_time, env.diverged_total, log)
+    wall_s = wall_before + time.time() - start_time
+    return finish_run(args, cfg, run_dir, loop, wall_s, env.diverged_total, log, command)
 
 
-def finish_run(args: Args, cfg: dict, run_dir: str, loop: LoopState, wall_s: float, diverged_total: int, log) -> dict:
+def finish_run(
+    args: Args, cfg: dict, run_dir: str, loop: LoopState, wall_s: float, diverged_total: int, log, command=None
+) -> dict:
     """The end of a finished run: its videos (--capture-video), then summary.json: the final and the best
     evaluation, and both checkpoints replayed on the held-out test bank."""
     if args.capture_video:
@@ -1447,8 +1468,14 @@ def finish_run(args: Args, cfg: dict, run_dir: str, loop: LoopState, wall_s: flo
     summary.update(machine=machine_description(), device=str(torch.device(args.device)), sim=cfg.get("sim", "mujoco"))
     if has_stopping_rule(cfg):  # cpu-long: the iteration it ended at, and whether the stopping rule ended it
         summary.update(last_iteration=loop.iteration, stop_rule_met=stop_rule_met(cfg, loop.evaluations))
-    if loop.last_eval is not None:
-        summary.update(test_bank_evaluation(cfg, run_dir, loop.last_eval["iteration"], args.sim_threads, args.device))
+    if loop.last_eval is not None:  # the headline: the paper-cadence best, chosen on the selection bank
+        stats = run_statistics(loop.evaluations)
+        summary.update(paper_cadence_best=stats["paper_cadence_best"], last10_median=stats["last10_median"])
+        summary.update(rule_met=meets_rule(stats["paper_cadence_best"]))  # success >= 0.9 and dwell >= 5 s
+        headline = stats["paper_cadence_best"]["iteration"]
+        test = test_bank_evaluation(cfg, run_dir, loop.last_eval["iteration"], args.sim_threads, args.device, headline)
+        summary.update(test)
+    summary.update(provenance=provenance(command))  # commit, dirty tree, command line, numerics signature
     atomic_write_json(summary, os.path.join(run_dir, "summary.json"))
     return summary
 
@@ -1456,6 +1483,7 @@ def finish_run(args: Args, cfg: dict, run_dir: str, loop: LoopState, wall_s: flo
 def main(argv=None, on_iteration=None) -> int:
     """The command line; on_iteration: see train."""
     args = parse_cli(Args, argv)
+    args = dataclasses.replace(args, runs_dir=real_path(args.runs_dir), resume=real_path(args.resume))  # one form
     try:
         if args.resume is not None:
             args = recorded_settings(args, RUNTIME_FIELDS, may_change=("iterations",), as_given=("sim",))
@@ -1480,7 +1508,8 @@ def main(argv=None, on_iteration=None) -> int:
         print(f"run already finished with this config: {run_dir} (summary.json); nothing to do")
         print_summary(finished, run_dir)
         return 0
-    summary = train(args, cfg, run_dir, ckpt, on_iteration)
+    command = ["ppo_stabilize.py", *(sys.argv[1:] if argv is None else argv)]  # the summary's provenance
+    summary = train(args, cfg, run_dir, ckpt, on_iteration, command)
     if "interrupted" in summary:
         name = signal.Signals(summary["interrupted"]).name
         print(

@@ -33,7 +33,7 @@ import torch
 
 import ppo_stabilize as ps
 from stabilize_utils.arrays import PhysState, matrix_to_quat
-from stabilize_utils.cli import parse_cli, unwritable_reason
+from stabilize_utils.cli import ConfigError, committed_record_reason, parse_cli, real_path, unwritable_reason
 from stabilize_utils.panda import PANDA_DEFAULT, PANDA_LIMITS, panda_hand_pose
 from stabilize_utils.run_folder import atomic_write_json, other_settings_reason
 
@@ -71,15 +71,16 @@ class Args:
     """draw the critic surfaces (Fig. 5)"""
     out_dir: str = "runs/probe"
     """output folder (refused when it holds records made with other settings; the committed Table 2 is
-    results/probe, written with --out-dir results/probe)"""
+    results/probe, written with --out-dir results/probe --overwrite)"""
+    overwrite: bool = False
+    """replace the committed records of a folder under results/ (refused without it)"""
     sim_threads: int = 1
     """MuJoCo rollout threads"""
     torch_threads: int = 1
     """torch intra-op threads"""
 
 
-class ProbeError(ValueError):
-    """Bad input (missing files, a checkpoint that does not fit its run): one line, exit status 2."""
+ProbeError = ConfigError  # bad input (missing files, a checkpoint that does not fit its run): one line, exit status 2
 
 
 # ----------------------------------------------------------------------------------------------------------------
@@ -337,7 +338,7 @@ SETTINGS = "settings.json"  # the settings the folder's records were made with (
 
 def settings_of(args: Args) -> dict:
     """What shapes the records (every field but the output folder and the thread counts), as JSON has it."""
-    skip = ("out_dir", "sim_threads", "torch_threads")
+    skip = ("out_dir", "overwrite", "sim_threads", "torch_threads")
     return json.loads(json.dumps({k: v for k, v in dataclasses.asdict(args).items() if k not in skip}))
 
 
@@ -377,6 +378,7 @@ def write_outputs(rows: List[dict], probes: List[dict], out_dir: str):
 
 def main(argv=None) -> int:
     args = parse_cli(Args, argv, description=__doc__.split("\n\n")[0])
+    args = dataclasses.replace(args, out_dir=real_path(args.out_dir))  # one form of the folder
     torch.set_num_threads(args.torch_threads)
     try:
         if args.checkpoints < 1 or args.grid < 2 or (args.num_envs is not None and args.num_envs < 1):
@@ -390,8 +392,11 @@ def main(argv=None) -> int:
             raise ProbeError(
                 f"--out-dir {args.out_dir}: {problem}; give a writable directory, or one that can be created"
             )
-        problem = other_settings_reason(args.out_dir, RECORDS, settings_of(args), recorded_settings(args.out_dir))
+        problem = committed_record_reason(args.out_dir, RECORDS, args.overwrite)
         if problem:
+            raise ProbeError(f"--out-dir {args.out_dir}: {problem} (nothing was written)")
+        problem = other_settings_reason(args.out_dir, RECORDS, settings_of(args), recorded_settings(args.out_dir))
+        if problem and not args.overwrite:  # --overwrite replaces the folder's records, whatever made them
             raise ProbeError(f"--out-dir {args.out_dir}: {problem}; give another --out-dir (nothing was written)")
         if args.table2:
             found, missing = table2_runs(args)

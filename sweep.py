@@ -9,18 +9,20 @@
 #   python sweep.py beta --tasks cartpole pendubot --seeds 0 1 2      # a private Ray instance on this machine
 #   python sweep.py beta --iterations 100 --dry-run                   # what would run, and what is finished
 #   python sweep.py cap --backend ray --address head-node:6379        # the same grid on a Ray cluster
-#   python analysis/grid_tables.py report beta                        # the figures and tables from the records
+#   python analysis/grid_tables.py report beta --results-dir runs/records  # the figures and tables of its records
 #
 # Every grid point is `python ppo_stabilize.py <flags> --sim-threads k --torch-threads k --no-progress`, the command
 # a user runs, so a point is finished when ppo_stabilize.py would say so (same resolved config -> same run folder
 # runs/<name>/ with its summary.json). Running the same grid command again skips finished points and resumes
-# interrupted ones from their checkpoints. Each finished point leaves a small record to commit:
-# results/<experiment>/<run name>/{summary.json, config.json, curves.csv}; analysis/grid_tables.py reads only those.
+# interrupted ones from their checkpoints. Each finished point leaves a small record, <results-dir>/<experiment>/<run
+# name>/{summary.json, config.json, curves.csv} (default runs/records; the committed ones: --results-dir results);
+# analysis/grid_tables.py reads only those.
 # Each run is a Ray task (--threads-per-run CPUs, --gpus-per-run GPUs); Ray schedules them and starts a crashed one
 # again (--retries). Layout: Args -> grid table -> grid expansion and checks -> one run -> Ray -> records -> grid loop.
 import contextlib
 import csv
 import dataclasses
+import glob
 import json
 import logging
 import os
@@ -35,12 +37,13 @@ import time
 from dataclasses import dataclass
 from typing import Annotated, Dict, List, Literal, Optional, Tuple, Union, get_args
 
+import numpy as np
 import torch
 import tyro
 from tqdm import tqdm
 
 import ppo_stabilize
-from stabilize_utils.cli import ConfigError, parse_cli, unwritable_reason
+from stabilize_utils.cli import ConfigError, parse_cli, real_path, unwritable_reason
 
 ROOT = os.path.dirname(os.path.abspath(__file__))
 Backend = Literal["local", "ray"]
@@ -87,7 +90,8 @@ class GridArgs:
     runs_dir: str = "runs"
     """run folders (checkpoints, logs; not committed); relative: from the current folder (ray: the repository's)"""
     results_dir: Optional[str] = None
-    """records: <results-dir>/<experiment>/<run>/ (None: results/; <runs-dir>/records/ if an override or --compile)"""
+    """records: <results-dir>/<experiment>/<run>/ (None: <runs-dir>/records; the committed grids: --results-dir
+    results)"""
     dry_run: bool = False
     """list the grid points, which are finished and the commands of the others; run and write nothing"""
     progress: bool = True
@@ -95,9 +99,8 @@ class GridArgs:
     script: str = "ppo_stabilize.py"
     """expert/testing: the training script of each point (ppo_stabilize.py's flags; tests use a stand-in that fails)"""
 
-    def __post_init__(self):  # a budget override is a trial: its records go beside its runs, not into results/
-        trial = any(getattr(self, f) is not None for f in BUDGET_FIELDS)
-        self.results_dir = self.results_dir or (os.path.join(self.runs_dir, "records") if trial else "results")
+    def __post_init__(self):  # records go beside the runs unless --results-dir names the committed ones
+        self.results_dir = self.results_dir or os.path.join(self.runs_dir, "records")
 
 
 @dataclass
@@ -480,6 +483,25 @@ def record_failure(point: Point, args: GridArgs, result: dict):
         f.write(json.dumps(dict(line, error=result.get("error", ""))) + "\n")
 
 
+def estimated_core_hours(points: List[Point], threads_per_run: int) -> Tuple[float, List[str]]:
+    """Core-hours the points would take: per point, the median wall_s of the committed records (results/) of its
+    task and preset at the same iteration budget, times its threads; and the labels of points with no such record."""
+    walls: Dict[Tuple[str, str, int], List[float]] = {}
+    for path in glob.glob(os.path.join(ROOT, "results", "*", "*", "summary.json")):
+        with contextlib.suppress(OSError, ValueError, KeyError, TypeError):
+            with open(path) as f:
+                summary = json.load(f)
+            walls.setdefault((summary["task"], summary["preset"], summary["iterations"]), []).append(summary["wall_s"])
+    hours, unknown = 0.0, []
+    for p in points:
+        recorded = walls.get((p.task, p.cfg["preset"], p.cfg["iterations"]))
+        if recorded:
+            hours += float(np.median(recorded)) * threads_per_run / 3600
+        else:
+            unknown.append(p.label())
+    return hours, unknown
+
+
 # The grid loop: skip finished points, submit the others as Ray tasks (at most --jobs at once), write each record as
 # its run finishes, stop cleanly on Ctrl-C / SIGTERM keeping every finished record.
 def run_grid(experiment: str, args: GridArgs) -> int:
@@ -502,6 +524,11 @@ def run_grid(experiment: str, args: GridArgs) -> int:
             print(f"  {'to run  ' if status[p.name][0] is None else 'finished'} {p.label():45s} {p.name}")
         for p in todo:
             print("  " + shlex.join(["python", args.script, *p.argv, *runtime_flags(args)]))
+        hours, unknown = estimated_core_hours(todo, args.threads_per_run)
+        print(
+            f"estimate: {hours:.1f} core-hours for the {len(todo) - len(unknown)} run(s) to run whose task and preset "
+            "have committed records (their median wall_s)" + f"; no estimate for {', '.join(unknown)}" * bool(unknown)
+        )
         return 0
     ray, started_here = connect_ray(args) if todo else (None, False)  # joins (or fails, one line) before any write
     for p in earlier:
@@ -581,14 +608,14 @@ def run_grid(experiment: str, args: GridArgs) -> int:
         print("run the same command again to continue the grid")
     if interrupted or failed:
         return 130 if interrupted else 1
-    print(f"next: python analysis/grid_tables.py report {experiment}")
+    print(f"next: python analysis/grid_tables.py report {experiment} --results-dir {shlex.quote(args.results_dir)}")
     return 0
 
 
 def main(argv=None) -> int:
     args = parse_cli(Cli, argv)
-    args.results_dir = os.path.abspath(args.results_dir)  # folder flags: from the current folder, as ppo_stabilize's
-    args.runs_dir = os.path.abspath(args.runs_dir) if args.backend == "local" else args.runs_dir  # ray: on the nodes
+    args.results_dir = real_path(args.results_dir)  # folder flags: from the current folder, as ppo_stabilize's
+    args.runs_dir = real_path(args.runs_dir) if args.backend == "local" else args.runs_dir  # ray: on the nodes
     try:
         return run_grid(EXPERIMENT_OF[type(args)], args)
     except SweepError as exc:

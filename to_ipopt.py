@@ -7,7 +7,7 @@ Appendix B: without the velocity term the objective Hessian H_f is singular; the
 dynamics nullspace (and ker(H_f) ∩ ker(J)) tells whether that singularity survives the constraints.
 
     python to_ipopt.py --jobs 2                          # both plants x 10 betas x 8 starts x 4 guesses, 2 processes
-    python to_ipopt.py --tasks acrobot --betas 0 1 --bank-size 2 --inits hold swing --out-dir results/to_ipopt_small
+    python to_ipopt.py --tasks acrobot --betas 0 1 --bank-size 2 --inits hold swing --out-dir runs/to_ipopt_small
 
 Design (what the NLP is, exactly):
 - Plant: the same MJCF as ppo_stabilize.py (assets/acrobot.xml, assets/pendubot.xml). Masses, lengths, centres of
@@ -46,7 +46,7 @@ import shutil
 import sys
 import tempfile
 import time
-from dataclasses import asdict, dataclass
+from dataclasses import asdict, dataclass, replace
 from typing import Dict, List, Literal, Optional, Tuple, get_args
 
 import casadi as ca
@@ -56,7 +56,7 @@ import numpy as np
 import ppo_stabilize as ps
 from stabilize_utils import ASSETS
 from stabilize_utils.arrays import PhysState
-from stabilize_utils.cli import parse_cli, unwritable_reason
+from stabilize_utils.cli import ConfigError, committed_record_reason, parse_cli, real_path, unwritable_reason
 
 Plant = Literal["acrobot", "pendubot"]  # the keys of TASK_XML
 Init = Literal["hold", "swing", "warm-up", "warm-down"]
@@ -95,8 +95,11 @@ class Args:
     compiler)"""
     jobs: int = 1
     """worker processes, each solving one (plant, start) at a time; records do not depend on it"""
-    out_dir: str = "results/to_ipopt"
-    """output folder; a rerun with the same config resumes, another config is refused"""
+    out_dir: str = "runs/to_ipopt"
+    """output folder; a rerun with the same config resumes, another config is refused (the committed records:
+    --out-dir results/to_ipopt --overwrite)"""
+    overwrite: bool = False
+    """write into a folder under results/ that holds committed records (refused without it)"""
     progress: bool = True
     """show a progress bar over the solves"""
     report_only: bool = False
@@ -108,10 +111,6 @@ class Args:
 TASK_XML = {task: ps.TASKS[task].xml for task in get_args(Plant)}
 CONTROL_HZ = ps.TASKS["acrobot"].control_hz  # Table 1: 60 Hz, both plants
 assert all(ps.TASKS[task].control_hz == CONTROL_HZ for task in TASK_XML)
-
-
-class ConfigError(ValueError):
-    """Bad command-line input: printed as one line, exit status 2."""
 
 
 # ----------------------------------------------------------------------------------------------------------------
@@ -483,12 +482,15 @@ def validate(args: Args):
     problem = unwritable_reason(args.out_dir)
     if problem:
         raise ConfigError(f"--out-dir {args.out_dir}: {problem}")
+    problem = committed_record_reason(args.out_dir, ("config.json", "records.jsonl", "summary.json"), args.overwrite)
+    if problem:
+        raise ConfigError(f"--out-dir {args.out_dir}: {problem} (nothing was written)")
 
 
 def sweep_config(args: Args) -> dict:
     """Everything that determines the records (the output folder, jobs and progress bar do not)."""
     cfg = asdict(args)
-    for runtime in ("out_dir", "progress", "jobs", "report_only"):
+    for runtime in ("out_dir", "overwrite", "progress", "jobs", "report_only"):
         cfg.pop(runtime)
     cfg["tasks"], cfg["betas"], cfg["inits"] = list(cfg["tasks"]), list(cfg["betas"]), list(cfg["inits"])
     return cfg
@@ -916,6 +918,7 @@ def plot_dwell(summary: Dict[str, List[dict]], path: str):
 
 def main(argv=None) -> int:
     args = parse_cli(Args, argv, description=__doc__.split("\n\n")[0])
+    args = replace(args, out_dir=real_path(args.out_dir))  # one form of the folder, for every check and write
     try:
         validate(args)
         records = open_out_dir(args)

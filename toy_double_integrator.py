@@ -15,14 +15,14 @@ import math
 import os
 import sys
 import time
-from dataclasses import asdict, dataclass
+from dataclasses import asdict, dataclass, replace
 from typing import Literal, Optional, Tuple, get_args
 
 import numpy as np
 import torch
 import torch.nn as nn
 
-from stabilize_utils.cli import parse_cli, unwritable_reason
+from stabilize_utils.cli import ConfigError, committed_record_reason, parse_cli, real_path, unwritable_reason
 from stabilize_utils.run_folder import other_settings_reason
 
 Mode = Literal["pair", "chain", "table"]
@@ -77,14 +77,12 @@ class Args:
     """seeds of the table mode"""
     orders: Tuple[int, ...] = (2, 3, 4)
     """orders d of the table mode"""
-    out_dir: str = "results/toy"
-    """where JSON, PNG and TensorBoard logs go"""
+    out_dir: str = "runs/toy"
+    """where JSON, PNG and TensorBoard logs go (the committed records: --out-dir results/toy --overwrite)"""
+    overwrite: bool = False
+    """replace a committed record under results/ (refused without it)"""
     torch_threads: Optional[int] = None
     """torch intra-op threads (None: all cores)"""
-
-
-class ConfigError(ValueError):
-    """Bad user input: reported as one line, exit status 2, nothing written."""
 
 
 def validate(args: Args) -> None:
@@ -117,6 +115,9 @@ def validate(args: Args) -> None:
     if problem:
         raise ConfigError(f"--out-dir {args.out_dir}: {problem}; give a writable directory, or one that can be created")
     name = record_name(args)
+    problem = committed_record_reason(args.out_dir, record_files(args), args.overwrite)
+    if problem:
+        raise ConfigError(f"--out-dir {args.out_dir}: {problem} (nothing was written)")
     recorded = None
     if os.path.exists(os.path.join(args.out_dir, name)):
         with open(os.path.join(args.out_dir, name)) as f:
@@ -128,7 +129,12 @@ def validate(args: Args) -> None:
         raise ConfigError(f"--out-dir {args.out_dir}: {problem}; give another --out-dir (nothing was written)")
 
 
-RUNTIME_FIELDS = ("out_dir", "threads", "torch_threads")  # not settings of the records
+RUNTIME_FIELDS = ("out_dir", "overwrite", "threads", "torch_threads")  # not settings of the records
+
+
+def recorded_config(args: Args) -> dict:
+    """The settings a record keeps: every field but where it was written (a machine's path) and --overwrite."""
+    return {k: v for k, v in asdict(args).items() if k not in ("out_dir", "overwrite")}
 
 
 def record_name(args: Args) -> str:
@@ -346,7 +352,7 @@ def pair_mode(args: Args) -> dict:
     full = train(args, 2, 2, args.seed, make_writer(args, f"pair_full_s{args.seed}"))
     qonly = train(args, 2, 1, args.seed, make_writer(args, f"pair_qonly_s{args.seed}"))
     j_star = optimal_return(args.theta, args.nu, args.gamma)
-    res = dict(config=asdict(args), J_star_analytic=j_star, wall_s=None)
+    res = dict(config=recorded_config(args), J_star_analytic=j_star, wall_s=None)
     res["optimal"] = evaluate(args, lambda o: optimal_action(o[:, 0], o[:, 1]), 2, 2)
     res["full"] = evaluate(args, mean_policy(full), 2, 2)
     res["q_only"] = evaluate(args, mean_policy(qonly), 2, 1)
@@ -485,11 +491,18 @@ def table_mode(args: Args) -> dict:
     with open(os.path.join(args.out_dir, "chain_table.md"), "w") as f:
         f.write("\n".join(lines) + "\n")
     print("\n".join(lines))
-    return dict(config=asdict(args), rows=rows)
+    return dict(config=recorded_config(args), rows=rows)
+
+
+def record_files(args: Args) -> Tuple[str, ...]:
+    """What a mode writes into --out-dir besides TensorBoard's tb/: its JSON record, and its figure or table."""
+    beside = {"pair": f"double_integrator_s{args.seed}.png", "table": "chain_table.md"}.get(args.mode)
+    return (record_name(args),) + ((beside,) if beside else ())
 
 
 def main(argv=None) -> int:
     args = parse_cli(Args, argv)
+    args = replace(args, out_dir=real_path(args.out_dir))  # one form of the folder, for every check and write
     try:
         validate(args)
     except ConfigError as exc:

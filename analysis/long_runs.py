@@ -65,9 +65,9 @@ class Continue:
     iterations: Optional[int] = None
     """train to this many iterations instead of the run's config (ppo_stabilize.py --resume allows only this)"""
     sim_threads: int = 1
-    """MuJoCo threads (the long runs so far: 1)"""
+    """MuJoCo threads (the committed long runs: 1)"""
     torch_threads: int = 1
-    """torch threads (the long runs so far: 1; another count continues, but not bit-exactly)"""
+    """torch threads (the committed long runs: 1; another count continues, but not bit-exactly)"""
     progress: bool = False
     """show ppo_stabilize.py's progress bar"""
     runs_dir: str = os.path.join(ROOT, "runs")

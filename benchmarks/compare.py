@@ -1,4 +1,4 @@
-"""Before/after table of two benchmarks/throughput.py outputs (JSON lines, one per task), for the speed goals.
+"""Before/after table of two benchmarks/throughput.py outputs (JSON lines, one per task): speed ratios of a change.
 
   python benchmarks/compare.py results/speed/before.jsonl results/speed/after.jsonl > results/speed/before_after.md
 

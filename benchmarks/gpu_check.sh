@@ -5,8 +5,10 @@
 # contacts and constraint rows that 4096 falling humanoids use against WARP_SIZES; the throughput of the paper
 # preset's model. Nothing here has been run on this project's machines (they have no GPU).
 #
-#   bash benchmarks/gpu_check.sh                  # cuda (the current device), writes gpu_check.json
+#   bash benchmarks/gpu_check.sh                  # cuda (the current device), writes runs/gpu_check.json
 #   bash benchmarks/gpu_check.sh cuda:1 out.json
+#   PYTHON=/path/to/venv/bin/python bash benchmarks/gpu_check.sh   # the interpreter of every step (default: the
+#                                                 # repository's .venv/bin/python if there is one, else python)
 #
 # The device check comes first: on a node without a usable GPU (torch without CUDA, no CUDA driver or one older
 # than warp-lang's build needs, no device) the JSON holds the device block and the reason, and the exit status is 2.
@@ -21,7 +23,14 @@
 set -uo pipefail # no -e: a failed step is recorded and the next one runs
 cd "$(dirname "$0")/.."
 DEVICE="${1:-cuda}"
-OUT="${2:-gpu_check.json}"
+OUT="${2:-runs/gpu_check.json}"
+mkdir -p "$(dirname "$OUT")"
+DEFAULT_PYTHON=python
+[ -x .venv/bin/python ] && DEFAULT_PYTHON=.venv/bin/python
+PYTHON="${PYTHON:-$DEFAULT_PYTHON}"
+wrote() { # "wrote OUT" only once OUT exists; otherwise say that it could not be written
+  if [ -f "$OUT" ]; then echo "gpu_check: $1; wrote $OUT" >&2; else echo "gpu_check: $1; could not write $OUT" >&2; fi
+}
 WORLDS="${GPU_CHECK_WORLDS:-4096}"
 PARITY_WORLDS="${GPU_CHECK_PARITY_WORLDS:-64}"
 TASKS="${GPU_CHECK_TASKS:-acrobot pendubot cartpole double_cartpole quadcopter franka humanoid}"
@@ -35,7 +44,7 @@ PARTS="$(mktemp -d)" # the steps' outputs; removed only once merged into $OUT (n
 : >"$PARTS/steps.tsv"
 
 merge() { # every part there is into $OUT (atomically); the failures and the exit status it implies
-  python - "$PARTS" "$OUT" <<'PY'
+  "$PYTHON" - "$PARTS" "$OUT" <<'PY'
 import json, math, os, sys
 
 from benchmarks.warp_parity import failures
@@ -126,7 +135,7 @@ step() { # step NAME COMMAND...: run it, record its exit status, merge
 }
 
 # the device block, or the reason there is none (ppo_stabilize_warp.check_device: the check of ppo_stabilize.py)
-step device python - "$DEVICE" "$PARTS/device.json" <<'PY'
+step device "$PYTHON" - "$DEVICE" "$PARTS/device.json" <<'PY'
 import importlib.metadata as md
 import json
 import sys
@@ -166,35 +175,39 @@ if "error" in info:
 PY
 if [ "$(tail -n 1 "$PARTS/steps.tsv" | cut -f 2)" != 0 ]; then
   cat "$PARTS/device.err" >&2
-  echo "gpu_check: no usable device; wrote $OUT" >&2
-  rm -rf "$PARTS"
+  wrote "no usable device"
+  [ -f "$OUT" ] && rm -rf "$PARTS" # the parts stay where the JSON could not be written
   exit 2
 fi
 
 # parity at 64 worlds (the figures tests/test_warp.py asserts on the CPU device), twice, then deterministic
 # shellcheck disable=SC2086 # TASKS is a list
-step parity python benchmarks/warp_parity.py --device "$DEVICE" --tasks $TASKS --num-envs "$PARITY_WORLDS" \
+step parity "$PYTHON" benchmarks/warp_parity.py --device "$DEVICE" --tasks $TASKS --num-envs "$PARITY_WORLDS" \
   --overflow-steps "$OVERFLOW_STEPS" --out "$PARTS/parity.jsonl"
 # shellcheck disable=SC2086
-step parity_repeat python benchmarks/warp_parity.py --device "$DEVICE" --tasks $TASKS --num-envs "$PARITY_WORLDS" \
+step parity_repeat "$PYTHON" benchmarks/warp_parity.py --device "$DEVICE" --tasks $TASKS --num-envs "$PARITY_WORLDS" \
   --overflow-steps "$OVERFLOW_STEPS" --out "$PARTS/parity_repeat.jsonl"
-step parity_deterministic python benchmarks/warp_parity.py --device "$DEVICE" --tasks quadcopter humanoid \
+step parity_deterministic "$PYTHON" benchmarks/warp_parity.py --device "$DEVICE" --tasks quadcopter humanoid \
   --num-envs "$PARITY_WORLDS" --overflow-steps "$OVERFLOW_STEPS" --deterministic \
   --out "$PARTS/parity_deterministic.jsonl"
 # the contacts and constraint rows that the paper's 4096 humanoids use while falling, against WARP_SIZES
-step humanoid python benchmarks/warp_parity.py --device "$DEVICE" --tasks humanoid --num-envs "$WORLDS" \
+step humanoid "$PYTHON" benchmarks/warp_parity.py --device "$DEVICE" --tasks humanoid --num-envs "$WORLDS" \
   --skip-parity --overflow-steps "$OVERFLOW_STEPS" --out "$PARTS/humanoid.jsonl"
 # throughput of the model a GPU run trains, at the paper's 4096 envs, task by task (each a step of its own)
 for task in $TASKS; do
   COMPILE=()
   [[ "$COMPILE_TASKS" == *" $task "* ]] && COMPILE=(--compile)
-  step "throughput_$task" python benchmarks/throughput.py --task "$task" --sim warp --device "$DEVICE" \
+  step "throughput_$task" "$PYTHON" benchmarks/throughput.py --task "$task" --sim warp --device "$DEVICE" \
     --preset "$PRESET" --num-envs "$WORLDS" --steps "$THROUGHPUT_STEPS" --train-iterations 2 --repeats 1 \
     "${TRAIN_NUM_STEPS[@]}" "${COMPILE[@]}" --out "$PARTS/throughput.jsonl"
 done
 merge
 status=$?
-python - "$OUT" <<'PY' >&2
+if [ ! -f "$OUT" ]; then
+  wrote "the steps' outputs are in $PARTS"
+  exit 1
+fi
+"$PYTHON" - "$OUT" <<'PY' >&2
 import json, sys
 
 result = json.load(open(sys.argv[1]))

@@ -37,7 +37,7 @@ def zeros_like(x: Array, shape) -> Array:
 
 
 def einsum(spec: str, *operands: Array) -> Array:
-    # the array API has no einsum; numpy's keeps the C backend's numbers bit-identical to its earlier releases
+    # the array API has no einsum; numpy's keeps the C backend's numbers bit-identical to the committed records'
     return np.einsum(spec, *operands) if isinstance(operands[0], np.ndarray) else torch.einsum(spec, *operands)
 
 

@@ -52,7 +52,7 @@ def load_checkpoint(path: str, cfg: dict, obs_dim: int, flag: str = "--resume"):
             f"{flag} {path}: config differs from the checkpoint's in {', '.join(differing)} "
             f"(only {' and '.join('--' + k for k in MAY_CHANGE)} may change when resuming)"
         )
-    ckpt["path"] = path
+    ckpt["path"] = os.path.realpath(path)  # one form of the path, whatever form was given (relative, symlink)
     return ckpt
 
 
@@ -62,7 +62,7 @@ class LoopState:
 
     learning_rate: float
     iteration: int = -1  # the last finished iteration
-    best: Optional[dict] = None  # the best evaluation so far (is_better_evaluation)
+    best: Optional[dict] = None  # the best evaluation up to this iteration (is_better_evaluation)
     wall_s: float = 0.0  # wall-clock before this process started (a resumed run's earlier stretches)
     env_steps: int = 0
     returns_window: List[float] = dataclasses.field(default_factory=list)  # the last 100 finished episodes' returns
@@ -73,7 +73,8 @@ class LoopState:
 
 def checkpoint_state(agent, optimizer, generator, env, device, cfg, loop: LoopState, wall_s: float) -> dict:
     """Everything a resume needs to continue exactly: networks, optimizer, learning rate, the env's physics state
-    and RNG, torch's RNGs (sampling, minibatch order), the episode bookkeeping and the best evaluation so far."""
+    and RNG, torch's RNGs (sampling, minibatch order), the episode bookkeeping and the best evaluation up to this
+    iteration."""
     return dict(
         agent=agent.state_dict(),
         optimizer=optimizer.state_dict(),

@@ -51,6 +51,31 @@ def parse_cli(cls, argv=None, **kwargs):
         raise
 
 
+ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))  # the repository
+RECORDS_DIR = os.path.join(ROOT, "results")  # the committed records: written only with an explicit --out-dir
+
+
+def real_path(path: Optional[str]) -> Optional[str]:
+    """A folder or file flag as one canonical absolute path (~ expanded, symlinks and '..' resolved, no trailing
+    slash), so that every way of naming the same place compares equal. Applied where a flag is read."""
+    return None if path is None else os.path.realpath(os.path.expanduser(path))
+
+
+def in_records(path: str) -> bool:
+    """Is `path` (a real_path) the repository's results/ or inside it?"""
+    return os.path.commonpath([path, RECORDS_DIR]) == RECORDS_DIR
+
+
+def committed_record_reason(out_dir: str, names, overwrite: bool) -> Optional[str]:
+    """Why writing `names` into `out_dir` would replace a committed record (None: it would not): an output folder
+    under the repository's results/ that already holds one of them is written only with --overwrite."""
+    out_dir = real_path(out_dir)
+    present = [n for n in names if os.path.lexists(os.path.join(out_dir, n))]
+    if overwrite or not present or not in_records(out_dir):
+        return None
+    return f"it holds the committed record {', '.join(present)}; give --overwrite to replace it, or another --out-dir"
+
+
 def unwritable_reason(path: str) -> Optional[str]:
     """Why `path` cannot be an output folder (None: it is a writable directory or can be created), so that a bad
     folder flag fails with one line before anything is written. Used by every script that writes."""

@@ -167,7 +167,7 @@ class StopRequest:
 
 
 def read_evaluations(run_dir: str) -> List[dict]:
-    """The run's evaluations so far, from eval.jsonl, in iteration order."""
+    """The run's evaluations recorded in eval.jsonl, in iteration order."""
     path = os.path.join(run_dir, "eval.jsonl")
     if not os.path.exists(path):
         return []
@@ -176,20 +176,32 @@ def read_evaluations(run_dir: str) -> List[dict]:
 
 
 def print_summary(summary: dict, run_dir: str):
-    f, b = summary["final"], summary["best"]
+    """The end of a run in README's words: the headline (paper-cadence best) and whether it meets the reproduction
+    rule, the same checkpoint on the test bank, the last-10 median, the final evaluation, and the best of all
+    evaluations last (biased upward: a maximum over more noisy evaluations)."""
     print(
         f"{summary['task']} beta={summary['beta']:g} cap={summary['velocity_cap']} obs={summary['obs']} "
         f"seed={summary['seed']}: {summary['env_steps']:,} env steps in {summary['wall_s']:.0f} s"
     )
+    headline = summary.get("paper_cadence_best")
+    if headline is not None and "rule_met" in summary:
+        print(
+            f"  reproduction rule (paper-cadence best: success rate >= 0.9 and dwell >= 5 s): "
+            f"{'met' if summary['rule_met'] else 'not met'}"
+        )
     for name, e in (
-        ("final", f),
-        ("best", b),
-        ("final on the test bank", summary.get("final_test")),
-        ("best on the test bank", summary.get("best_test")),
+        ("paper-cadence best", headline),
+        ("  on the test bank", summary.get("paper_cadence_best_test")),
+        ("last-10 median", summary.get("last10_median")),
+        ("final", summary["final"]),
+        ("  on the test bank", summary.get("final_test")),
+        ("best of all (biased)", summary["best"]),
+        ("  on the test bank", summary.get("best_test")),
     ):
         if e is not None:
+            at = f"(it {e['iteration']})" if "iteration" in e else "(last 10)"
             print(
-                f"  {name:22s} (it {e['iteration']}): success rate {e['success_rate']:.3f}, dwell {e['dwell']:.2f} s, "
+                f"  {name:20s} {at:10s}: success rate {e['success_rate']:.3f}, dwell {e['dwell']:.2f} s, "
                 f"occupancy {e['occupancy']:.3f}"
             )
     print(f"  run folder: {run_dir}")
@@ -234,19 +246,21 @@ def prepare_run_folder(resume: Optional[str], runs_dir: str, run_name: str, cfg:
     what the run has done, or equal to it with a summary written); or <runs_dir>/<run_name>, refused if it holds a run
     with another config, finished if it has a summary, continued from its latest checkpoint if it has one."""
     if resume is not None:
-        ckpt = load(resume)
-        run_dir = os.path.dirname(os.path.dirname(os.path.abspath(ckpt["path"])))
+        ckpt = load(resume)  # its "path" is a real path (symlinks, '..' and relative forms resolved)
+        run_dir = os.path.dirname(os.path.dirname(ckpt["path"]))
         problem = unwritable_reason(run_dir)
         if problem:
             raise ConfigError(f"--resume {resume}: run folder {run_dir}: {problem}")
-        done, latest = ckpt["iteration"] + 1, ckpt["path"] == latest_checkpoint(run_dir)
+        done, latest = ckpt["iteration"] + 1, ckpt["path"] == os.path.realpath(latest_checkpoint(run_dir))
         # a run stopped after its last iteration but before its summary (the test-bank replay) is finished: the
         # loop trains nothing and the summary is written as at the end of the run
         ended = os.path.exists(os.path.join(run_dir, "summary.json"))
-        if latest and (cfg["iterations"] < done or (cfg["iterations"] == done and ended)):
+        # from the latest checkpoint: a budget below the run's (or equal, once finished) trains nothing; from an
+        # older one: a budget that trains nothing from it would only set the later checkpoints aside
+        if (cfg["iterations"] < done or (cfg["iterations"] == done and ended)) if latest else cfg["iterations"] <= done:
             raise ConfigError(
-                f"--resume {resume}: the run has done {done} iterations; give --iterations above {done} to "
-                f"continue it (given {cfg['iterations']}); nothing changed"
+                f"--resume {resume}: the {'run' if latest else 'checkpoint'} has done {done} iterations; give "
+                f"--iterations above {done} to continue it (given {cfg['iterations']}); nothing changed"
             )
         return run_dir, ckpt, None
     problem = unwritable_reason(runs_dir)

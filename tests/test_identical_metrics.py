@@ -2,11 +2,12 @@
 metrics.csv and eval.jsonl as the code before the speed work, column by column except the timing columns, and end
 with bit-identical network weights, with one thread and with two (--sim-threads = --torch-threads).
 
-The fixture tests/fixtures/identical_metrics.json was written by the ORIGINAL code (the branch point of speed-19,
-commit 64a6d99), one record per machine numerics (tests/numerics.py: the same code gives other last bits on another
-CPU): the first on its own machine (signature not recorded), others with
+The fixture tests/fixtures/identical_metrics.json was written by the reference code (the code before the speed
+work; CHANGELOG.md, "Reference code of the fixtures", names its revision REF), one record per machine numerics
+(tests/numerics.py: the same code gives other last bits on another CPU): the first on its own machine (signature not
+recorded), others with
 
-    mkdir /tmp/ref && git archive 64a6d99 | tar -x -C /tmp/ref
+    mkdir /tmp/ref && git archive REF | tar -x -C /tmp/ref
     python tests/test_identical_metrics.py --record /tmp/ref
 
 (the reference folder's ppo_stabilize.py runs; the record goes into this checkout's fixture). On a machine whose

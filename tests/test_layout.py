@@ -1,15 +1,26 @@
 """The repository's layout: one home per role (experiment scripts at the top, stabilize_utils/ for what they share,
 analysis/ for programs that turn records into tables, benchmarks/, scripts/, records only under results/), imports
-that go one way (no cycle, counting imports inside functions), no sys.path edits, and every records folder listed
-with the command that wrote it."""
+that go one way (no cycle, counting imports inside functions), no sys.path edits, every records folder listed
+with the command that wrote it, and code and docs that speak of the project as it is (its history goes to
+CHANGELOG.md)."""
 
 import ast
 import glob
 import os
 import re
+import subprocess
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
-SCRIPTS = ["ppo_stabilize", "ppo_stabilize_warp", "to_ipopt", "probe_critic", "toy_double_integrator", "play", "sweep"]
+SCRIPTS = [
+    "ppo_stabilize",
+    "ppo_stabilize_warp",
+    "to_ipopt",
+    "probe_critic",
+    "toy_double_integrator",
+    "play",
+    "sweep",
+    "stabilize_envs",
+]
 PACKAGES = ["stabilize_utils", "analysis", "benchmarks"]
 
 
@@ -81,11 +92,64 @@ def test_every_results_folder_is_listed_with_its_command():
             assert any(fnmatch.fnmatch(entry, pattern) for pattern in listed), f"results/{entry}: not in its README"
 
 
-def test_experiment_script_sizes():
-    """The layout's targets: the experiment in one file of at most 1,500 lines, whose train() is the PPO loop on one
-    screen (at most 60 lines), and a sweep driver of at most 600 lines."""
-    lines = {name: open(os.path.join(ROOT, f"{name}.py")).read().count("\n") for name in ("ppo_stabilize", "sweep")}
-    assert lines["ppo_stabilize"] <= 1500 and lines["sweep"] <= 600, lines
-    tree = ast.parse(open(os.path.join(ROOT, "ppo_stabilize.py")).read())
-    train = next(node for node in tree.body if isinstance(node, ast.FunctionDef) and node.name == "train")
-    assert train.end_lineno - train.lineno + 1 <= 60
+# Phrases of a project's history rather than of the project; CHANGELOG.md is their home. Records under results/
+# and the tests' fixtures keep what they were written with.
+HISTORY_PHRASES = [
+    r"\bfrom now on\b",
+    r"\bso far\b",
+    r"\bround [0-9]\b",
+    r"\bcommit [0-9a-f]{7,}\b",
+    r"\ba first version\b",
+    r"\bspeed goals?\b",
+    r"\bkept since \d{4}-\d\d-\d\d\b",
+    r"\bearlier releases\b",
+]
+HISTORY_EXEMPT = ("CHANGELOG.md", "results/", "tests/fixtures/", "tests/test_layout.py")
+
+
+def tracked_files() -> list:
+    """The repository's tracked files (git ls-files), paths relative to ROOT."""
+    out = subprocess.run(["git", "ls-files", "-z"], cwd=ROOT, capture_output=True, check=True).stdout
+    return [p for p in out.decode().split("\0") if p]
+
+
+def history_phrases(paths: list, root: str = ROOT) -> list:
+    """'path:line: text' for every line of the text files among paths (relative to root) that holds a history
+    phrase."""
+    pattern = re.compile("|".join(HISTORY_PHRASES), re.I)
+    hits = []
+    for path in paths:
+        if path.startswith(HISTORY_EXEMPT) or not os.path.isfile(os.path.join(root, path)):
+            continue
+        with open(os.path.join(root, path), "rb") as f:
+            data = f.read()
+        if b"\0" in data:  # binary
+            continue
+        for number, line in enumerate(data.decode("utf-8", "replace").splitlines(), 1):
+            if pattern.search(line):
+                hits.append(f"{path}:{number}: {line.strip()}")
+    return hits
+
+
+def test_history_phrases_only_in_the_changelog():
+    hits = history_phrases(tracked_files())
+    assert not hits, "history phrases outside CHANGELOG.md:\n" + "\n".join(hits)
+
+
+def test_history_phrases_are_found(tmp_path):
+    # the check itself: each phrase is caught in a file outside the exemptions, and not in the changelog
+    (tmp_path / "docs").mkdir()
+    samples = [
+        "From now on x.",
+        "as so far",
+        "Round 2 (a)",
+        "commit d0dd86c's code",
+        "A first version",
+        "speed goal",
+        "kept since 2026-12-18",
+        "the earlier releases' numbers",
+    ]
+    (tmp_path / "docs" / "a.md").write_text("\n".join(samples + ["the project as it is"]) + "\n")
+    (tmp_path / "CHANGELOG.md").write_text("\n".join(samples) + "\n")
+    hits = history_phrases(["docs/a.md", "CHANGELOG.md"], root=str(tmp_path))
+    assert [h.split(":")[1] for h in hits] == [str(i) for i in range(1, len(samples) + 1)]

@@ -1055,7 +1055,7 @@ def test_resume_after_a_hard_kill_continues_exactly(six_iteration_run, tmp_path)
     while not (killed / "checkpoints" / "model_2.pt").exists():  # the checkpoint of iteration 2 is on disk
         assert proc.poll() is None and time.time() < deadline
         time.sleep(0.005)
-    proc.send_signal(signal.SIGKILL)  # no handler runs: what the process wrote so far stays as it was
+    proc.send_signal(signal.SIGKILL)  # no handler runs: what the process had written stays as it was
     proc.wait(timeout=60)
     assert proc.returncode == -signal.SIGKILL and not (killed / "summary.json").exists()
     last = max(int(f[6:-3]) for f in os.listdir(killed / "checkpoints") if f.startswith("model_"))
@@ -1101,6 +1101,31 @@ def test_resume_from_an_older_checkpoint_sets_the_later_ones_aside(six_iteration
     )
     best = json.loads((run / "summary.json").read_text())["best"]
     assert torch.load(run / "checkpoints" / "best.pt", weights_only=False)["iteration"] == best["iteration"]
+
+
+def test_resume_of_a_finished_run_is_refused_whatever_the_path_form(six_iteration_run, tmp_path, capsys, monkeypatch):
+    # a budget at or below what the run has done trains nothing: refused in one line, the folder byte for byte as it
+    # was, however the run or its checkpoint is named (relative, trailing slash, '..', a symlink, the checkpoint)
+    run = tmp_path / "runs_t" / "ref"
+    shutil.copytree(six_iteration_run, run)
+    os.symlink(run, tmp_path / "link")
+    before = file_digests(run)
+    monkeypatch.chdir(tmp_path)
+    forms = ["runs_t/ref", "runs_t/ref/", str(run), "./runs_t/../runs_t/ref", "link", "link/"]
+    forms += ["runs_t/ref/checkpoints/model_5.pt", "link/checkpoints/model_5.pt", str(run / "checkpoints/model_5.pt")]
+    for form in forms:
+        for iterations in ("1", "6"):
+            assert ps.main([*SIX, "--resume", form, "--iterations", iterations]) == 2, (form, iterations)
+            err = capsys.readouterr().err.strip()
+            assert len(err.splitlines()) == 1 and "the run has done 6 iterations; give --iterations above 6" in err
+            assert file_digests(run) == before, (form, iterations)
+    # an older checkpoint with a budget that trains nothing from it would only set the later ones aside
+    for form in ("runs_t/ref/checkpoints/model_2.pt", "link/checkpoints/model_2.pt"):
+        for iterations in ("2", "3"):
+            assert ps.main([*SIX, "--resume", form, "--iterations", iterations]) == 2, (form, iterations)
+            err = capsys.readouterr().err.strip()
+            assert len(err.splitlines()) == 1 and "the checkpoint has done 3 iterations" in err, err
+    assert file_digests(run) == before and sorted(os.listdir(tmp_path)) == ["link", "runs_t"]
 
 
 def test_resume_with_another_config_is_refused_and_nothing_written(six_iteration_run, tmp_path, capsys, monkeypatch):

@@ -529,8 +529,8 @@ def test_ctrl_c_checkpoints_a_real_run_and_the_same_grid_resumes_it(ray_address,
 
 
 def test_a_grid_with_a_budget_override_keeps_its_records_out_of_results(tmp_path):
-    # the committed records are the presets' budgets: a trial's records go beside its runs unless --results-dir is given
-    assert sweep.Beta().results_dir == "results"
+    # records go beside the runs unless --results-dir is given (the committed grids: --results-dir results)
+    assert sweep.Beta().results_dir == os.path.join("runs", "records")
     assert sweep.Beta(iterations=5).results_dir == os.path.join("runs", "records")
     assert sweep.Cap(num_envs=8, runs_dir=str(tmp_path)).results_dir == str(tmp_path / "records")
     assert sweep.Beta(iterations=5, results_dir="mine").results_dir == "mine"

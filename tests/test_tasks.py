@@ -133,9 +133,10 @@ def output_digests():
 
 def test_numpy_formulas_are_bit_identical_to_the_recorded_release():
     # the numpy path computes exactly what the committed results were computed with. The digests were written by the
-    # code before the formulas moved to the array API (commit 80d36d8^), one record per machine numerics
-    # (tests/numerics.py): the original record on its own machine, then on others with
-    #   mkdir /tmp/ref && git archive 80d36d8^ | tar -x -C /tmp/ref && python tests/test_tasks.py --record /tmp/ref
+    # code before the formulas moved to the array API (its revision REF: CHANGELOG.md, "Reference code of the
+    # fixtures"), one record per machine numerics (tests/numerics.py): the original record on its own machine, then
+    # on others with
+    #   mkdir /tmp/ref && git archive REF | tar -x -C /tmp/ref && python tests/test_tasks.py --record /tmp/ref
     with open(DIGESTS) as f:
         recorded = json.load(f)
     got, signature = output_digests(), numerics_signature()

@@ -342,14 +342,33 @@ def test_gpu_check_without_a_gpu_writes_the_device_block_and_the_reason(tmp_path
     if torch.version.cuda is not None:
         pytest.skip("torch's CUDA build: this is the no-GPU path of a CPU-only torch")
     out = tmp_path / "gpu_check.json"
+    python = dict(os.environ, PYTHON=sys.executable)  # the interpreter running the tests, venv activated or not
     done = subprocess.run(
-        ["bash", "benchmarks/gpu_check.sh", "cuda", str(out)], cwd=ROOT, capture_output=True, text=True
+        ["bash", "benchmarks/gpu_check.sh", "cuda", str(out)], cwd=ROOT, capture_output=True, text=True, env=python
     )
     assert done.returncode == 2, done.stderr
+    assert f"no usable device; wrote {out}" in done.stderr
     result = json.loads(out.read_text(), parse_constant=lambda c: pytest.fail(f"not strict JSON: {c}"))
     assert result["device"]["torch"] == torch.__version__ and result["device"]["mujoco_warp"] == "4.0.0"
     assert result["reason"].startswith("--device cuda: this torch") and result["steps"]["device"]["rc"] != 0
     assert result["parity"] == [] and result["failures"] == ["step device: exit status 1"]
+
+
+def test_gpu_check_says_when_it_could_not_write_its_json(tmp_path):
+    # an interpreter without the project's packages: every step fails, the merge too; no "wrote" for a missing file
+    bare = tmp_path / "python"
+    bare.write_text("#!/bin/sh\nexit 1\n")
+    bare.chmod(0o755)
+    out = tmp_path / "gpu_check.json"
+    done = subprocess.run(
+        ["bash", "benchmarks/gpu_check.sh", "cuda", str(out)],
+        cwd=ROOT,
+        capture_output=True,
+        text=True,
+        env=dict(os.environ, PYTHON=str(bare)),
+    )
+    assert done.returncode == 2 and not out.exists()
+    assert f"could not write {out}" in done.stderr and "wrote" not in done.stderr.replace("could not write", "")
 
 
 @pytest.mark.slow  # a few minutes of Warp's CPU device: every step of gpu_check.sh at toy sizes
@@ -363,7 +382,7 @@ def test_gpu_check_runs_every_step_on_the_cpu_device(tmp_path):
         cwd=ROOT,
         capture_output=True,
         text=True,
-        env={**os.environ, **sizes},
+        env={**os.environ, **sizes, "PYTHON": sys.executable},
     )
     result = json.loads(out.read_text(), parse_constant=lambda c: pytest.fail(f"not strict JSON: {c}"))
     assert done.returncode == 0 and result["failures"] == [], (done.stderr, result["failures"])
