@@ -142,21 +142,24 @@ class Args:
     torch_threads: Optional[int] = None
     """torch intra-op threads; None = all CPU cores"""
 
-    # --- scale (None = take the preset's value) ---
+    # --- scale (None = the preset's value, PRESETS below: cpu / paper, per-task overrides after a colon) ---
     num_envs: Optional[int] = None
-    """parallel environments (None: the preset's value)"""
+    """parallel environments (None: cpu 128, paper 4096)"""
     num_steps: Optional[int] = None
-    """rollout steps per environment per PPO iteration (None: the preset's value)"""
+    """rollout steps per environment per PPO iteration (None: cpu 600, paper 600)"""
     iterations: Optional[int] = None
-    """PPO iterations (None: the preset's value)"""
+    """PPO iterations (None: cpu 300: acrobot 300, pendubot 400, cartpole 200, double_cartpole 600, quadcopter 400,
+    franka 300, humanoid 500; paper 2300: humanoid 1500; cpu-long: 3e8 env steps over the batch)"""
     checkpoint_interval: Optional[int] = None
-    """checkpoint + evaluation every this many iterations (and at the last iteration) (None: the preset's value)"""
+    """checkpoint + evaluation every this many iterations and at the last (None: cpu 10: humanoid 20; paper 150)"""
     hidden: Optional[Tuple[int, ...]] = None
-    """hidden widths of the actor and of the critic, e.g. --hidden 64 64 (None: the preset's value)"""
+    """hidden widths of the actor and of the critic, e.g. --hidden 64 64 (None: cpu 64 64: humanoid 128 128; paper
+    256 256 256: humanoid 400 200 100)"""
     activation: Optional[Activation] = None
-    """hidden activation (None: the preset's value)"""
+    """hidden activation (None: cpu elu; paper lrelu: humanoid elu)"""
     eval_bank_size: Optional[int] = None
-    """number of fixed initial states in the evaluation bank (None: the task's, 128 as the paper)"""
+    """number of fixed initial states in the selection bank and in the test bank (None: the task's, 128 as the
+    paper)"""
     stop_success: Optional[float] = None
     """end the run once the median success rate of the last 10 evaluations reaches this and their median dwell
     --stop-dwell (None: the preset's; only cpu-long has one: 0.9)"""
@@ -165,16 +168,16 @@ class Args:
 
     # --- PPO (rsl_rl semantics, Tables 5-6; None = preset value) ---
     learning_rate: Optional[float] = None
-    """initial Adam learning rate (then adapted by the KL schedule) (None: the preset's value)"""
+    """initial Adam learning rate, then adapted by the KL schedule (None: cpu 0.001; paper 0.001: humanoid 0.0001)"""
     desired_kl: Optional[float] = None
-    """target KL of the adaptive learning-rate schedule (None: the preset's value)"""
+    """target KL of the adaptive learning-rate schedule (None: cpu 0.01; paper 0.01: humanoid 0.008)"""
     init_std: Optional[float] = None
-    """initial state-independent action std (learned) (None: the preset's value)"""
+    """initial state-independent action std, learned (None: cpu 0.7; paper 0.7: humanoid 1.0)"""
     entropy_coef: Optional[float] = None
-    """entropy bonus coefficient (None: the preset's value)"""
+    """entropy bonus coefficient (None: cpu 0.005: quadcopter 0.0, humanoid 0.0; paper 0.005: humanoid 0.0)"""
     action_clip: Optional[float] = None
-    """clip actions sent to the simulator to [-x, x] (Table 5 runner action clipping: 1.0 for the humanoid, unset
-    for the other tasks) (None: the preset's value)"""
+    """clip actions sent to the simulator to [-x, x] (Table 5 runner action clipping) (None: cpu None: humanoid
+    1.0; paper None: humanoid 1.0)"""
     gamma: float = 0.99
     """discount"""
     gae_lambda: float = 0.95
@@ -190,6 +193,38 @@ class Args:
     max_grad_norm: float = 1.0
     """gradient-norm clip, applied to actor and critic parameters separately (rsl_rl v4+)"""
 
+
+# ----------------------------------------------------------------------------------------------------------------
+# Presets: what a None of Args stands for. The CPU preset shared by all tasks (sized for 2 cores), Tables 5-6's
+# shared column, then each task's overrides of both; how the CPU preset differs from Tables 5-6 and which seeds chose
+# each value: docs/ppo_stabilize.md (Presets; Implementation details 1-3). tests/test_ppo_stabilize.py checks that
+# --help names each of these values.
+# fmt: off
+CPU_PRESET = dict(num_envs=128, num_steps=600, iterations=300, checkpoint_interval=10, hidden=(64, 64),
+                  activation="elu", learning_rate=1e-3, desired_kl=0.01, init_std=0.7, entropy_coef=0.005,
+                  action_clip=None)
+PAPER_PRESET = dict(num_envs=4096, num_steps=600, iterations=2300, checkpoint_interval=150, hidden=(256, 256, 256),
+                    activation="lrelu", learning_rate=1e-3, desired_kl=0.01, init_std=0.7, entropy_coef=0.005,
+                    action_clip=None)
+TASK_PRESETS: Dict[str, Tuple[dict, dict]] = {  # task: (overrides of CPU_PRESET, overrides of PAPER_PRESET)
+    "acrobot": (dict(iterations=300), {}),
+    "pendubot": (dict(iterations=400), {}),
+    "cartpole": (dict(iterations=200), {}),
+    "double_cartpole": (dict(iterations=600), {}),
+    # quadcopter: entropy 0, Isaac Lab's runner value (docs/ppo_stabilize.md, Implementation details 2)
+    "quadcopter": (dict(iterations=400, entropy_coef=0.0), {}),
+    "franka": (dict(iterations=300), {}),
+    # humanoid: its CPU-preset overrides, then Tables 5-6's humanoid column
+    "humanoid": (dict(iterations=500, checkpoint_interval=20, hidden=(128, 128), entropy_coef=0.0, action_clip=1.0),
+                 dict(iterations=1500, hidden=(400, 200, 100), activation="elu", learning_rate=1e-4,
+                      desired_kl=0.008, init_std=1.0, entropy_coef=0.0, action_clip=1.0)),
+}
+# fmt: on
+# cpu-long: the CPU preset run to LONG_BUDGET_STEPS env steps, or until the median of the last STOP_WINDOW
+# evaluations is inside LONG_STOP (Acrobot and the double cart pendulum at beta = 0, whose CPU-preset budget ends while
+# they still improve)
+LONG_BUDGET_STEPS = 300_000_000
+LONG_STOP = dict(stop_success=RULE_SUCCESS, stop_dwell=RULE_DWELL)
 
 # ----------------------------------------------------------------------------------------------------------------
 # Task table (Tables 1 and 4). One row per task; rewards and predicates are batched functions of the post-step
@@ -620,41 +655,19 @@ def humanoid_task(cpu_preset, paper_preset) -> Task:
     )
 
 
-# fmt: off
-# The presets and the task table, laid out as Tables 5-6 and Tables 1 / 4 (one row per task).
-# CPU preset shared by all tasks, then per-task overrides: sized for 2 cores; how it differs from Tables 5-6 and which
-# seeds chose each value: docs/ppo_stabilize.md (Presets; Implementation details 1-3).
-CPU_PRESET = dict(num_envs=128, num_steps=600, iterations=300, checkpoint_interval=10, hidden=(64, 64),
-                  activation="elu", learning_rate=1e-3, desired_kl=0.01, init_std=0.7, entropy_coef=0.005,
-                  action_clip=None)
-# Tables 5-6, six-task shared column (the humanoid column is the humanoid row's paper_preset).
-PAPER_PRESET = dict(num_envs=4096, num_steps=600, iterations=2300, checkpoint_interval=150, hidden=(256, 256, 256),
-                    activation="lrelu", learning_rate=1e-3, desired_kl=0.01, init_std=0.7, entropy_coef=0.005,
-                    action_clip=None)
-
+# The task table, laid out as Tables 1 / 4 (one row per task); each row's presets are PRESETS' (above Args' use).
 TASKS: Dict[str, Task] = {
-    t.name: t for t in [
-        # name, MJCF, links, cart, r0 offset (Table 1), CPU-preset overrides
-        planar_task("acrobot", "acrobot.xml", 2, False, 1.0, dict(iterations=300)),
-        planar_task("pendubot", "pendubot.xml", 2, False, 1.0, dict(iterations=400)),
-        planar_task("cartpole", "cartpole.xml", 1, True, 1.0, dict(iterations=200)),
-        planar_task("double_cartpole", "double_cartpole.xml", 2, True, 2.0, dict(iterations=600)),
-        # quadcopter: entropy 0, Isaac Lab's runner value (docs/ppo_stabilize.md, Implementation details 2)
-        quadcopter_task(dict(iterations=400, entropy_coef=0.0)),
-        franka_task("full", dict(iterations=300)),
-        # humanoid: CPU-preset overrides, then Tables 5-6's humanoid column as its paper preset
-        humanoid_task(dict(iterations=500, checkpoint_interval=20, hidden=(128, 128), entropy_coef=0.0,
-                           action_clip=1.0),
-                      dict(iterations=1500, hidden=(400, 200, 100), activation="elu", learning_rate=1e-4,
-                           desired_kl=0.008, init_std=1.0, entropy_coef=0.0, action_clip=1.0)),
+    t.name: t
+    for t in [  # name, MJCF, links, cart, r0 offset (Table 1), CPU-preset overrides
+        planar_task("acrobot", "acrobot.xml", 2, False, 1.0, TASK_PRESETS["acrobot"][0]),
+        planar_task("pendubot", "pendubot.xml", 2, False, 1.0, TASK_PRESETS["pendubot"][0]),
+        planar_task("cartpole", "cartpole.xml", 1, True, 1.0, TASK_PRESETS["cartpole"][0]),
+        planar_task("double_cartpole", "double_cartpole.xml", 2, True, 2.0, TASK_PRESETS["double_cartpole"][0]),
+        quadcopter_task(TASK_PRESETS["quadcopter"][0]),
+        franka_task("full", TASK_PRESETS["franka"][0]),
+        humanoid_task(*TASK_PRESETS["humanoid"]),
     ]
 }
-# fmt: on
-# cpu-long: the CPU preset run to LONG_BUDGET_STEPS env steps, or until the median of the last STOP_WINDOW
-# evaluations is inside LONG_STOP (Acrobot and the double cart pendulum at beta = 0, whose CPU-preset budget ends while
-# they still improve)
-LONG_BUDGET_STEPS = 300_000_000
-LONG_STOP = dict(stop_success=RULE_SUCCESS, stop_dwell=RULE_DWELL)
 # --franka-target: the two reward variants of Franka Reach (Fig. 6), same targets and observation
 FRANKA_TARGETS = {"full": TASKS["franka"], "partial": franka_task("partial", TASKS["franka"].cpu_preset)}
 assert tuple(TASKS) == get_args(TaskName) and tuple(FRANKA_TARGETS) == get_args(FrankaTarget)

@@ -38,12 +38,11 @@ from dataclasses import dataclass
 from typing import Annotated, Dict, List, Literal, Optional, Tuple, Union, get_args
 
 import numpy as np
-import torch
 import tyro
 from tqdm import tqdm
 
 import ppo_stabilize
-from stabilize_utils.cli import ConfigError, parse_cli, real_path, unwritable_reason
+from stabilize_utils.cli import ConfigError, parse_cli, real_path, torch_device, unwritable_reason
 
 ROOT = os.path.dirname(os.path.abspath(__file__))
 Backend = Literal["local", "ray"]
@@ -127,8 +126,7 @@ EXPERIMENT_OF = {Beta: "beta", NoVelocity: "no-velocity", Cap: "cap", Completene
 Cli = Union[tuple(Annotated[cls, tyro.conf.subcommand(name)] for cls, name in EXPERIMENT_OF.items())]
 
 
-class SweepError(ValueError):
-    """Bad input or an unreachable cluster: one line, exit status 2, nothing run or written."""
+SweepError = ConfigError  # bad input or an unreachable cluster: one line, exit status 2, nothing run or written
 
 
 # Grid table. One row per experiment: its figure, its default tasks (None: every task of ppo_stabilize.TASKS), its
@@ -202,12 +200,7 @@ def check_grid_args(args: GridArgs):
         if problem := unwritable_reason(os.path.join(ROOT, getattr(args, name))):
             folder = f"{flag(name)} {getattr(args, name)}"
             raise SweepError(f"{folder}: {problem}; give a writable directory, or one that can be created")
-    try:
-        device = torch.device(args.device)
-    except RuntimeError:
-        raise SweepError(f"--device {args.device!r} is not a torch device (e.g. cpu, cuda, cuda:0)") from None
-    if device.type == "cuda" and args.backend == "local" and not torch.cuda.is_available():
-        raise SweepError(f"--device {args.device}: CUDA is not available on this machine")
+    torch_device(args.device, here=args.backend == "local")  # a cluster's nodes have devices of their own
 
 
 def expand_grid(experiment: str, args: GridArgs) -> List[Point]:

@@ -46,6 +46,8 @@ class Run:
     """the committed long runs (read only)"""
     runs_dir: str = os.path.join(ROOT, "runs", "hold_window")
     """where the windows train"""
+    saved_dir: str = os.path.join(ROOT, "results", "long", "hold_window")
+    """saved windows (`save`): a window not in --runs-dir continues from its saved copy there"""
 
 
 @dataclass
@@ -73,14 +75,16 @@ def window_config(cfg: dict, stop: int, window: int) -> dict:
     return out
 
 
-def start_window(long_run: str, run_dir: str, window: int) -> Tuple[dict, dict]:
-    """(window config, checkpoint to continue from): a fresh copy of the long run at its stop, or the window's own
-    latest checkpoint when it was interrupted."""
+def start_window(long_run: str, run_dir: str, window: int, saved: str) -> Tuple[dict, dict]:
+    """(window config, checkpoint to continue from): the window's own latest checkpoint when it was interrupted (in
+    run_dir, else its saved copy `saved`), or a fresh copy of the long run at its stop."""
     with open(os.path.join(long_run, "summary.json")) as f:
         summary = json.load(f)
     if not summary.get("stop_rule_met"):
         raise ConfigError(f"{long_run}: its stopping rule did not end it (no stop to continue past)")
     stop = summary["last_iteration"]
+    if not os.path.isdir(run_dir) and os.path.isdir(saved):  # a window saved part-way, on another machine
+        shutil.copytree(saved, run_dir)
     if not os.path.isdir(run_dir):
         shutil.copytree(long_run, run_dir, ignore=shutil.ignore_patterns("summary*.json", "segments.jsonl"))
     with open(os.path.join(long_run, "config.json")) as f:
@@ -119,8 +123,8 @@ def read_jsonl(path: str) -> list:
         return sorted((json.loads(line) for line in f if line.strip()), key=lambda e: e["iteration"])
 
 
-def run_window(long_run: str, run_dir: str, window: int) -> None:
-    cfg, ckpt = start_window(long_run, run_dir, window)
+def run_window(long_run: str, run_dir: str, window: int, saved: str) -> None:
+    cfg, ckpt = start_window(long_run, run_dir, window, saved)
     if ckpt["iteration"] + 1 < cfg["iterations"]:  # the window's training (train() keeps every checkpoint)
         args = ps.Args(device="cpu", sim_threads=1, torch_threads=1, progress=False)
         ps.train(args, cfg, run_dir, ckpt, command=["analysis/hold_window.py", "run", os.path.basename(run_dir)])
@@ -141,6 +145,7 @@ def window_statistics(run_dir: str) -> dict:
     test = [e for e in read_jsonl(os.path.join(run_dir, "test_bank.jsonl")) if e["iteration"] >= info["first"]]
     return dict(
         stop=info["stop"],
+        window=info["window"],
         evaluations=len(selection),
         selection_median=median_of_last(selection, len(selection)),
         test_median=median_of_last(test, len(test)),
@@ -201,7 +206,8 @@ def main(argv=None) -> int:
                 if not os.path.isfile(os.path.join(long_run, "summary.json")):
                     raise ConfigError(f"{name}: no finished long run in {args.long_dir}")
             for name in args.runs:
-                run_window(os.path.join(real_path(args.long_dir), name), os.path.join(args.runs_dir, name), args.window)
+                long_run, saved = os.path.join(real_path(args.long_dir), name), os.path.join(args.saved_dir, name)
+                run_window(long_run, os.path.join(args.runs_dir, name), args.window, saved)
         elif isinstance(args, Save):
             save(args)
         else:

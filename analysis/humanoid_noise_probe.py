@@ -9,7 +9,6 @@ Writes results/humanoid/noise_probe_<run name>_it<iteration>.json (one record pe
 
 import json
 import os
-import sys
 from dataclasses import dataclass
 from typing import Optional, Tuple
 
@@ -17,6 +16,7 @@ import torch
 import tyro
 
 import ppo_stabilize as ps
+from stabilize_utils.cli import refuse
 from stabilize_utils.run_folder import latest_checkpoint
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))  # the repository (this file is in analysis/)
@@ -57,7 +57,7 @@ def main(args: Args):
         else latest_checkpoint(args.run)
     )
     if path is None or not os.path.isfile(path):
-        sys.exit(f"error: no checkpoint {path!r} in {args.run}")
+        refuse(f"no checkpoint {path!r} in {args.run}")
     ckpt = torch.load(path, map_location="cpu", weights_only=False)
     task = ps.task_of(cfg)
     size = args.bank_size or cfg["eval_bank_size"]

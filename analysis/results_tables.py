@@ -31,12 +31,13 @@ from dataclasses import dataclass, fields
 from typing import Callable, Dict, List, Optional, Tuple
 
 import numpy as np
+import scipy.stats
 
 import ppo_stabilize
 import sweep
-from analysis import grid_tables, long_runs
+from analysis import grid_tables, hold_window, long_runs
 from benchmarks import compare
-from stabilize_utils.cli import parse_cli
+from stabilize_utils.cli import ConfigError, parse_cli
 from stabilize_utils.statistics import (
     LAST_EVALUATIONS,
     RULE_DWELL,
@@ -61,10 +62,12 @@ class Args:
     its solve-time table; ppo_stabilize.md: its speed tables); relative to the repository root"""
     print: Optional[Tuple[str, ...]] = None
     """print these blocks' text to stdout and write nothing"""
+    mixed_commits: bool = False
+    """allow the grids' records to come from several commits (or some without a recorded commit); refused without
+    it, so that a table never mixes code versions unsaid"""
 
 
-class TablesError(ValueError):
-    """Bad input: one line, exit status 2, nothing written."""
+TablesError = ConfigError  # bad input: one line, exit status 2, nothing written
 
 
 PAPER_SEEDS = next(f.default for f in fields(sweep.GridArgs) if f.name == "seeds")  # the paper's five: 0 1 2 3 42
@@ -87,10 +90,10 @@ HOMED_ELSEWHERE = ("findings", "verdict", "task-clock", "ipopt-solve-time", *SPE
 class Records:
     """The committed records under one results folder, each source read once."""
 
-    def __init__(self, results_dir: str):
+    def __init__(self, results_dir: str, mixed_commits: bool = False):
         if not os.path.isdir(results_dir):
             raise TablesError(f"--results-dir {results_dir} is not a folder")
-        self.dir = results_dir
+        self.dir, self.mixed_commits = results_dir, mixed_commits
         self._cache = {}
 
     def path(self, *parts) -> str:
@@ -134,6 +137,12 @@ class Records:
                             f"two runs for {key} seed {r['seed']}: {names[(key, r['seed'])]} and {r['name']}"
                         )
                     seeds[r["seed"]], names[(key, r["seed"])] = dict(r["summary"], stats=r["stats"]), r["name"]
+            commits = commit_counts(pool)
+            if len(commits) > 1 and not self.mixed_commits:
+                raise TablesError(
+                    f"the grids' records come from {len(commits)} commits ({commit_text(commits)}); replace the older "
+                    "ones, or give --mixed-commits"
+                )
             return pool
 
         return self._once("pooled", load)
@@ -167,6 +176,38 @@ class Records:
             raise TablesError(f"no records in {path}")
         with open(path) as f:
             return json.load(f)
+
+
+def commit_counts(pool: Dict[tuple, Dict[int, dict]]) -> Dict[Optional[str], int]:
+    """commit -> how many pooled runs it made (None: records made before they carried their commit)."""
+    counts: Dict[Optional[str], int] = {}
+    for seeds in pool.values():
+        for summary in seeds.values():
+            commit = (summary.get("provenance") or {}).get("commit")
+            counts[commit] = counts.get(commit, 0) + 1
+    return counts
+
+
+def commit_text(counts: Dict[Optional[str], int]) -> str:
+    return ", ".join(
+        f"{n} run{'s' * (n != 1)} {'without a recorded commit' if c is None else f'at commit {c[:12]}'}"
+        for c, n in sorted(counts.items(), key=lambda kv: (kv[0] is not None, kv[0] or ""))
+    )
+
+
+def provenance_block(rec: Records) -> str:
+    """Which commit the grids' records (Figs. 2, 3, 4, 6) come from, and on which machines' numerics."""
+    pool = rec.pooled()
+    signatures: Dict[str, int] = {}
+    for seeds in pool.values():
+        for summary in seeds.values():
+            signature = (summary.get("provenance") or {}).get("numerics") or "not recorded"
+            signatures[signature] = signatures.get(signature, 0) + 1
+    machines = "; ".join(f"{sig}: {n}" for sig, n in sorted(signatures.items()))
+    return (
+        f"**Records of Figs. 2, 3, 4 and 6**: {commit_text(commit_counts(pool))}; numerics signature (runs): "
+        f"{machines}."
+    )
 
 
 # ----------------------------------------------------------------------------------------------------------------
@@ -380,25 +421,43 @@ def toy_numbers(rec):
 # ----------------------------------------------------------------------------------------------------------------
 # Paired comparisons and the reproduction rule (docs/ppo_stabilize.md, Reported statistics)
 # ----------------------------------------------------------------------------------------------------------------
-BOOTSTRAP_RESAMPLES, BOOTSTRAP_SEED = 10_000, 0
+BOOTSTRAP_RESAMPLES, BOOTSTRAP_SEED, LEVEL = 10_000, 0, 0.95
 
 
 def sign_test_p(wins: int, losses: int) -> float:
-    """Two-sided exact sign test of wins against losses (ties left out): 2 P(X <= min) for X ~ Bin(n, 1/2)."""
+    """Two-sided exact sign test of wins against losses, ties left out (scipy.stats.binomtest, p = 1/2)."""
     n = wins + losses
-    if n == 0:
-        return 1.0
-    k = min(wins, losses)
-    return min(1.0, 2 * sum(math.comb(n, i) for i in range(k + 1)) / 2**n)
+    return 1.0 if n == 0 else float(scipy.stats.binomtest(wins, n, 0.5).pvalue)
 
 
-def bootstrap_interval(differences, level: float = 0.95) -> Tuple[float, float]:
-    """Percentile bootstrap interval of the mean paired difference (fixed resampling seed)."""
+def bootstrap_interval(differences, level: float = LEVEL) -> Tuple[float, float]:
+    """Percentile bootstrap interval of the mean paired difference (scipy.stats.bootstrap, fixed resampling seed);
+    one difference, or all equal, is its own interval."""
     d = np.asarray(differences, dtype=float)
-    rng = np.random.default_rng(BOOTSTRAP_SEED)
-    means = d[rng.integers(0, len(d), size=(BOOTSTRAP_RESAMPLES, len(d)))].mean(axis=1)
-    lo, hi = np.quantile(means, [(1 - level) / 2, (1 + level) / 2])
-    return float(lo), float(hi)
+    if len(d) < 2 or np.all(d == d[0]):
+        return float(d.mean()), float(d.mean())
+    result = scipy.stats.bootstrap(
+        (d,),
+        np.mean,
+        confidence_level=level,
+        n_resamples=BOOTSTRAP_RESAMPLES,
+        method="percentile",
+        rng=np.random.default_rng(BOOTSTRAP_SEED),
+    )
+    return float(result.confidence_interval.low), float(result.confidence_interval.high)
+
+
+def proportion_interval(k: int, n: int, level: float = LEVEL) -> Tuple[float, float]:
+    """The exact (Clopper-Pearson) interval of the proportion of seeds meeting the rule, k of n
+    (scipy.stats.binomtest(...).proportion_ci)."""
+    ci = scipy.stats.binomtest(k, n).proportion_ci(confidence_level=level, method="exact")
+    return float(ci.low), float(ci.high)
+
+
+def k_of_n(k: int, n: int) -> str:
+    """'k of n [lo, hi]': the count and its 95 % interval of the proportion."""
+    lo, hi = proportion_interval(k, n)
+    return f"{k} of {n} [{lo:.2f}, {hi:.2f}]"
 
 
 def paired_brief(a: Dict[int, float], b: Dict[int, float], unit: str = "s") -> str:
@@ -417,8 +476,8 @@ def paired_brief(a: Dict[int, float], b: Dict[int, float], unit: str = "s") -> s
 
 
 def rule_tally(items: List[Optional[dict]]) -> str:
-    """'k of n': how many of these statistics meet the reproduction rule."""
-    return f"{sum(meets_rule(e) for e in items)} of {len(items)}"
+    """'k of n [lo, hi]': how many of these statistics meet the reproduction rule, with the 95 % interval."""
+    return k_of_n(sum(meets_rule(e) for e in items), len(items))
 
 
 RULE_TEXT = f"success ≥ {RULE_SUCCESS:g} and dwell ≥ {RULE_DWELL:g} s"
@@ -479,6 +538,22 @@ def holds(run: dict) -> bool:
     """A long run holds the set: its last-10 median meets the rule, and so does its last checkpoint on the held-out
     test bank (the last-10 median alone is what the stopping rule selected on: it sits at the thresholds)."""
     return meets_rule(run["stats"]["last10_median"]) and meets_rule(run["final_test"])
+
+
+def window_reading(rec: Records, runs: List[dict]) -> str:
+    """The hold past the stop (analysis/hold_window.py): how many seeds' windows meet the rule, on the selection bank
+    and on the test bank, over the complete windows saved in results/long/hold_window/."""
+    stats = []
+    for r in runs:
+        folder = rec.path("long", "hold_window", r["name"])
+        if os.path.isfile(os.path.join(folder, "window.json")):
+            s = hold_window.window_statistics(folder)
+            if s["complete"]:
+                stats.append(s)
+    if len(stats) < len(runs):
+        return f"the hold past the stop is measured for {len(stats)} of {len(runs)} seeds"
+    held = sum(meets_rule(s["selection_median"]) and meets_rule(s["test_median"]) for s in stats)
+    return f"over {stats[0]['window']} iterations past the stop it holds the set in {held} of {len(runs)} seeds"
 
 
 def held_word(runs: List[dict]) -> str:
@@ -698,7 +773,7 @@ def tally(runs: Dict[int, dict]) -> Tuple[int, int, str]:
     k = sum(meets_rule(headline(r)) for r in runs.values())
     tested = [r["stats"]["test"] for r in runs.values() if r["stats"]["test"]]
     last = sum(meets_rule(r["stats"]["last10_median"]) for r in runs.values())
-    text = f"{k} of {len(runs)} at the paper-cadence best, {last} of {len(runs)} on the last-10 median"
+    text = f"{k_of_n(k, len(runs))} at the paper-cadence best, {last} of {len(runs)} on the last-10 median"
     if tested:
         text += f", {sum(map(meets_rule, tested))} of {len(tested)} on the test bank"
     return k, len(runs), text
@@ -1272,13 +1347,18 @@ def findings(rec: Records) -> str:
             nots.append(who + (f" (its success rate is under {RULE_SUCCESS:g}, as the paper's is)" if under else ""))
         else:  # none at the CPU budget: what the longer one shows
             runs = long_runs_of(rec, lambda c, t=task: is_long_beta0(c) and c["task"] == t)
-            word, most_held = held_word(runs), 2 * sum(holds(r) for r in runs) > len(runs)
+            word, stopped = held_word(runs), any((r["summary"] or {}).get("stop_rule_met") for r in runs)
             if word == "no":
                 nots.append(f"{who} (also not with a longer budget)")
+            elif stopped:  # its stop is decided by the statistic "held" reads: the hold is read past the stop
+                met = sum(meets_rule(r["stats"]["paper_cadence_best"]) for r in runs)
+                later.append(
+                    f"{who} meets the rule only with a longer budget ({met} of {len(runs)} seeds, each at the "
+                    f"stop its stopping rule chose); {window_reading(rec, runs)}"
+                )
             else:
-                partly = f", and holds the set in {'most' if most_held else 'some'} seeds"
-                held = {"yes": ", and holds the set", "partly": partly}.get(word, ", without holding the set")
-                later.append(f"{who} meets the rule only with a longer budget{held}")
+                held = {"yes": ", and holds the set", "partly": ", and holds the set in some seeds"}
+                later.append(f"{who} meets the rule only with a longer budget{held.get(word, ', without holding it')}")
     text = f"r0 alone stabilizes {listing(most)} in most seeds" + (f", {listing(some)} in some" if some else "")
     text += (f", but not {listing(nots, 'or')}" if nots else "") + "".join(f"; {x}" for x in later)
     onsets = {t: penalty_onset(rec, t)[2] for row in PENALTY_TASKS for t in row}  # the verdict table's tasks
@@ -1405,6 +1485,7 @@ def compile_check_block(rec: Records) -> str:
 # Blocks
 # ----------------------------------------------------------------------------------------------------------------
 BLOCKS: Dict[str, Callable[[Records], str]] = {
+    "provenance": provenance_block,
     "verdict": verdict_table,
     "findings": findings,
     "verdict-detail": verdict_detail_table,
@@ -1490,7 +1571,7 @@ def main(argv=None) -> int:
     args.results_dir = os.path.join(ROOT, args.results_dir)
     args.files = tuple(os.path.join(ROOT, p) for p in args.files)
     try:
-        rec = Records(args.results_dir)
+        rec = Records(args.results_dir, args.mixed_commits)
         if args.print is not None:
             for block in args.print:
                 sys.stdout.write(render(block, args.results_dir, rec))

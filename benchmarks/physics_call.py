@@ -14,7 +14,6 @@ and are woken by each one, PhysicsThreads' caller starts at once and its helpers
 
 import json
 import os
-import sys
 import time
 from dataclasses import dataclass
 from typing import Optional, Tuple
@@ -26,6 +25,7 @@ import tyro
 from mujoco import rollout as mj_rollout
 
 import ppo_stabilize as ps
+from stabilize_utils.cli import refuse
 from stabilize_utils.threads import PhysicsThreads
 
 
@@ -56,9 +56,9 @@ def busy(us: int, x: torch.Tensor, w: torch.Tensor):
 
 def main(args: Args):
     if args.task not in ps.TASKS:
-        sys.exit(f"error: unknown task {args.task!r}; choose one of: {', '.join(ps.TASKS)}")
+        refuse(f"unknown task {args.task!r}; choose one of: {', '.join(ps.TASKS)}")
     if args.threads < 1 or args.num_envs < 1 or args.block < 1 or args.blocks < 1 or min(args.gaps_us) < 0:
-        sys.exit("error: --threads, --num-envs, --block and --blocks must be >= 1 and --gaps-us >= 0")
+        refuse("--threads, --num-envs, --block and --blocks must be >= 1 and --gaps-us >= 0")
     env = ps.StabilizeVecEnv(ps.TASKS[args.task], args.num_envs, sim_threads=1)
     env.reset(seed=0)
     m, N, sub = env.model, args.num_envs, env.substeps

@@ -57,7 +57,6 @@ import json
 import math
 import os
 import platform
-import sys
 import tempfile
 import time
 from dataclasses import dataclass
@@ -70,6 +69,7 @@ import tyro
 from mujoco import rollout as mj_rollout
 
 import ppo_stabilize as ps
+from stabilize_utils.cli import refuse
 
 
 @dataclass
@@ -431,9 +431,16 @@ def strict_json(rec: dict) -> str:
 def main(args: Args):
     tasks = list(ps.TASKS) if args.all_tasks else [args.task]
     if not args.all_tasks and args.task not in ps.TASKS:
-        sys.exit(f"error: unknown task {args.task!r}; choose one of: {', '.join(ps.TASKS)}")
+        refuse(f"unknown task {args.task!r}; choose one of: {', '.join(ps.TASKS)}")
     if args.repeats < 1 or args.train_iterations < 2:
-        sys.exit("error: --repeats must be >= 1 and --train-iterations >= 2 (the first iteration is not timed)")
+        refuse("--repeats must be >= 1 and --train-iterations >= 2 (the first iteration is not timed)")
+    if args.sim == "warp":
+        import ppo_stabilize_warp
+
+        try:  # a device the warp backend can run on, or one line naming what is missing
+            ppo_stabilize_warp.check_device(args.device)
+        except ps.ConfigError as exc:
+            refuse(str(exc))
     records = []
     for name in tasks:
         rec = measure_warp(name, args) if args.sim == "warp" else measure(name, args)

@@ -238,6 +238,13 @@ def strict_json(rec: dict) -> str:
 
 def main(argv=None) -> int:
     args = ps.parse_cli(Args, argv)
+    import ppo_stabilize_warp
+
+    try:  # a device the warp backend can run on (CUDA torch, driver, GPU), or one line naming what is missing
+        ppo_stabilize_warp.check_device(args.device)
+    except ps.ConfigError as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        return 2
     for name in args.tasks:
         c_env, w_env = env_pair(name, args.num_envs, args.device, deterministic=args.deterministic)
         rec = dict(task=name, device=args.device, num_envs=args.num_envs, steps=args.steps)

@@ -17,6 +17,12 @@ class ConfigError(ValueError):
     """Bad user input: reported as one line, exit status 2, nothing written."""
 
 
+def refuse(message: str):
+    """Bad user input outside a ConfigError handler: 'error: <message>' on stderr, exit status 2."""
+    print(f"error: {message}", file=sys.stderr)
+    raise SystemExit(2)
+
+
 def choices_in_order(match: "re.Match") -> str:
     """tyro's 'Expected one of (...)' of a choice flag, its choices sorted and without the 'None' of an optional
     tuple (tyro lists a set, in an order that changes from run to run)."""
@@ -107,12 +113,15 @@ def can_create_in(folder: str) -> bool:
     return True
 
 
-def torch_device(spec: str) -> torch.device:
-    """--device: a torch device this machine has (cpu, cuda, cuda:N); ConfigError naming what is missing."""
+def torch_device(spec: str, here: bool = True) -> torch.device:
+    """--device: a torch device this machine has (cpu, cuda, cuda:N); ConfigError naming what is missing. here=False:
+    only the spelling is checked (the device of a cluster's nodes). The one device check of every script."""
     try:
         device = torch.device(spec)
     except RuntimeError:
         raise ConfigError(f"--device {spec!r} is not a torch device (e.g. cpu, cuda, cuda:0)") from None
+    if not here:
+        return device
     if device.type == "cuda" and not torch.cuda.is_available():
         raise ConfigError(f"--device {spec}: CUDA is not available on this machine; use --device cpu")
     if device.type == "cuda" and (device.index or 0) >= torch.cuda.device_count():

@@ -22,6 +22,7 @@ def test_the_window_trains_past_the_stop_and_is_read_over_the_window_only(tmp_pa
     run = stopped_copy(tmp_path)
     before = {p.name: p.read_bytes() for p in run.rglob("*") if p.is_file()}
     dirs = ["--long-dir", str(tmp_path / "long"), "--runs-dir", str(tmp_path / "runs")]
+    dirs += ["--saved-dir", str(tmp_path / "out")]
     assert hw.main(["run", "run", "--window", "3", *dirs]) == 0
     window = tmp_path / "runs" / "run"
     cfg = json.loads((window / "config.json").read_text())
@@ -45,7 +46,21 @@ def test_the_window_trains_past_the_stop_and_is_read_over_the_window_only(tmp_pa
 def test_a_run_its_stop_did_not_end_is_refused(tmp_path, capsys):
     shutil.copytree(FIXTURE, tmp_path / "long" / "run")
     dirs = ["--long-dir", str(tmp_path / "long"), "--runs-dir", str(tmp_path / "runs")]
-    assert hw.main(["run", "run", *dirs]) == 2
+    assert hw.main(["run", "run", *dirs, "--saved-dir", str(tmp_path / "out")]) == 2
     err = capsys.readouterr().err.strip()
     assert len(err.splitlines()) == 1 and "its stopping rule did not end it" in err
     assert not (tmp_path / "runs").exists()
+
+
+def test_a_window_saved_part_way_continues_on_a_fresh_machine(tmp_path):
+    stopped_copy(tmp_path)
+    dirs = ["--long-dir", str(tmp_path / "long"), "--saved-dir", str(tmp_path / "out")]
+    assert hw.main(["run", "run", "--window", "2", *dirs, "--runs-dir", str(tmp_path / "a")]) == 0
+    assert hw.main(["save", "--runs-dir", str(tmp_path / "a"), "--out-dir", str(tmp_path / "out")]) == 0
+    # a longer window on another machine (no runs folder): from the saved window's latest checkpoint, not the stop
+    assert hw.main(["run", "run", "--window", "3", *dirs, "--runs-dir", str(tmp_path / "b")]) == 0
+    evals = [json.loads(line)["iteration"] for line in (tmp_path / "b" / "run" / "eval.jsonl").read_text().splitlines()]
+    metrics = (tmp_path / "b" / "run" / "metrics.csv").read_text().splitlines()[1:]
+    assert evals == [0, 1, 2, 3, 4] and [int(r.split(",")[0]) for r in metrics] == [0, 1, 2, 3, 4]
+    assert (tmp_path / "b" / "run" / "checkpoints" / "model_3.pt").exists()  # the saved latest, continued from
+    assert not (tmp_path / "b" / "run" / "checkpoints" / "model_2.pt").exists()

@@ -6,6 +6,7 @@ CHANGELOG.md)."""
 
 import ast
 import glob
+import json
 import os
 import re
 import subprocess
@@ -21,14 +22,14 @@ SCRIPTS = [
     "sweep",
     "stabilize_envs",
 ]
-PACKAGES = ["stabilize_utils", "analysis", "benchmarks"]
+PACKAGES = ["stabilize_utils", "analysis", "benchmarks", "benchmarks.peers"]
 
 
 def repository_modules() -> dict:
     """module name -> file, for the scripts and the packages' modules."""
     modules = {name: os.path.join(ROOT, f"{name}.py") for name in SCRIPTS}
     for package in PACKAGES:
-        for path in glob.glob(os.path.join(ROOT, package, "*.py")):
+        for path in glob.glob(os.path.join(ROOT, *package.split("."), "*.py")):
             name = os.path.splitext(os.path.basename(path))[0]
             modules[package if name == "__init__" else f"{package}.{name}"] = path
     return modules
@@ -153,3 +154,20 @@ def test_history_phrases_are_found(tmp_path):
     (tmp_path / "CHANGELOG.md").write_text("\n".join(samples) + "\n")
     hits = history_phrases(["docs/a.md", "CHANGELOG.md"], root=str(tmp_path))
     assert [h.split(":")[1] for h in hits] == [str(i) for i in range(1, len(samples) + 1)]
+
+
+def test_every_committed_record_keeps_its_run_name():
+    # a run's name is the hash of its config: a refactor of the config must give every committed grid record its
+    # name again. results/long/ is left out: a long run continued with another budget (--iterations) rewrites its
+    # config.json, while its folder keeps the name of the config it started with.
+    import ppo_stabilize as ps
+
+    checked = 0
+    for path in glob.glob(os.path.join(ROOT, "results", "**", "config.json"), recursive=True):
+        name = os.path.basename(os.path.dirname(path))
+        if "__" not in name or os.path.relpath(path, ROOT).startswith(os.path.join("results", "long")):
+            continue  # not a run folder (a sweep's or a probe's settings), or a long run
+        with open(path) as f:
+            assert ps.default_run_name(json.load(f)) == name, path
+        checked += 1
+    assert checked > 300

@@ -1506,3 +1506,25 @@ def test_compile_trains_as_eager_to_rounding(tmp_path):
     for a, b in zip(eager, compiled):
         for key in ("mean_r0", "policy_loss", "value_loss", "entropy", "kl", "action_std"):
             assert float(b[key]) == pytest.approx(float(a[key]), rel=1e-3, abs=1e-6), key
+
+
+def test_help_names_the_preset_value_each_none_stands_for():
+    # every Args field a preset fills says, in its docstring (its --help), the CPU and paper values and each task's
+    # override, as the PRESETS table has them
+    import ast
+
+    tree = ast.parse(open(os.path.join(ROOT, "ppo_stabilize.py")).read())
+    args = next(n for n in tree.body if isinstance(n, ast.ClassDef) and n.name == "Args")
+    docs = {}
+    for field, doc in zip(args.body, args.body[1:]):
+        if isinstance(field, ast.AnnAssign) and isinstance(doc, ast.Expr) and isinstance(doc.value, ast.Constant):
+            docs[field.target.id] = " ".join(doc.value.value.split())
+    text = lambda v: " ".join(map(str, v)) if isinstance(v, tuple) else str(v)  # noqa: E731
+    for key in ps.CPU_PRESET:
+        assert f"cpu {text(ps.CPU_PRESET[key])}" in docs[key], key
+        assert f"paper {text(ps.PAPER_PRESET[key])}" in docs[key], key
+        for task, (cpu, paper) in ps.TASK_PRESETS.items():
+            for overrides in (cpu, paper):
+                if key in overrides and overrides[key] != ps.CPU_PRESET[key]:
+                    assert f"{task} {text(overrides[key])}" in docs[key], (key, task)
+    assert {t: (ps.TASKS[t].cpu_preset, ps.TASKS[t].paper_preset) for t in ps.TASKS} == ps.TASK_PRESETS

@@ -157,7 +157,7 @@ def test_missing_records_are_a_one_line_error(tmp_path, capsys):
     assert len(err) == 1 and "no records" in err[0]
 
 
-def test_sign_test_and_bootstrap_by_hand():
+def test_sign_test_bootstrap_and_proportion_interval_by_hand():
     assert rt.sign_test_p(3, 0) == 0.25  # 2 / 2**3
     assert rt.sign_test_p(8, 0) == 2 / 256
     assert rt.sign_test_p(2, 1) == 1.0  # 2 (1 + 3) / 8, capped at 1
@@ -166,6 +166,12 @@ def test_sign_test_and_bootstrap_by_hand():
     assert rt.bootstrap_interval([2.0, 2.0, 2.0]) == (2.0, 2.0)  # no spread: the interval is the point
     lo, hi = rt.bootstrap_interval([-1.0, 0.0, 1.0, 2.0])
     assert -1.0 <= lo < 0.5 < hi <= 2.0  # about the mean 0.5, inside the range of the differences
+    # Clopper-Pearson: k = n gives [(alpha/2)^(1/n), 1]; k = 0 gives [0, 1 - (alpha/2)^(1/n)]
+    lo, hi = rt.proportion_interval(3, 3)
+    assert hi == 1.0 and lo == pytest.approx(0.025 ** (1 / 3))
+    lo, hi = rt.proportion_interval(0, 5)
+    assert lo == 0.0 and hi == pytest.approx(1 - 0.025 ** (1 / 5))
+    assert rt.k_of_n(5, 5) == "5 of 5 [0.48, 1.00]"
 
 
 def test_paired_comparison_counts_ups_downs_and_ties_by_seed():
@@ -180,7 +186,8 @@ def test_reproduction_rule_and_its_words():
     assert rt.meets_rule(dict(success_rate=0.9, dwell=5.0)) and not rt.meets_rule(None)
     assert not rt.meets_rule(dict(success_rate=0.89, dwell=9.0)) and not rt.meets_rule(dict(success_rate=1, dwell=4.9))
     assert [rt.verdict_word(k, 3) for k in (0, 1, 3)] == ["no", "partly", "yes"]
-    assert rt.rule_tally([dict(success_rate=1.0, dwell=6.0), None, dict(success_rate=1.0, dwell=1.0)]) == "1 of 3"
+    tallied = rt.rule_tally([dict(success_rate=1.0, dwell=6.0), None, dict(success_rate=1.0, dwell=1.0)])
+    assert tallied == "1 of 3 [0.01, 0.91]"
 
 
 def test_the_double_cart_reading_follows_each_runs_standing():
