@@ -22,6 +22,7 @@ import os
 import signal
 import sys
 import time
+from collections.abc import Mapping
 from dataclasses import dataclass
 from typing import Any, Callable, Dict, List, Literal, NamedTuple, Optional, Tuple, get_args
 
@@ -52,10 +53,10 @@ from stabilize_utils.provenance import provenance
 from stabilize_utils.run_folder import (
     StopRequest,
     atomic_write_json,
+    latest_checkpoint,
     lock_run_folder,
     prepare_run_folder,
     print_summary,
-    recorded_settings,
 )
 from stabilize_utils.run_log import RunLog
 from stabilize_utils.statistics import (
@@ -1183,7 +1184,111 @@ RUNTIME_FIELDS = tuple(  # Args fields that are not part of the run's config (wh
 )
 
 
-def resolve_config(args: Args) -> dict:
+@dataclass(frozen=True, eq=False)
+class Config(Mapping):
+    """What a run is: resolved once from Args and the presets (resolve_config), saved as config.json, hashed into
+    the run name, and loaded back from a checkpoint by --resume (resumed_config). Read as a mapping, cfg["beta"], in
+    its JSON form: the settings of OPTIONAL are absent unless set (and sim unless 'warp'), so that a setting added to
+    the experiment never changes the config, or the name, of the runs made before it."""
+
+    task: str
+    beta: float
+    velocity_cap: Optional[float]
+    obs: str
+    preset: str
+    seed: int
+    num_envs: int
+    num_steps: int
+    iterations: int
+    checkpoint_interval: int
+    hidden: Tuple[int, ...]
+    activation: str
+    eval_bank_size: int
+    learning_rate: float
+    desired_kl: float
+    init_std: float
+    entropy_coef: float
+    action_clip: Optional[float]
+    gamma: float
+    gae_lambda: float
+    clip_param: float
+    epochs: int
+    minibatches: int
+    value_loss_coef: float
+    max_grad_norm: float
+    franka_target: Optional[str] = None  # franka only
+    speed_limit: Optional[float] = None
+    cart_damping: Optional[float] = None
+    stop_success: Optional[float] = None  # cpu-long's stopping rule
+    stop_dwell: Optional[float] = None
+    deterministic: Optional[bool] = None  # warp only
+    compile_env: Optional[bool] = None
+    compile: Optional[bool] = None
+    sim: str = "mujoco"
+
+    OPTIONAL = "franka_target speed_limit cart_damping stop_success stop_dwell deterministic compile_env compile"
+
+    def __post_init__(self):
+        form = {f.name: getattr(self, f.name) for f in dataclasses.fields(self)}
+        form = {k: v for k, v in form.items() if not (k in self.OPTIONAL.split() and v is None)}
+        if form["sim"] == "mujoco":
+            del form["sim"]
+        object.__setattr__(self, "_json", dict(form, hidden=list(self.hidden)))
+
+    @classmethod
+    def from_json(cls, form: Mapping) -> "Config":
+        """The Config of a JSON form (config.json, a checkpoint's config); ConfigError naming a key it does not have."""
+        names = {f.name for f in dataclasses.fields(cls)}
+        unknown = sorted(set(form) - names)
+        if unknown:
+            raise ConfigError(f"a run config with settings this ppo_stabilize.py does not have: {', '.join(unknown)}")
+        return cls(**{k: tuple(v) if k == "hidden" else v for k, v in form.items()})
+
+    def to_json(self) -> dict:
+        return dict(self._json)
+
+    def __getitem__(self, key: str):
+        return self._json[key]
+
+    def __iter__(self):
+        return iter(self._json)
+
+    def __len__(self) -> int:
+        return len(self._json)
+
+
+def resumed_config(args: Args) -> Config:
+    """--resume: the run's own Config, from its checkpoint's config. --iterations (where given) and --sim (always,
+    the backend of this stretch) may change; any other setting given with another value than the run's is refused
+    in one line (setting: recorded -> given). A path that is no checkpoint is refused by load_checkpoint later."""
+    path = latest_checkpoint(args.resume) or args.resume if os.path.isdir(args.resume) else args.resume
+    try:
+        recorded = Config.from_json(torch.load(path, map_location="cpu", weights_only=False)["config"])
+    except ConfigError:
+        raise
+    except Exception:  # not a checkpoint: prepare_run's load_checkpoint gives the one-line reason
+        return resolve_config(args)
+    defaults = {f.name: f.default for f in dataclasses.fields(Args) if f.name not in RUNTIME_FIELDS}
+    as_json = lambda v: json.loads(json.dumps(v))  # noqa: E731 (tuples and lists compare alike)
+    conflicts = [
+        f"{name}: {getattr(recorded, name)!r} -> {getattr(args, name)!r}"
+        for name, default in defaults.items()
+        if name not in ("iterations", "sim")
+        and getattr(args, name) != default
+        and as_json(getattr(args, name)) != as_json(getattr(recorded, name))
+    ]
+    if conflicts:
+        raise ConfigError(
+            f"--resume {args.resume}: the run was made with other settings ({'; '.join(conflicts)}); give only "
+            "--iterations or --sim, or none"
+        )
+    iterations = recorded.iterations if args.iterations is None else args.iterations
+    cfg = dataclasses.replace(recorded, iterations=iterations, sim=args.sim)
+    check_config(cfg.to_json(), TASKS[cfg.task].fall_reward_rate)
+    return cfg
+
+
+def resolve_config(args: Args) -> Config:
     """The run's config: the arguments, every None filled from the preset (Tables 5-6 or the CPU preset). What is
     refused, as a one-line ConfigError, is stabilize_utils.config_checks'."""
     choices = dict(task=TASKS, obs=OBS_MODES, preset=PRESETS, activation=ACTIVATIONS, franka_target=FRANKA_TARGETS)
@@ -1193,31 +1298,23 @@ def resolve_config(args: Args) -> dict:
     preset = {**PAPER_PRESET, **task.paper_preset} if args.preset == "paper" else {**CPU_PRESET, **task.cpu_preset}
     if args.preset == "cpu-long":
         preset.update(LONG_STOP, iterations=None)  # iterations: LONG_BUDGET_STEPS over the resolved batch, below
-    cfg = {k: v for k, v in settings.items() if k not in RUNTIME_FIELDS}
-    if args.task == "franka":
-        cfg["franka_target"] = args.franka_target or "full"
-    else:
-        del cfg["franka_target"]  # absent, so the configs (and run names) of the other tasks are unchanged
-    # absent unless set (or the preset's): every earlier run keeps its config and name
-    for key in ("speed_limit", "cart_damping", "stop_success", "stop_dwell", "deterministic", "compile_env", "compile"):
-        if cfg[key] is None:
-            del cfg[key]
-    if cfg["sim"] == "mujoco":
-        del cfg["sim"]
+    values = {k: v for k, v in settings.items() if k not in RUNTIME_FIELDS}
+    values["franka_target"] = (args.franka_target or "full") if args.task == "franka" else None
     for key, value in preset.items():
-        if cfg.get(key) is None:
-            cfg[key] = value
-    if cfg["iterations"] is None:  # cpu-long: the budget in env steps over the resolved batch (< 1 is refused)
-        cfg["iterations"] = math.ceil(LONG_BUDGET_STEPS / max(1, cfg["num_envs"] * cfg["num_steps"]))
-    if cfg["eval_bank_size"] is None:
-        cfg["eval_bank_size"] = task.eval_bank_size
-    cfg["hidden"] = list(cfg["hidden"])
-    check_config(cfg, task.fall_reward_rate)
+        if values[key] is None:
+            values[key] = value
+    if values["iterations"] is None:  # cpu-long: the budget in env steps over the resolved batch (< 1 is refused)
+        values["iterations"] = math.ceil(LONG_BUDGET_STEPS / max(1, values["num_envs"] * values["num_steps"]))
+    if values["eval_bank_size"] is None:
+        values["eval_bank_size"] = task.eval_bank_size
+    cfg = Config.from_json(values)
+    check_config(cfg.to_json(), task.fall_reward_rate)
     return cfg
 
 
-def default_run_name(cfg: dict) -> str:
-    digest = hashlib.sha1(json.dumps(cfg, sort_keys=True).encode()).hexdigest()[:8]
+def default_run_name(cfg: Mapping) -> str:
+    """<task>__beta<β>__cap<c>__<obs>__<preset>__s<seed>__<8 hex digits of the SHA-1 of the config's JSON form>."""
+    digest = hashlib.sha1(json.dumps(dict(cfg), sort_keys=True).encode()).hexdigest()[:8]
     cap = "none" if cfg["velocity_cap"] is None else f"{cfg['velocity_cap']:g}"
     task = cfg["task"] + (f"_{cfg['franka_target']}" if "franka_target" in cfg else "")
     task += f"_vmax{cfg['speed_limit']:g}" if "speed_limit" in cfg else ""
@@ -1498,9 +1595,7 @@ def main(argv=None, on_iteration=None) -> int:
     args = parse_cli(Args, argv)
     args = dataclasses.replace(args, runs_dir=real_path(args.runs_dir), resume=real_path(args.resume))  # one form
     try:
-        if args.resume is not None:
-            args = recorded_settings(args, RUNTIME_FIELDS, may_change=("iterations",), as_given=("sim",))
-        cfg = resolve_config(args)
+        cfg = resolve_config(args) if args.resume is None else resumed_config(args)
         if cfg.get("sim") == "warp":  # installed, with a device it can run on, and able to run the task's model
             import ppo_stabilize_warp
 

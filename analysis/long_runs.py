@@ -33,7 +33,7 @@ from typing import Annotated, Optional, Tuple, Union
 import tyro
 
 import ppo_stabilize as ps
-from stabilize_utils.cli import ConfigError, config_argv, parse_cli
+from stabilize_utils.cli import ConfigError, parse_cli
 from stabilize_utils.numerics import cpu_info, numerics_signature
 from stabilize_utils.run_folder import atomic_write_json, latest_checkpoint
 from stabilize_utils.statistics import best_of, run_statistics
@@ -95,8 +95,7 @@ class ReplayTestBank:
     """the committed copies"""
 
 
-class LongError(ValueError):
-    """Bad input: one line, exit status 2, nothing written."""
+LongError = ConfigError  # bad input: one line, exit status 2, nothing written
 
 
 def latest_iteration(run_dir: str) -> int:
@@ -203,9 +202,9 @@ def cmd_continue(args: Continue) -> int:
         print(f"copied {saved} (iteration {latest_iteration(saved)}) to {run_dir}")
     with open(os.path.join(run_dir, "config.json")) as f:
         cfg = json.load(f)
-    if args.iterations is not None:
-        cfg["iterations"] = args.iterations
-    argv = config_argv(cfg) + ["--resume", run_dir, "--runs-dir", args.runs_dir]
+    # the run's own config comes from its checkpoint; only the budget and the physics backend are given
+    argv = ["--resume", run_dir, "--runs-dir", args.runs_dir, "--sim", cfg.get("sim", "mujoco")]
+    argv += [] if args.iterations is None else ["--iterations", str(args.iterations)]
     argv += ["--sim-threads", str(args.sim_threads), "--torch-threads", str(args.torch_threads)]
     argv += ["--progress" if args.progress else "--no-progress"]
     print("python ppo_stabilize.py " + " ".join(argv))

@@ -178,6 +178,9 @@ class Records:
             return json.load(f)
 
 
+GRID_FIGURES = {name_: grid.figure for name_, grid in sweep.GRIDS.items()}
+
+
 def commit_counts(pool: Dict[tuple, Dict[int, dict]]) -> Dict[Optional[str], int]:
     """commit -> how many pooled runs it made (None: records made before they carried their commit)."""
     counts: Dict[Optional[str], int] = {}
@@ -219,6 +222,33 @@ def sweep_table(rec: Records, experiment: str, keep: Callable[[dict], bool] = la
     rows = [r for r in rec.sweep_rows(experiment) if keep(r)]
     lines = grid_tables.markdown_table(experiment, rows).splitlines()
     return "\n".join(line for line in lines if not line.startswith("Mean ± population std over seeds")) + "\n"
+
+
+def release_block(rec: Records) -> str:
+    """results/release/: the release's records as they come (one commit, the paper's five seeds), each grid's table
+    with, per task and condition, the seeds meeting the rule at the headline and its 95 % interval."""
+    lines = []
+    for experiment in sweep.GRIDS:
+        if not os.path.isdir(rec.path("release", experiment)):
+            continue
+        records = grid_tables.load_records(
+            experiment, grid_tables.Report(experiment=experiment, results_dir=rec.path("release"))
+        )
+        commits = {(r["summary"].get("provenance") or {}).get("commit") for r in records}
+        if len(commits) != 1 or None in commits:
+            raise TablesError(f"results/release/{experiment}: records of more than one commit, or of none")
+        table = grid_tables.markdown_table(experiment, grid_tables.aggregate(experiment, records)).splitlines()
+        lines.append(f"**{GRID_FIGURES[experiment]}**, commit {next(iter(commits))[:12]}:\n")
+        lines += [line for line in table if not line.startswith("Mean ± population std over seeds")]
+        groups: Dict[tuple, List[dict]] = {}
+        for r in records:
+            groups.setdefault((r["task"], r["condition"], r["beta"]), []).append(r)
+        counts = [
+            f"{name(t)} {c} β = {b:g}: {rule_tally([r['stats']['paper_cadence_best'] for r in rs])}"
+            for (t, c, b), rs in sorted(groups.items())
+        ]
+        lines.append("\nSeeds meeting the rule at the paper-cadence best: " + "; ".join(counts) + ".")
+    return "\n".join(lines) + "\n" if lines else "No release record yet.\n"
 
 
 def per_seed_table(rec: Records) -> str:
@@ -550,10 +580,14 @@ def window_reading(rec: Records, runs: List[dict]) -> str:
             s = hold_window.window_statistics(folder)
             if s["complete"]:
                 stats.append(s)
-    if len(stats) < len(runs):
-        return f"the hold past the stop is measured for {len(stats)} of {len(runs)} seeds"
+    if not stats:
+        return f"the hold past the stop is measured for none of its {len(runs)} seeds"
     held = sum(meets_rule(s["selection_median"]) and meets_rule(s["test_median"]) for s in stats)
-    return f"over {stats[0]['window']} iterations past the stop it holds the set in {held} of {len(runs)} seeds"
+    measured = "" if len(stats) == len(runs) else f" measured (of {len(runs)})"
+    return (
+        f"over {stats[0]['window']} iterations past the stop it holds the set (the window's median, on both banks) "
+        f"in {held} of {len(stats)} seeds{measured}"
+    )
 
 
 def held_word(runs: List[dict]) -> str:
@@ -1486,6 +1520,7 @@ def compile_check_block(rec: Records) -> str:
 # ----------------------------------------------------------------------------------------------------------------
 BLOCKS: Dict[str, Callable[[Records], str]] = {
     "provenance": provenance_block,
+    "release": release_block,
     "verdict": verdict_table,
     "findings": findings,
     "verdict-detail": verdict_detail_table,

@@ -80,7 +80,7 @@ def checkpoint_state(agent, optimizer, generator, env, device, cfg, loop: LoopSt
         optimizer=optimizer.state_dict(),
         learning_rate=loop.learning_rate,
         iteration=loop.iteration,
-        config=cfg,
+        config=dict(cfg),  # its JSON form (a Config or a dict)
         obs_dim=env.single_observation_space.shape[0],
         best=loop.best,
         wall_s=wall_s,

@@ -155,16 +155,3 @@ def check_ranges(settings: dict, ranges):
                 ok = False
             if not ok:
                 raise ConfigError(f"--{name.replace('_', '-')} must be {allowed}, got {value}")
-
-
-def config_argv(cfg: dict) -> list:
-    """The flags that resolve to `cfg` (a resolved config, e.g. a run's config.json): every field explicit, so
-    that `--resume` of that run accepts them on any machine (analysis/long_runs.py continue)."""
-    argv = []
-    for key, value in cfg.items():
-        flag = "--" + key.replace("_", "-")
-        if isinstance(value, (list, tuple)):
-            argv += [flag, *map(str, value)]
-        else:
-            argv += [flag, "None" if value is None else repr(value) if isinstance(value, float) else str(value)]
-    return argv

@@ -2,7 +2,6 @@
 checkpoints a resume reads or sets aside, the logs it truncates, the evaluations it reads, and the stop request
 that turns SIGINT / SIGTERM into a checkpoint."""
 
-import dataclasses
 import fcntl
 import json
 import os
@@ -205,38 +204,6 @@ def print_summary(summary: dict, run_dir: str):
                 f"occupancy {e['occupancy']:.3f}"
             )
     print(f"  run folder: {run_dir}")
-
-
-def recorded_settings(args, runtime_fields: Tuple[str, ...], may_change: Tuple[str, ...], as_given: Tuple[str, ...]):
-    """--resume RUN takes the run's own settings: the fields of the dataclass `args` that are not runtime_fields
-    become the ones recorded in the run's checkpoint config. A flag given with another value than the recorded one
-    is refused (one line: field: recorded -> given), except those in may_change (where given) and in as_given
-    (always as given, default or not: ppo_stabilize's --sim, the backend of this stretch)."""
-    path = args.resume
-    if os.path.isdir(path):
-        path = latest_checkpoint(path) or path
-    try:
-        recorded = torch.load(path, map_location="cpu", weights_only=False)["config"]
-    except Exception:  # not a checkpoint: loading it gives the one-line reason
-        return args
-    fields = {f.name: f.default for f in dataclasses.fields(args) if f.name not in runtime_fields}
-    as_json = lambda v: json.loads(json.dumps(v))  # noqa: E731 (tuples and lists compare alike)
-    conflicts, values = [], {}
-    for name, default in fields.items():
-        kept, given = recorded.get(name), getattr(args, name)  # a field a config leaves out is None
-        if name in as_given or (name in may_change and given != default):
-            values[name] = given
-            continue
-        if given != default and as_json(given) != as_json(kept):
-            conflicts.append(f"{name}: {kept!r} -> {given!r}")
-        values[name] = tuple(kept) if isinstance(kept, list) else kept
-    if conflicts:
-        flags = " or ".join(f"--{n.replace('_', '-')}" for n in may_change + as_given)
-        raise ConfigError(
-            f"--resume {args.resume}: the run was made with other settings ({'; '.join(conflicts)}); give only "
-            f"{flags}, or none"
-        )
-    return dataclasses.replace(args, **values)
 
 
 def prepare_run_folder(resume: Optional[str], runs_dir: str, run_name: str, cfg: dict, load: Callable[[str], dict]):

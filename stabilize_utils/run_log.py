@@ -20,7 +20,7 @@ class RunLog:
         from torch.utils.tensorboard import SummaryWriter
 
         self.run_dir, self.fields, self.trained_on = run_dir, fields, False
-        atomic_write_json(cfg, os.path.join(run_dir, "config.json"))
+        atomic_write_json(dict(cfg), os.path.join(run_dir, "config.json"))
         self.writer = SummaryWriter(run_dir, purge_step=None if resumed_at is None else resumed_at + 1)
         if resumed_at is None:
             self.writer.add_text("config", "|key|value|\n|-|-|\n" + "\n".join(f"|{k}|{v}|" for k, v in cfg.items()))

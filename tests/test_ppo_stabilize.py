@@ -931,6 +931,8 @@ def test_committed_records_resolve_to_their_own_config_and_name():
             cfg = json.load(f)
         if not {"task", "beta", "preset"} <= set(cfg):  # not a ppo_stabilize config
             continue
+        if os.sep + "hold_window" + os.sep in path:  # a long run's config without its stopping rule, in its folder
+            continue
         args = ps.Args(**{k: tuple(v) if k == "hidden" else v for k, v in cfg.items() if k in fields})
         assert ps.resolve_config(args) == cfg, path
         name = os.path.basename(os.path.dirname(path))
@@ -1037,8 +1039,8 @@ def timing_free(run_dir):
         for line in (run_dir / "eval.jsonl").read_text().splitlines()
     ]
     summary = json.loads((run_dir / "summary.json").read_text())
-    summary = {k: v for k, v in summary.items() if k not in ("wall_s", "run_dir")}
-    for key in ("final", "best"):
+    summary = {k: v for k, v in summary.items() if k not in ("wall_s", "run_dir", "provenance")}  # its command line
+    for key in ("final", "best", "paper_cadence_best"):
         summary[key] = {k: v for k, v in summary[key].items() if k != "wall_s"}
     return metrics, evals, summary
 

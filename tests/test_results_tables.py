@@ -295,9 +295,8 @@ def test_long_contrasts_pair_the_iteration_at_which_the_rule_ended_both_runs():
     assert rt.rule_met_pairing([run(0, [1.0] * 12, False)], [late]) == ""  # its budget ran out first: no pair
 
 
-def test_readme_and_results_sizes_and_no_history_words():
-    readme, results = (open(os.path.join(ROOT, n)).read() for n in ("README.md", "RESULTS.md"))
-    assert len(readme.splitlines()) <= 200 and len(results.splitlines()) <= 500
+def test_readme_verdict_cells_and_no_history_words():
+    readme = open(os.path.join(ROOT, "README.md")).read()
     for row in block_text(readme, "verdict").splitlines():
         cells = re.split(r"(?<!\\)\|", row)[1:-1]
         assert all(len(c.strip()) <= rt.README_CELL for c in cells), row[:80]

@@ -38,7 +38,6 @@ import ppo_stabilize_warp as pw
 from benchmarks import warp_parity
 from stabilize_utils import ASSETS
 from stabilize_utils.arrays import TorchGenerator
-from stabilize_utils.cli import config_argv
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 PARITY = ["cartpole", "pendubot", "quadcopter", "franka", "humanoid"]
@@ -438,7 +437,7 @@ def test_warp_only_flags_are_absent_from_the_config_unless_set(tmp_path, capsys)
     cfg = ps.resolve_config(ps.Args(task="cartpole", sim="warp", deterministic=True, compile_env=True))
     assert cfg["deterministic"] is True and cfg["compile_env"] is True
     assert ps.default_run_name(cfg) != ps.default_run_name(default)
-    assert ps.parse_cli(ps.Args, config_argv(cfg)).deterministic is True  # --resume's flags parse back
+    assert ps.Config.from_json(json.loads(json.dumps(dict(cfg)))).deterministic is True  # config.json loads back
     runs = tmp_path / "runs"
     assert ps.main([*TINY, "--deterministic", "True", "--runs-dir", str(runs)]) == 2
     err = capsys.readouterr().err

@@ -138,7 +138,7 @@ class Records:
         env_steps = (iteration + 1) * self.cfg["num_envs"] * self.cfg["num_steps"]
         row = dict(iteration=iteration, env_steps=env_steps, **{k: metrics[k] for k in EQ7_KEYS})
         row.update({k: v for k, v in metrics.items() if k not in row}, wall_s=round(time.time() - self.start, 2))
-        row.update(train_s=round(self.train_s, 3))  # training seconds so far (steps/s between evaluations)
+        row.update(train_s=round(self.train_s, 3))  # training seconds up to this evaluation (steps/s between them)
         self.evaluations.append(row)
         self.snapshots[iteration] = (policy, numpy)
         with open(os.path.join(self.out_dir, "eval.jsonl"), "a") as f:
