@@ -35,7 +35,7 @@ import scipy.stats
 
 import ppo_stabilize
 import sweep
-from analysis import grid_tables, hold_window, long_runs
+from analysis import flip_rate, grid_tables, hold_window, long_runs
 from benchmarks import compare
 from stabilize_utils.cli import ConfigError, parse_cli
 from stabilize_utils.statistics import (
@@ -249,6 +249,19 @@ def release_block(rec: Records) -> str:
         ]
         lines.append("\nSeeds meeting the rule at the paper-cadence best: " + "; ".join(counts) + ".")
     return "\n".join(lines) + "\n" if lines else "No release record yet.\n"
+
+
+def flip_block(rec: Records) -> str:
+    """results/flip/: the release's runs made again with a last-bit change, against the release (flip_rate.py)."""
+    experiments = [e for e in sweep.GRIDS if os.path.isdir(rec.path("flip", e))]
+    if not experiments:
+        return "No rerun yet.\n"
+    return "".join(
+        flip_rate.flip_table(
+            flip_rate.read_summaries(rec.path("release", e)), flip_rate.read_summaries(rec.path("flip", e))
+        )
+        for e in experiments
+    )
 
 
 def per_seed_table(rec: Records) -> str:
@@ -1521,6 +1534,7 @@ def compile_check_block(rec: Records) -> str:
 BLOCKS: Dict[str, Callable[[Records], str]] = {
     "provenance": provenance_block,
     "release": release_block,
+    "flip": flip_block,
     "verdict": verdict_table,
     "findings": findings,
     "verdict-detail": verdict_detail_table,
