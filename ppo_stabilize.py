@@ -1263,11 +1263,10 @@ def resumed_config(args: Args) -> Config:
     in one line (setting: recorded -> given). A path that is no checkpoint is refused by load_checkpoint later."""
     path = latest_checkpoint(args.resume) or args.resume if os.path.isdir(args.resume) else args.resume
     try:
-        recorded = Config.from_json(torch.load(path, map_location="cpu", weights_only=False)["config"])
-    except ConfigError:
-        raise
+        saved = torch.load(path, map_location="cpu", weights_only=False)["config"]
     except Exception:  # not a checkpoint: prepare_run's load_checkpoint gives the one-line reason
         return resolve_config(args)
+    recorded = Config.from_json(saved)
     defaults = {f.name: f.default for f in dataclasses.fields(Args) if f.name not in RUNTIME_FIELDS}
     as_json = lambda v: json.loads(json.dumps(v))  # noqa: E731 (tuples and lists compare alike)
     conflicts = [

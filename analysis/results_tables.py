@@ -238,7 +238,9 @@ def release_block(rec: Records) -> str:
         if len(commits) != 1 or None in commits:
             raise TablesError(f"results/release/{experiment}: records of more than one commit, or of none")
         table = grid_tables.markdown_table(experiment, grid_tables.aggregate(experiment, records)).splitlines()
-        lines.append(f"**{GRID_FIGURES[experiment]}**, commit {next(iter(commits))[:12]}:\n")
+        lines.append(
+            f"**{GRID_FIGURES[experiment]}**, {len(records)} records of one commit (each summary.json's provenance):\n"
+        )
         lines += [line for line in table if not line.startswith("Mean ± population std over seeds")]
         groups: Dict[tuple, List[dict]] = {}
         for r in records:

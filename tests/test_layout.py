@@ -125,10 +125,8 @@ def history_phrases(paths: list, root: str = ROOT) -> list:
             data = f.read()
         if b"\0" in data:  # binary
             continue
-        generated = False  # inside a generated block: rendered from the records, whose provenance names a commit
         for number, line in enumerate(data.decode("utf-8", "replace").splitlines(), 1):
-            generated = (generated or "<!-- BEGIN GENERATED:" in line) and "<!-- END GENERATED:" not in line
-            if pattern.search(line) and not generated:
+            if pattern.search(line):
                 hits.append(f"{path}:{number}: {line.strip()}")
     return hits
 
@@ -151,8 +149,7 @@ def test_history_phrases_are_found(tmp_path):
         "kept since 2026-12-18",
         "the earlier releases' numbers",
     ]
-    generated = ["<!-- BEGIN GENERATED: x -->", "records of commit 66c4c2d6cafc", "<!-- END GENERATED: x -->"]
-    (tmp_path / "docs" / "a.md").write_text("\n".join(samples + ["the project as it is", *generated]) + "\n")
+    (tmp_path / "docs" / "a.md").write_text("\n".join(samples + ["the project as it is"]) + "\n")
     (tmp_path / "CHANGELOG.md").write_text("\n".join(samples) + "\n")
     hits = history_phrases(["docs/a.md", "CHANGELOG.md"], root=str(tmp_path))
     assert [h.split(":")[1] for h in hits] == [str(i) for i in range(1, len(samples) + 1)]

@@ -6,14 +6,15 @@ themselves are each script's own, CleanRL style: rsl_rl_ppo.py and sb3_ppo.py.""
 import json
 import os
 import re
-import sys
 import time
+from dataclasses import dataclass
 from typing import Callable, List, Optional
 
 import numpy as np
 
 import ppo_stabilize as ps
 import stabilize_envs
+from ppo_stabilize import Activation, FrankaTarget, ObsMode, TaskName
 from stabilize_utils.cli import ConfigError, committed_record_reason, real_path, unwritable_reason
 from stabilize_utils.provenance import provenance
 from stabilize_utils.statistics import meets_rule, run_statistics
@@ -28,9 +29,34 @@ FIXED_PPO = dict(gamma=0.99, gae_lambda=0.95, clip_param=0.2, epochs=5, minibatc
 PeerError = ConfigError  # bad user input: one line 'error: ...' on stderr, exit status 2, nothing written
 
 
-def fail(message: str) -> "NoReturn":  # noqa: F821
-    print(f"error: {message}", file=sys.stderr)
-    raise SystemExit(2)
+@dataclass
+class PeerArgs:
+    """The flags both peer scripts share (each script's Args adds its library's own)."""
+
+    task: TaskName = "cartpole"
+    """task (ppo_stabilize.TASKS: Tables 1 and 4), trained as its gymnasium id ZerothOrder/<Task>-v0"""
+    beta: float = 0.0
+    """velocity-penalty weight beta in r = r0 - beta * min(e_v, c) (Table 1, eq. 3); >= 0"""
+    velocity_cap: Optional[float] = None
+    """cap c of the velocity error (eq. 3); None: no cap"""
+    obs: ObsMode = "full"
+    """policy observation: 'full' or 'no-velocity'"""
+    franka_target: Optional[FrankaTarget] = None
+    """franka only: 'full' (joint error; the default) or 'partial' (hand orientation) reward (Fig. 6)"""
+    num_envs: Optional[int] = None
+    """parallel environments (None: the CPU preset's 128)"""
+    checkpoint_interval: Optional[int] = None
+    """evaluation every this many iterations, from iteration 0, and at the last (None: the preset's: 10; humanoid 20)"""
+    eval_bank_size: Optional[int] = None
+    """starts in each eq. 7 bank (None: the task's, 128; humanoid 640)"""
+    activation: Optional[Activation] = None
+    """hidden activation (None: the preset's, elu)"""
+    overwrite: bool = False
+    """replace the records of an earlier run in --out-dir"""
+    torch_threads: Optional[int] = None
+    """torch intra-op threads (None: all cores)"""
+    sim_threads: Optional[int] = None
+    """threads of the MuJoCo step (None: all cores)"""
 
 
 def cpu_preset(task: str) -> dict:

@@ -23,40 +23,21 @@ import torch
 
 import stabilize_envs
 from benchmarks.peers import common
-from ppo_stabilize import Activation, FrankaTarget, ObsMode, TaskName
-from stabilize_utils.cli import parse_cli
+from stabilize_utils.cli import parse_cli, refuse
 
 LIBRARY = "rsl-rl-lib"
 
 
 @dataclass
-class Args:
-    task: TaskName = "cartpole"
-    """task (ppo_stabilize.TASKS: Tables 1 and 4), trained as its gymnasium id ZerothOrder/<Task>-v0"""
-    beta: float = 0.0
-    """velocity-penalty weight beta in r = r0 - beta * min(e_v, c) (Table 1, eq. 3); >= 0"""
-    velocity_cap: Optional[float] = None
-    """cap c of the velocity error (eq. 3); None: no cap"""
-    obs: ObsMode = "full"
-    """policy observation: 'full' or 'no-velocity'"""
-    franka_target: Optional[FrankaTarget] = None
-    """franka only: 'full' (joint error; the default) or 'partial' (hand orientation) reward (Fig. 6)"""
+class Args(common.PeerArgs):
     seed: int = 0
     """seed of torch (networks, sampling, minibatches) and of the training envs' initial states"""
     iterations: Optional[int] = None
     """PPO iterations (None: the task's CPU preset, e.g. cartpole 200)"""
-    num_envs: Optional[int] = None
-    """parallel environments (None: the CPU preset's 128)"""
     num_steps: Optional[int] = None
     """rollout steps per environment per iteration (None: the CPU preset's 600)"""
-    checkpoint_interval: Optional[int] = None
-    """evaluation every this many iterations, from iteration 0, and at the last (None: the preset's: 10; humanoid 20)"""
-    eval_bank_size: Optional[int] = None
-    """starts in each eq. 7 bank (None: the task's, 128; humanoid 640)"""
     hidden: Optional[Tuple[int, ...]] = None
     """hidden widths of the actor and of the critic (None: the preset's, 64 64)"""
-    activation: Optional[Activation] = None
-    """hidden activation (None: the preset's, elu)"""
     learning_rate: Optional[float] = None
     """initial Adam learning rate, then rsl_rl's adaptive KL schedule (None: the preset's 1e-3)"""
     desired_kl: Optional[float] = None
@@ -68,12 +49,6 @@ class Args:
     out_dir: Optional[str] = None
     """folder of the records (eval.jsonl, summary.json, config.json, the final model); default
     runs/peers/rsl_rl/<task>__beta<b>__cap<c>__<obs>__s<seed>"""
-    overwrite: bool = False
-    """replace the records of an earlier run in --out-dir"""
-    torch_threads: Optional[int] = None
-    """torch intra-op threads (None: all cores)"""
-    sim_threads: Optional[int] = None
-    """threads of the MuJoCo step (None: all cores)"""
 
 
 def import_rsl_rl():
@@ -84,7 +59,7 @@ def import_rsl_rl():
         from rsl_rl.runners import OnPolicyRunner
         from tensordict import TensorDict
     except ImportError as exc:
-        common.fail(f"rsl_rl is not installed ({common.error_line(exc)}): pip install -r requirements-peers.txt")
+        refuse(f"rsl_rl is not installed ({common.error_line(exc)}): pip install -r requirements-peers.txt")
     VecEnv.register(RslRlVecEnv)
     return OnPolicyRunner, TensorDict
 
@@ -187,7 +162,7 @@ def main(argv=None) -> int:
             gamma=cfg["gamma"],
         )
     except (common.PeerError, ValueError) as exc:
-        common.fail(common.error_line(exc))
+        refuse(common.error_line(exc))
     OnPolicyRunner, TensorDict = import_rsl_rl()
     version = importlib.metadata.version(LIBRARY)
     command = ["benchmarks/peers/rsl_rl_ppo.py", *(sys.argv[1:] if argv is None else argv)]

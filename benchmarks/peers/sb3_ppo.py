@@ -28,8 +28,8 @@ import torch
 
 import stabilize_envs
 from benchmarks.peers import common
-from ppo_stabilize import ACTIVATIONS, Activation, FrankaTarget, ObsMode, TaskName
-from stabilize_utils.cli import parse_cli
+from ppo_stabilize import ACTIVATIONS
+from stabilize_utils.cli import parse_cli, refuse
 
 try:
     from stable_baselines3 import PPO
@@ -42,33 +42,15 @@ LIBRARY = "stable-baselines3"
 
 
 @dataclass
-class Args:
-    task: TaskName = "cartpole"
-    """task (ppo_stabilize.TASKS: Tables 1 and 4), trained as its gymnasium id ZerothOrder/<Task>-v0"""
-    beta: float = 0.0
-    """velocity-penalty weight beta in r = r0 - beta * min(e_v, c) (Table 1, eq. 3); >= 0"""
-    velocity_cap: Optional[float] = None
-    """cap c of the velocity error (eq. 3); None: no cap"""
-    obs: ObsMode = "full"
-    """policy observation: 'full' or 'no-velocity'"""
-    franka_target: Optional[FrankaTarget] = None
-    """franka only: 'full' (joint error; the default) or 'partial' (hand orientation) reward (Fig. 6)"""
+class Args(common.PeerArgs):
     seed: int = 0
     """seed of SB3 (torch, numpy: networks, sampling, minibatches) and of the training envs' initial states"""
     iterations: Optional[int] = None
     """PPO iterations, each num_envs x num_steps env steps (None: the task's CPU preset, e.g. cartpole 200)"""
-    num_envs: Optional[int] = None
-    """parallel environments (None: the CPU preset's 128)"""
     num_steps: Optional[int] = None
     """rollout steps per environment per iteration, SB3's n_steps (None: the CPU preset's 600)"""
-    checkpoint_interval: Optional[int] = None
-    """evaluation every this many iterations, from iteration 0, and at the last (None: the preset's: 10; humanoid 20)"""
-    eval_bank_size: Optional[int] = None
-    """starts in each eq. 7 bank (None: the task's, 128; humanoid 640)"""
     hidden: Optional[Tuple[int, ...]] = None
     """hidden widths of the actor and of the critic, separate networks (None: the preset's, 64 64)"""
-    activation: Optional[Activation] = None
-    """hidden activation (None: the preset's, elu)"""
     learning_rate: Optional[float] = None
     """Adam learning rate, constant: SB3 has no adaptive KL schedule (None: the preset's initial 1e-3)"""
     init_std: Optional[float] = None
@@ -83,12 +65,6 @@ class Args:
     out_dir: Optional[str] = None
     """folder of the records (eval.jsonl, summary.json, config.json, the final model); default
     runs/peers/sb3/<task>__beta<b>__cap<c>__<obs>__s<seed>"""
-    overwrite: bool = False
-    """replace the records of an earlier run in --out-dir"""
-    torch_threads: Optional[int] = None
-    """torch intra-op threads (None: all cores)"""
-    sim_threads: Optional[int] = None
-    """threads of the MuJoCo step (None: all cores)"""
 
 
 class SB3VecEnv(VecEnv):
@@ -187,7 +163,7 @@ def make_model(cfg: dict, venv, args: Args):
 def main(argv=None) -> int:
     args = parse_cli(Args, argv)
     if PPO is None:
-        common.fail("stable-baselines3 is not installed: pip install -r requirements-peers.txt")
+        refuse("stable-baselines3 is not installed: pip install -r requirements-peers.txt")
     overrides = {f.name: getattr(args, f.name) for f in dataclasses.fields(Args) if f.default is None}
     for key in ("velocity_cap", "franka_target", "out_dir", "torch_threads", "sim_threads", "target_kl"):
         overrides.pop(key)
@@ -216,7 +192,7 @@ def main(argv=None) -> int:
             gamma=cfg["gamma"],
         )
     except (common.PeerError, ValueError) as exc:
-        common.fail(common.error_line(exc))
+        refuse(common.error_line(exc))
     version = importlib.metadata.version(LIBRARY)
     command = ["benchmarks/peers/sb3_ppo.py", *(sys.argv[1:] if argv is None else argv)]
     records = common.Records(out_dir, cfg, LIBRARY, version, command)
