@@ -1,4 +1,4 @@
-"""play.py: replay a ppo_stabilize.py checkpoint. Prints its eq. 7 metrics on the run's evaluation bank and writes an
+"""play.py: replay a ppo_stabilize.py checkpoint. Prints its eq. 7 metrics on the run's selection bank and writes an
 MP4 of the deterministic policy; also makes the task stills of docs/tasks.md.
 
     python play.py runs/<run>                                  # checkpoints/best.pt, else the latest model_<it>.pt
@@ -7,7 +7,7 @@ MP4 of the deterministic policy; also makes the task stills of docs/tasks.md.
     python play.py --stills docs/img                           # one PNG per task (docs/tasks.md); no run needed
 
 Metrics: the checkpoint's agent is evaluated by ppo_stabilize.evaluate (deterministic policy mean, one episode from
-every state of the bank ppo_stabilize.eval_bank gives for the run's config.json), so the printed `eval:` line is the
+every state of the bank ppo_stabilize.start_bank gives for the run's config.json), so the printed `eval:` line is the
 line eval.jsonl recorded for the checkpoint's iteration; play.py compares the two and says whether they are identical.
 The `conditions:` line splits Table 4's set C into its conditions (e.g. the humanoid's position, speed and spin):
 the share of steps each one holds, counted as occupancy is (a trajectory that fell or diverged is outside from then
@@ -53,15 +53,15 @@ from ppo_stabilize import (  # noqa: E402
     Task,
     agent_from_checkpoint,
     env_for,
-    eval_bank,
     evaluate,
     load_checkpoint,
+    start_bank,
     task_of,
     zero_state,
 )
 from stabilize_utils import ASSETS  # noqa: E402
 from stabilize_utils.cli import ConfigError, parse_cli, real_path, unwritable_reason  # noqa: E402
-from stabilize_utils.run_folder import latest_checkpoint  # noqa: E402
+from stabilize_utils.run_folder import latest_checkpoint, recorded_evaluation  # noqa: E402
 
 CAMERA = "view"  # the camera every assets/*.xml defines for play.py
 VIDEO_FPS = 30.0  # target frame rate; the real one is control_hz / frame_stride(task)
@@ -77,7 +77,7 @@ class Args:
     """run folder (runs/<run>) or one of its checkpoint files; a folder replays checkpoints/best.pt if present, else
     its latest checkpoints/model_<it>.pt"""
     num_starts: int = 4
-    """the video shows the first this many states of the evaluation bank, one episode after the other"""
+    """the video shows the first this many states of the selection bank, one episode after the other"""
     width: int = 320
     """frame width in pixels (even)"""
     height: int = 240
@@ -88,7 +88,7 @@ class Args:
     video: bool = True
     """write the video (--no-video: print the metrics only)"""
     stills: Optional[str] = None
-    """write one PNG per task, <task>.png, into this folder (the first state of the task's evaluation bank) and
+    """write one PNG per task, <task>.png, into this folder (the first state of the task's selection bank) and
     exit; takes no run"""
     sim_threads: Optional[int] = None
     """MuJoCo rollout threads of the evaluation; None = all CPU cores (the metrics do not depend on it)"""
@@ -196,7 +196,7 @@ def policy_configurations(cfg: dict, agent: Agent, num_starts: int) -> Tuple[np.
     first num_starts bank states, and their goals (num_starts, goal_dim). Its own environment and the fixed bank:
     no random generator of training is used."""
     task = task_of(cfg)
-    starts = tuple(x[:num_starts] for x in eval_bank(task, cfg["eval_bank_size"]))
+    starts = tuple(x[:num_starts] for x in start_bank(task, cfg["eval_bank_size"]))
     env = env_for(cfg, num_starts, sim_threads=1, sim="mujoco")  # frames need MjData: the C backend's states
     nq, stride = env.model.nq, frame_stride(task)
     device = next(agent.parameters()).device
@@ -241,7 +241,7 @@ def write_mp4(path: str, frames: Iterator[np.ndarray], fps: float) -> int:
 
 def record_video(cfg: dict, agent: Agent, path: str, num_starts: int = 4, width: int = 320, height: int = 240) -> int:
     """MP4 of the deterministic policy of `agent` (a ppo_stabilize.Agent in eval mode) from the first num_starts
-    states of the evaluation bank of `cfg` (a resolved ppo_stabilize config, as in config.json), one episode after
+    states of the selection bank of `cfg` (a resolved ppo_stabilize config, as in config.json), one episode after
     the other, at control_hz / frame_stride(task) frames/s. Returns the number of frames written,
     video_frame_count(task, num_starts) = num_starts x ceil(episode_steps / frame_stride(task)).
     Uses its own environment and the fixed bank, so no random generator of training is touched. Raises RuntimeError
@@ -259,13 +259,13 @@ def record_video(cfg: dict, agent: Agent, path: str, num_starts: int = 4, width:
 
 
 def write_stills(folder: str, width: int, height: int) -> list:
-    """One PNG per task, <folder>/<task>.png: the first state of the task's evaluation bank from the camera."""
+    """One PNG per task, <folder>/<task>.png: the first state of the task's selection bank from the camera."""
     import imageio.v2 as imageio
 
     os.makedirs(folder, exist_ok=True)
     paths = []
     for name, task in TASKS.items():
-        qpos, _, goal = eval_bank(task, task.eval_bank_size)
+        qpos, _, goal = start_bank(task, task.eval_bank_size)
         frame = next(render_frames(task, qpos[:1], goal[0], width, height))
         paths.append(os.path.join(folder, f"{name}.png"))
         imageio.imwrite(paths[-1], frame)
@@ -315,20 +315,6 @@ def condition_names(task: Task) -> Tuple[str, ...]:
     s = zero_state(task)
     with np.errstate(all="ignore"):  # a zero quaternion: only the names are used
         return tuple(task.conditions(s, task.features(s)))
-
-
-def recorded_evaluation(run_dir: str, iteration: int) -> Optional[dict]:
-    """The eval.jsonl line of `iteration` (the last one, if a resume wrote it again), or None."""
-    found = None
-    try:
-        with open(os.path.join(run_dir, "eval.jsonl")) as f:
-            for line in f:
-                row = json.loads(line)
-                if row.get("iteration") == iteration:
-                    found = row
-    except (OSError, ValueError):
-        return None
-    return found
 
 
 def inside(path: str, folder: str) -> bool:
@@ -397,7 +383,7 @@ def main(argv=None) -> int:
     every_condition = dataclasses.replace(task, reported_conditions=names)  # the same trajectories, C split
     # as train()'s eval_env (a warp run's: on Warp's CPU)
     env = env_for(cfg, cfg["eval_bank_size"], args.sim_threads, task=every_condition)
-    metrics = evaluate(agent, env, eval_bank(task, cfg["eval_bank_size"]), torch.device("cpu"), cfg["action_clip"])
+    metrics = evaluate(agent, env, start_bank(task, cfg["eval_bank_size"]), torch.device("cpu"), cfg["action_clip"])
     env.close()
     conditions = {name: metrics[name] for name in names}
     metrics = {k: v for k, v in metrics.items() if k not in names or k in task.reported_conditions}

@@ -44,7 +44,7 @@ from stabilize_utils.arrays import (
     to_numpy,
     zeros_like,
 )
-from stabilize_utils.checkpoints import LoopState, checkpoint_state, start_or_resume
+from stabilize_utils.checkpoints import LoopState, checkpoint_state, clear_run_logs, resume_from
 from stabilize_utils.cli import ConfigError, parse_cli, real_path, torch_device
 from stabilize_utils.config_checks import check_arguments, check_config
 from stabilize_utils.numerics import machine_description
@@ -71,7 +71,7 @@ from stabilize_utils.statistics import (
 from stabilize_utils.threads import PhysicsThreads, torch_threads_for
 from stabilize_utils.video import capture_videos
 
-EVAL_BANK_SEED = 20270101  # one fixed seed: the evaluation bank is identical across runs, betas and training seeds
+SELECTION_BANK_SEED = 20270101  # one fixed seed: the selection bank is identical across runs, betas and training seeds
 TEST_BANK_SEED = 20270102  # the held-out test bank: same distribution and size, another seed; never selected on
 # the choices of the CLI, as types: --help lists them and tyro refuses anything else (TASKS etc. must match them)
 TaskName = Literal["acrobot", "pendubot", "cartpole", "double_cartpole", "quadcopter", "franka", "humanoid"]
@@ -785,7 +785,7 @@ class StabilizeVecEnv(gym.vector.VectorEnv):
         return self.observe(), {}
 
     def reset_to(self, qpos: np.ndarray, qvel: np.ndarray, goal: np.ndarray):
-        """Reset every env to given initial states (the evaluation bank)."""
+        """Reset every env to given initial states (the selection bank)."""
         self._set_states(np.arange(self.num_envs), qpos, qvel, goal)
         return self.observe(), {}
 
@@ -880,7 +880,7 @@ class StabilizeVecEnv(gym.vector.VectorEnv):
         self.diverged_total = snap["diverged_total"]
 
 
-def eval_bank(task: Task, size: int, seed: int = EVAL_BANK_SEED):
+def start_bank(task: Task, size: int, seed: int = SELECTION_BANK_SEED):
     """A fixed bank of `size` initial states from the training distribution: the selection bank (every evaluation
     during training, best.pt) by default, the held-out test bank with seed=TEST_BANK_SEED."""
     return task.sample_initial(np.random.default_rng(seed), size)
@@ -1179,9 +1179,27 @@ def evaluate(policy, env: StabilizeVecEnv, bank, device, action_clip: Optional[f
 
 # ----------------------------------------------------------------------------------------------------------------
 # Configuration and run folder
-RUNTIME_FIELDS = tuple(  # Args fields that are not part of the run's config (where and how it runs, not what)
-    "device run_name runs_dir resume progress sim_threads torch_threads capture_video".split()
-)
+@dataclass(frozen=True)
+class Runtime:
+    """Where and how a run runs, not what it is: the Args fields that are no part of its Config or run name."""
+
+    device: str = "cpu"
+    run_name: Optional[str] = None
+    runs_dir: str = "runs"
+    resume: Optional[str] = None  # a run folder or checkpoint, as its real path
+    progress: bool = True
+    capture_video: bool = False
+    sim_threads: Optional[int] = None
+    torch_threads: Optional[int] = None
+
+    @classmethod
+    def of(cls, args: "Args") -> "Runtime":
+        """The runtime flags of the command line, each folder as its real path (one form, whatever form was given)."""
+        flags = {f.name: getattr(args, f.name) for f in dataclasses.fields(cls)}
+        return cls(**dict(flags, runs_dir=real_path(args.runs_dir), resume=real_path(args.resume)))
+
+
+RUNTIME_FIELDS = tuple(f.name for f in dataclasses.fields(Runtime))
 
 
 @dataclass(frozen=True, eq=False)
@@ -1340,11 +1358,11 @@ def observation_dim(cfg: dict) -> int:
     return task.observe(zero_state(task), cfg["obs"] == "full").shape[1]
 
 
-def prepare_run(args: Args, cfg: dict):
+def prepare_run(run: Runtime, cfg: dict):
     """The run folder and whether to resume, decided before anything is written (stabilize_utils.run_folder):
     (run_dir, checkpoint or None, finished summary or None)."""
-    name = args.run_name or default_run_name(cfg)
-    return prepare_run_folder(args.resume, args.runs_dir, name, cfg, lambda path: load_checkpoint(path, cfg))
+    name = run.run_name or default_run_name(cfg)
+    return prepare_run_folder(run.resume, run.runs_dir, name, cfg, lambda path: load_checkpoint(path, cfg))
 
 
 # ----------------------------------------------------------------------------------------------------------------
@@ -1353,6 +1371,22 @@ METRIC_FIELDS = (  # metrics.csv's columns
     "iteration env_steps wall_s sps mean_return mean_episode_r0 mean_r0 mean_e_v "
     "policy_loss value_loss entropy kl clip_fraction learning_rate action_std diverged_total"
 ).split()
+
+
+# TensorBoard (docs/ppo_stabilize.md, Logged metrics): the tag of each value logged per iteration (metrics.csv's
+# columns and the physics time), and of each evaluation field (eq. 7 on the selection bank)
+ITERATION_TAGS = {
+    **{k: f"train/{k}" for k in ("mean_return", "mean_episode_r0", "mean_r0", "mean_e_v")},
+    **{k: f"loss/{k}" for k in ("policy_loss", "value_loss", "entropy", "kl", "clip_fraction")},
+    **{k: f"train/{k}" for k in ("learning_rate", "action_std")},
+    **{k: f"perf/{k}" for k in ("sps", "physics_ms_per_step", "diverged_total")},  # physics: inside the MuJoCo calls
+}
+EVALUATION_TAGS = {k: f"eval/{k}" for k in ("success_rate", "dwell", "occupancy", "mean_r0", "mean_e_v")}
+
+
+def tagged(values: dict, tags: Dict[str, str]) -> dict:
+    """{tag: value} of the values `tags` names; a NaN (a mean over no finished episode) is not logged."""
+    return {tag: values[key] for key, tag in tags.items() if math.isfinite(values[key])}
 
 
 def rollout_storage(T: int, N: int, obs_dim: int, act_dim: int, device) -> Dict[str, torch.Tensor]:
@@ -1450,7 +1484,7 @@ def test_bank_evaluation(
     )
     if headline_iteration is not None:
         paths["paper_cadence_best_test"] = os.path.join(ckpt_dir, f"model_{headline_iteration}.pt")
-    bank = eval_bank(task_of(cfg), cfg["eval_bank_size"], TEST_BANK_SEED)
+    bank = start_bank(task_of(cfg), cfg["eval_bank_size"], TEST_BANK_SEED)
     env = env_for(cfg, cfg["eval_bank_size"], sim_threads, device=device)
     out, done = {}, {}
     try:
@@ -1502,16 +1536,16 @@ class IterationTrace(NamedTuple):
     update_s: float  # wall-clock seconds of ppo_update
 
 
-def train(args: Args, cfg: dict, run_dir: str, ckpt: Optional[dict], on_iteration=None, command=None) -> dict:
+def train(run: Runtime, cfg: Config, run_dir: str, ckpt: Optional[dict], on_iteration=None, command=None) -> dict:
     """The PPO loop (rsl_rl's OnPolicyRunner.learn): rollout, update, log; every checkpoint_interval iterations and
     at the last, an evaluation (eq. 7) on the selection bank and a checkpoint. SIGINT / SIGTERM finish the current
     iteration and checkpoint it. Returns the summary (or dict(interrupted=signal, iteration=last finished))."""
-    device, T, N = torch.device(args.device), cfg["num_steps"], cfg["num_envs"]
-    torch.set_num_threads(args.torch_threads or os.cpu_count() or 1)
+    device, T, N = torch.device(run.device), cfg["num_steps"], cfg["num_envs"]
+    torch.set_num_threads(run.torch_threads or os.cpu_count() or 1)
     torch.manual_seed(cfg["seed"])
-    env = env_for(cfg, N, args.sim_threads, seed=cfg["seed"], device=device)
-    bank = eval_bank(task_of(cfg), cfg["eval_bank_size"])
-    eval_env = env_for(cfg, cfg["eval_bank_size"], args.sim_threads, device=device)
+    env = env_for(cfg, N, run.sim_threads, seed=cfg["seed"], device=device)
+    bank = start_bank(task_of(cfg), cfg["eval_bank_size"])  # the selection bank
+    eval_env = env_for(cfg, cfg["eval_bank_size"], run.sim_threads, device=device)
     obs_dim, act_dim = env.single_observation_space.shape[0], env.single_action_space.shape[0]
     agent = agent_for(cfg, obs_dim, act_dim).to(device)
     optimizer = torch.optim.Adam(agent.parameters(), lr=cfg["learning_rate"])
@@ -1519,8 +1553,15 @@ def train(args: Args, cfg: dict, run_dir: str, ckpt: Optional[dict], on_iteratio
     compiled = bool(cfg.get("compile"))  # LeanRL's torch.compile of the policy forward and the minibatch loss
     policy = torch.compile(agent.mean_and_value) if compiled else agent.mean_and_value
     losses_of = torch.compile(minibatch_losses) if compiled else minibatch_losses
-    loop, obs_t = start_or_resume(run_dir, ckpt, cfg, agent, optimizer, generator, env, device)
-    log = RunLog(run_dir, cfg, METRIC_FIELDS, None if ckpt is None else ckpt["iteration"], args.progress)
+    if ckpt is None:  # fresh start: every env reset, episode clocks spread over [0, T) (init_at_random_ep_len)
+        obs, _ = env.reset()
+        env.randomize_episode_clock()
+        clear_run_logs(run_dir)  # nothing kept of an earlier attempt that left no checkpoint
+        loop = LoopState(cfg["learning_rate"], episode_sums=np.zeros((2, N)))
+    else:  # exactly where the checkpoint left off (stabilize_utils.checkpoints)
+        loop, obs = resume_from(run_dir, ckpt, agent, optimizer, generator, env, device)
+    obs_t, resumed_at = torch.as_tensor(obs, device=device), None if ckpt is None else loop.iteration
+    log = RunLog(run_dir, cfg, METRIC_FIELDS, resumed_at, run.progress)
     buf, start_time, wall_before = rollout_storage(T, N, obs_dim, act_dim, device), time.time(), loop.wall_s
     with StopRequest() as stop:  # SIGINT / SIGTERM: finish and checkpoint this iteration, then stop
         for it in range(loop.iteration + 1, cfg["iterations"]):
@@ -1529,14 +1570,15 @@ def train(args: Args, cfg: dict, run_dir: str, ckpt: Optional[dict], on_iteratio
             it_start, physics_before = time.time(), env.physics_s
             obs_t, batch, rollout = collect_rollout(agent, env, obs_t, buf, loop.episode_sums, cfg, device, policy)
             collected = time.time()
-            lr = loop.learning_rate
-            loop.learning_rate, losses = ppo_update(agent, optimizer, batch, cfg, lr, generator, losses_of)
+            loop.learning_rate, losses = ppo_update(
+                agent, optimizer, batch, cfg, loop.learning_rate, generator, losses_of
+            )
             now, physics_s = time.time(), env.physics_s - physics_before
             loop.iteration, loop.env_steps = it, loop.env_steps + T * N
             loop.returns_window = (loop.returns_window + rollout["finished_returns"])[-100:]
             wall_s, sps = wall_before + now - start_time, T * N / (now - it_start)
             row = iteration_row(loop, rollout, losses, agent, env, wall_s, sps)
-            log.log_iteration(row, 1e3 * physics_s / T)
+            log.log_iteration(row, tagged(dict(row, physics_ms_per_step=1e3 * physics_s / T), ITERATION_TAGS))
             if on_iteration is not None:
                 on_iteration(IterationTrace(it, batch, rollout, collected - it_start, physics_s, now - collected))
             evaluation, is_best = None, False
@@ -1545,12 +1587,15 @@ def train(args: Args, cfg: dict, run_dir: str, ckpt: Optional[dict], on_iteratio
                 evaluation = evaluate(agent, eval_env, bank, device, cfg["action_clip"])
                 agent.train()
                 evaluation.update(iteration=it, env_steps=loop.env_steps, wall_s=row["wall_s"])
-                is_best = is_better_evaluation(evaluation, loop.best)
+                is_best = is_better_evaluation(evaluation, loop.best)  # best.pt: highest dwell, then success rate
                 loop.last_eval, loop.best = evaluation, dict(evaluation) if is_best else loop.best
                 loop.evaluations.append(evaluation)
+                log.log_evaluation(evaluation, tagged(evaluation, EVALUATION_TAGS))
             if evaluation is not None or stop.signum is not None:  # between evaluations: a checkpoint for the signal
                 state = checkpoint_state(agent, optimizer, generator, env, device, cfg, loop, row["wall_s"])
-                log.log_checkpoint(state, evaluation, is_best)
+                log.save_checkpoint(state, f"model_{it}.pt")
+                if is_best:
+                    log.save_checkpoint(state, "best.pt")
             if stop.signum is not None:
                 break
             log.show_progress(row, loop)
@@ -1560,21 +1605,21 @@ def train(args: Args, cfg: dict, run_dir: str, ckpt: Optional[dict], on_iteratio
         log.close()
         return dict(interrupted=stop.signum, iteration=loop.iteration)
     wall_s = wall_before + time.time() - start_time
-    return finish_run(args, cfg, run_dir, loop, wall_s, env.diverged_total, log, command)
+    return finish_run(run, cfg, run_dir, loop, wall_s, env.diverged_total, log, command)
 
 
 def finish_run(
-    args: Args, cfg: dict, run_dir: str, loop: LoopState, wall_s: float, diverged_total: int, log, command=None
+    run: Runtime, cfg: Config, run_dir: str, loop: LoopState, wall_s: float, diverged_total: int, log, command=None
 ) -> dict:
     """The end of a finished run: its videos (--capture-video), then summary.json: the final and the best
     evaluation, and both checkpoints replayed on the held-out test bank."""
-    if args.capture_video:
+    if run.capture_video:
         capture_videos(run_dir, log.writer, loop.iteration, loop.best["iteration"])
     log.close()
     summary = {key: cfg.get(key) for key in "task franka_target beta velocity_cap obs preset seed iterations".split()}
     summary.update(env_steps=loop.env_steps, wall_s=wall_s, final=loop.last_eval, best=loop.best)
     summary.update(diverged_total=diverged_total, run_name=os.path.basename(os.path.normpath(run_dir)))
-    summary.update(machine=machine_description(), device=str(torch.device(args.device)), sim=cfg.get("sim", "mujoco"))
+    summary.update(machine=machine_description(), device=str(torch.device(run.device)), sim=cfg.get("sim", "mujoco"))
     if has_stopping_rule(cfg):  # cpu-long: the iteration it ended at, and whether the stopping rule ended it
         summary.update(last_iteration=loop.iteration, stop_rule_met=stop_rule_met(cfg, loop.evaluations))
     if loop.last_eval is not None:  # the headline: the paper-cadence best, chosen on the selection bank
@@ -1582,7 +1627,7 @@ def finish_run(
         summary.update(paper_cadence_best=stats["paper_cadence_best"], last10_median=stats["last10_median"])
         summary.update(rule_met=meets_rule(stats["paper_cadence_best"]))  # success >= 0.9 and dwell >= 5 s
         headline = stats["paper_cadence_best"]["iteration"]
-        test = test_bank_evaluation(cfg, run_dir, loop.last_eval["iteration"], args.sim_threads, args.device, headline)
+        test = test_bank_evaluation(cfg, run_dir, loop.last_eval["iteration"], run.sim_threads, run.device, headline)
         summary.update(test)
     summary.update(provenance=provenance(command))  # commit, dirty tree, command line, numerics signature
     atomic_write_json(summary, os.path.join(run_dir, "summary.json"))
@@ -1593,6 +1638,7 @@ def main(argv=None, on_iteration=None) -> int:
     """The command line; on_iteration: see train."""
     args = parse_cli(Args, argv)
     args = dataclasses.replace(args, runs_dir=real_path(args.runs_dir), resume=real_path(args.resume))  # one form
+    run = Runtime.of(args)
     try:
         cfg = resolve_config(args) if args.resume is None else resumed_config(args)
         if cfg.get("sim") == "warp":  # installed, with a device it can run on, and able to run the task's model
@@ -1602,12 +1648,12 @@ def main(argv=None, on_iteration=None) -> int:
             ppo_stabilize_warp.load_model(task_of(cfg), device, bool(cfg.get("deterministic")))
         elif args.resume is None and (cfg.get("deterministic") is not None or cfg.get("compile_env") is not None):
             raise ConfigError("--deterministic and --compile-env are for --sim warp (the C backend is deterministic)")
-        torch_device(args.device)
-        run_dir, ckpt, finished = prepare_run(args, cfg)
+        torch_device(run.device)
+        run_dir, ckpt, finished = prepare_run(run, cfg)
         if finished is None:
             run_lock = lock_run_folder(run_dir)  # noqa: F841 (held until exit)
             if args.resume is None:  # decide again under the lock: the folder may have moved on meanwhile
-                run_dir, ckpt, finished = prepare_run(args, cfg)
+                run_dir, ckpt, finished = prepare_run(run, cfg)
     except ConfigError as exc:
         print(f"error: {exc}", file=sys.stderr)
         return 2
@@ -1616,7 +1662,7 @@ def main(argv=None, on_iteration=None) -> int:
         print_summary(finished, run_dir)
         return 0
     command = ["ppo_stabilize.py", *(sys.argv[1:] if argv is None else argv)]  # the summary's provenance
-    summary = train(args, cfg, run_dir, ckpt, on_iteration, command)
+    summary = train(run, cfg, run_dir, ckpt, on_iteration, command)
     if "interrupted" in summary:
         name = signal.Signals(summary["interrupted"]).name
         print(

@@ -182,7 +182,7 @@ def silenced_stderr():
 
 class WarpVecEnv(gym.vector.VectorEnv):
     """ppo_stabilize.StabilizeVecEnv on MuJoCo Warp: the same constructor, VectorEnv API, divergence handling,
-    speed clamps, evaluation bank and snapshots; torch tensors in and out, on `device`."""
+    speed clamps, selection bank and snapshots; torch tensors in and out, on `device`."""
 
     metadata = {"autoreset_mode": gym.vector.AutoresetMode.SAME_STEP}
     torch_arrays = True
@@ -323,7 +323,7 @@ class WarpVecEnv(gym.vector.VectorEnv):
         return self.observe(), {}
 
     def reset_to(self, qpos, qvel, goal):
-        """Reset every env to given initial states (the evaluation bank, numpy float64: rounded to float32)."""
+        """Reset every env to given initial states (the selection bank, numpy float64: rounded to float32)."""
         self._upload(np.arange(self.num_envs), qpos, qvel, goal)
         return self.observe(), {}
 

@@ -28,7 +28,7 @@ ENV_IDS = {
     "humanoid": "ZerothOrder/Humanoid-v0",
 }
 TASK_OF_ID = {env_id: name for name, env_id in ENV_IDS.items()}
-BANK_SEEDS = {"selection": ps.EVAL_BANK_SEED, "test": ps.TEST_BANK_SEED}  # the two banks of eq. 7
+BANK_SEEDS = {"selection": ps.SELECTION_BANK_SEED, "test": ps.TEST_BANK_SEED}  # the two banks of eq. 7
 assert tuple(ENV_IDS) == tuple(ps.TASKS)
 
 
@@ -187,7 +187,7 @@ def score_policy(
     """eq. 7 of a deterministic policy on a task's fixed bank of starts, by ppo_stabilize.evaluate (what training
     writes to eval.jsonl): success_rate (share of starts that ever enter the success set C of Table 4), dwell (s,
     mean longest stay in C), occupancy (share of steps in C), and the means mean_r0, mean_e_v, the count diverged
-    (and Franka's P_pR, P_v; the humanoid's fell). task: a name or id; bank: 'selection' (EVAL_BANK_SEED, the bank
+    (and Franka's P_pR, P_v; the humanoid's fell). task: a name or id; bank: 'selection' (SELECTION_BANK_SEED, the bank
     of every training evaluation) or 'test' (TEST_BANK_SEED, held out); bank_size: the task's (128; humanoid 640)
     unless given (a run's config.json: eval_bank_size); action_clip: a run's action_clip (humanoid 1.0). obs and
     franka_target as make_vec_env; beta and the cap do not enter eq. 7. numpy: see torch_policy."""
@@ -199,7 +199,7 @@ def score_policy(
         raise ValueError(f"bank_size must be >= 1, got {size}")
     env = make_vec_env(row.name, size, obs, franka_target=franka_target, sim_threads=sim_threads)
     try:
-        starts = ps.eval_bank(row, size, BANK_SEEDS[bank])
+        starts = ps.start_bank(row, size, BANK_SEEDS[bank])
         return ps.evaluate(torch_policy(policy, numpy), env, starts, torch.device(device), action_clip)
     finally:
         env.close()

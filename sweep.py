@@ -8,7 +8,7 @@
 #
 #   python sweep.py beta --tasks cartpole pendubot --seeds 0 1 2      # a private Ray instance on this machine
 #   python sweep.py beta --iterations 100 --dry-run                   # what would run, and what is finished
-#   python sweep.py cap --backend ray --address head-node:6379        # the same grid on a Ray cluster
+#   python sweep.py cap --address head-node:6379                      # the same grid on a Ray cluster
 #   python analysis/grid_tables.py report beta --results-dir runs/records  # the figures and tables of its records
 #
 # Every grid point is `python ppo_stabilize.py <flags> --sim-threads k --torch-threads k --no-progress`, the command
@@ -42,10 +42,9 @@ import tyro
 from tqdm import tqdm
 
 import ppo_stabilize
-from stabilize_utils.cli import ConfigError, parse_cli, real_path, torch_device, unwritable_reason
+from stabilize_utils.cli import ROOT, ConfigError, parse_cli, real_path, torch_device, unwritable_reason
+from stabilize_utils.records import compact_number, display_path, read_json, read_text
 
-ROOT = os.path.dirname(os.path.abspath(__file__))
-Backend = Literal["local", "ray"]
 ExperimentName = Literal["beta", "no-velocity", "cap", "completeness"]  # the grids of GRIDS
 
 
@@ -68,16 +67,17 @@ class GridArgs:
     checkpoint_interval: Optional[int] = None
     """override the preset's checkpoint + evaluation interval of every run (enters the run's config and name)"""
     eval_bank_size: Optional[int] = None
-    """override the evaluation bank size of every run (enters the run's config and name; the paper uses 128)"""
+    """override the size of the selection and test banks of every run (enters the run's config and name; the paper
+    uses 128)"""
     compile: Optional[bool] = None
     """'True': every run with ppo_stabilize.py --compile True (enters the run's config and name, as the overrides)"""
-    backend: Backend = "local"
-    """'local': a private Ray instance on this machine, bound to 127.0.0.1; 'ray': the Ray cluster at --address"""
     address: Optional[str] = None
-    """Ray cluster to join (--backend ray): host:port of its head, ray://host:port or 'auto' (the one `ray start`
-    left here); None: a private instance. A cluster with token authentication needs RAY_AUTH_MODE=token (Ray's rule)"""
+    """the Ray cluster to join: host:port of its head, ray://host:port or 'auto' (the one `ray start` left here);
+    None: a private Ray instance on this machine. A cluster with token authentication needs RAY_AUTH_MODE=token (Ray's
+    rule)"""
     jobs: Optional[int] = None
-    """runs at once (None: local, CPU cores // --threads-per-run; ray, every run submitted, Ray schedules them)"""
+    """runs at once on this machine: the private Ray instance's CPUs are --jobs x --threads-per-run (None: CPU cores
+    // --threads-per-run); with --address, Ray runs as many as the cluster's CPUs and GPUs hold"""
     threads_per_run: int = 1
     """MuJoCo and torch threads of each run (also OMP_NUM_THREADS); the CPUs its Ray task asks for"""
     gpus_per_run: float = 0.0
@@ -182,8 +182,11 @@ def flag(field: str) -> str:
 
 
 def check_grid_args(args: GridArgs):
-    if args.address is not None and args.backend != "ray":
-        raise SweepError("--address is only used with --backend ray")
+    if args.address is not None and args.jobs is not None:
+        raise SweepError(
+            "--jobs sizes the private Ray instance; with --address, Ray runs as many runs as the cluster holds "
+            "(each asks for --threads-per-run CPUs and --gpus-per-run GPUs)"
+        )
     if not args.seeds or len(set(args.seeds)) != len(args.seeds):
         raise SweepError(f"--seeds needs one or more distinct seeds, got {' '.join(map(str, args.seeds))}")
     if args.betas is not None and (not args.betas or len(set(args.betas)) != len(args.betas)):
@@ -195,12 +198,12 @@ def check_grid_args(args: GridArgs):
         raise SweepError(f"--retries and --gpus-per-run must be >= 0, got {args.retries}, {args.gpus_per_run}")
     if not os.path.isfile(os.path.join(ROOT, args.script)):
         raise SweepError(f"--script {args.script}: no such file")
-    # the driver writes the records; the runs folder is written here only by the local backend (Ray: on the nodes)
-    for name in ("results_dir",) + (("runs_dir",) if args.backend == "local" else ()):
+    # the driver writes the records; the runs folder here only with a private instance (a cluster's: on its nodes)
+    for name in ("results_dir",) + (("runs_dir",) if args.address is None else ()):
         if problem := unwritable_reason(os.path.join(ROOT, getattr(args, name))):
             folder = f"{flag(name)} {getattr(args, name)}"
             raise SweepError(f"{folder}: {problem}; give a writable directory, or one that can be created")
-    torch_device(args.device, here=args.backend == "local")  # a cluster's nodes have devices of their own
+    torch_device(args.device, here=args.address is None)  # a cluster's nodes have devices of their own
 
 
 def expand_grid(experiment: str, args: GridArgs) -> List[Point]:
@@ -301,11 +304,12 @@ def execute_run(job: dict) -> dict:
     raise RunFailed(dict(result, returncode=returncode, error=error))
 
 
-# Ray: join a cluster, or start a private instance on this machine (the local backend).
-def runs_at_once(args: GridArgs, local: bool) -> int:
-    """--jobs; by default, on this machine: CPU cores // --threads-per-run; on a cluster: every run at once."""
+# Ray: join a cluster, or start a private instance on this machine. Ray schedules the runs: each asks for
+# --threads-per-run CPUs, and a private instance has CPUs for --jobs runs.
+def runs_at_once(args: GridArgs) -> int:
+    """A private instance's runs at once: --jobs, by default CPU cores // --threads-per-run."""
     cores = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else os.cpu_count() or 1
-    return args.jobs or (max(1, cores // args.threads_per_run) if local else 10**9)
+    return args.jobs or max(1, cores // args.threads_per_run)
 
 
 def resolve_ray_address(address: str) -> str:
@@ -323,24 +327,15 @@ def resolve_ray_address(address: str) -> str:
     return address
 
 
-def init_ray(ray, loopback: bool, **kwargs):
-    """ray.init, quiet (the runs log to their own files); loopback: Ray's services and this driver use 127.0.0.1.
-    ray.init takes 127.0.0.1 for the machine's external address (services.resolve_ip_for_localhost) except in its
-    single-machine mode (ray_constants.ENABLE_RAY_CLUSTER off, as on macOS and Windows): on for the call alone."""
-    from ray._private import ray_constants
-
-    cluster_mode = ray_constants.ENABLE_RAY_CLUSTER
-    ray_constants.ENABLE_RAY_CLUSTER = cluster_mode and not loopback
-    try:
-        ray.init(**kwargs, log_to_driver=False, logging_level=logging.WARNING)
-    finally:
-        ray_constants.ENABLE_RAY_CLUSTER = cluster_mode
+def init_ray(ray, **kwargs):
+    """ray.init, quiet (the runs log to their own files)."""
+    ray.init(**kwargs, log_to_driver=False, logging_level=logging.WARNING)
 
 
 def start_local_ray(ray, num_cpus: int):
-    """A private Ray instance with `num_cpus` CPUs whose services (GCS, raylet, workers, object manager) listen on
-    127.0.0.1 only; address="local": a new instance even when $RAY_ADDRESS is set."""
-    init_ray(ray, True, address="local", num_cpus=num_cpus, _node_ip_address="127.0.0.1", include_dashboard=False)
+    """A private Ray instance with `num_cpus` CPUs (address="local": a new instance even when $RAY_ADDRESS is set).
+    Ray's defaults otherwise: its services listen on this machine's address, behind Ray's token authentication."""
+    init_ray(ray, address="local", num_cpus=num_cpus, include_dashboard=False)
 
 
 def connect_ray(args: GridArgs):
@@ -354,10 +349,9 @@ def connect_ray(args: GridArgs):
         return ray, False
     try:
         if address is None:  # room for --jobs runs (default: as many as the cores hold)
-            start_local_ray(ray, runs_at_once(args, local=True) * args.threads_per_run)
+            start_local_ray(ray, runs_at_once(args) * args.threads_per_run)
         else:
-            host = address.split("://")[-1].rpartition(":")[0].strip("[]")
-            init_ray(ray, host in ("127.0.0.1", "localhost", "::1"), address=address)
+            init_ray(ray, address=address)
     except Exception as exc:
         why = f"{type(exc).__name__}: {(str(exc).strip().splitlines() or [''])[0]}"
         raise SweepError(f"--address {args.address}: cannot join the Ray cluster ({why})") from None
@@ -386,19 +380,6 @@ EVAL_SKIP = ("iteration", "env_steps", "wall_s")
 RECORD_FILES = ("summary.json", "config.json", "curves.csv")
 
 
-def compact_number(value) -> str:
-    """A CSV value with at most 6 significant digits (keeps records small)."""
-    if value is None or isinstance(value, (bool, int)):
-        return "" if value is None else str(int(value))
-    try:
-        number = float(value)
-    except ValueError:
-        return str(value)
-    if number.is_integer() and abs(number) < 1e15 and not any(c in str(value).lower() for c in ".e"):
-        return str(int(number))
-    return f"{number:.6g}"
-
-
 def curves_csv(metrics_text: str, eval_text: str) -> str:
     rows = list(csv.DictReader(metrics_text.splitlines()))
     evals = {int(e["iteration"]): e for e in map(json.loads, filter(str.strip, eval_text.splitlines()))}
@@ -409,25 +390,6 @@ def curves_csv(metrics_text: str, eval_text: str) -> str:
         e = evals.get(int(row["iteration"]), {})
         lines.append(",".join([compact_number(row[f]) for f in fields] + [compact_number(e.get(k)) for k in eval_keys]))
     return "\n".join(lines) + "\n"
-
-
-def display_path(path: str) -> str:
-    """A path as printed: relative to this project's folder when inside it."""
-    rel = os.path.relpath(path, ROOT)
-    return path if rel.startswith("..") else rel
-
-
-def read_text(path: str, errors: Optional[str] = None) -> str:
-    with open(path, errors=errors) as f:
-        return f.read()
-
-
-def read_json(path: str) -> Optional[dict]:
-    try:
-        with open(path) as f:
-            return json.load(f)
-    except (OSError, ValueError):
-        return None
 
 
 def finished_files(point: Point, args: GridArgs) -> Tuple[Optional[str], Optional[Dict[str, str]]]:
@@ -529,20 +491,19 @@ def run_grid(experiment: str, args: GridArgs) -> int:
     if not todo:
         print(f"nothing to run; records in {os.path.join(args.results_dir, experiment)}/")
         return 0
-    capacity, resources = runs_at_once(args, args.backend == "local"), ray.cluster_resources()
+    resources = ray.cluster_resources()
     private = " (private local instance)" if started_here and not args.address else ""
-    at_once = "every run submitted" if capacity >= 10**9 else f"{capacity} run(s) at a time"
     print(
-        f"backend: ray at {ray.get_runtime_context().gcs_address}{private}, {resources.get('CPU', 0):g} CPUs, "
-        f"{resources.get('GPU', 0):g} GPUs; {at_once}; {args.threads_per_run} thread(s) per run; logs: "
-        f"{os.path.join(args.runs_dir, '<run>.log')}"
+        f"ray at {ray.get_runtime_context().gcs_address}{private}, {resources.get('CPU', 0):g} CPUs, "
+        f"{resources.get('GPU', 0):g} GPUs; each run asks for {args.threads_per_run} CPU(s), Ray runs as many at once "
+        f"as they hold; logs: {os.path.join(args.runs_dir, '<run>.log')}"
     )
     if __name__ != "__main__":  # imported (tests, notebooks): ship this module's functions by value
         ray.cloudpickle.register_pickle_by_value(sys.modules[__name__])
     run_resources = dict(num_cpus=args.threads_per_run, num_gpus=args.gpus_per_run)
     task = ray.remote(**run_resources, max_retries=args.retries, retry_exceptions=True)(execute_run)
     job = dict(script=args.script, workdir=ROOT, runs_dir=args.runs_dir, threads=args.threads_per_run)
-    pending, in_flight, done, failed = list(todo), {}, 0, []
+    done, failed = 0, []
     bar = tqdm(total=len(points), initial=finished, desc=experiment, unit="run", disable=not args.progress)
 
     def finish(point: Point, result: dict):
@@ -564,15 +525,13 @@ def run_grid(experiment: str, args: GridArgs) -> int:
     signals = [s for s in (signal.SIGTERM, signal.SIGHUP) if main_thread and signal.getsignal(s) != signal.SIG_IGN]
     previous = {sig: signal.signal(sig, signal.default_int_handler) for sig in signals}
     interrupted = False
+    # every run submitted at once, in grid order; Ray starts each when its CPUs are free
+    in_flight = {task.remote(dict(job, name=p.name, argv=p.argv + runtime_flags(args))): p for p in todo}
     try:
-        while pending or in_flight:
-            while pending and len(in_flight) < capacity:
-                point = pending.pop(0)
-                in_flight[task.remote(dict(job, name=point.name, argv=point.argv + runtime_flags(args)))] = point
-            left = f"{len(pending) + len(in_flight)} ({len(in_flight)} submitted)"
-            bar.set_postfix_str(f"done {finished + done}, failed {len(failed)}, remaining {left}")
-            for ref in ray.wait(list(in_flight), num_returns=1, timeout=1.0)[0]:
-                finish(in_flight.pop(ref), task_outcome(ray, ref, args.retries))
+        bar.set_postfix_str(f"done {finished}, failed 0, remaining {len(in_flight)}")
+        for ref in ray.util.as_completed(list(in_flight), chunk_size=1, yield_obj_refs=True, timeout=1.0):
+            finish(in_flight.pop(ref), task_outcome(ray, ref, args.retries))
+            bar.set_postfix_str(f"done {finished + done}, failed {len(failed)}, remaining {len(in_flight)}")
     except BaseException as exc:  # Ctrl-C, or a bug here: stop the runs rather than leave them running unwatched
         interrupted = isinstance(exc, KeyboardInterrupt)
         bar.write("interrupted: stopping the running runs (they resume from their last checkpoint next time)...")
@@ -608,7 +567,7 @@ def run_grid(experiment: str, args: GridArgs) -> int:
 def main(argv=None) -> int:
     args = parse_cli(Cli, argv)
     args.results_dir = real_path(args.results_dir)  # folder flags: from the current folder, as ppo_stabilize's
-    args.runs_dir = real_path(args.runs_dir) if args.backend == "local" else args.runs_dir  # ray: on the nodes
+    args.runs_dir = real_path(args.runs_dir) if args.address is None else args.runs_dir  # a cluster: on its nodes
     try:
         return run_grid(EXPERIMENT_OF[type(args)], args)
     except SweepError as exc:

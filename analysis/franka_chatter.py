@@ -2,7 +2,7 @@
 
   python analysis/franka_chatter.py runs/<franka run>/checkpoints/model_299.pt [--out results/franka_chatter.json]
 
-Replays the deterministic policy of one checkpoint on the evaluation bank (128 starts, 600 steps at 30 Hz, as
+Replays the deterministic policy of one checkpoint on the selection bank (128 starts, 600 steps at 30 Hz, as
 ppo_stabilize.evaluate) and, over the second half of the episode, reports per joint the fraction of steps whose
 joint speed changes sign from the previous step (a period-2 chatter gives ~1, a settled or smoothly moving joint
 ~0), the mean |qdot|, and the occupancies of the success parts P_pR (hand on the pose) and P_v (||qdot|| < 0.25).
@@ -15,7 +15,6 @@ import numpy as np
 import torch
 
 import ppo_stabilize as ps
-from probe_critic import load_agent  # the checkpoint -> Agent loader of the probes
 
 
 def chatter_metrics(qvel: np.ndarray):
@@ -32,9 +31,9 @@ def chatter(ckpt_path: str) -> dict:
     if cfg["task"] != "franka":
         raise SystemExit(f"{ckpt_path}: checkpoint of task {cfg['task']!r}; this diagnostic is for task 'franka'")
     task = ps.task_of(cfg)
-    bank = ps.eval_bank(task, cfg["eval_bank_size"])
+    bank = ps.start_bank(task, cfg["eval_bank_size"])
     env = ps.env_for(cfg, len(bank[0]), sim_threads=1)
-    agent = load_agent(ckpt_path, cfg)
+    agent = ps.agent_from_checkpoint(torch.load(ckpt_path, map_location="cpu", weights_only=False), cfg)
     obs, _ = env.reset_to(*bank)
     qvel, p_pr, p_v = [], [], []
     for _ in range(task.episode_steps - 1):  # no resets: Franka has no termination; the time-out is step 600

@@ -24,9 +24,10 @@ import numpy as np
 import tyro
 
 import ppo_stabilize
-from stabilize_utils.cli import parse_cli, unwritable_reason
+from stabilize_utils.cli import ROOT, ConfigError, parse_cli, unwritable_reason
+from stabilize_utils.records import compact_number, display_path, read_json
 from stabilize_utils.statistics import run_statistics
-from sweep import GRIDS, ROOT, ExperimentName, SweepError, compact_number, display_path, read_json
+from sweep import GRIDS, ExperimentName  # the grids' definitions, as the tasks' are ppo_stabilize.py's
 
 
 @dataclass
@@ -195,7 +196,7 @@ def record_statistics(summary: dict, curves: str) -> dict:
 def load_records(experiment: str, args: Report) -> List[dict]:
     folder = os.path.join(ROOT, args.results_dir, experiment)
     if not os.path.isdir(folder):
-        raise SweepError(
+        raise ConfigError(
             f"no records in {os.path.join(args.results_dir, experiment)}/; run `python sweep.py {experiment}` first"
         )
     records, seen = [], {}
@@ -228,7 +229,7 @@ def load_records(experiment: str, args: Report) -> List[dict]:
         rec["stats"] = record_statistics(summary, rec["curves"])
         key = (rec["task"], condition, rec["beta"], rec["seed"])
         if key in seen:
-            raise SweepError(
+            raise ConfigError(
                 f"{experiment}: two records for {rec['task']} {condition} beta={rec['beta']:g} seed="
                 f"{rec['seed']} ({seen[key]}, {name}); choose one budget with --iterations/--preset"
             )
@@ -238,7 +239,7 @@ def load_records(experiment: str, args: Report) -> List[dict]:
             if rec["beta"] == 0.0 and condition == GRIDS[experiment].conditions[0][0]:
                 records.append(dict(rec, condition=other))
     if not records:
-        raise SweepError(
+        raise ConfigError(
             f"no complete records in {os.path.join(args.results_dir, experiment)}/ (with the filters given)"
         )
     return records
@@ -375,7 +376,7 @@ def markdown_table(experiment: str, rows: List[dict]) -> str:
         "Mean ± population std over seeds. Paper-cadence best: the best of 16 evaluations evenly spaced over the "
         "run, as the paper's checkpoints (the headline); last-10 median: the median of the last 10 evaluations; "
         "final: the last; best of all: the best over every evaluation (biased upward); test bank: best.pt on the "
-        "held-out bank ('-' for records made before it; where only some seeds have it, the cell names them)."
+        "test bank ('-' for records made before it; where only some seeds have it, the cell names them)."
     )
     if experiment in PAPER_NOTES:
         lines.append(PAPER_NOTES[experiment] + ".")
@@ -603,15 +604,15 @@ def plot_training(plt, curves, column, ylabel, title, path, log_y=False):
 def report(args: Report) -> int:
     experiment = args.experiment
     if experiment not in GRIDS:
-        raise SweepError(f"unknown experiment {experiment!r}; choose one of: {', '.join(GRIDS)}")
+        raise ConfigError(f"unknown experiment {experiment!r}; choose one of: {', '.join(GRIDS)}")
     if args.smooth < 1 or args.smooth % 2 == 0:
-        raise SweepError(f"--smooth must be an odd number >= 1 (a centred window), got {args.smooth}")
+        raise ConfigError(f"--smooth must be an odd number >= 1 (a centred window), got {args.smooth}")
     if args.preset is not None and args.preset not in ppo_stabilize.PRESETS:
-        raise SweepError(f"unknown --preset {args.preset!r}; choose one of: {', '.join(ppo_stabilize.PRESETS)}")
+        raise ConfigError(f"unknown --preset {args.preset!r}; choose one of: {', '.join(ppo_stabilize.PRESETS)}")
     records = load_records(experiment, args)
     problem = unwritable_reason(os.path.join(ROOT, args.results_dir, experiment))
     if problem:  # the figures and tables are written beside the records
-        raise SweepError(f"--results-dir {args.results_dir}: {os.path.join(args.results_dir, experiment)}: {problem}")
+        raise ConfigError(f"--results-dir {args.results_dir}: {os.path.join(args.results_dir, experiment)}: {problem}")
     import matplotlib
 
     matplotlib.use("Agg")
@@ -725,7 +726,7 @@ def collect_runs(args: Collect) -> Dict[str, List[dict]]:
     """The summaries kept by the filters, per condition; their record files are copied to <out>/<run name>/."""
     for folder in args.runs_dir:
         if not os.path.isdir(folder):
-            raise SweepError(f"--runs-dir {folder} is not a folder")
+            raise ConfigError(f"--runs-dir {folder} is not a folder")
     by_condition = {}
     for folder in args.runs_dir:
         for name in sorted(os.listdir(folder)):
@@ -821,7 +822,7 @@ def main(argv=None) -> int:
         args.results_dir = os.path.abspath(args.results_dir)
     try:
         return report(args) if isinstance(args, Report) else collect(args)
-    except SweepError as exc:
+    except ConfigError as exc:
         print(f"error: {exc}", file=sys.stderr)
         return 2
 

@@ -3,7 +3,7 @@
   python analysis/hold_diagnosis.py               # every beta = 0, full-observation planar run in results/long/
   python analysis/hold_diagnosis.py --runs results/long/<run> ... --out <folder>
 
-Replays a run's checkpoints (best.pt and the latest model_<it>.pt) on its evaluation bank with the deterministic
+Replays a run's checkpoints (best.pt and the latest model_<it>.pt) on its selection bank with the deterministic
 policy, as ppo_stabilize.evaluate does, records every step's state, and splits Table 4's set C into its conditions:
 every absolute angle within 0.15 rad of upright ("upright", the configuration part) and every joint speed under
 0.5 (rad/s, m/s for the cart). Per checkpoint it reports
@@ -32,11 +32,10 @@ from typing import List, Tuple
 import numpy as np
 import torch
 
-import play
 import ppo_stabilize as ps
 from stabilize_utils.arrays import PhysState
 from stabilize_utils.cli import ConfigError, parse_cli
-from stabilize_utils.run_folder import atomic_write_json, latest_checkpoint
+from stabilize_utils.run_folder import atomic_write_json, latest_checkpoint, recorded_evaluation
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))  # the repository (this file is in analysis/)
 
@@ -126,7 +125,7 @@ def replay(cfg: dict, ckpt: dict, threads: int) -> Tuple[np.ndarray, np.ndarray,
 
     env.step = recording_step
     try:
-        ps.evaluate(agent, env, ps.eval_bank(task, cfg["eval_bank_size"]), torch.device("cpu"), cfg["action_clip"])
+        ps.evaluate(agent, env, ps.start_bank(task, cfg["eval_bank_size"]), torch.device("cpu"), cfg["action_clip"])
     finally:
         env.close()
     return np.stack(qpos), np.stack(qvel), np.stack(success), np.stack(counted)
@@ -278,7 +277,7 @@ def main(argv=None) -> int:
             replayed.add((run_dir, ckpt["iteration"]))
             qpos, qvel, success, counted = replay(cfg, ckpt, args.threads)
             diagnosis = diagnose(task, qpos, qvel, success, counted, 1.0 / task.control_hz)
-            recorded = play.recorded_evaluation(run_dir, ckpt["iteration"])
+            recorded = recorded_evaluation(run_dir, ckpt["iteration"])
             same = recorded is not None and all(recorded[k] == diagnosis[k] for k in ("success_rate", "dwell"))
             rows.append(
                 dict(

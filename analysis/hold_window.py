@@ -99,7 +99,7 @@ def replay_on_test_bank(cfg: dict, run_dir: str, iterations) -> None:
     """Each window checkpoint on the held-out test bank (eq. 7), appended to test_bank.jsonl (those not there yet)."""
     path = os.path.join(run_dir, "test_bank.jsonl")
     done = {e["iteration"] for e in read_jsonl(path)}
-    bank = ps.eval_bank(ps.task_of(cfg), cfg["eval_bank_size"], ps.TEST_BANK_SEED)
+    bank = ps.start_bank(ps.task_of(cfg), cfg["eval_bank_size"], ps.TEST_BANK_SEED)
     env = ps.env_for(cfg, cfg["eval_bank_size"], 1)
     try:
         for it in (i for i in iterations if i not in done):
@@ -126,8 +126,8 @@ def read_jsonl(path: str) -> list:
 def run_window(long_run: str, run_dir: str, window: int, saved: str) -> None:
     cfg, ckpt = start_window(long_run, run_dir, window, saved)
     if ckpt["iteration"] + 1 < cfg["iterations"]:  # the window's training (train() keeps every checkpoint)
-        args = ps.Args(device="cpu", sim_threads=1, torch_threads=1, progress=False)
-        ps.train(args, cfg, run_dir, ckpt, command=["analysis/hold_window.py", "run", os.path.basename(run_dir)])
+        run = ps.Runtime(device="cpu", sim_threads=1, torch_threads=1, progress=False)
+        ps.train(run, cfg, run_dir, ckpt, command=["analysis/hold_window.py", "run", os.path.basename(run_dir)])
     with open(os.path.join(run_dir, "window.json")) as f:
         info = json.load(f)
     inside = [e["iteration"] for e in read_evaluations(run_dir) if e["iteration"] >= info["first"]]

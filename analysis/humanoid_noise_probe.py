@@ -1,5 +1,5 @@
 """Evaluate one checkpoint of a ppo_stabilize.py run with Gaussian action noise added to the policy mean
-(a = mu + scale * std * N(0, 1), std the policy's learned std), on the run's own evaluation bank and metrics (eq. 7).
+(a = mu + scale * std * N(0, 1), std the policy's learned std), on the run's own selection bank and metrics (eq. 7).
 scale 0 is the paper's deterministic evaluation; scale 1 is the training (stochastic) policy.
 
   python analysis/humanoid_noise_probe.py --run runs/<humanoid run> --iteration 240
@@ -31,7 +31,7 @@ class Args:
     scales: Tuple[float, ...] = (0.0, 0.25, 0.5, 1.0)
     """noise scales, in units of the policy's learned std"""
     bank_size: Optional[int] = None
-    """evaluation bank size (None: the run's)"""
+    """selection bank size (None: the run's)"""
     seed: int = 0
     """torch seed of the noise"""
     out_dir: str = os.path.join(ROOT, "results", "humanoid")
@@ -65,7 +65,7 @@ def main(args: Args):
     records = []
     for scale in args.scales:
         torch.manual_seed(args.seed)
-        metrics = ps.evaluate(NoisyPolicy(agent, scale), env, ps.eval_bank(task, size), "cpu", cfg["action_clip"])
+        metrics = ps.evaluate(NoisyPolicy(agent, scale), env, ps.start_bank(task, size), "cpu", cfg["action_clip"])
         records.append(dict(scale=scale, **metrics))
         print(
             f"noise {scale:4g} x std: success {metrics['success_rate']:.3f}  dwell {metrics['dwell']:.2f} s  "

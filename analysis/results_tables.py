@@ -12,7 +12,7 @@ results/to_ipopt/records.jsonl (to_ipopt.py's summarize and format_table), resul
 results/physics/speed_limit/probe/table2.csv (probe_critic.py's table2.md format),
 results/physics/{speed_limit,cart_damping}/<run>/ (`python analysis/grid_tables.py collect`'s table, computed in a
 scratch folder), results/toy/*.json, and results/speed/ (benchmarks' records, through their own report code).
-README.md holds the `findings` (its summary), `verdict` and `task-clock` blocks, docs/to_ipopt.md and
+README.md holds the `findings` (its summary), `main-job`, `verdict` and `task-clock` blocks, docs/to_ipopt.md and
 docs/ppo_stabilize.md their speed tables, RESULTS.md every other block (BLOCKS below); the claims' wording is the
 one hand-written column, kept in VERDICTS below. Bad input (a missing record folder, an unknown or unclosed block)
 is one line on stderr and exit status 2.
@@ -20,6 +20,7 @@ is one line on stderr and exit status 2.
 
 import contextlib
 import csv
+import glob
 import io
 import json
 import math
@@ -77,11 +78,11 @@ MARKER = re.compile(r"<!-- (BEGIN|END) GENERATED: ([A-Za-z0-9_.-]+) -->")
 SPEED_BLOCKS = ("speed-round1", "speed-round2-run1", "speed-round2-run2")
 EXPECTED = {
     "RESULTS.md": None,
-    "README.md": ("findings", "verdict", "task-clock"),
+    "README.md": ("findings", "main-job", "verdict", "task-clock"),
     "to_ipopt.md": ("ipopt-solve-time",),
     "ppo_stabilize.md": (*SPEED_BLOCKS, "compile-check"),
 }
-HOMED_ELSEWHERE = ("findings", "verdict", "task-clock", "ipopt-solve-time", *SPEED_BLOCKS, "compile-check")
+HOMED_ELSEWHERE = ("findings", "main-job", "verdict", "task-clock", "ipopt-solve-time", *SPEED_BLOCKS, "compile-check")
 
 
 # ----------------------------------------------------------------------------------------------------------------
@@ -109,7 +110,7 @@ class Records:
             try:
                 report = grid_tables.Report(experiment=experiment, results_dir=self.dir)
                 return grid_tables.load_records(experiment, report)
-            except sweep.SweepError as exc:
+            except ConfigError as exc:
                 raise TablesError(str(exc)) from None
 
         return self._once(("sweep", experiment), load)
@@ -264,6 +265,91 @@ def flip_block(rec: Records) -> str:
         )
         for e in experiments
     )
+
+
+PEER_CELLS = tuple((task, beta) for task in ("cartpole", "pendubot") for beta in (0.0, 1.0))  # the peer table's
+PEER_SEEDS = (0, 1, 2)
+PEERS = (("ppo_stabilize", ("release", "beta")), ("rsl_rl", ("peers", "rsl_rl")), ("sb3", ("peers", "sb3")))
+
+
+def peer_summaries(rec: Records, parts) -> Dict[tuple, Dict[int, dict]]:
+    """(task, beta) -> seed -> summary.json of one implementation's CPU-preset runs (full observation, no cap)."""
+    found: Dict[tuple, Dict[int, dict]] = {}
+    for path in sorted(glob.glob(os.path.join(rec.path(*parts), "*", "summary.json"))):
+        with open(path) as f:
+            summary = json.load(f)
+        if summary.get("obs") == "full" and summary.get("velocity_cap") is None and summary["seed"] in PEER_SEEDS:
+            found.setdefault((summary["task"], summary["beta"]), {})[summary["seed"]] = summary
+    return found
+
+
+def peers_block(rec: Records) -> str:
+    """Table of docs/peers.md: the project's PPO beside rsl_rl's and Stable-Baselines3's on the same registered
+    tasks, the CPU preset's budget, scored by the same eq. 7 code; and their speed from one idle run each."""
+    summaries = {lib: peer_summaries(rec, parts) for lib, parts in PEERS}
+    lines = [
+        "| task | β | PPO | seeds meeting the rule | dwell / success, paper-cadence best | dwell, last-10 median | "
+        "dwell, test bank | seeds |",
+        "|---|---|---|---|---|---|---|---|",
+    ]
+    missing = []
+    for task, beta in PEER_CELLS:
+        for lib, _ in PEERS:
+            runs = summaries[lib].get((task, beta), {})
+            if not runs:
+                missing.append(f"{lib} {name(task)} β = {beta:g}")
+                continue
+            best = [r["paper_cadence_best"] for r in runs.values()]
+            pick = lambda key, field: [r[key][field] for r in runs.values()]  # noqa: E731
+            dwell = ms(*grid_tables.mean_std(pick("paper_cadence_best", "dwell")), len(runs))
+            success = ms(*grid_tables.mean_std(pick("paper_cadence_best", "success_rate")), len(runs))
+            last = ms(*grid_tables.mean_std(pick("last10_median", "dwell")), len(runs))
+            test = ms(*grid_tables.mean_std(pick("paper_cadence_best_test", "dwell")), len(runs))
+            cells = [name(task), f"{beta:g}", lib, rule_tally(best), f"{dwell} s / {success}", f"{last} s"]
+            lines.append("| " + " | ".join(cells + [f"{test} s", span(runs)]) + " |")
+    lines += [
+        "",
+        f"Mean ± population std over the seeds named (of {span(PEER_SEEDS)}); the rule: {RULE_TEXT} at the "
+        "paper-cadence best. ppo_stabilize: the release records (results/release/beta); rsl_rl, sb3: "
+        "results/peers/.",
+    ]
+    if missing:
+        lines.append(f"Not run yet: {'; '.join(missing)} (docs/peers.md gives the commands).")
+    speed_path = rec.path("peers", "speed", "speed.json")
+    if os.path.exists(speed_path):
+        with open(speed_path) as f:
+            speed = json.load(f)
+        per = "; ".join(
+            f"{lib} {speed['median_steps_per_second'][lib]:,} ({speed['ratio_to_ppo_stabilize'][lib]:.2f}×)"
+            for lib, _ in PEERS
+        )
+        lines.append(
+            f"\nSpeed (`python benchmarks/peers/speed.py`: {speed['task']}, {speed['iterations']} iterations of "
+            f"{speed['batch']:,} env steps each, {speed['threads']}; the median over iterations after the first): "
+            f"env steps per second, and the ratio to ppo_stabilize.py: {per}. Machine: {speed['machine']}."
+        )
+    return "\n".join(lines) + "\n"
+
+
+def main_job_block(rec: Records) -> str:
+    """README's Quick start: how long the main job takes, alone on an idle machine (results/main_job/) and at one core
+    per run beside other work (the release's Cartpole β = 0 records)."""
+    alone = rec.json("main_job", "summary.json")
+    release = [
+        json.load(open(p))["wall_s"]
+        for p in glob.glob(rec.path("release", "beta", "cartpole__beta0__capnone__full__cpu__s*", "summary.json"))
+    ]
+    text = (
+        f"Alone on an idle 2-core machine it took {alone['wall_s'] / 60:.1f} min ({alone['wall_s']:.0f} s; "
+        "`results/main_job/`, the command below with its defaults, both cores)"
+    )
+    if release:
+        lo, hi = min(release), max(release)
+        text += (
+            f"; at one core per run with the other core busy, the release's {len(release)} Cartpole seeds took "
+            f"{lo / 60:.1f}-{hi / 60:.1f} min ({lo:.0f}-{hi:.0f} s, `results/release/beta`)"
+        )
+    return text + ".\n"
 
 
 def per_seed_table(rec: Records) -> str:
@@ -505,19 +591,48 @@ def k_of_n(k: int, n: int) -> str:
     return f"{k} of {n} [{lo:.2f}, {hi:.2f}]"
 
 
-def paired_brief(a: Dict[int, float], b: Dict[int, float], unit: str = "s") -> str:
-    """a against b over the seeds (or starts) both have: 'mean difference [95 % bootstrap interval], w up / l
-    down of n, sign test p'. Ties count in neither."""
+def paired(a: Dict[int, float], b: Dict[int, float]) -> dict:
+    """a against b over the seeds (or starts) both have: the mean difference, its 95 % bootstrap interval, how many
+    are up and down (ties count in neither) of n, and the sign test's p."""
     keys = sorted(set(a) & set(b))
     if not keys:
         raise TablesError("a paired comparison with no seed in common")
     d = [a[k] - b[k] for k in keys]
     wins, losses = sum(x > 0 for x in d), sum(x < 0 for x in d)
     lo, hi = bootstrap_interval(d)
+    return dict(mean=float(np.mean(d)), lo=lo, hi=hi, up=wins, down=losses, n=len(d), p=sign_test_p(wins, losses))
+
+
+def paired_brief(a: Dict[int, float], b: Dict[int, float], unit: str = "s") -> str:
+    """paired(a, b) in one phrase: 'mean difference [95 % bootstrap interval], w up / l down of n, p = sign test'."""
+    x = paired(a, b)
     return (
-        f"{np.mean(d):+.2f} {unit} [{lo:+.2f}, {hi:+.2f}], {wins} up / {losses} down of {len(d)}, "
-        f"p = {sign_test_p(wins, losses):.2g}"
+        f"{x['mean']:+.2f} {unit} [{x['lo']:+.2f}, {x['hi']:+.2f}], {x['up']} up / {x['down']} down of {x['n']}, "
+        f"p = {x['p']:.2g}"
     ).replace("-", "−")
+
+
+@dataclass(frozen=True)
+class Contrast:
+    """One row of a claim's table of paired comparisons: `a` against `b` (seed or start -> value)."""
+
+    row: str  # the task, or the plant and guess
+    comparison: str  # e.g. "β = 0.01 against β = 0"
+    a: Dict[int, float]
+    b: Dict[int, float]
+    unit: str = "s"
+
+
+def contrast_table(contrasts) -> str:
+    """A claim's paired comparisons, one row per task and β or condition."""
+    lines = ["| task | comparison | mean difference | 95 % interval | up / down of n | sign test p |"]
+    lines.append("|---|---|---|---|---|---|")
+    for c in contrasts:
+        x = paired(c.a, c.b)
+        numbers = [f"{x['mean']:+.2f} {c.unit}", f"[{x['lo']:+.2f}, {x['hi']:+.2f}]"]
+        numbers += [f"{x['up']} / {x['down']} of {x['n']}", f"{x['p']:.2g}"]
+        lines.append("| " + " | ".join([c.row, c.comparison, *(n.replace("-", "−") for n in numbers)]) + " |")
+    return "\n".join(lines) + "\n"
 
 
 def rule_tally(items: List[Optional[dict]]) -> str:
@@ -579,10 +694,18 @@ def is_long_beta0(cfg: dict) -> bool:
     return cfg["task"] in HARD_TASKS and cfg["beta"] == 0 and cfg["obs"] == "full"
 
 
-def holds(run: dict) -> bool:
-    """A long run holds the set: its last-10 median meets the rule, and so does its last checkpoint on the held-out
-    test bank (the last-10 median alone is what the stopping rule selected on: it sits at the thresholds)."""
-    return meets_rule(run["stats"]["last10_median"]) and meets_rule(run["final_test"])
+def holds(run: dict, rec: Records) -> Optional[bool]:
+    """Does a long run hold the set? A run its stopping rule ended (the stop read its own last-10 median): the median
+    over the fixed window past the stop meets the rule on both banks (analysis/hold_window.py; None while its window
+    is not measured). Any other run: its last-10 median meets the rule, and so does its last checkpoint on the test
+    bank."""
+    if not (run["summary"] or {}).get("stop_rule_met"):
+        return meets_rule(run["stats"]["last10_median"]) and meets_rule(run["final_test"])
+    folder = rec.path("long", "hold_window", run["name"])
+    if not os.path.isfile(os.path.join(folder, "window.json")):
+        return None
+    s = hold_window.window_statistics(folder)
+    return meets_rule(s["selection_median"]) and meets_rule(s["test_median"]) if s["complete"] else None
 
 
 def window_reading(rec: Records, runs: List[dict]) -> str:
@@ -605,10 +728,10 @@ def window_reading(rec: Records, runs: List[dict]) -> str:
     )
 
 
-def held_word(runs: List[dict]) -> str:
+def held_word(runs: List[dict], rec: Records) -> str:
     """yes: every seed holds the set (holds); partly: some do; reaches the set, not held: none does, some at the
-    paper-cadence best; no: none at either."""
-    held = sum(holds(r) for r in runs)
+    paper-cadence best; no: none at either. A seed whose hold is not measured yet counts as not held."""
+    held = sum(bool(holds(r, rec)) for r in runs)
     reached = sum(meets_rule(r["stats"]["paper_cadence_best"]) for r in runs)
     if held:
         return "yes" if held == len(runs) else "partly"
@@ -619,7 +742,7 @@ def long_beta0_verdict(rec):
     parts = []
     for task in HARD_TASKS:
         runs = long_runs_of(rec, lambda c, t=task: is_long_beta0(c) and c["task"] == t)
-        parts.append(f"**{name(task)}: {held_word(runs)}**: {long_tally(runs)}")
+        parts.append(f"**{name(task)}: {held_word(runs, rec)}**: {long_tally(runs)}")
     return "; ".join(parts) + f" (rule: {RULE_TEXT})"
 
 
@@ -627,7 +750,9 @@ def long_beta0_numbers(rec):
     parts, seeds = [], []
     for task in HARD_TASKS:
         runs = long_runs_of(rec, lambda c, t=task: is_long_beta0(c) and c["task"] == t)
-        parts.append(f"{name(task)}: {long_dwells(runs)} (paper {PAPER[task][1]:.2f} s)")
+        window, swing = window_dwell(rec, runs), swing_up_reading(rec, task)
+        extra = f"; median over the window past the stop {window}" * bool(window) + f"; {swing}" * bool(swing)
+        parts.append(f"{name(task)}: {long_dwells(runs)}{extra} (paper {PAPER[task][1]:.2f} s)")
         seeds.append(f"{name(task)} {span(r['cfg']['seed'] for r in runs)}")
     return "dwell: " + "; ".join(parts), "; ".join(seeds)
 
@@ -648,7 +773,7 @@ def long_contrast_verdict(rec):
         f"**β = 0.01: {long_tally(small)}**; paired with β = 0 by seed, the iteration of its first evaluation over "
         "the rule's thresholds (where the single-evaluation rule stopped both): "
         f"{paired_brief(stop_it(small), stop_it(base_runs), 'iterations')}; "
-        f"{rule_met_pairing(small, base_runs)}"
+        f"{rule_met_pairing(small, base_runs)}{window_reading(rec, small)}; "
         f"**without velocities: {long_tally(blind)}**; against β = 0 with velocities, the last-10 median dwell at "
         f"the last iteration both runs of a seed reached: {paired_brief(*last10_at_common(blind, base))}"
     )
@@ -798,6 +923,7 @@ class Assessment:
     key: str  # README: one number per task or side (mean ± std over n seeds, and the paper's)
     numbers: str  # RESULTS: the key numbers in full
     seeds: str  # which seeds (or starts) the numbers cover
+    contrasts: tuple = ()  # RESULTS: the paired comparisons behind the verdict, a table row each (Contrast)
 
 
 def verdict_word(k: int, n: int) -> str:
@@ -879,7 +1005,7 @@ def hurts(tasks) -> Callable[[Records], Assessment]:
     is below β = 0 in every seed; how many seeds are monotone (dwell never rises with β)."""
 
     def assess(rec):
-        short, long_, key, short_key, seeds = [], [], [], [], []
+        short, long_, key, short_key, seeds, contrasts = [], [], [], [], [], []
         for task in tasks:
             base, per_beta, start = penalty_onset(rec, task)
             n = {b: len(set(v) & set(base)) for b, v in per_beta.items()}
@@ -892,10 +1018,10 @@ def hurts(tasks) -> Callable[[Records], Assessment]:
             seeds_n = "one seed" if lo == hi == 1 else (f"{lo} seeds" if lo == hi else f"{lo}-{hi} seeds")
             where = f"from β = {start:g}" if start is not None else "at no β"
             short.append(f"{name(task)}: {where} ({seeds_n})")
-            pairs = "; ".join(f"β = {b:g}: {paired_brief(v, base)}" for b, v in per_beta.items())
+            contrasts += [Contrast(name(task), f"β = {b:g} against β = 0", v, base) for b, v in per_beta.items()]
             long_.append(
                 f"{name(task)}: no seed above β = 0, one or more below, {where}; dwell never rises with β in "
-                f"{monotone} of {len(everywhere)} seeds run at every β; against β = 0: {pairs}"
+                f"{monotone} of {len(everywhere)} seeds run at every β"
             )
             cells = [ms(*grid_tables.mean_std(list(base.values())), len(base))]
             cells += [ms(*grid_tables.mean_std(list(v.values())), len(v)) for v in per_beta.values()]
@@ -910,8 +1036,9 @@ def hurts(tasks) -> Callable[[Records], Assessment]:
             "no paired seed above β = 0, one or more below: " + "; ".join(short),
             "; ".join(long_),
             short_head + "; ".join(short_key),
-            head + "<br>".join(key),
-            "<br>".join(seeds),
+            head + "; ".join(key),
+            "; ".join(seeds),
+            tuple(contrasts),
         )
 
     return assess
@@ -950,7 +1077,7 @@ def repairs(task: str) -> Callable[[Records], Assessment]:
             common = sorted(set(capped) & set(raw))
             if not common:
                 continue
-            long_.append(f"β = {beta:g}: {paired_brief(capped, raw)}")
+            long_.append(Contrast(name(task), f"capped against raw at β = {beta:g}", capped, raw))
             c, r = [capped[s] for s in common], [raw[s] for s in common]
             key.append(
                 f"β = {beta:g}: {ms(*grid_tables.mean_std(c), len(c))} vs {ms(*grid_tables.mean_std(r), len(r))}"
@@ -963,10 +1090,11 @@ def repairs(task: str) -> Callable[[Records], Assessment]:
         ) + f" (seeds capped above raw, by β: {'; '.join(wins)})"
         return Assessment(
             verdict,
-            verdict + "; capped against raw: " + "; ".join(long_),
+            verdict,
             "dwell, capped vs raw: " + "; ".join(key[1:3]) + " s",
             "dwell, capped vs raw: " + "; ".join(key) + " s",
             "; ".join(seeds),
+            tuple(long_),
         )
 
     return assess
@@ -989,16 +1117,21 @@ def needs_velocity(rec) -> Assessment:
             continue
         lower = below_in(blind, full)[0]
         short.append(f"{name(task)} lower in {lower} of {len(common)}" + (" (one seed)" if len(common) == 1 else ""))
-        long_.append(f"{name(task)}: {paired_brief(blind, full)}")
+        long_.append(Contrast(name(task), "without against with velocities", blind, full))
         b, f = [blind[s] for s in common], [full[s] for s in common]
-        key.append(f"{name(task)} {ms(*grid_tables.mean_std(b), len(b))} vs {ms(*grid_tables.mean_std(f), len(f))}")
+        other = f" (seeds {span(common)})" if common != sorted(full) else ""  # not Fig. 2's seed set at β = 0
+        key.append(
+            f"{name(task)} {ms(*grid_tables.mean_std(b), len(b))} vs {ms(*grid_tables.mean_std(f), len(f))}{other}"
+        )
         seeds.append(f"{name(task)} {span(common)}")
+    verdict = "dwell without velocities below with them: " + "; ".join(short)
     return Assessment(
-        "dwell without velocities below with them: " + "; ".join(short),
-        "without against with velocities: " + "; ".join(long_),
+        verdict,
+        verdict,
         "dwell without vs with: " + "; ".join(key[:3]) + " s, ...",
         "dwell without vs with velocities: " + "; ".join(key) + " s",
         "; ".join(seeds),
+        tuple(long_),
     )
 
 
@@ -1015,7 +1148,7 @@ def completeness(rec) -> Assessment:
         common = sorted(set(full) & set(partial))
         higher = below_in(partial, full)[0]
         short.append(f"Full above Partial in {higher} of {len(common)} at β = {beta:g}")
-        long_.append(f"β = {beta:g}: {paired_brief(full, partial)}")
+        long_.append(Contrast("franka", f"Full against Partial at β = {beta:g}", full, partial))
         f, p_ = [full[s] for s in common], [partial[s] for s in common]
         key.append(f"β = {beta:g}: {ms(*grid_tables.mean_std(f), len(f))} vs {ms(*grid_tables.mean_std(p_), len(p_))}")
         seeds.append(f"β = {beta:g}: {span(common)}")
@@ -1023,18 +1156,21 @@ def completeness(rec) -> Assessment:
     for beta in (b for b in sweep.GRIDS["completeness"].betas if b not in (0.0, 1e-3)):
         full, partial = full_and_partial(rec, beta)
         if len(set(full) & set(partial)) >= 2:
-            beyond.append(f"β = {beta:g}: {paired_brief(full, partial)}")
+            beyond.append(
+                Contrast("franka", f"Full against Partial at β = {beta:g} (not in the verdict)", full, partial)
+            )
     paper = grid_tables.PAPER_TEXT[("completeness", "Partial", 1e-3)]["franka"][1]
     k, n, text = tally(runs_at(rec, "franka", 1e-3, target="partial"))
-    outside = (
-        f". At the grid's other β (not in the verdict), Full against Partial: {'; '.join(beyond)}" if beyond else ""
+    outside = "; the grid's other β, where two or more seeds pair, stand in the table, not in the verdict" * bool(
+        beyond
     )
     return Assessment(
         "; ".join(short) + f"; Partial at β = 10⁻³ meets the rule in {k} of {n}",
-        "Full against Partial: " + "; ".join(long_) + f"; Partial at β = 10⁻³: {text}" + outside,
+        "; ".join(short) + f"; Partial at β = 10⁻³: {text}" + outside,
         "dwell, Full vs Partial: " + "; ".join(key) + f" s (paper: Partial {paper:g} s at β = 10⁻³)",
         "dwell, Full vs Partial: " + "; ".join(key) + f" s (paper: Partial {paper:g} s at β = 10⁻³)",
         "; ".join(seeds),
+        tuple(long_ + beyond),
     )
 
 
@@ -1099,7 +1235,7 @@ def trajectory_optimization(rec) -> Assessment:
     paired by start against β = 0; the β from which the best of guesses' dwell is 0 at every start."""
     to_ipopt, records, _, config = rec.to_ipopt()
     betas = config["betas"]
-    short, long_, key = [], [], []
+    short, long_, key, contrasts = [], [], [], []
     for task in config["tasks"]:
         for init, label in (("hold", "cold-start hold guess"), (None, "best of guesses")):
             base = to_starts(records, task, 0.0, init, to_ipopt)
@@ -1112,10 +1248,11 @@ def trajectory_optimization(rec) -> Assessment:
             )
             zero = f"0 at every start from β = {zero_from:g}" if zero_from is not None else "above 0 at every β"
             long_.append(
-                f"{task}, {label}: β = 0 {np.mean(list(base.values())):.2f} s, peak β = {peak:g} {means[peak]:.2f} s "
-                f"({paired_brief(per_beta[peak], base)}); β = {betas[1]:g} against 0: "
-                f"{paired_brief(per_beta[betas[1]], base)}; {zero}"
+                f"{task}, {label}: β = 0 {np.mean(list(base.values())):.2f} s, peak β = {peak:g} {means[peak]:.2f} s; "
+                f"{zero}"
             )
+            for b in dict.fromkeys((betas[1], peak)):
+                contrasts.append(Contrast(f"{task}, {label}", f"β = {b:g} against β = 0 (by start)", per_beta[b], base))
             if init is None:
                 small = per_beta[betas[1]]
                 up = sum(small[s_] > base[s_] for s_ in set(small) & set(base))
@@ -1131,6 +1268,7 @@ def trajectory_optimization(rec) -> Assessment:
         "NLP dwell, best of guesses: " + "; ".join(key) + f" ({paper})",
         "; ".join(f"{t} {n} of {config['bank_size']} starts" for t, n in n_starts.items())
         + f" ({len(records)} of {planned} solves run, {sum(map(to_ipopt.is_valid, records))} valid)",
+        tuple(contrasts),
     )
 
 
@@ -1171,23 +1309,53 @@ def double_integrator(rec) -> Assessment:
     return Assessment(verdict, verdict, numbers.split("; q-only")[0], numbers, seeds)
 
 
-HELD_TEXT = "held: last-10 median and last checkpoint on the test bank"
-
-
-def short_tally(runs: List[dict]) -> str:
+def short_tally(runs: List[dict], rec: Records) -> str:
     cadence = rule_tally([r["stats"]["paper_cadence_best"] for r in runs])
-    return f"{cadence} at the paper-cadence best, {sum(holds(r) for r in runs)} of {len(runs)} held"
+    hold = [holds(r, rec) for r in runs]
+    unmeasured = sum(h is None for h in hold)
+    later = f" ({unmeasured} not measured yet)" if unmeasured else ""
+    return f"{cadence} at the paper-cadence best, {sum(h is True for h in hold)} of {len(runs)} held{later}"
+
+
+def swing_up_reading(rec: Records, task: str) -> str:
+    """Why a long run's dwell is short of the paper's: from results/long/hold_diagnosis/, over the β = 0 runs'
+    replayed checkpoints, when trajectories first enter the set and how many are inside it at the episode's end."""
+    path = rec.path("long", "hold_diagnosis", "hold_diagnosis.json")
+    if not os.path.exists(path):
+        return ""
+    with open(path) as f:
+        found = [d["diagnosis"] for d in json.load(f) if d["run"].startswith(f"{task}__beta0__")]
+    if not found:
+        return ""
+    first, end = [d["first_entry_s"] for d in found], [100 * d["inside_at_end"] for d in found]
+    return (
+        f"first entry into the set after {min(first):.1f}-{max(first):.1f} s, inside it at the episode's end in "
+        f"{min(end):.0f}-{max(end):.0f} % of trajectories ({len(found)} checkpoints, results/long/hold_diagnosis)"
+    )
+
+
+def window_dwell(rec: Records, runs: List[dict]) -> str:
+    """The median dwell over each complete window past the stop (selection bank), mean ± std over the seeds."""
+    dwell = []
+    for r in runs:
+        folder = rec.path("long", "hold_window", r["name"])
+        if os.path.isfile(os.path.join(folder, "window.json")):
+            w = hold_window.window_statistics(folder)
+            dwell += [w["selection_median"]["dwell"]] if w["complete"] else []
+    return ms(*grid_tables.mean_std(dwell), len(dwell)) + f" s ({len(dwell)} seeds)" if dwell else ""
 
 
 def long_beta0_short(rec) -> Tuple[str, str]:
     verdict, key = [], []
     for task in HARD_TASKS:
         runs = long_runs_of(rec, lambda c, t=task: is_long_beta0(c) and c["task"] == t)
-        verdict.append(f"{name(task)}: **{held_word(runs)}**, {short_tally(runs)}")
+        verdict.append(f"{name(task)}: **{held_word(runs, rec)}**, {short_tally(runs, rec)}")
+        window = window_dwell(rec, runs)
+        window = f", past the stop {window}" if window else ""
         key.append(
-            f"{name(task)} {dwell_ms([r['stats']['last10_median'] for r in runs])} s (paper {PAPER[task][1]:.2f})"
+            f"{name(task)} {dwell_ms([r['stats']['last10_median'] for r in runs])} s{window} (paper "
+            f"{PAPER[task][1]:.2f})"
         )
-    verdict[-1] += f" ({HELD_TEXT})"
     return "; ".join(verdict), "dwell, last-10 median: " + "; ".join(key)
 
 
@@ -1195,7 +1363,7 @@ def long_contrast_short(rec) -> Tuple[str, str]:
     small = long_runs_of(rec, lambda c: is_long_contrast(c) and c["obs"] == "full")
     blind = long_runs_of(rec, lambda c: is_long_contrast(c) and c["obs"] != "full")
     return (
-        f"β = 0.01: {short_tally(small)}; no velocities: {short_tally(blind)} ({HELD_TEXT})",
+        f"β = 0.01: {short_tally(small, rec)}; no velocities: {short_tally(blind, rec)}",
         f"dwell, last-10 median: β = 0.01 {dwell_ms([r['stats']['last10_median'] for r in small])} s; no "
         f"velocities {dwell_ms([r['stats']['last10_median'] for r in blind])} s",
     )
@@ -1396,7 +1564,7 @@ def findings(rec: Records) -> str:
             nots.append(who + (f" (its success rate is under {RULE_SUCCESS:g}, as the paper's is)" if under else ""))
         else:  # none at the CPU budget: what the longer one shows
             runs = long_runs_of(rec, lambda c, t=task: is_long_beta0(c) and c["task"] == t)
-            word, stopped = held_word(runs), any((r["summary"] or {}).get("stop_rule_met") for r in runs)
+            word, stopped = held_word(runs, rec), any((r["summary"] or {}).get("stop_rule_met") for r in runs)
             if word == "no":
                 nots.append(f"{who} (also not with a longer budget)")
             elif stopped:  # its stop is decided by the statistic "held" reads: the hold is read past the stop
@@ -1464,21 +1632,25 @@ def verdict_table(rec: Records) -> str:
 
 
 def verdict_detail_table(rec: Records) -> str:
-    """RESULTS' table: the verdict with the counts and paired comparisons behind it, the numbers in full."""
-    lines = ["| paper claim | reproduces here? | key numbers | seeds | figure |", "|---|---|---|---|---|"]
-    for c in VERDICTS:
-        a = c.assess(rec)
-        lines.append(
-            f"| {c.claim} | {a.detail} | {a.numbers} | {a.seeds} | [{os.path.basename(c.figure)}]({c.figure}) |"
-        )
+    """RESULTS' verdicts: a table of each claim's verdict, then per claim its detail, key numbers and seeds, and its
+    paired comparisons as a table with one row per task and β or condition."""
+    lines = ["| paper claim | reproduces here? | figure |", "|---|---|---|"]
+    assessed = [(c, c.assess(rec)) for c in VERDICTS]
+    for c, a in assessed:
+        lines.append(f"| {c.claim} | {a.verdict} | [{os.path.basename(c.figure)}]({c.figure}) |")
     lines += [
         "",
-        f"Every word and number above is written by `python analysis/results_tables.py` from the records. Rule: a "
+        f"Every word and number here is written by `python analysis/results_tables.py` from the records. Rule: a "
         f"seed reproduces a claim of stabilization when its paper-cadence best has {RULE_TEXT}; the test-bank and "
         "last-10 median counts stand beside it. Paired comparisons: seeds (or, for Fig. 1, starts) run in both "
-        "conditions; 'higher in w of n' with the mean difference, a percentile bootstrap interval of it "
-        f"({BOOTSTRAP_RESAMPLES} resamples) and a two-sided exact sign test (ties left out).",
+        "conditions; the mean difference, a percentile bootstrap interval of it "
+        f"({BOOTSTRAP_RESAMPLES} resamples), up / down of n (ties in neither) and a two-sided exact sign test.",
     ]
+    for c, a in assessed:
+        lines += ["", f"**{c.claim}** ([{os.path.basename(c.figure)}]({c.figure}))", ""]
+        lines += [f"- Reproduces here? {a.detail}", f"- Key numbers: {a.numbers}", f"- Seeds: {a.seeds}"]
+        if a.contrasts:
+            lines += ["", contrast_table(a.contrasts).rstrip("\n")]
     return "\n".join(lines) + "\n"
 
 
@@ -1490,7 +1662,7 @@ def compile_check_block(rec: Records) -> str:
     def records(*parts) -> List[dict]:
         try:
             return grid_tables.load_records("beta", grid_tables.Report(experiment="beta", results_dir=rec.path(*parts)))
-        except sweep.SweepError as exc:
+        except ConfigError as exc:
             raise TablesError(str(exc)) from None
 
     def by_seed(recs, task) -> Dict[int, dict]:
@@ -1540,6 +1712,8 @@ BLOCKS: Dict[str, Callable[[Records], str]] = {
     "verdict": verdict_table,
     "findings": findings,
     "verdict-detail": verdict_detail_table,
+    "peers": peers_block,
+    "main-job": main_job_block,
     "coverage": coverage_table,
     "task-clock": task_clock_table,
     "reading-fig2-beta0": reading("PPO with r0 alone", "... Humanoid", "... Acrobot, double cart pendulum (CPU"),

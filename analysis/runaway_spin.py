@@ -27,7 +27,7 @@ for name in ("acrobot", "pendubot", "cartpole", "double_cartpole"):
             )
             m = mujoco.MjModel.from_xml_string(xml)
             d = mujoco.MjData(m)
-            qpos, qvel, _ = ps.eval_bank(task, 1)
+            qpos, qvel, _ = ps.start_bank(task, 1)
             d.qpos[:], d.qvel[:] = qpos[0], qvel[0]
             dof = m.jnt_dofadr[m.actuator_trnid[0, 0]]
             fastest, warnings = 0.0, 0

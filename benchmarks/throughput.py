@@ -154,9 +154,10 @@ def train_once(
             torch._dynamo.reset()  # a fresh agent each time: no guard failures piling up to dynamo's recompile limit
         train_args = tyro.cli(ps.Args, args=argv)
         cfg = ps.resolve_config(train_args)
-        run_dir, _, _ = ps.prepare_run(train_args, cfg)
+        run = ps.Runtime.of(train_args)
+        run_dir, _, _ = ps.prepare_run(run, cfg)
         with contextlib.redirect_stdout(io.StringIO()):
-            ps.train(train_args, cfg, run_dir, None, on_iteration=timed)
+            ps.train(run, cfg, run_dir, None, on_iteration=timed)
         with open(os.path.join(run_dir, "metrics.csv")) as f:
             rows = list(csv.DictReader(f))
     sps = float(np.mean([float(r["sps"]) for r in rows[1:]]))

@@ -5,7 +5,7 @@ benchmarks/gpu_check.sh records on a GPU.
   python benchmarks/warp_parity.py --device cpu --num-envs 8
   python benchmarks/warp_parity.py --device cuda --num-envs 64 --out /tmp/gpu_check.jsonl
 
-Per task, from the evaluation bank's first states advanced by one C control step at zero action (the humanoid's
+Per task, from the selection bank's first states advanced by one C control step at zero action (the humanoid's
 feet start exactly on the floor, where float32 rounding decides whether a contact exists in the first step), and
 one fixed sequence of uniform random actions:
   one_step_*     teacher forced: every step starts both backends from the C state (rounded to float32), so each
@@ -130,7 +130,7 @@ def relative_error(got, expected) -> float:
 
 def start(c_env, w_env):
     """Both envs at the bank's first states after one C control step at zero action."""
-    c_env.reset_to(*ps.eval_bank(c_env.task, c_env.num_envs))
+    c_env.reset_to(*ps.start_bank(c_env.task, c_env.num_envs))
     c_env.step(np.zeros((c_env.num_envs, c_env.model.nu)))
     c_env.episode_step[:] = 0
     w_env.restore(c_env.snapshot())
@@ -174,7 +174,7 @@ def free_running_errors(c_env, w_env, steps: int, seed: int = 1) -> dict:
 def run_to_run(w_env, steps: int, seed: int = 1) -> dict:
     """The warp env's free run from one start, twice: the largest state difference between the runs (bitwise
     identical: 0)."""
-    w_env.reset_to(*ps.eval_bank(w_env.task, w_env.num_envs))
+    w_env.reset_to(*ps.start_bank(w_env.task, w_env.num_envs))
     snap, runs = w_env.snapshot(), []  # the same autoreset draws too
     for _ in range(2):
         w_env.restore(snap)

@@ -1,6 +1,6 @@
 """Exact resume: what a training checkpoint holds besides the networks (the loop's counters, the optimizer, every RNG,
-the env's physics state), how a run starts or continues from one, and the check that a checkpoint belongs to the
-experiment it is loaded for."""
+the env's physics state), how a run continues from one, and the check that a checkpoint belongs to the experiment it
+is loaded for. How a run starts afresh is the experiment's (ppo_stabilize.train)."""
 
 import dataclasses
 import os
@@ -95,19 +95,17 @@ def checkpoint_state(agent, optimizer, generator, env, device, cfg, loop: LoopSt
     )
 
 
-def start_or_resume(run_dir: str, ckpt: Optional[dict], cfg: dict, agent, optimizer, generator, env, device):
-    """A fresh start (reset envs, randomized episode clocks, no logs) or the inverse of checkpoint_state (the logs
-    truncated to the checkpoint, later checkpoints set aside; a finished run's summary.json is set aside once it
-    trains on, run_log.RunLog). Returns the loop state and the first observation."""
-    os.makedirs(os.path.join(run_dir, "checkpoints"), exist_ok=True)
-    if ckpt is None:
-        obs, _ = env.reset()
-        env.randomize_episode_clock()
-        for name in RUN_LOGS:  # no checkpoint: nothing to keep from an earlier attempt
-            if os.path.exists(os.path.join(run_dir, name)):
-                os.remove(os.path.join(run_dir, name))
-        loop = LoopState(cfg["learning_rate"], episode_sums=np.zeros((2, cfg["num_envs"])))
-        return loop, torch.as_tensor(obs, device=device)
+def clear_run_logs(run_dir: str):
+    """A fresh start's folder: no metrics.csv or eval.jsonl of an earlier attempt that left no checkpoint."""
+    for name in RUN_LOGS:
+        if os.path.exists(os.path.join(run_dir, name)):
+            os.remove(os.path.join(run_dir, name))
+
+
+def resume_from(run_dir: str, ckpt: dict, agent, optimizer, generator, env, device):
+    """The inverse of checkpoint_state: networks, optimizer, RNGs and the env's physics state restored, the logs
+    truncated to the checkpoint's iteration and later checkpoints set aside (a finished run's summary.json is set
+    aside once it trains on, run_log.RunLog). Returns the loop state and the env's observation."""
     agent.load_state_dict(ckpt["agent"])
     optimizer.load_state_dict(ckpt["optimizer"])
     generator.set_state(ckpt["generator"])
@@ -124,4 +122,4 @@ def start_or_resume(run_dir: str, ckpt: Optional[dict], cfg: dict, agent, optimi
         ckpt["learning_rate"], ckpt["iteration"], ckpt["best"], ckpt["wall_s"], ckpt["env_steps"],
         ckpt["returns_window"], ckpt["episode_sums"], ckpt["eval"], read_evaluations(run_dir),
     )  # fmt: skip
-    return loop, torch.as_tensor(obs, device=device)
+    return loop, obs

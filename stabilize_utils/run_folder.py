@@ -174,6 +174,20 @@ def read_evaluations(run_dir: str) -> List[dict]:
         return sorted((json.loads(line) for line in f if line.strip()), key=lambda e: e["iteration"])
 
 
+def recorded_evaluation(run_dir: str, iteration: int) -> Optional[dict]:
+    """The eval.jsonl line of `iteration` (the last one, if a resume wrote it again), or None."""
+    found = None
+    try:
+        with open(os.path.join(run_dir, "eval.jsonl")) as f:
+            for line in f:
+                row = json.loads(line)
+                if row.get("iteration") == iteration:
+                    found = row
+    except (OSError, ValueError):
+        return None
+    return found
+
+
 def print_summary(summary: dict, run_dir: str):
     """The end of a run in README's words: the headline (paper-cadence best) and whether it meets the reproduction
     rule, the same checkpoint on the test bank, the last-10 median, the final evaluation, and the best of all

@@ -13,7 +13,7 @@ The entries run in this order in one scratch copy, so a smoke may use what an ea
 from dataclasses import dataclass
 from typing import Optional, Tuple, Union
 
-# a tiny training run: one iteration of 4 envs x 8 steps, a 2-start evaluation bank, a checkpoint at iteration 0
+# a tiny training run: one iteration of 4 envs x 8 steps, a 2-start selection bank, a checkpoint at iteration 0
 TINY = "--iterations 1 --num-envs 4 --num-steps 8 --eval-bank-size 2 --checkpoint-interval 1 --no-progress"
 SHRUNK = "at smoke size (--iterations 1 --num-envs 4 --num-steps 8 --eval-bank-size 2 --checkpoint-interval 1)"
 GPU = "needs a GPU: run as is, it must refuse in one line (exit 2) and write nothing in the tree"
@@ -233,8 +233,8 @@ ENTRIES = (
         "50 CPU-preset runs: the plan only (training and records: sweep.py beta's entry)",
     ),
     Entry(
-        "python sweep.py cap --backend ray --address head-node:6379",
-        "python sweep.py cap --backend ray --address head-node:6379",
+        "python sweep.py cap --address head-node:6379",
+        "python sweep.py cap --address head-node:6379",
         "as is: no such cluster, so it refuses in one line before any run or write",
         2,
     ),
@@ -292,24 +292,17 @@ ENTRIES = (
     ),
     Entry("python benchmarks/peers/sb3_ppo.py --help", "python benchmarks/peers/sb3_ppo.py --help"),
     Entry(
-        "python ppo_stabilize.py --task cartpole --iterations 3 --torch-threads 1 --sim-threads 1 --runs-dir /tmp/x "
-        "--no-progress",
-        f"python ppo_stabilize.py --task cartpole --torch-threads 1 --sim-threads 1 --runs-dir runs/x {TINY}",
-        f"{SHRUNK}, into runs/ (the documented /tmp/x is outside the tree)",
+        "python benchmarks/peers/speed.py",
+        "python benchmarks/peers/speed.py --iterations 2 --num-envs 4 --num-steps 8 --eval-bank-size 2",
+        "at smoke size (2 iterations of 4 envs x 8 steps, a 2-start bank)",
+        timeout_s=300,
     ),
     Entry(
-        "python benchmarks/peers/rsl_rl_ppo.py --task cartpole --iterations 4 --checkpoint-interval 1 "
-        "--torch-threads 1 --sim-threads 1 --out-dir /tmp/peers/rsl",
-        f"python benchmarks/peers/rsl_rl_ppo.py --task cartpole --torch-threads 1 --sim-threads 1 --out-dir "
-        f"runs/peers/rsl {PEER}",
-        f"{SHRUNK}, into runs/ (the documented /tmp/peers is outside the tree)",
-    ),
-    Entry(
-        "python benchmarks/peers/sb3_ppo.py --task cartpole --iterations 4 --checkpoint-interval 1 --torch-threads 1 "
-        "--sim-threads 1 --out-dir /tmp/peers/sb3",
-        f"python benchmarks/peers/sb3_ppo.py --task cartpole --torch-threads 1 --sim-threads 1 --out-dir "
-        f"runs/peers/sb3 {PEER}",
-        f"{SHRUNK}, into runs/ (the documented /tmp/peers is outside the tree)",
+        "python benchmarks/peers/speed.py --out-dir results/peers/speed --overwrite",
+        "python benchmarks/peers/speed.py --iterations 2 --num-envs 4 --num-steps 8 --eval-bank-size 2 --out-dir "
+        "runs/peers/speed_committed",
+        "at smoke size, into runs/ (the committed record changes only by the documented command, run on purpose)",
+        timeout_s=300,
     ),
     Entry(
         "for lib in rsl_rl sb3; do for task in cartpole pendubot; do for beta in 0 1; do for seed in 0 1 2; do python "

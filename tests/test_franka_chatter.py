@@ -62,7 +62,7 @@ def test_smoke_on_a_tiny_franka_checkpoint(tmp_path):
     env = ps.StabilizeVecEnv(task, 4, cfg["obs"], cfg["beta"], cfg["velocity_cap"], sim_threads=1)
     agent = ps.Agent(28, 7, tuple(cfg["hidden"]), cfg["activation"], cfg["init_std"])
     agent.load_state_dict(state["agent"])
-    obs, _ = env.reset_to(*ps.eval_bank(task, 4))
+    obs, _ = env.reset_to(*ps.start_bank(task, 4))
     qvel, p_pr, p_v = [env.physics_state().qvel.copy()], [None], [None]  # index = control step
     with torch.no_grad():
         for _ in range(599):

@@ -34,7 +34,7 @@ ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 FIXTURE = os.path.join(ROOT, "tests", "fixtures", "identical_metrics.json")
 TIMING = {"wall_s", "sps"}  # metrics.csv / eval.jsonl columns that measure time, not learning
 RUNS = {
-    # the reference run: cartpole, default eval bank
+    # the reference run: cartpole, default selection bank
     "cartpole": [
         "--task",
         "cartpole",

@@ -153,3 +153,27 @@ def test_history_phrases_are_found(tmp_path):
     (tmp_path / "CHANGELOG.md").write_text("\n".join(samples) + "\n")
     hits = history_phrases(["docs/a.md", "CHANGELOG.md"], root=str(tmp_path))
     assert [h.split(":")[1] for h in hits] == [str(i) for i in range(1, len(samples) + 1)]
+
+
+TABLE_CELL = 250  # README.md and RESULTS.md: a table cell a reader takes in at a glance; longer belongs in prose
+
+
+def long_table_cells(text: str):
+    """(line number, cell length) of each markdown table cell longer than TABLE_CELL ('\\|' is not a cell border)."""
+    for number, line in enumerate(text.splitlines(), 1):
+        if line.startswith("|"):
+            cells = re.split(r"(?<!\\)\|", line.strip().strip("|"))
+            longest = max(len(c.strip()) for c in cells)
+            if longest > TABLE_CELL:
+                yield number, longest
+
+
+def test_readme_and_results_table_cells_are_short():
+    for name in ("README.md", "RESULTS.md"):
+        with open(os.path.join(ROOT, name)) as f:
+            assert not list(long_table_cells(f.read())), name
+
+
+def test_long_table_cells_are_found():
+    assert list(long_table_cells("| a | " + "x" * 251 + " |\n| short | cell |")) == [(1, 251)]
+    assert not list(long_table_cells("| a \\| b | c |\n" + "x" * 300))

@@ -68,3 +68,20 @@ def test_bad_input_is_one_line(name, argv, words, tmp_path):
     lines = done.stderr.strip().splitlines()
     assert len(lines) == 1 and lines[0].startswith("error: ") and words in lines[0], done.stderr
     assert done.stdout == "" and not (tmp_path / "out").exists() and not (tmp_path / "runs").exists()
+
+
+def test_speed_benchmark_records_each_implementation_and_refuses_bad_input(tmp_path):
+    pytest.importorskip("rsl_rl")
+    pytest.importorskip("stable_baselines3")
+    out = tmp_path / "speed"
+    argv = ["--iterations", "2", "--num-envs", "8", "--num-steps", "16", "--eval-bank-size", "4", "--out-dir", str(out)]
+    done = subprocess.run([sys.executable, os.path.join(ROOT, "benchmarks", "peers", "speed.py"), *argv],
+                          capture_output=True, text=True, timeout=600)  # fmt: skip
+    assert done.returncode == 0, done.stderr
+    record = json.loads((out / "speed.json").read_text())
+    assert set(record["median_steps_per_second"]) == {"ppo_stabilize", "rsl_rl", "sb3"}
+    assert record["batch"] == 8 * 16 and record["ratio_to_ppo_stabilize"]["ppo_stabilize"] == 1.0
+    assert all(len(v) == 1 and v[0] > 0 for v in record["steps_per_second"].values())  # iteration 1 of 0-1
+    bad = subprocess.run([sys.executable, os.path.join(ROOT, "benchmarks", "peers", "speed.py"), "--iterations", "1"],
+                         capture_output=True, text=True, timeout=120)  # fmt: skip
+    assert bad.returncode == 2 and bad.stderr.strip() == "error: --iterations 1: needs 2 or more (the first warms up)"

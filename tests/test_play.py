@@ -102,7 +102,7 @@ def test_condition_names_are_the_keys_of_every_tasks_conditions():
         humanoid=("position", "speed", "spin"),
     )
     for name, task in ps.TASKS.items():
-        qpos, qvel, goal = ps.eval_bank(task, 2)
+        qpos, qvel, goal = ps.start_bank(task, 2)
         env = ps.StabilizeVecEnv(task, 2, sim_threads=1)
         env.reset_to(qpos, qvel, goal)
         s = env.physics_state()
@@ -248,7 +248,7 @@ def test_camera_changes_no_physics(task):
                 assert a.shape == b.shape and np.array_equal(a, b, equal_nan=True), name
             elif isinstance(a, (int, float)):
                 assert a == b, name
-    qpos, qvel, _ = ps.eval_bank(ps.TASKS[task], ps.TASKS[task].eval_bank_size)
+    qpos, qvel, _ = ps.start_bank(ps.TASKS[task], ps.TASKS[task].eval_bank_size)
     datas = [mujoco.MjData(m) for m in (with_cam, no_cam)]
     for d in datas:
         d.qpos[:], d.qvel[:] = qpos[0], qvel[0]

@@ -97,7 +97,7 @@ def check_finished_run(run_dir, iterations, steps_per_iteration, interval=1):
         cfg["init_std"],
     )
     agent.load_state_dict(ckpt["agent"])
-    again = ps.evaluate(agent.eval(), env, ps.eval_bank(task, n), "cpu", cfg["action_clip"])
+    again = ps.evaluate(agent.eval(), env, ps.start_bank(task, n), "cpu", cfg["action_clip"])
     env.close()
     assert again == {k: v for k, v in summary["final"].items() if k not in ("iteration", "env_steps", "wall_s")}
     return cfg, summary
@@ -441,10 +441,10 @@ def test_initial_states_hang_down_and_bank_is_fixed():
     task = ps.TASKS["acrobot"]
     np.random.seed(1)
     torch.manual_seed(1)
-    q1, v1, _ = ps.eval_bank(task, 128)
+    q1, v1, _ = ps.start_bank(task, 128)
     np.random.seed(2)  # the bank depends on no global seed (training seeds)
     torch.manual_seed(2)
-    q2, _, _ = ps.eval_bank(task, 128)
+    q2, _, _ = ps.start_bank(task, 128)
     np.testing.assert_array_equal(q1, q2)
     assert q1.shape == (128, 2) and np.all(np.abs(q1[:, 0] - np.pi) <= 0.2) and np.all(np.abs(v1) <= 0.2)
 
@@ -1530,3 +1530,35 @@ def test_help_names_the_preset_value_each_none_stands_for():
                 if key in overrides and overrides[key] != ps.CPU_PRESET[key]:
                     assert f"{task} {text(overrides[key])}" in docs[key], (key, task)
     assert {t: (ps.TASKS[t].cpu_preset, ps.TASKS[t].paper_preset) for t in ps.TASKS} == ps.TASK_PRESETS
+
+
+# --- the experiment's decisions, as train() takes them ---
+def test_train_logs_the_experiments_tags_and_keeps_the_best_evaluation_as_best_pt(six_iteration_run):
+    from tensorboard.backend.event_processing.event_accumulator import EventAccumulator
+
+    scalars = set(EventAccumulator(str(six_iteration_run)).Reload().Tags()["scalars"])
+    tags = set(ps.ITERATION_TAGS.values()) | set(ps.EVALUATION_TAGS.values())
+    assert scalars <= tags  # nothing logged under a tag the experiment does not name
+    always = {t for k, t in ps.ITERATION_TAGS.items() if not k.startswith("mean_")}  # means: NaN without an episode
+    assert always | set(ps.EVALUATION_TAGS.values()) <= scalars
+    evaluations = [json.loads(line) for line in (six_iteration_run / "eval.jsonl").read_text().splitlines()]
+    best = None
+    for e in evaluations:  # the rule of best.pt: highest dwell, then success rate; a tie keeps the earlier one
+        best = e if best is None or (e["dwell"], e["success_rate"]) > (best["dwell"], best["success_rate"]) else best
+    saved = torch.load(six_iteration_run / "checkpoints" / "best.pt", map_location="cpu", weights_only=False)
+    assert saved["iteration"] == best["iteration"] and saved["best"]["dwell"] == best["dwell"]
+
+
+def test_tagged_leaves_out_a_mean_over_no_episode():
+    row = dict(mean_return=float("nan"), mean_episode_r0=1.5, policy_loss=0.25)
+    tags = dict(mean_return="train/mean_return", mean_episode_r0="train/mean_episode_r0", policy_loss="loss/p")
+    assert ps.tagged(row, tags) == {"train/mean_episode_r0": 1.5, "loss/p": 0.25}
+
+
+def test_runtime_flags_are_no_part_of_the_config():
+    args = parse_cli(ps.Args, ["--task", "cartpole", "--torch-threads", "1", "--runs-dir", "elsewhere"])
+    run = ps.Runtime.of(args)
+    assert run.torch_threads == 1 and os.path.isabs(run.runs_dir) and run.runs_dir.endswith("elsewhere")
+    assert set(ps.RUNTIME_FIELDS) == {f.name for f in dataclasses.fields(ps.Runtime)}
+    assert not set(ps.RUNTIME_FIELDS) & {f.name for f in dataclasses.fields(ps.Config)}
+    assert ps.resolve_config(args) == ps.resolve_config(parse_cli(ps.Args, ["--task", "cartpole"]))

@@ -198,8 +198,8 @@ def test_franka_targets_are_the_forward_kinematics_of_a_posture_in_the_limits():
     q_star = goal[:, :7]
     assert np.all(q_star > ps.PANDA_LIMITS[:, 0]) and np.all(q_star < ps.PANDA_LIMITS[:, 1])
     np.testing.assert_allclose(goal, franka_goal(q_star), atol=1e-12)
-    # Full and Partial share the evaluation bank and the observation
-    for a, b in zip(ps.eval_bank(FRANKA, 8), ps.eval_bank(PARTIAL, 8)):
+    # Full and Partial share the selection bank and the observation
+    for a, b in zip(ps.start_bank(FRANKA, 8), ps.start_bank(PARTIAL, 8)):
         np.testing.assert_array_equal(a, b)
     s = phys(qpos[:3], qvel[:3], goal[:3])
     np.testing.assert_array_equal(FRANKA.observe(s, True), PARTIAL.observe(s, True))

@@ -30,10 +30,11 @@ def block_text(text: str, name: str) -> str:
 def test_committed_blocks_match_the_records(capsys):
     assert rt.main(["--check"]) == 0, capsys.readouterr().out
     results, readme = (open(p).read() for p in FILES)
-    claims = lambda text: re.findall(r"^\| (.+?) \| ", text, re.M)[2:]  # noqa: E731 (first cells, past the header)
+    first_table = lambda text: text.strip().split("\n\n")[0]  # noqa: E731
+    claims = lambda text: re.findall(r"^\| (.+?) \| ", first_table(text), re.M)[2:]  # noqa: E731 (past the header)
     assert claims(block_text(results, "verdict-detail")) == claims(block_text(readme, "verdict"))  # same claims
     assert set(re.findall(r"BEGIN GENERATED: (\S+) -->", results)) == set(rt.BLOCKS) - set(rt.HOMED_ELSEWHERE)
-    assert re.findall(r"BEGIN GENERATED: (\S+) -->", readme) == ["findings", "task-clock", "verdict"]
+    assert re.findall(r"BEGIN GENERATED: (\S+) -->", readme) == ["findings", "main-job", "task-clock", "verdict"]
     with open(os.path.join(ROOT, "docs", "to_ipopt.md")) as f:  # the solve-time table's home
         assert re.findall(r"BEGIN GENERATED: (\S+) -->", f.read()) == ["ipopt-solve-time"]
 
@@ -263,11 +264,15 @@ def test_fig6_reports_the_grids_other_betas_beside_its_verdict_where_two_seeds_p
     assert assessment.verdict.startswith(
         "Full above Partial in 2 of 2 at β = 0; Full above Partial in 2 of 2 at β = 0.001"
     )
-    assert "β = 0.01" not in assessment.verdict and "β = 0.1:" not in assessment.detail
-    assert assessment.detail.endswith(
-        "At the grid's other β (not in the verdict), Full against Partial: β = 0.01: −2.00 s [−2.00, −2.00], "
-        "0 up / 2 down of 2, p = 0.5"
-    )
+    assert "β = 0.01" not in assessment.verdict and "β = 0.1" not in assessment.detail
+    assert "the grid's other β" in assessment.detail
+    rows = rt.contrast_table(assessment.contrasts).splitlines()[2:]
+    assert [r.split(" | ")[1] for r in rows] == [
+        "Full against Partial at β = 0",
+        "Full against Partial at β = 0.001",
+        "Full against Partial at β = 0.01 (not in the verdict)",
+    ]  # β = 0.1 (one pair) left out
+    assert rows[2].endswith("| −2.00 s | [−2.00, −2.00] | 0 / 2 of 2 | 0.5 |")
 
 
 def test_long_contrasts_pair_the_last_10_median_at_the_budget_both_runs_reached():
@@ -307,3 +312,27 @@ def test_readme_verdict_cells_and_no_history_words():
         text = open(path).read()
         for word in (r"\bsession\b", r"\bissue \d+", r"\b(the|this) issue\b", r"earlier machine"):
             assert not re.search(word, text, re.I), f"{os.path.basename(path)}: {word}"
+
+
+def test_peer_table_puts_each_implementation_beside_the_others_and_names_the_cells_not_run(tmp_path):
+    def summary(folder, seed, dwell, success, beta=0.0):
+        run = tmp_path / folder / f"cartpole__beta{beta:g}__s{seed}"
+        run.mkdir(parents=True)
+        stat = dict(dwell=dwell, success_rate=success, occupancy=0.5)
+        record = dict(task="cartpole", beta=beta, seed=seed, obs="full", velocity_cap=None, paper_cadence_best=stat)
+        record.update(last10_median=dict(stat, dwell=dwell - 1), paper_cadence_best_test=dict(stat, dwell=dwell + 1))
+        (run / "summary.json").write_text(json.dumps(record))
+
+    for seed, dwell in ((0, 6.0), (1, 4.0), (2, 8.0)):
+        summary("release/beta", seed, dwell, 1.0)
+    summary("release/beta", 42, 0.0, 0.0)  # not one of the table's seeds
+    summary("peers/rsl_rl", 0, 5.5, 0.95)
+    summary("peers/rsl_rl", 1, 5.5, 0.85)
+    text = rt.peers_block(rt.Records(str(tmp_path)))
+    rows = [line for line in text.splitlines() if line.startswith("| cartpole | 0 |")]
+    assert rows[0] == (
+        "| cartpole | 0 | ppo_stabilize | 2 of 3 [0.09, 0.99] | 6.00 ± 1.63 s / 1.00 ± 0.00 | 5.00 ± 1.63 s | "
+        "7.00 ± 1.63 s | 0 1 2 |"
+    )
+    assert rows[1].startswith("| cartpole | 0 | rsl_rl | 1 of 2 [0.01, 0.99] | 5.50 ± 0.00 s / 0.90 ± 0.05 |")
+    assert len(rows) == 2 and "Not run yet: sb3 cartpole β = 0; ppo_stabilize cartpole β = 1;" in text

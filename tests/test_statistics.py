@@ -49,8 +49,8 @@ def test_median_of_the_last_ten_evaluations_per_metric():
 
 def test_the_test_bank_is_fixed_from_the_same_distribution_and_not_the_selection_bank():
     task = ps.TASKS["pendubot"]
-    selection, test, again = ps.eval_bank(task, 128), ps.eval_bank(task, 128, ps.TEST_BANK_SEED), None
-    again = ps.eval_bank(task, 128, ps.TEST_BANK_SEED)
+    selection, test, again = ps.start_bank(task, 128), ps.start_bank(task, 128, ps.TEST_BANK_SEED), None
+    again = ps.start_bank(task, 128, ps.TEST_BANK_SEED)
     for a, b, c in zip(selection, test, again):
         assert a.shape == b.shape and np.array_equal(b, c)
     assert not np.allclose(selection[0], test[0])
@@ -77,7 +77,7 @@ def test_every_run_records_best_and_final_on_the_test_bank(tmp_path):
     ckpt = ps.load_checkpoint(os.path.join(run_dir, "checkpoints", "model_2.pt"), cfg)
     env = ps.env_for(cfg, 4, 1)
     again = ps.evaluate(
-        ps.agent_from_checkpoint(ckpt, cfg), env, ps.eval_bank(env.task, 4, ps.TEST_BANK_SEED), "cpu", None
+        ps.agent_from_checkpoint(ckpt, cfg), env, ps.start_bank(env.task, 4, ps.TEST_BANK_SEED), "cpu", None
     )
     env.close()
     assert again["dwell"] == summary["final_test"]["dwell"]

@@ -158,16 +158,12 @@ def test_completeness_grid_is_franka_full_and_partial_with_1e_3():
             "franka, humanoid, pendubot, quadcopter.",
         ),
         (
-            ["beta", "--backend", "slurm"],
-            "invalid choice 'slurm' for argument '--backend'. Expected one of: local, ray",
-        ),
-        (
             ["beta", "--preset", "huge"],
             "invalid choice 'huge' for argument '--preset'. Expected one of: cpu, cpu-long, paper",
         ),
         (["beta", "--seeds", "1", "1"], "distinct seeds"),
         (["beta", "--betas", "-1"], "--beta must be a finite number >= 0"),
-        (["beta", "--address", "127.0.0.1:6379"], "--address is only used with --backend ray"),
+        (["beta", "--address", "127.0.0.1:6379", "--jobs", "2"], "--jobs sizes the private Ray instance"),
         (["beta", "--threads-per-run", "0"], "--threads-per-run must be >= 1"),
         (["beta", "--script", "missing.py"], "--script missing.py: no such file"),
         (
@@ -262,8 +258,6 @@ def test_unreachable_ray_address_fails_before_any_run(tmp_path, capsys):
         "0",
         "--seeds",
         "0",
-        "--backend",
-        "ray",
         "--address",
         f"127.0.0.1:{free_port()}",
         "--no-progress",
@@ -322,11 +316,12 @@ def test_curves_csv_joins_training_and_evaluation():
 
 
 # --- end to end on Ray: a run made by hand is recorded, one crashes once and Ray retries it, a rerun skips all ---
-def test_local_ray_listens_on_loopback_only(ray_address):
-    import ray
-
-    assert ray_address.startswith("127.0.0.1:")
-    assert ray._private.worker._global_node.address_info["node_ip_address"] == "127.0.0.1"
+def test_sweep_uses_only_rays_public_api():
+    # Ray schedules the runs (every run submitted, each asking for --threads-per-run CPUs): no queue of sweep's own
+    # around ray.wait, and no private Ray module or constant
+    source = open(os.path.join(ROOT, "sweep.py")).read()
+    assert "_private" not in source and "ray.wait(list(in_flight), num_returns=1" not in source
+    assert "ray.util.as_completed" in source
 
 
 def test_grid_records_retries_skips_and_reports(ray_address, tmp_path, capsys):
@@ -430,16 +425,18 @@ def wait_for_sleeper_and_record(tmp_path, proc, seed_tag="__s0__"):
 
 
 def test_ctrl_c_keeps_finished_records_and_stops_running_runs_then_a_cluster_finishes(ray_address, tmp_path):
-    # first sitting, the local backend (a private Ray instance of its own): seed 0 finishes, seed 1 hangs; Ctrl-C
+    # first sitting, a private Ray instance of its own: seed 0 finishes, seed 1 hangs; Ctrl-C
     argv = [sys.executable, os.path.join(ROOT, "sweep.py"), "beta", "--tasks", "cartpole", "--betas", "0", "--seeds"]
-    argv += ["0", "1", *TINY, "--jobs", "2", "--no-progress", "--script", stand_in(tmp_path, "sleep"), *dirs(tmp_path)]
-    proc = subprocess.Popen(argv, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True, preexec_fn=ctrl_c_on)
+    argv += ["0", "1", *TINY, "--no-progress", "--script", stand_in(tmp_path, "sleep"), *dirs(tmp_path)]
+    proc = subprocess.Popen(
+        argv + ["--jobs", "2"], stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True, preexec_fn=ctrl_c_on
+    )
     results = tmp_path / "results" / "beta"
     sleeper = wait_for_sleeper_and_record(tmp_path, proc)
     proc.send_signal(signal.SIGINT)
     out = proc.communicate(timeout=120)[0]
     assert proc.returncode == 130, out
-    assert "backend: ray at 127.0.0.1:" in out and "(private local instance)" in out
+    assert "ray at " in out and "(private local instance)" in out
     assert "run the same command again" in out
     with pytest.raises(ProcessLookupError):
         os.kill(sleeper, 0)  # ray.cancel reached the task, and the task stopped its run (SIGINT)
@@ -447,11 +444,9 @@ def test_ctrl_c_keeps_finished_records_and_stops_running_runs_then_a_cluster_fin
     assert not (results / "failures.jsonl").exists()  # an interruption is not a failure
     # second sitting, the same grid as Ray tasks on a cluster (this module's instance): seed 0 is skipped, seed 1 runs
     stand_in(tmp_path, "plain")
-    run = subprocess.run(
-        argv + ["--backend", "ray", "--address", ray_address], capture_output=True, text=True, timeout=240
-    )
+    run = subprocess.run(argv + ["--address", ray_address], capture_output=True, text=True, timeout=240)
     assert run.returncode == 0, run.stdout + run.stderr
-    assert "1 finished, 1 to run" in run.stdout and "backend: ray at 127.0.0.1:" in run.stdout
+    assert "1 finished, 1 to run" in run.stdout and f"ray at {ray_address}" in run.stdout
     assert "private local instance" not in run.stdout  # joined the cluster at --address
     names = sorted(d for d in os.listdir(results) if os.path.isdir(results / d))
     assert len(names) == 2 and "__s0__" in names[0] and "__s1__" in names[1]
@@ -498,8 +493,10 @@ def test_ctrl_c_checkpoints_a_real_run_and_the_same_grid_resumes_it(ray_address,
     # iteration it is in and exits; the same grid command then resumes that run from its checkpoint and finishes it
     flags = ["--iterations", "30", "--num-envs", "4", "--num-steps", "8", "--eval-bank-size", "4"]
     argv = [sys.executable, os.path.join(ROOT, "sweep.py"), "beta", "--tasks", "cartpole", "--betas", "0", "--seeds"]
-    argv += ["0", *flags, "--checkpoint-interval", "5", "--jobs", "1", "--no-progress", *dirs(tmp_path)]
-    proc = subprocess.Popen(argv, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True, preexec_fn=ctrl_c_on)
+    argv += ["0", *flags, "--checkpoint-interval", "5", "--no-progress", *dirs(tmp_path)]
+    proc = subprocess.Popen(
+        argv + ["--jobs", "1"], stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True, preexec_fn=ctrl_c_on
+    )
     runs, deadline = tmp_path / "runs", time.time() + 180
     metrics = lambda: [p for p in runs.glob("*/metrics.csv")]  # noqa: E731
     while (
@@ -516,9 +513,7 @@ def test_ctrl_c_checkpoints_a_real_run_and_the_same_grid_resumes_it(ray_address,
     stopped_at = max(int(p.stem[len("model_") :]) for p in (run / "checkpoints").glob("model_*.pt"))
     assert stopped_at < 29 and not (run / "summary.json").exists(), out  # stopped inside the run, checkpointed
     assert not (tmp_path / "results" / "beta").exists() or not os.listdir(tmp_path / "results" / "beta")
-    done = subprocess.run(
-        argv + ["--backend", "ray", "--address", ray_address], capture_output=True, text=True, timeout=240
-    )
+    done = subprocess.run(argv + ["--address", ray_address], capture_output=True, text=True, timeout=240)
     assert done.returncode == 0, done.stdout + done.stderr
     log = (runs / f"{run.name}.log").read_text()
     assert "resuming" in log and f"from iteration {stopped_at}" in log

@@ -1,6 +1,6 @@
 """The MuJoCo Warp backend (ppo_stabilize_warp.py, `--sim warp`) against the C backend, on Warp's CPU device:
 buffer sizes against each model's worst case, per-step (teacher-forced) and free-running parity of observations,
-r0, e_v and success, no overflow over a falling humanoid, the evaluation bank and reset states, snapshots that
+r0, e_v and success, no overflow over a falling humanoid, the selection bank and reset states, snapshots that
 resume on either backend, one PPO iteration per task end to end, and the bad-input errors. The parity figures
 are benchmarks/warp_parity.py's (the same figures that benchmarks/gpu_check.sh records on a GPU).
 
@@ -144,7 +144,7 @@ def test_humanoid_never_overflows_while_falling():
 @pytest.mark.parametrize("name", ["pendubot", "franka", "humanoid"])
 def test_bank_and_seeded_reset_are_the_c_backends_states(name):
     c_env, w_env = env_pair(name)
-    bank = ps.eval_bank(c_env.task, N)
+    bank = ps.start_bank(c_env.task, N)
     w_env.reset_to(*bank)
     assert np.array_equal(w_env.qpos.numpy(), bank[0].astype(np.float32))
     assert np.array_equal(w_env.goal.numpy(), bank[2].astype(np.float32))

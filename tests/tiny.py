@@ -1,5 +1,5 @@
 """The flags of a tiny training run of ppo_stabilize.py, shared by the tests that train one: a few envs, steps and
-iterations, an 8-unit net, a 4-start evaluation bank, a checkpoint every iteration, one thread each. A smoke test
+iterations, an 8-unit net, a 4-start selection bank, a checkpoint every iteration, one thread each. A smoke test
 needs a run folder with every record in it, not a policy."""
 
 
