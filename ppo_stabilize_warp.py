@@ -106,10 +106,10 @@ def check_device(spec) -> torch.device:
     count = min(wp.get_cuda_device_count(), torch.cuda.device_count())
     if (device.index or 0) >= count:
         raise ConfigError(f"--device {spec}: this machine has {count} CUDA device(s)")
-    return torch_device(device)
+    return indexed_device(device)
 
 
-def torch_device(device) -> torch.device:
+def indexed_device(device) -> torch.device:
     """The torch device with its index ('cuda' -> 'cuda:<current>'), so that Warp's device is unambiguous."""
     device = torch.device(device)
     if device.type == "cuda" and device.index is None:

@@ -80,9 +80,6 @@ class Args:
     """torch intra-op threads"""
 
 
-ProbeError = ConfigError  # bad input (missing files, a checkpoint that does not fit its run): one line, exit status 2
-
-
 # ----------------------------------------------------------------------------------------------------------------
 # Runs and checkpoints
 # ----------------------------------------------------------------------------------------------------------------
@@ -90,13 +87,13 @@ def load_run(run_dir: str) -> Tuple[dict, List[str], dict]:
     """(config, checkpoint paths sorted by iteration, summary or {}) of a run folder."""
     config_path = os.path.join(run_dir, "config.json")
     if not os.path.isfile(config_path):
-        raise ProbeError(f"{run_dir}: no config.json (not a ppo_stabilize.py run folder)")
+        raise ConfigError(f"{run_dir}: no config.json (not a ppo_stabilize.py run folder)")
     with open(config_path) as f:
         cfg = json.load(f)
     paths = glob.glob(os.path.join(run_dir, "checkpoints", "model_*.pt"))
     paths = sorted(paths, key=lambda p: int(os.path.basename(p)[len("model_") : -len(".pt")]))
     if not paths:
-        raise ProbeError(f"{run_dir}: no checkpoints/model_<it>.pt")
+        raise ConfigError(f"{run_dir}: no checkpoints/model_<it>.pt")
     summary = {}
     if os.path.isfile(os.path.join(run_dir, "summary.json")):
         with open(os.path.join(run_dir, "summary.json")) as f:
@@ -123,7 +120,7 @@ def candidate_runs(args: Args) -> List[str]:
         return runs
     records = os.path.join(args.results_dir, args.experiment)
     if not os.path.isdir(records):
-        raise ProbeError(f"--experiment {args.experiment}: no records in {records} (run sweep.py {args.experiment})")
+        raise ConfigError(f"--experiment {args.experiment}: no records in {records} (run sweep.py {args.experiment})")
     recorded = {os.path.basename(os.path.dirname(p)) for p in glob.glob(os.path.join(records, "*", "summary.json"))}
     return [r for r in runs if os.path.basename(r) in recorded]
 
@@ -155,7 +152,7 @@ def table2_runs(args: Args) -> Tuple[List[Tuple[str, str]], List[str]]:
             and (args.iterations is None or c["iterations"] == args.iterations)
         ]
         if len(matches) > 1:
-            raise ProbeError(
+            raise ConfigError(
                 f"{label}: several runs match ({', '.join(map(os.path.basename, matches))}); choose with --iterations"
             )
         if matches:
@@ -189,12 +186,12 @@ def probe_checkpoint(
     """Table 2's columns at one checkpoint. Returns (record, details with the rollout's tensors)."""
     ckpt = torch.load(ckpt_path, map_location="cpu", weights_only=False)
     if ckpt["config"]["task"] != cfg["task"] or ckpt["config"].get("franka_target") != cfg.get("franka_target"):
-        raise ProbeError(f"{ckpt_path}: a checkpoint of task {ckpt['config']['task']}, but its run is {cfg['task']}")
+        raise ConfigError(f"{ckpt_path}: a checkpoint of task {ckpt['config']['task']}, but its run is {cfg['task']}")
     n_envs = num_envs or cfg["num_envs"]
     env = ps.env_for(cfg, n_envs, sim_threads, seed=cfg["seed"])
     obs_dim, act_dim = env.single_observation_space.shape[0], env.single_action_space.shape[0]
     if ckpt["obs_dim"] != obs_dim:
-        raise ProbeError(
+        raise ConfigError(
             f"{ckpt_path}: observation size {ckpt['obs_dim']}, but the run's env ({cfg['task']}, "
             f"obs {cfg['obs']}) has {obs_dim}"
         )
@@ -277,7 +274,7 @@ def surface_slice(cfg: dict, grid: int):
             ("joint 2 (rad)", "joint 4 (rad)"),
             (q_star[j], q_star[k]),
         )
-    raise ProbeError(f"no critic surface is defined for task {task.name}; defined: acrobot, pendubot, franka")
+    raise ConfigError(f"no critic surface is defined for task {task.name}; defined: acrobot, pendubot, franka")
 
 
 @torch.no_grad()
@@ -382,45 +379,45 @@ def main(argv=None) -> int:
     torch.set_num_threads(args.torch_threads)
     try:
         if args.checkpoints < 1 or args.grid < 2 or (args.num_envs is not None and args.num_envs < 1):
-            raise ProbeError(
+            raise ConfigError(
                 f"--checkpoints {args.checkpoints} and --num-envs {args.num_envs} must be >= 1, --grid {args.grid} >= 2"
             )
         if bool(args.runs) + (args.table2 or args.experiment is not None) != 1:
-            raise ProbeError("give either --runs FOLDER... or --table2 and/or --experiment NAME")
+            raise ConfigError("give either --runs FOLDER... or --table2 and/or --experiment NAME")
         problem = unwritable_reason(args.out_dir)
         if problem:
-            raise ProbeError(
+            raise ConfigError(
                 f"--out-dir {args.out_dir}: {problem}; give a writable directory, or one that can be created"
             )
         problem = committed_record_reason(args.out_dir, RECORDS, args.overwrite)
         if problem:
-            raise ProbeError(f"--out-dir {args.out_dir}: {problem} (nothing was written)")
+            raise ConfigError(f"--out-dir {args.out_dir}: {problem} (nothing was written)")
         problem = other_settings_reason(args.out_dir, RECORDS, settings_of(args), recorded_settings(args.out_dir))
         if problem and not args.overwrite:  # --overwrite replaces the folder's records, whatever made them
-            raise ProbeError(f"--out-dir {args.out_dir}: {problem}; give another --out-dir (nothing was written)")
+            raise ConfigError(f"--out-dir {args.out_dir}: {problem}; give another --out-dir (nothing was written)")
         if args.table2:
             found, missing = table2_runs(args)
             if missing and not (args.allow_missing and found):
-                raise ProbeError(f"Table 2 runs missing in {args.runs_dir}: " + "; ".join(missing))
+                raise ConfigError(f"Table 2 runs missing in {args.runs_dir}: " + "; ".join(missing))
             for label in missing:
                 print(f"missing (left out): {label}")
             selected = [run_dir for _, run_dir in found]
         elif args.experiment is not None:
             selected = candidate_runs(args)
             if not selected:
-                raise ProbeError(f"--experiment {args.experiment}: none of its recorded runs is in {args.runs_dir}")
+                raise ConfigError(f"--experiment {args.experiment}: none of its recorded runs is in {args.runs_dir}")
         else:
             selected = list(args.runs)
         runs = [(run_dir, *load_run(run_dir)) for run_dir in selected]  # all inputs are checked before any probe
         for run_dir, cfg, _, _ in runs:  # a probe is one PPO update: its batch must split into the run's minibatches
             n_envs = args.num_envs or cfg["num_envs"]
             if n_envs * cfg["num_steps"] % cfg["minibatches"]:
-                raise ProbeError(
+                raise ConfigError(
                     f"--num-envs {args.num_envs}: {n_envs} envs x {cfg['num_steps']} steps = "
                     f"{n_envs * cfg['num_steps']} is not divisible by the {cfg['minibatches']} "
                     f"minibatches of {run_dir}; the remainder would be silently dropped"
                 )
-    except ProbeError as e:
+    except ConfigError as e:
         print(f"error: {e}", file=sys.stderr)
         return 2
 
@@ -431,7 +428,7 @@ def main(argv=None) -> int:
         for path in paths[-args.checkpoints :]:
             try:
                 record, _ = probe_checkpoint(path, cfg, args.num_envs, args.sim_threads)
-            except ProbeError as e:
+            except ConfigError as e:
                 print(f"error: {e}", file=sys.stderr)
                 return 2
             records.append(record)
@@ -456,7 +453,7 @@ def main(argv=None) -> int:
         if args.surfaces:
             try:
                 values, x, y, labels, target = critic_surface(load_agent(paths[-1], cfg), cfg, args.grid)
-            except ProbeError as e:
+            except ConfigError as e:
                 print(f"no surface for {label}: {e}")
                 continue
             panels.append(

@@ -126,9 +126,6 @@ EXPERIMENT_OF = {Beta: "beta", NoVelocity: "no-velocity", Cap: "cap", Completene
 Cli = Union[tuple(Annotated[cls, tyro.conf.subcommand(name)] for cls, name in EXPERIMENT_OF.items())]
 
 
-SweepError = ConfigError  # bad input or an unreachable cluster: one line, exit status 2, nothing run or written
-
-
 # Grid table. One row per experiment: its figure, its default tasks (None: every task of ppo_stabilize.TASKS), its
 # beta grid and its conditions (the ppo_stabilize.py flags that distinguish the curves of one figure).
 # beta spans zero, small, moderate and dominant penalties, one grid for every task (docs/sweep.md, Implementation
@@ -183,40 +180,42 @@ def flag(field: str) -> str:
 
 def check_grid_args(args: GridArgs):
     if args.address is not None and args.jobs is not None:
-        raise SweepError(
+        raise ConfigError(
             "--jobs sizes the private Ray instance; with --address, Ray runs as many runs as the cluster holds "
             "(each asks for --threads-per-run CPUs and --gpus-per-run GPUs)"
         )
     if not args.seeds or len(set(args.seeds)) != len(args.seeds):
-        raise SweepError(f"--seeds needs one or more distinct seeds, got {' '.join(map(str, args.seeds))}")
+        raise ConfigError(f"--seeds needs one or more distinct seeds, got {' '.join(map(str, args.seeds))}")
     if args.betas is not None and (not args.betas or len(set(args.betas)) != len(args.betas)):
-        raise SweepError("--betas needs one or more distinct values")
+        raise ConfigError("--betas needs one or more distinct values")
     for name, value in (("threads_per_run", args.threads_per_run), ("jobs", args.jobs)):
         if value is not None and value < 1:
-            raise SweepError(f"{flag(name)} must be >= 1, got {value}")
+            raise ConfigError(f"{flag(name)} must be >= 1, got {value}")
     if args.retries < 0 or args.gpus_per_run < 0:
-        raise SweepError(f"--retries and --gpus-per-run must be >= 0, got {args.retries}, {args.gpus_per_run}")
+        raise ConfigError(f"--retries and --gpus-per-run must be >= 0, got {args.retries}, {args.gpus_per_run}")
     if not os.path.isfile(os.path.join(ROOT, args.script)):
-        raise SweepError(f"--script {args.script}: no such file")
+        raise ConfigError(f"--script {args.script}: no such file")
     # the driver writes the records; the runs folder here only with a private instance (a cluster's: on its nodes)
     for name in ("results_dir",) + (("runs_dir",) if args.address is None else ()):
         if problem := unwritable_reason(os.path.join(ROOT, getattr(args, name))):
             folder = f"{flag(name)} {getattr(args, name)}"
-            raise SweepError(f"{folder}: {problem}; give a writable directory, or one that can be created")
+            raise ConfigError(f"{folder}: {problem}; give a writable directory, or one that can be created")
     torch_device(args.device, here=args.address is None)  # a cluster's nodes have devices of their own
 
 
 def expand_grid(experiment: str, args: GridArgs) -> List[Point]:
     """The grid's points, seed-major (every point of seed 0, then of seed 1, ...), so a grid stopped early has whole
-    figures with fewer seeds. Raises SweepError before anything runs."""
+    figures with fewer seeds. Raises ConfigError before anything runs."""
     grid = GRIDS[experiment]
     check_grid_args(args)
     tasks = list(dict.fromkeys(args.tasks if args.tasks is not None else grid.tasks or ppo_stabilize.TASKS))
     for task in (t for t in tasks if t not in ppo_stabilize.TASKS):  # Args built in Python skip tyro's check
-        raise SweepError(f"{experiment}: unknown task {task!r}; choose one of: {', '.join(ppo_stabilize.TASKS)}")
+        raise ConfigError(f"{experiment}: unknown task {task!r}; choose one of: {', '.join(ppo_stabilize.TASKS)}")
     fields = {f.name for f in dataclasses.fields(ppo_stabilize.Args)}
     for label, field in ((label, f) for label, flags in grid.conditions for f in flags if f not in fields):
-        raise SweepError(f"{experiment}: ppo_stabilize.py has no {flag(field)} flag (the {label!r} condition needs it)")
+        raise ConfigError(
+            f"{experiment}: ppo_stabilize.py has no {flag(field)} flag (the {label!r} condition needs it)"
+        )
     budget = [x for f in BUDGET_FIELDS if getattr(args, f) is not None for x in (flag(f), str(getattr(args, f)))]
     betas = tuple(float(b) for b in (args.betas if args.betas is not None else grid.betas))
     points = []
@@ -231,7 +230,7 @@ def expand_grid(experiment: str, args: GridArgs) -> List[Point]:
                     try:
                         cfg = ppo_stabilize.resolve_config(tyro.cli(ppo_stabilize.Args, args=argv))
                     except ConfigError as exc:
-                        raise SweepError(f"{experiment}: {task} {label} beta={beta:g} seed={seed}: {exc}") from None
+                        raise ConfigError(f"{experiment}: {task} {label} beta={beta:g} seed={seed}: {exc}") from None
                     name = ppo_stabilize.default_run_name(cfg)
                     points.append(Point(experiment, task, label, beta, seed, argv, cfg, name))
     return points
@@ -319,11 +318,11 @@ def resolve_ray_address(address: str) -> str:
         return address
     host, _, port = address.removeprefix("ray://").rpartition(":")
     if not host or not port.isdigit():
-        raise SweepError(f"--address {address!r}: expected host:port, ray://host:port or auto")
+        raise ConfigError(f"--address {address!r}: expected host:port, ray://host:port or auto")
     try:
         socket.create_connection((host, int(port)), timeout=5.0).close()
     except OSError as exc:
-        raise SweepError(f"--address {address}: no Ray cluster reachable ({exc.strerror or exc})") from None
+        raise ConfigError(f"--address {address}: no Ray cluster reachable ({exc.strerror or exc})") from None
     return address
 
 
@@ -354,7 +353,7 @@ def connect_ray(args: GridArgs):
             init_ray(ray, address=address)
     except Exception as exc:
         why = f"{type(exc).__name__}: {(str(exc).strip().splitlines() or [''])[0]}"
-        raise SweepError(f"--address {args.address}: cannot join the Ray cluster ({why})") from None
+        raise ConfigError(f"--address {args.address}: cannot join the Ray cluster ({why})") from None
     return ray, True
 
 
@@ -570,7 +569,7 @@ def main(argv=None) -> int:
     args.runs_dir = real_path(args.runs_dir) if args.address is None else args.runs_dir  # a cluster: on its nodes
     try:
         return run_grid(EXPERIMENT_OF[type(args)], args)
-    except SweepError as exc:
+    except ConfigError as exc:
         print(f"error: {exc}", file=sys.stderr)
         return 2
 

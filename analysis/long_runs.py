@@ -95,9 +95,6 @@ class ReplayTestBank:
     """the committed copies"""
 
 
-LongError = ConfigError  # bad input: one line, exit status 2, nothing written
-
-
 def latest_iteration(run_dir: str) -> int:
     path = latest_checkpoint(run_dir)
     return -1 if path is None else int(os.path.basename(path)[6:-3])
@@ -162,7 +159,7 @@ def save_run(run_dir: str, dest: str) -> str:
 
 def cmd_save(args: Save) -> int:
     if not os.path.isdir(args.runs_dir):
-        raise LongError(f"--runs-dir {args.runs_dir}: no such folder")
+        raise ConfigError(f"--runs-dir {args.runs_dir}: no such folder")
     names = args.runs
     if names is None:
         names = []
@@ -174,7 +171,7 @@ def cmd_save(args: Save) -> int:
                         names.append(name)
     missing = [n for n in names if not os.path.isfile(os.path.join(args.runs_dir, n, "config.json"))]
     if missing:
-        raise LongError(f"--runs {' '.join(missing)}: not a run folder of {args.runs_dir}")
+        raise ConfigError(f"--runs {' '.join(missing)}: not a run folder of {args.runs_dir}")
     os.makedirs(args.long_dir, exist_ok=True)
     for name in names:
         print(save_run(os.path.join(args.runs_dir, name), os.path.join(args.long_dir, name)))
@@ -186,7 +183,7 @@ def cmd_save(args: Save) -> int:
 def cmd_continue(args: Continue) -> int:
     saved, run_dir = os.path.join(args.long_dir, args.run), os.path.join(args.runs_dir, args.run)
     if not os.path.isfile(os.path.join(saved, "config.json")):
-        raise LongError(f"{args.run}: not a saved run of {args.long_dir}")
+        raise ConfigError(f"{args.run}: not a saved run of {args.long_dir}")
     if latest_iteration(run_dir) >= latest_iteration(saved):
         print(
             f"{run_dir} is at iteration {latest_iteration(run_dir)}, the saved copy at {latest_iteration(saved)}: "
@@ -282,7 +279,7 @@ def success_dwell(e: Optional[dict]) -> str:
 
 def cmd_report(args: Report) -> int:
     if not os.path.isdir(args.long_dir):
-        raise LongError(f"--long-dir {args.long_dir}: no such folder")
+        raise ConfigError(f"--long-dir {args.long_dir}: no such folder")
     runs = [
         read_run(os.path.join(args.long_dir, n))
         for n in sorted(os.listdir(args.long_dir))
@@ -347,14 +344,14 @@ def cmd_report(args: Report) -> int:
 
 def cmd_test_bank(args: ReplayTestBank) -> int:
     if not os.path.isdir(args.long_dir):
-        raise LongError(f"--long-dir {args.long_dir}: no such folder")
+        raise ConfigError(f"--long-dir {args.long_dir}: no such folder")
     saved = sorted(
         n for n in os.listdir(args.long_dir) if os.path.isfile(os.path.join(args.long_dir, n, "config.json"))
     )
     names = saved if args.runs is None else list(args.runs)
     missing = [n for n in names if n not in saved]
     if missing:
-        raise LongError(f"--runs {' '.join(missing)}: not a saved run of {args.long_dir}")
+        raise ConfigError(f"--runs {' '.join(missing)}: not a saved run of {args.long_dir}")
     for name in names:
         folder = os.path.join(args.long_dir, name)
         path = os.path.join(folder, "summary.json")
@@ -390,7 +387,7 @@ def main(argv=None) -> int:
     command = {Save: cmd_save, Continue: cmd_continue, Report: cmd_report, ReplayTestBank: cmd_test_bank}[type(args)]
     try:
         return command(args)
-    except (LongError, ConfigError) as exc:
+    except (ConfigError, ConfigError) as exc:
         print(f"error: {exc}", file=sys.stderr)
         return 2
 

@@ -68,14 +68,11 @@ class Args:
     it, so that a table never mixes code versions unsaid"""
 
 
-TablesError = ConfigError  # bad input: one line, exit status 2, nothing written
-
-
 PAPER_SEEDS = next(f.default for f in fields(sweep.GridArgs) if f.name == "seeds")  # the paper's five: 0 1 2 3 42
 BEGIN, END = "<!-- BEGIN GENERATED: {} -->", "<!-- END GENERATED: {} -->"
 MARKER = re.compile(r"<!-- (BEGIN|END) GENERATED: ([A-Za-z0-9_.-]+) -->")
 # the blocks each file must hold; None: every block that has no home of its own elsewhere
-SPEED_BLOCKS = ("speed-round1", "speed-round2-run1", "speed-round2-run2")
+SPEED_BLOCKS = ("speed-framework-overhead", "speed-physics-call-run1", "speed-physics-call-run2")
 EXPECTED = {
     "RESULTS.md": None,
     "README.md": ("findings", "main-job", "verdict", "task-clock"),
@@ -93,7 +90,7 @@ class Records:
 
     def __init__(self, results_dir: str, mixed_commits: bool = False):
         if not os.path.isdir(results_dir):
-            raise TablesError(f"--results-dir {results_dir} is not a folder")
+            raise ConfigError(f"--results-dir {results_dir} is not a folder")
         self.dir, self.mixed_commits = results_dir, mixed_commits
         self._cache = {}
 
@@ -111,7 +108,7 @@ class Records:
                 report = grid_tables.Report(experiment=experiment, results_dir=self.dir)
                 return grid_tables.load_records(experiment, report)
             except ConfigError as exc:
-                raise TablesError(str(exc)) from None
+                raise ConfigError(str(exc)) from None
 
         return self._once(("sweep", experiment), load)
 
@@ -134,13 +131,13 @@ class Records:
                     key = (c["task"], c.get("franka_target"), c["obs"], c["velocity_cap"], c["beta"])
                     seeds = pool.setdefault(key, {})
                     if r["seed"] in seeds and names[(key, r["seed"])] != r["name"]:
-                        raise TablesError(
+                        raise ConfigError(
                             f"two runs for {key} seed {r['seed']}: {names[(key, r['seed'])]} and {r['name']}"
                         )
                     seeds[r["seed"]], names[(key, r["seed"])] = dict(r["summary"], stats=r["stats"]), r["name"]
             commits = commit_counts(pool)
             if len(commits) > 1 and not self.mixed_commits:
-                raise TablesError(
+                raise ConfigError(
                     f"the grids' records come from {len(commits)} commits ({commit_text(commits)}); replace the older "
                     "ones, or give --mixed-commits"
                 )
@@ -153,11 +150,11 @@ class Records:
             import to_ipopt
 
             if not os.path.exists(self.path("to_ipopt", "records.jsonl")):
-                raise TablesError(f"no records in {self.path('to_ipopt', 'records.jsonl')}; run `python to_ipopt.py`")
+                raise ConfigError(f"no records in {self.path('to_ipopt', 'records.jsonl')}; run `python to_ipopt.py`")
             try:
                 records = to_ipopt.read_records(self.path("to_ipopt"))
             except ValueError as exc:  # a line being appended by a running `python to_ipopt.py`
-                raise TablesError(f"{self.path('to_ipopt', 'records.jsonl')}: {exc}") from None
+                raise ConfigError(f"{self.path('to_ipopt', 'records.jsonl')}: {exc}") from None
             with open(self.path("to_ipopt", "config.json")) as f:
                 config = json.load(f)
             return to_ipopt, records, to_ipopt.summarize(records), config
@@ -167,14 +164,14 @@ class Records:
     def csv_rows(self, *parts) -> List[dict]:
         path = self.path(*parts)
         if not os.path.exists(path):
-            raise TablesError(f"no records in {path}")
+            raise ConfigError(f"no records in {path}")
         with open(path, newline="") as f:
             return list(csv.DictReader(f))
 
     def json(self, *parts) -> dict:
         path = self.path(*parts)
         if not os.path.exists(path):
-            raise TablesError(f"no records in {path}")
+            raise ConfigError(f"no records in {path}")
         with open(path) as f:
             return json.load(f)
 
@@ -237,7 +234,7 @@ def release_block(rec: Records) -> str:
         )
         commits = {(r["summary"].get("provenance") or {}).get("commit") for r in records}
         if len(commits) != 1 or None in commits:
-            raise TablesError(f"results/release/{experiment}: records of more than one commit, or of none")
+            raise ConfigError(f"results/release/{experiment}: records of more than one commit, or of none")
         table = grid_tables.markdown_table(experiment, grid_tables.aggregate(experiment, records)).splitlines()
         lines.append(
             f"**{GRID_FIGURES[experiment]}**, {len(records)} records of one commit (each summary.json's provenance):\n"
@@ -418,7 +415,7 @@ def collect_table(rec: Records, folder: str, **filters) -> str:
     """`python analysis/grid_tables.py collect`'s table (the physics folders' table.md) of the records in one
     folder; nothing is copied or written."""
     if not os.path.isdir(rec.path(folder)):
-        raise TablesError(f"no records in {rec.path(folder)}")
+        raise ConfigError(f"no records in {rec.path(folder)}")
     with tempfile.TemporaryDirectory() as tmp:  # collect_runs copies records into out: a scratch folder
         args = grid_tables.Collect(runs_dir=(rec.path(folder),), out=tmp, **filters)
         return grid_tables.collect_table(grid_tables.collect_runs(args))[1]
@@ -428,7 +425,7 @@ def ipopt_solve_time_table(rec: Records) -> str:
     """benchmarks/ipopt_solve_time.py --report of results/speed/ipopt_solve_time.jsonl (docs/to_ipopt.md, Speed)."""
     path = rec.path(os.path.join("speed", "ipopt_solve_time.jsonl"))
     if not os.path.isfile(path):
-        raise TablesError(f"no records in {path}")
+        raise ConfigError(f"no records in {path}")
     from benchmarks import ipopt_solve_time  # imports to_ipopt (CasADi): only when this table is asked for
 
     return ipopt_solve_time.report(path) + "\n"
@@ -440,7 +437,7 @@ def speed_table(rec: Records, before: str, after: str) -> str:
     paths = [rec.path(os.path.join("speed", name)) for name in (before, after)]
     for path in paths:
         if not os.path.isfile(path):
-            raise TablesError(f"no records in {path}")
+            raise ConfigError(f"no records in {path}")
     out = io.StringIO()
     with contextlib.redirect_stdout(out):
         compare.main(*paths)
@@ -596,7 +593,7 @@ def paired(a: Dict[int, float], b: Dict[int, float]) -> dict:
     are up and down (ties count in neither) of n, and the sign test's p."""
     keys = sorted(set(a) & set(b))
     if not keys:
-        raise TablesError("a paired comparison with no seed in common")
+        raise ConfigError("a paired comparison with no seed in common")
     d = [a[k] - b[k] for k in keys]
     wins, losses = sum(x > 0 for x in d), sum(x < 0 for x in d)
     lo, hi = bootstrap_interval(d)
@@ -647,7 +644,7 @@ def long_runs_of(rec: Records, select: Callable[[dict], bool]) -> List[dict]:
     """results/long/<run>/ (analysis/long_runs.py read_run) whose config `select` takes, with their statistics."""
     folder = rec.path("long")
     if not os.path.isdir(folder):
-        raise TablesError(f"no records in {folder}")
+        raise ConfigError(f"no records in {folder}")
     runs = []
     for name_ in sorted(os.listdir(folder)):
         if os.path.isfile(os.path.join(folder, name_, "config.json")):
@@ -658,7 +655,7 @@ def long_runs_of(rec: Records, select: Callable[[dict], bool]) -> List[dict]:
                 run["final_test"] = (run["summary"] or {}).get("final_test")
                 runs.append(run)
     if not runs:
-        raise TablesError(f"no cpu-long run in {folder} for this verdict")
+        raise ConfigError(f"no cpu-long run in {folder} for this verdict")
     return runs
 
 
@@ -815,7 +812,7 @@ def first_over_thresholds(run: dict) -> int:
     rule stopped it; a continued run keeps it)."""
     over = [e["iteration"] for e in run["evals"] if meets_rule(e)]
     if not over:
-        raise TablesError(f"{long_runs.run_label(run['cfg'])}: no evaluation over the rule's thresholds")
+        raise ConfigError(f"{long_runs.run_label(run['cfg'])}: no evaluation over the rule's thresholds")
     return over[0]
 
 
@@ -864,7 +861,7 @@ def long_runs_block(rec):
         lines += [long_run_row(r) for r in runs if select(r["cfg"])]
         lines.append("")
     if len(lines) - 5 * len(contrasts) != len(runs):
-        raise TablesError("a long run in no contrast of the long-run tables")
+        raise ConfigError("a long run in no contrast of the long-run tables")
     del lines[-1]
     dc = [r for r in runs if is_long_beta0(r["cfg"]) and r["cfg"]["task"] == "double_cartpole"]
     lines += ["", f"Success / dwell (s); rule: {RULE_TEXT}. " + double_cart_reading(dc)]
@@ -1465,7 +1462,7 @@ def reading(*claims: str) -> Callable[[Records], str]:
     def block(rec):
         chosen = [next((c for c in VERDICTS if c.claim.startswith(x)), None) for x in claims]
         if None in chosen:
-            raise TablesError(f"reading: claim {claims[chosen.index(None)]!r} is not a row of VERDICTS")
+            raise ConfigError(f"reading: claim {claims[chosen.index(None)]!r} is not a row of VERDICTS")
         return "\n".join(f"- {c.claim}: {c.assess(rec).detail}" for c in chosen) + "\n"
 
     return block
@@ -1620,7 +1617,7 @@ def verdict_table(rec: Records) -> str:
         cells = [c.claim, a.verdict, a.key, f"[{os.path.basename(c.figure)}]({c.figure})"]
         for cell_ in cells:
             if len(cell_) > README_CELL:
-                raise TablesError(f"README verdict cell over {README_CELL} characters: {cell_[:60]}...")
+                raise ConfigError(f"README verdict cell over {README_CELL} characters: {cell_[:60]}...")
         lines.append("| " + " | ".join(cells) + " |")
     lines += [
         "",
@@ -1663,7 +1660,7 @@ def compile_check_block(rec: Records) -> str:
         try:
             return grid_tables.load_records("beta", grid_tables.Report(experiment="beta", results_dir=rec.path(*parts)))
         except ConfigError as exc:
-            raise TablesError(str(exc)) from None
+            raise ConfigError(str(exc)) from None
 
     def by_seed(recs, task) -> Dict[int, dict]:
         return {r["seed"]: dict(r["summary"], stats=r["stats"]) for r in recs if r["task"] == task}
@@ -1680,7 +1677,7 @@ def compile_check_block(rec: Records) -> str:
         mine, again = by_seed(compiled, task), by_seed(reruns, task)
         eager = {s: r for s, r in runs_at(rec, task, 0.0).items() if s in mine}
         if not eager:
-            raise TablesError(f"no eager Fig. 2 run of {task} at beta = 0 for the compiled seeds {sorted(mine)}")
+            raise ConfigError(f"no eager Fig. 2 run of {task} at beta = 0 for the compiled seeds {sorted(mine)}")
         for seed in sorted(eager):
             runs = (eager[seed], again.get(seed), mine[seed])
             best = [f"{headline(r)['dwell']:.2f}, {headline(r)['success_rate']:.3f}" if r else "-" for r in runs]
@@ -1739,16 +1736,16 @@ BLOCKS: Dict[str, Callable[[Records], str]] = {
     "physics-cart-damping": lambda rec: collect_table(rec, os.path.join("physics", "cart_damping"), obs="any"),
     "ipopt-solve-time": lambda rec: ipopt_solve_time_table(rec),
     "compile-check": compile_check_block,
-    "speed-round1": lambda rec: speed_table(rec, "before.jsonl", "after.jsonl"),
-    "speed-round2-run1": lambda rec: speed_table(rec, "round2/run1_before.jsonl", "round2/run1_after.jsonl"),
-    "speed-round2-run2": lambda rec: speed_table(rec, "round2/run2_before.jsonl", "round2/run2_after.jsonl"),
+    "speed-framework-overhead": lambda rec: speed_table(rec, "before.jsonl", "after.jsonl"),
+    "speed-physics-call-run1": lambda rec: speed_table(rec, "round2/run1_before.jsonl", "round2/run1_after.jsonl"),
+    "speed-physics-call-run2": lambda rec: speed_table(rec, "round2/run2_before.jsonl", "round2/run2_after.jsonl"),
 }
 
 
 def render(name: str, results_dir: str, rec: Optional[Records] = None) -> str:
     """One block's text (what goes between its markers, less the blank lines around it)."""
     if name not in BLOCKS:
-        raise TablesError(f"unknown block {name!r}; blocks: {', '.join(BLOCKS)}")
+        raise ConfigError(f"unknown block {name!r}; blocks: {', '.join(BLOCKS)}")
     return BLOCKS[name](rec or Records(results_dir))
 
 
@@ -1759,19 +1756,19 @@ def find_blocks(text: str, path: str) -> Dict[str, Tuple[int, int]]:
         kind, block = m.groups()
         if kind == "BEGIN":
             if open_name is not None:
-                raise TablesError(f"{path}: block {open_name!r} is not closed before {block!r} begins")
+                raise ConfigError(f"{path}: block {open_name!r} is not closed before {block!r} begins")
             if block in blocks:
-                raise TablesError(f"{path}: block {block!r} appears twice")
+                raise ConfigError(f"{path}: block {block!r} appears twice")
             open_name, open_at = block, m.end()
         else:
             if block != open_name:
-                raise TablesError(f"{path}: END of {block!r} without its BEGIN")
+                raise ConfigError(f"{path}: END of {block!r} without its BEGIN")
             blocks[block], open_name = (open_at, m.start()), None
     if open_name is not None:
-        raise TablesError(f"{path}: block {open_name!r} has no END marker")
+        raise ConfigError(f"{path}: block {open_name!r} has no END marker")
     unknown = [b for b in blocks if b not in BLOCKS]
     if unknown:
-        raise TablesError(f"{path}: unknown block {unknown[0]!r}; blocks: {', '.join(BLOCKS)}")
+        raise ConfigError(f"{path}: unknown block {unknown[0]!r}; blocks: {', '.join(BLOCKS)}")
     return blocks
 
 
@@ -1804,13 +1801,13 @@ def main(argv=None) -> int:
         texts = {}
         for path in args.files:
             if not os.path.isfile(path):
-                raise TablesError(f"--files: {path} is not a file")
+                raise ConfigError(f"--files: {path} is not a file")
             with open(path) as f:
                 texts[path] = f.read()
             find_blocks(texts[path], path)  # malformed markers: nothing is rendered or written
         rendered = {block: render(block, args.results_dir, rec) for block in BLOCKS}
         results = {path: update(text, path, rendered) for path, text in texts.items()}
-    except TablesError as exc:
+    except ConfigError as exc:
         print(f"error: {exc}", file=sys.stderr)
         return 2
     problems = [

@@ -126,10 +126,10 @@ def test_checkpoint_of_another_task_is_refused(tiny_runs, tmp_path):
     run = run_folder(tiny_runs, 0.0, None)
     cfg, paths, _ = pc.load_run(run)
     other = dict(cfg, task="acrobot")
-    with pytest.raises(pc.ProbeError, match="checkpoint of task pendubot"):
+    with pytest.raises(pc.ConfigError, match="checkpoint of task pendubot"):
         pc.probe_checkpoint(paths[0], other)
     blind = dict(cfg, obs="no-velocity")
-    with pytest.raises(pc.ProbeError, match="observation size 6"):
+    with pytest.raises(pc.ConfigError, match="observation size 6"):
         pc.probe_checkpoint(paths[0], blind)
 
 

@@ -179,7 +179,7 @@ def test_paired_comparison_counts_ups_downs_and_ties_by_seed():
     a, b = {0: 5.0, 1: 3.0, 2: 1.0, 42: 9.0}, {0: 4.0, 1: 3.0, 2: 2.0, 7: 0.0}  # seeds 42 and 7: unpaired
     text = rt.paired_brief(a, b)
     assert text.startswith("+0.00 s [") and "1 up / 1 down of 3" in text and text.endswith("p = 1")
-    with pytest.raises(rt.TablesError):
+    with pytest.raises(rt.ConfigError):
         rt.paired_brief({0: 1.0}, {1: 1.0})
 
 

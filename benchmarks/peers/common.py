@@ -26,9 +26,6 @@ FIXED_PPO = dict(gamma=0.99, gae_lambda=0.95, clip_param=0.2, epochs=5, minibatc
                  max_grad_norm=1.0)  # fmt: skip
 
 
-PeerError = ConfigError  # bad user input: one line 'error: ...' on stderr, exit status 2, nothing written
-
-
 @dataclass
 class PeerArgs:
     """The flags both peer scripts share (each script's Args adds its library's own)."""
@@ -67,31 +64,31 @@ def cpu_preset(task: str) -> dict:
 
 def resolve(args, overrides: dict) -> dict:
     """The run's settings: every field of `overrides` (the Args fields that default to None: the preset's value)
-    that is None takes the task's CPU-preset value. PeerError for values out of range."""
+    that is None takes the task's CPU-preset value. ConfigError for values out of range."""
     cfg = cpu_preset(args.task)
     cfg.update({k: v for k, v in overrides.items() if v is not None})
     cfg.update(task=args.task, beta=args.beta, velocity_cap=args.velocity_cap, obs=args.obs, seed=args.seed)
     if args.task == "franka":
         cfg["franka_target"] = args.franka_target or "full"
     elif args.franka_target is not None:
-        raise PeerError(f"--franka-target is only for --task franka, not {args.task}")
+        raise ConfigError(f"--franka-target is only for --task franka, not {args.task}")
     positive = ("num_envs", "num_steps", "iterations", "checkpoint_interval")
     for key in positive:
         if not (isinstance(cfg[key], int) and cfg[key] >= 1):
-            raise PeerError(f"--{key.replace('_', '-')} must be an integer >= 1, got {cfg[key]}")
+            raise ConfigError(f"--{key.replace('_', '-')} must be an integer >= 1, got {cfg[key]}")
     if cfg.get("eval_bank_size") is not None and cfg["eval_bank_size"] < 1:
-        raise PeerError(f"--eval-bank-size must be >= 1, got {cfg['eval_bank_size']}")
+        raise ConfigError(f"--eval-bank-size must be >= 1, got {cfg['eval_bank_size']}")
     if not (np.isfinite(args.beta) and args.beta >= 0):
-        raise PeerError(f"--beta must be a finite number >= 0, got {args.beta}")
+        raise ConfigError(f"--beta must be a finite number >= 0, got {args.beta}")
     if args.velocity_cap is not None and not (np.isfinite(args.velocity_cap) and args.velocity_cap > 0):
-        raise PeerError(f"--velocity-cap must be > 0 (or None: no cap), got {args.velocity_cap}")
+        raise ConfigError(f"--velocity-cap must be > 0 (or None: no cap), got {args.velocity_cap}")
     if cfg["num_envs"] * cfg["num_steps"] < cfg["minibatches"]:
-        raise PeerError(f"--num-envs x --num-steps must be at least {cfg['minibatches']} (the minibatches)")
+        raise ConfigError(f"--num-envs x --num-steps must be at least {cfg['minibatches']} (the minibatches)")
     for key in ("learning_rate", "init_std"):
         if key in cfg and not (cfg[key] > 0):
-            raise PeerError(f"--{key.replace('_', '-')} must be > 0, got {cfg[key]}")
+            raise ConfigError(f"--{key.replace('_', '-')} must be > 0, got {cfg[key]}")
     if any(h < 1 for h in cfg["hidden"]):
-        raise PeerError(f"--hidden widths must be >= 1, got {' '.join(map(str, cfg['hidden']))}")
+        raise ConfigError(f"--hidden widths must be >= 1, got {' '.join(map(str, cfg['hidden']))}")
     return cfg
 
 
@@ -109,7 +106,7 @@ def out_dir_for(lib: str, out_dir: Optional[str], cfg: dict, overwrite: bool) ->
     if reason is None and not overwrite and any(os.path.lexists(os.path.join(path, n)) for n in RECORDS):
         reason = "it already holds a run's eval.jsonl / summary.json; give --overwrite or another --out-dir"
     if reason is not None:
-        raise PeerError(f"--out-dir {path}: {reason}")
+        raise ConfigError(f"--out-dir {path}: {reason}")
     return path
 
 

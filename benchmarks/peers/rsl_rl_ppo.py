@@ -147,7 +147,7 @@ def main(argv=None) -> int:
         out_dir = common.out_dir_for("rsl_rl", args.out_dir, cfg, args.overwrite)
         for flag in ("torch_threads", "sim_threads"):
             if getattr(args, flag) is not None and getattr(args, flag) < 1:
-                raise common.PeerError(f"--{flag.replace('_', '-')} must be >= 1, got {getattr(args, flag)}")
+                raise common.ConfigError(f"--{flag.replace('_', '-')} must be >= 1, got {getattr(args, flag)}")
         torch.set_num_threads(args.torch_threads or os.cpu_count() or 1)
         torch.manual_seed(cfg["seed"])
         env = gym.make_vec(
@@ -161,7 +161,7 @@ def main(argv=None) -> int:
             sim_threads=args.sim_threads,
             gamma=cfg["gamma"],
         )
-    except (common.PeerError, ValueError) as exc:
+    except (common.ConfigError, ValueError) as exc:
         refuse(common.error_line(exc))
     OnPolicyRunner, TensorDict = import_rsl_rl()
     version = importlib.metadata.version(LIBRARY)

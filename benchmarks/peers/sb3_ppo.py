@@ -172,13 +172,13 @@ def main(argv=None) -> int:
         cfg.pop("desired_kl")  # no adaptive schedule in SB3
         cfg.update(target_kl=args.target_kl, ortho_init=args.ortho_init)
         if args.target_kl is not None and not args.target_kl > 0:
-            raise common.PeerError(f"--target-kl must be > 0 (or None: off), got {args.target_kl}")
+            raise common.ConfigError(f"--target-kl must be > 0 (or None: off), got {args.target_kl}")
         if cfg["num_steps"] * cfg["num_envs"] // cfg["minibatches"] < 2:
-            raise common.PeerError("--num-envs x --num-steps must be at least 8: SB3 needs minibatches of 2 or more")
+            raise common.ConfigError("--num-envs x --num-steps must be at least 8: SB3 needs minibatches of 2 or more")
         out_dir = common.out_dir_for("sb3", args.out_dir, cfg, args.overwrite)
         for flag in ("torch_threads", "sim_threads"):
             if getattr(args, flag) is not None and getattr(args, flag) < 1:
-                raise common.PeerError(f"--{flag.replace('_', '-')} must be >= 1, got {getattr(args, flag)}")
+                raise common.ConfigError(f"--{flag.replace('_', '-')} must be >= 1, got {getattr(args, flag)}")
         torch.set_num_threads(args.torch_threads or os.cpu_count() or 1)
         env = gym.make_vec(
             stabilize_envs.ENV_IDS[cfg["task"]],
@@ -191,7 +191,7 @@ def main(argv=None) -> int:
             sim_threads=args.sim_threads,
             gamma=cfg["gamma"],
         )
-    except (common.PeerError, ValueError) as exc:
+    except (common.ConfigError, ValueError) as exc:
         refuse(common.error_line(exc))
     version = importlib.metadata.version(LIBRARY)
     command = ["benchmarks/peers/sb3_ppo.py", *(sys.argv[1:] if argv is None else argv)]
