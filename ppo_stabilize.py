@@ -1384,9 +1384,12 @@ ITERATION_TAGS = {
 EVALUATION_TAGS = {k: f"eval/{k}" for k in ("success_rate", "dwell", "occupancy", "mean_r0", "mean_e_v")}
 
 
+EPISODE_MEANS = ("mean_return", "mean_episode_r0", "mean_r0", "mean_e_v")  # NaN when no episode ended: not logged
+
+
 def tagged(values: dict, tags: Dict[str, str]) -> dict:
-    """{tag: value} of the values `tags` names; a NaN (a mean over no finished episode) is not logged."""
-    return {tag: values[key] for key, tag in tags.items() if math.isfinite(values[key])}
+    """{tag: value} of the values `tags` names, but an EPISODE_MEANS value that is NaN (no episode ended)."""
+    return {tag: values[k] for k, tag in tags.items() if k not in EPISODE_MEANS or math.isfinite(values[k])}
 
 
 def rollout_storage(T: int, N: int, obs_dim: int, act_dim: int, device) -> Dict[str, torch.Tensor]:
@@ -1553,7 +1556,7 @@ def train(run: Runtime, cfg: Config, run_dir: str, ckpt: Optional[dict], on_iter
     compiled = bool(cfg.get("compile"))  # LeanRL's torch.compile of the policy forward and the minibatch loss
     policy = torch.compile(agent.mean_and_value) if compiled else agent.mean_and_value
     losses_of = torch.compile(minibatch_losses) if compiled else minibatch_losses
-    if ckpt is None:  # fresh start: every env reset, episode clocks spread over [0, T) (init_at_random_ep_len)
+    if ckpt is None:  # fresh start: every env reset, episode clocks spread over the episode (init_at_random_ep_len)
         obs, _ = env.reset()
         env.randomize_episode_clock()
         clear_run_logs(run_dir)  # nothing kept of an earlier attempt that left no checkpoint

@@ -42,6 +42,7 @@ import tyro
 from tqdm import tqdm
 
 import ppo_stabilize
+from stabilize_utils import records
 from stabilize_utils.cli import ROOT, ConfigError, parse_cli, real_path, torch_device, unwritable_reason
 from stabilize_utils.records import compact_number, display_path, read_json, read_text
 
@@ -333,7 +334,8 @@ def init_ray(ray, **kwargs):
 
 def start_local_ray(ray, num_cpus: int):
     """A private Ray instance with `num_cpus` CPUs (address="local": a new instance even when $RAY_ADDRESS is set).
-    Ray's defaults otherwise: its services listen on this machine's address, behind Ray's token authentication."""
+    Ray's defaults otherwise: its services listen on this machine's address, behind Ray's token authentication
+    (unless RAY_AUTH_MODE=disabled)."""
     init_ray(ray, address="local", num_cpus=num_cpus, include_dashboard=False)
 
 
@@ -499,6 +501,7 @@ def run_grid(experiment: str, args: GridArgs) -> int:
     )
     if __name__ != "__main__":  # imported (tests, notebooks): ship this module's functions by value
         ray.cloudpickle.register_pickle_by_value(sys.modules[__name__])
+        ray.cloudpickle.register_pickle_by_value(records)  # execute_run's readers: no import of the utilities there
     run_resources = dict(num_cpus=args.threads_per_run, num_gpus=args.gpus_per_run)
     task = ray.remote(**run_resources, max_retries=args.retries, retry_exceptions=True)(execute_run)
     job = dict(script=args.script, workdir=ROOT, runs_dir=args.runs_dir, threads=args.threads_per_run)
@@ -524,12 +527,14 @@ def run_grid(experiment: str, args: GridArgs) -> int:
     signals = [s for s in (signal.SIGTERM, signal.SIGHUP) if main_thread and signal.getsignal(s) != signal.SIG_IGN]
     previous = {sig: signal.signal(sig, signal.default_int_handler) for sig in signals}
     interrupted = False
-    # every run submitted at once, in grid order; Ray starts each when its CPUs are free
-    in_flight = {task.remote(dict(job, name=p.name, argv=p.argv + runtime_flags(args))): p for p in todo}
+    in_flight = {}
     try:
+        for p in todo:  # every run submitted at once, in grid order; Ray starts each when its CPUs are free
+            in_flight[task.remote(dict(job, name=p.name, argv=p.argv + runtime_flags(args)))] = p
         bar.set_postfix_str(f"done {finished}, failed 0, remaining {len(in_flight)}")
         for ref in ray.util.as_completed(list(in_flight), chunk_size=1, yield_obj_refs=True, timeout=1.0):
-            finish(in_flight.pop(ref), task_outcome(ray, ref, args.retries))
+            finish(in_flight[ref], task_outcome(ray, ref, args.retries))
+            del in_flight[ref]  # only once its record is written: an interrupt meanwhile still finds it
             bar.set_postfix_str(f"done {finished + done}, failed {len(failed)}, remaining {len(in_flight)}")
     except BaseException as exc:  # Ctrl-C, or a bug here: stop the runs rather than leave them running unwatched
         interrupted = isinstance(exc, KeyboardInterrupt)

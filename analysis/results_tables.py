@@ -59,8 +59,8 @@ class Args:
     """folder holding the committed records (<experiment>/<run name>/, to_ipopt/, probe/, physics/, toy/); relative
     paths are taken from the repository root"""
     files: Tuple[str, ...] = ("RESULTS.md", "README.md", "docs/to_ipopt.md", "docs/ppo_stabilize.md")
-    """markdown files whose generated blocks to rewrite or check (README.md: findings, verdict, task clock; to_ipopt.md:
-    its solve-time table; ppo_stabilize.md: its speed tables); relative to the repository root"""
+    """markdown files whose generated blocks to rewrite or check (README.md: findings, main job, verdict, task clock;
+    to_ipopt.md: its solve-time table; ppo_stabilize.md: its speed tables); relative to the repository root"""
     print: Optional[Tuple[str, ...]] = None
     """print these blocks' text to stdout and write nothing"""
     mixed_commits: bool = False
@@ -281,8 +281,8 @@ def peer_summaries(rec: Records, parts) -> Dict[tuple, Dict[int, dict]]:
 
 
 def peers_block(rec: Records) -> str:
-    """Table of docs/peers.md: the project's PPO beside rsl_rl's and Stable-Baselines3's on the same registered
-    tasks, the CPU preset's budget, scored by the same eq. 7 code; and their speed from one idle run each."""
+    """RESULTS.md's peer table (docs/peers.md): the project's PPO beside rsl_rl's and Stable-Baselines3's on the same
+    registered tasks, the CPU preset's budget, scored by the same eq. 7 code; and their speed from one idle run each."""
     summaries = {lib: peer_summaries(rec, parts) for lib, parts in PEERS}
     lines = [
         "| task | β | PPO | seeds meeting the rule | dwell / success, paper-cadence best | dwell, last-10 median | "
@@ -332,10 +332,10 @@ def main_job_block(rec: Records) -> str:
     """README's Quick start: how long the main job takes, alone on an idle machine (results/main_job/) and at one core
     per run beside other work (the release's Cartpole β = 0 records)."""
     alone = rec.json("main_job", "summary.json")
-    release = [
-        json.load(open(p))["wall_s"]
-        for p in glob.glob(rec.path("release", "beta", "cartpole__beta0__capnone__full__cpu__s*", "summary.json"))
-    ]
+    release = []
+    for path in glob.glob(rec.path("release", "beta", "cartpole__beta0__capnone__full__cpu__s*", "summary.json")):
+        with open(path) as f:
+            release.append(json.load(f)["wall_s"])
     text = (
         f"Alone on an idle 2-core machine it took {alone['wall_s'] / 60:.1f} min ({alone['wall_s']:.0f} s; "
         "`results/main_job/`, the command below with its defaults, both cores)"
@@ -728,10 +728,13 @@ def window_reading(rec: Records, runs: List[dict]) -> str:
 def held_word(runs: List[dict], rec: Records) -> str:
     """yes: every seed holds the set (holds); partly: some do; reaches the set, not held: none does, some at the
     paper-cadence best; no: none at either. A seed whose hold is not measured yet counts as not held."""
-    held = sum(bool(holds(r, rec)) for r in runs)
+    hold = [holds(r, rec) for r in runs]
+    held = sum(h is True for h in hold)
     reached = sum(meets_rule(r["stats"]["paper_cadence_best"]) for r in runs)
     if held:
         return "yes" if held == len(runs) else "partly"
+    if reached and None in hold:
+        return "reaches the set, hold not measured yet" if hold.count(None) == len(runs) else "reaches the set"
     return "reaches the set, not held" if reached else "no"
 
 
@@ -1023,7 +1026,10 @@ def hurts(tasks) -> Callable[[Records], Assessment]:
             cells = [ms(*grid_tables.mean_std(list(base.values())), len(base))]
             cells += [ms(*grid_tables.mean_std(list(v.values())), len(v)) for v in per_beta.values()]
             key.append(f"{name(task)} " + " / ".join(cells) + " s")
-            short_key.append(f"{name(task)} " + " / ".join(cells[i] for i in README_BETAS))
+            ns = [len(base)] + [len(v) for v in per_beta.values()]
+            ns = [ns[i] for i in README_BETAS]
+            other = f" (n = {', '.join(map(str, ns))})" if len(set(ns)) > 1 else ""  # seed sets differ across β
+            short_key.append(f"{name(task)} " + " / ".join(cells[i] for i in README_BETAS) + other)
             seeds.append(
                 f"{name(task)} β = 0: {span(base)}; β > 0: " + ", ".join(f"{span(v)}" for v in per_beta.values())
             )
@@ -1077,7 +1083,8 @@ def repairs(task: str) -> Callable[[Records], Assessment]:
             long_.append(Contrast(name(task), f"capped against raw at β = {beta:g}", capped, raw))
             c, r = [capped[s] for s in common], [raw[s] for s in common]
             key.append(
-                f"β = {beta:g}: {ms(*grid_tables.mean_std(c), len(c))} vs {ms(*grid_tables.mean_std(r), len(r))}"
+                f"β = {beta:g}: {ms(*grid_tables.mean_std(c), len(c))} vs {ms(*grid_tables.mean_std(r), len(r))} "
+                f"(n = {len(common)})"
             )
             seeds.append(f"β = {beta:g}: {span(common)}")
         verdict = (
@@ -1623,7 +1630,8 @@ def verdict_table(rec: Records) -> str:
         "",
         f"Rule: a seed reproduces a claim of stabilization when its paper-cadence best has {RULE_TEXT}; k of n "
         "counts seeds (starts for Fig. 1). PPO dwell: mean ± population std over the paper's seeds recorded (a "
-        "value without ± is one seed). Detail, paired comparisons and per-seed figures: [RESULTS.md](RESULTS.md).",
+        "value without ± is one seed; n = k: the seeds behind a mean, where they differ within a cell or from a "
+        "neighbouring row's). Detail, paired comparisons and per-seed figures: [RESULTS.md](RESULTS.md).",
     ]
     return "\n".join(lines) + "\n"
 

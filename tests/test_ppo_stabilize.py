@@ -1550,9 +1550,10 @@ def test_train_logs_the_experiments_tags_and_keeps_the_best_evaluation_as_best_p
 
 
 def test_tagged_leaves_out_a_mean_over_no_episode():
-    row = dict(mean_return=float("nan"), mean_episode_r0=1.5, policy_loss=0.25)
-    tags = dict(mean_return="train/mean_return", mean_episode_r0="train/mean_episode_r0", policy_loss="loss/p")
-    assert ps.tagged(row, tags) == {"train/mean_episode_r0": 1.5, "loss/p": 0.25}
+    row = dict(mean_return=float("nan"), mean_episode_r0=1.5, policy_loss=float("nan"), kl=0.25)
+    tags = dict(mean_return="train/mean_return", mean_episode_r0="train/mean_episode_r0", policy_loss="loss/p", kl="k")
+    # an episode mean over no episode is left out; any other value is logged, a NaN loss too (it should be seen)
+    assert set(ps.tagged(row, tags)) == {"train/mean_episode_r0", "loss/p", "k"}
 
 
 def test_runtime_flags_are_no_part_of_the_config():

@@ -1,7 +1,7 @@
 """Tests of sweep.py and analysis/grid_tables.py report: grid expansion (counts, names, seeds), bad input, the moving
 average and population std against hand values, records, skip-finished and Ray's retries with a stand-in run that
 fails once or always, Ctrl-C, the report, and a two-run grid end to end at tiny scale, on a private Ray instance of
-its own and on this module's Ray instance (started once, bound to 127.0.0.1)."""
+its own and on this module's Ray instance (started once)."""
 
 import dataclasses
 import json

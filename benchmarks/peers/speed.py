@@ -57,7 +57,7 @@ def run(argv, cwd):
 
 def main(argv=None) -> int:
     args = parse_cli(Args, argv)
-    out = real_path(args.out_dir)
+    out, load_before = real_path(args.out_dir), os.getloadavg()[0]  # the machine's load before the benchmark
     if args.iterations < 2:
         return refuse(f"--iterations {args.iterations}: needs 2 or more (the first warms up)")
     for flag, value in (("--num-envs", args.num_envs), ("--num-steps", args.num_steps)):
@@ -95,7 +95,7 @@ def main(argv=None) -> int:
         ratio_to_ppo_stabilize={k: round(v / median["ppo_stabilize"], 3) for k, v in median.items()},
         threads="one torch thread and one physics thread each, one implementation at a time",
         machine=machine_description(),
-        load_before=os.getloadavg()[0],
+        load_before=load_before,
         provenance=provenance(["benchmarks/peers/speed.py", *(sys.argv[1:] if argv is None else argv)]),
     )
     os.makedirs(out, exist_ok=True)
