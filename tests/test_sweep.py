@@ -31,7 +31,8 @@ def ctrl_c_on():
 
 TINY = ["--iterations", "1", "--num-envs", "4", "--num-steps", "8", "--eval-bank-size", "4"]
 # A stand-in for ppo_stabilize.py (sweep.py --script): the real script, except that seed 1 crashes once (mode
-# "once"), always ("always"), or sleeps until interrupted after writing its pid ("sleep"); "plain": none of these.
+# "once"), always ("always"), or sleeps until interrupted after writing its pid ("sleep"); "timed": every seed writes
+# when it started and ended; "plain": none of these.
 # The mode is read from a file beside the script (a Ray worker does not see the driver's environment).
 STAND_IN = r"""
 import os, sys, time
@@ -45,6 +46,12 @@ if args.seed == 1 and mode == "sleep":
     with open(os.path.join(args.runs_dir, "sleeper.pid"), "w") as f:
         f.write(str(os.getpid()))
     time.sleep(300)
+if mode == "timed":  # when this run started and ended, for the test of --jobs
+    start = time.time()
+    code = ps.main(sys.argv[1:])
+    with open(os.path.join(args.runs_dir, name + ".span"), "w") as f:
+        f.write(f"{start} {time.time()}")
+    sys.exit(code)
 if args.seed == 1 and (mode == "always" or (mode == "once" and not os.path.exists(marker))):
     open(marker, "a").close()
     print("stand-in: crashing on purpose", file=sys.stderr)
@@ -536,3 +543,15 @@ def test_a_grid_with_a_budget_override_keeps_its_records_out_of_results(tmp_path
     assert compiled.results_dir == os.path.join("runs", "records")
     (point,) = sweep.expand_grid("beta", dataclasses.replace(compiled, betas=(0.0,)))
     assert point.argv[-2:] == ["--compile", "True"] and point.cfg["compile"] is True
+
+
+def test_jobs_bounds_the_runs_at_once_on_a_private_instance(tmp_path):
+    # Ray schedules the runs (sweep has no queue of its own): a private instance with CPUs for --jobs 1 runs the
+    # grid's two runs one after the other
+    argv = [sys.executable, os.path.join(ROOT, "sweep.py"), "beta", "--tasks", "cartpole", "--betas", "0", "--seeds"]
+    argv += ["0", "1", *TINY, "--jobs", "1", "--no-progress", "--script", stand_in(tmp_path, "timed"), *dirs(tmp_path)]
+    done = subprocess.run(argv, capture_output=True, text=True, timeout=300)
+    assert done.returncode == 0, done.stdout + done.stderr
+    assert "1 CPUs" in done.stdout and "(private local instance)" in done.stdout
+    spans = sorted(tuple(map(float, p.read_text().split())) for p in (tmp_path / "runs").glob("*.span"))
+    assert len(spans) == 2 and spans[0][1] <= spans[1][0]  # the second started after the first had ended
