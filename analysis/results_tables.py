@@ -1470,7 +1470,12 @@ def reading(*claims: str) -> Callable[[Records], str]:
         chosen = [next((c for c in VERDICTS if c.claim.startswith(x)), None) for x in claims]
         if None in chosen:
             raise ConfigError(f"reading: claim {claims[chosen.index(None)]!r} is not a row of VERDICTS")
-        return "\n".join(f"- {c.claim}: {c.assess(rec).detail}" for c in chosen) + "\n"
+        lines = []
+        for c in chosen:
+            a = c.assess(rec)
+            pairs = " (its paired comparisons: the table under this claim in [Verdict](#verdict))" * bool(a.contrasts)
+            lines.append(f"- {c.claim}: {a.detail}{pairs}")
+        return "\n".join(lines) + "\n"
 
     return block
 
