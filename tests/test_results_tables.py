@@ -336,3 +336,24 @@ def test_peer_table_puts_each_implementation_beside_the_others_and_names_the_cel
     )
     assert rows[1].startswith("| cartpole | 0 | rsl_rl | 1 of 2 [0.01, 0.99] | 5.50 ± 0.00 s / 0.90 ± 0.05 |")
     assert len(rows) == 2 and "Not run yet: sb3 cartpole β = 0; ppo_stabilize cartpole β = 1;" in text
+
+
+def test_a_run_its_stopping_rule_ended_is_held_only_over_its_window_past_the_stop(tmp_path):
+    def evaluation(it, dwell):
+        return dict(iteration=it, dwell=dwell, success_rate=1.0, occupancy=0.5)
+
+    good = evaluation(10, 6.0)
+    run = dict(name="dc_s0", summary=dict(stop_rule_met=True), final_test=good)
+    run["stats"] = dict(paper_cadence_best=good, last10_median=good)  # what the stop read: not the hold
+    rec = rt.Records(str(tmp_path))
+    assert rt.holds(run, rec) is None and rt.held_word([run], rec) == "reaches the set, hold not measured yet"
+    folder = tmp_path / "long" / "hold_window" / "dc_s0"
+    folder.mkdir(parents=True)
+    (folder / "window.json").write_text(json.dumps(dict(first=11, last=30, stop=10, window=20)))
+    (folder / "eval.jsonl").write_text("".join(json.dumps(evaluation(i, 4.0)) + "\n" for i in (20, 30)))
+    (folder / "test_bank.jsonl").write_text("".join(json.dumps(evaluation(i, 6.0)) + "\n" for i in (20, 30)))
+    assert rt.holds(run, rec) is False  # the window's median on the selection bank, 4 s, misses the rule
+    assert rt.held_word([run], rec) == "reaches the set, not held"
+    assert "0 of 1 held" in rt.short_tally([run], rec)
+    unstopped = dict(run, name="other", summary=dict(stop_rule_met=False))  # no stopping rule: its last-10 median
+    assert rt.holds(unstopped, rec) is True
