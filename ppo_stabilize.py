@@ -1375,16 +1375,14 @@ METRIC_FIELDS = (  # metrics.csv's columns
 
 # TensorBoard (docs/ppo_stabilize.md, Logged metrics): the tag of each value logged per iteration (metrics.csv's
 # columns and the physics time), and of each evaluation field (eq. 7 on the selection bank)
+EPISODE_MEANS = ("mean_return", "mean_episode_r0", "mean_r0", "mean_e_v")  # NaN when no episode ended: not logged
 ITERATION_TAGS = {
-    **{k: f"train/{k}" for k in ("mean_return", "mean_episode_r0", "mean_r0", "mean_e_v")},
+    **{k: f"train/{k}" for k in EPISODE_MEANS},
     **{k: f"loss/{k}" for k in ("policy_loss", "value_loss", "entropy", "kl", "clip_fraction")},
     **{k: f"train/{k}" for k in ("learning_rate", "action_std")},
     **{k: f"perf/{k}" for k in ("sps", "physics_ms_per_step", "diverged_total")},  # physics: inside the MuJoCo calls
 }
 EVALUATION_TAGS = {k: f"eval/{k}" for k in ("success_rate", "dwell", "occupancy", "mean_r0", "mean_e_v")}
-
-
-EPISODE_MEANS = ("mean_return", "mean_episode_r0", "mean_r0", "mean_e_v")  # NaN when no episode ended: not logged
 
 
 def tagged(values: dict, tags: Dict[str, str]) -> dict:
@@ -1640,8 +1638,8 @@ def finish_run(
 def main(argv=None, on_iteration=None) -> int:
     """The command line; on_iteration: see train."""
     args = parse_cli(Args, argv)
-    args = dataclasses.replace(args, runs_dir=real_path(args.runs_dir), resume=real_path(args.resume))  # one form
-    run = Runtime.of(args)
+    run = Runtime.of(args)  # each folder as its real path: one form, whatever form was given
+    args = dataclasses.replace(args, runs_dir=run.runs_dir, resume=run.resume)
     try:
         cfg = resolve_config(args) if args.resume is None else resumed_config(args)
         if cfg.get("sim") == "warp":  # installed, with a device it can run on, and able to run the task's model

@@ -20,7 +20,6 @@ is one line on stderr and exit status 2.
 
 import contextlib
 import csv
-import glob
 import io
 import json
 import math
@@ -272,9 +271,8 @@ PEERS = (("ppo_stabilize", ("release", "beta")), ("rsl_rl", ("peers", "rsl_rl"))
 def peer_summaries(rec: Records, parts) -> Dict[tuple, Dict[int, dict]]:
     """(task, beta) -> seed -> summary.json of one implementation's CPU-preset runs (full observation, no cap)."""
     found: Dict[tuple, Dict[int, dict]] = {}
-    for path in sorted(glob.glob(os.path.join(rec.path(*parts), "*", "summary.json"))):
-        with open(path) as f:
-            summary = json.load(f)
+    folder = rec.path(*parts)
+    for summary in flip_rate.read_summaries(folder).values() if os.path.isdir(folder) else ():
         if summary.get("obs") == "full" and summary.get("velocity_cap") is None and summary["seed"] in PEER_SEEDS:
             found.setdefault((summary["task"], summary["beta"]), {})[summary["seed"]] = summary
     return found
@@ -332,10 +330,9 @@ def main_job_block(rec: Records) -> str:
     """README's Quick start: how long the main job takes, alone on an idle machine (results/main_job/) and at one core
     per run beside other work (the release's Cartpole β = 0 records)."""
     alone = rec.json("main_job", "summary.json")
-    release = []
-    for path in glob.glob(rec.path("release", "beta", "cartpole__beta0__capnone__full__cpu__s*", "summary.json")):
-        with open(path) as f:
-            release.append(json.load(f)["wall_s"])
+    folder = rec.path("release", "beta")
+    summaries = flip_rate.read_summaries(folder) if os.path.isdir(folder) else {}
+    release = [s["wall_s"] for n, s in summaries.items() if n.startswith("cartpole__beta0__capnone__full__cpu__s")]
     text = (
         f"Alone on an idle 2-core machine it took {alone['wall_s'] / 60:.1f} min ({alone['wall_s']:.0f} s; "
         "`results/main_job/`, the command below with its defaults, both cores)"
@@ -698,23 +695,24 @@ def holds(run: dict, rec: Records) -> Optional[bool]:
     bank."""
     if not (run["summary"] or {}).get("stop_rule_met"):
         return meets_rule(run["stats"]["last10_median"]) and meets_rule(run["final_test"])
+    s = complete_window(rec, run)
+    return None if s is None else meets_rule(s["selection_median"]) and meets_rule(s["test_median"])
+
+
+def complete_window(rec: Records, run: dict) -> Optional[dict]:
+    """hold_window.window_statistics of the run's window past its stop in results/long/hold_window/, None unless
+    that window is saved and complete."""
     folder = rec.path("long", "hold_window", run["name"])
     if not os.path.isfile(os.path.join(folder, "window.json")):
         return None
     s = hold_window.window_statistics(folder)
-    return meets_rule(s["selection_median"]) and meets_rule(s["test_median"]) if s["complete"] else None
+    return s if s["complete"] else None
 
 
 def window_reading(rec: Records, runs: List[dict]) -> str:
     """The hold past the stop (analysis/hold_window.py): how many seeds' windows meet the rule, on the selection bank
     and on the test bank, over the complete windows saved in results/long/hold_window/."""
-    stats = []
-    for r in runs:
-        folder = rec.path("long", "hold_window", r["name"])
-        if os.path.isfile(os.path.join(folder, "window.json")):
-            s = hold_window.window_statistics(folder)
-            if s["complete"]:
-                stats.append(s)
+    stats = [s for s in (complete_window(rec, r) for r in runs) if s is not None]
     if not stats:
         return f"the hold past the stop is measured for none of its {len(runs)} seeds"
     held = sum(meets_rule(s["selection_median"]) and meets_rule(s["test_median"]) for s in stats)
@@ -1340,12 +1338,7 @@ def swing_up_reading(rec: Records, task: str) -> str:
 
 def window_dwell(rec: Records, runs: List[dict]) -> str:
     """The median dwell over each complete window past the stop (selection bank), mean ± std over the seeds."""
-    dwell = []
-    for r in runs:
-        folder = rec.path("long", "hold_window", r["name"])
-        if os.path.isfile(os.path.join(folder, "window.json")):
-            w = hold_window.window_statistics(folder)
-            dwell += [w["selection_median"]["dwell"]] if w["complete"] else []
+    dwell = [s["selection_median"]["dwell"] for s in (complete_window(rec, r) for r in runs) if s is not None]
     return ms(*grid_tables.mean_std(dwell), len(dwell)) + f" s ({len(dwell)} seeds)" if dwell else ""
 
 
