@@ -1,0 +1,21 @@
+#!/usr/bin/env bash
+# Does the flip reruns' change (two torch and MuJoCo threads where the release used one) touch only the last bits of
+# the arithmetic? Each task's first iteration (beta = 0, seed 0, the CPU preset, its evaluation on the selection
+# bank) with one thread and with two, compared column by column by `analysis/record_stays.py report --rtol 0`: the
+# first column that differs and the largest relative difference. About 5 core-minutes.
+#   bash scripts/last_bits.sh                 # runs/last_bits/threads1/, threads2/ and table.md
+#   TASKS=cartpole EXTRA="--num-envs 4 --num-steps 8 --eval-bank-size 2" RUNS=/tmp/lb bash scripts/last_bits.sh
+set -euo pipefail
+cd "$(dirname "$0")/.."
+PYTHON="${PYTHON:-python}"
+TASKS=${TASKS:-"acrobot pendubot cartpole double_cartpole quadcopter franka humanoid"}
+RUNS=${RUNS:-runs/last_bits}
+for threads in 1 2; do
+  for task in $TASKS; do
+    # shellcheck disable=SC2086
+    "$PYTHON" ppo_stabilize.py --task "$task" --beta 0 --seed 0 --iterations 1 ${EXTRA:-} --no-progress \
+      --runs-dir "$RUNS/threads$threads" --sim-threads "$threads" --torch-threads "$threads" > /dev/null
+  done
+done
+"$PYTHON" analysis/record_stays.py report --records "$RUNS"/threads1/*/ --reruns "$RUNS/threads2" --rtol 0 \
+  --out "$RUNS/table.md"
