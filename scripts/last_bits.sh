@@ -4,17 +4,20 @@
 # bank) with one thread and with two, compared column by column by `analysis/record_stays.py report --rtol 0`: the
 # first column that differs and the largest relative difference. About 5 core-minutes.
 #   bash scripts/last_bits.sh                 # runs/last_bits/threads1/, threads2/ and table.md
+#   TREE=/path/to/release bash scripts/last_bits.sh   # the runs made by the ppo_stabilize.py of another tree (e.g. a
+#                                                     # `git archive` of the release commit, as the flip reruns)
 #   TASKS=cartpole EXTRA="--num-envs 4 --num-steps 8 --eval-bank-size 2" RUNS=/tmp/lb bash scripts/last_bits.sh
 set -euo pipefail
 cd "$(dirname "$0")/.."
 PYTHON="${PYTHON:-python}"
 TASKS=${TASKS:-"acrobot pendubot cartpole double_cartpole quadcopter franka humanoid"}
-RUNS=${RUNS:-runs/last_bits}
+RUNS=$(realpath -m "${RUNS:-runs/last_bits}")
+TREE=${TREE:-.}
 for threads in 1 2; do
   for task in $TASKS; do
     # shellcheck disable=SC2086
-    "$PYTHON" ppo_stabilize.py --task "$task" --beta 0 --seed 0 --iterations 1 ${EXTRA:-} --no-progress \
-      --runs-dir "$RUNS/threads$threads" --sim-threads "$threads" --torch-threads "$threads" > /dev/null
+    (cd "$TREE" && "$PYTHON" ppo_stabilize.py --task "$task" --beta 0 --seed 0 --iterations 1 ${EXTRA:-} \
+      --no-progress --runs-dir "$RUNS/threads$threads" --sim-threads "$threads" --torch-threads "$threads" >/dev/null)
   done
 done
 "$PYTHON" analysis/record_stays.py report --records "$RUNS"/threads1/*/ --reruns "$RUNS/threads2" --rtol 0 \
