@@ -31,6 +31,7 @@ from stabilize_utils.cli import ConfigError, parse_cli, real_path, unwritable_re
 
 NOT_COMPARED = ("iteration", "wall_s", "sps")  # time, not arithmetic
 ITERATIONS = 20  # the first iterations made again
+RTOL = 1e-5  # curves.csv keeps 6 significant digits: at most 5e-6 of rounding
 
 
 @dataclass
@@ -55,7 +56,7 @@ class Report:
     """the committed records to check (folders with config.json and curves.csv)"""
     reruns: str
     """the runs folder of the reruns at the release commit (one folder per run with config.json and metrics.csv)"""
-    rtol: float = 1e-5
+    rtol: float = RTOL
     """relative difference allowed (curves.csv keeps 6 significant digits: at most 5e-6 of rounding)"""
     out: Optional[str] = None
     """also write the table to this markdown file (None: print only)"""

@@ -35,7 +35,7 @@ import scipy.stats
 
 import ppo_stabilize
 import sweep
-from analysis import flip_rate, grid_tables, hold_window, long_runs
+from analysis import flip_rate, grid_tables, hold_window, long_runs, record_stays
 from benchmarks import compare
 from stabilize_utils.cli import ConfigError, parse_cli
 from stabilize_utils.statistics import (
@@ -261,6 +261,35 @@ def flip_block(rec: Records) -> str:
         )
         for e in experiments
     )
+
+
+def last_bits_block(rec: Records) -> str:
+    """results/flip/last_bits/: each task's first iteration with one thread (threads1/) and two (threads2/)."""
+    one, two = rec.path("flip", "last_bits", "threads1"), rec.path("flip", "last_bits", "threads2")
+    if not (os.path.isdir(one) and os.path.isdir(two)):
+        return "Not measured yet.\n"
+    runs = [os.path.join(one, n) for n in sorted(os.listdir(one)) if os.path.isdir(os.path.join(one, n))]
+    return record_stays.stays_table(runs, two, 0.0)
+
+
+HUMANOID_RECORDS = ("beta", "no-velocity")  # the release figures with humanoid records (Figs. 2, 3)
+
+
+def humanoid_stays_block(rec: Records) -> str:
+    """results/release/humanoid_stays/: each humanoid record's first 20 iterations at the release commit."""
+    reruns = rec.path("release", "humanoid_stays")
+    if not os.path.isdir(reruns):
+        return "Not rerun yet.\n"
+    records = sorted(
+        {
+            os.path.join(rec.path(e), n)
+            for e in HUMANOID_RECORDS
+            for n in (os.listdir(rec.path(e)) if os.path.isdir(rec.path(e)) else ())
+            if n.startswith("humanoid__") and (e == "beta" or "__no-velocity__" in n)  # Fig. 3's full side is Fig. 2's
+        },
+        key=os.path.basename,
+    )
+    return record_stays.stays_table(records, reruns, record_stays.RTOL)
 
 
 PEER_CELLS = tuple((task, beta) for task in ("cartpole", "pendubot") for beta in (0.0, 1.0))  # the peer table's
@@ -1712,6 +1741,8 @@ BLOCKS: Dict[str, Callable[[Records], str]] = {
     "provenance": provenance_block,
     "release": release_block,
     "flip": flip_block,
+    "last-bits": last_bits_block,
+    "humanoid-stays": humanoid_stays_block,
     "verdict": verdict_table,
     "findings": findings,
     "verdict-detail": verdict_detail_table,

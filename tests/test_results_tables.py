@@ -357,3 +357,22 @@ def test_a_run_its_stopping_rule_ended_is_held_only_over_its_window_past_the_sto
     assert "0 of 1 held" in rt.short_tally([run], rec)
     unstopped = dict(run, name="other", summary=dict(stop_rule_met=False))  # no stopping rule: its last-10 median
     assert rt.holds(unstopped, rec) is True
+
+
+def test_humanoid_stays_lists_each_humanoid_record_once_and_what_is_not_rerun(tmp_path):
+    def run(folder, name, file, seed):
+        path = tmp_path / folder / name
+        path.mkdir(parents=True)
+        (path / "config.json").write_text(json.dumps(dict(task="humanoid", seed=seed, iterations=500)))
+        (path / file).write_text("iteration,wall_s,mean_return\n0,1.0,-222.014\n")
+
+    assert rt.humanoid_stays_block(rt.Records(str(tmp_path))) == "Not rerun yet.\n"
+    full, blind = "humanoid__beta0__capnone__full__cpu__s0__aa", "humanoid__beta0__capnone__no-velocity__cpu__s0__bb"
+    run("beta", full, "curves.csv", 0)
+    run("no-velocity", full, "curves.csv", 0)  # Fig. 3's with-velocity side: Fig. 2's record again
+    run("no-velocity", blind, "curves.csv", 0)
+    run("beta", "cartpole__beta0__capnone__full__cpu__s0__cc", "curves.csv", 0)
+    run("release/humanoid_stays", "humanoid__beta0__capnone__full__cpu__s0__dd", "metrics.csv", 0)
+    text = rt.humanoid_stays_block(rt.Records(str(tmp_path)))
+    assert text.count(f"| `{full}` | 1 | agrees |") == 1 and f"| `{blind}` | 0 | not rerun |" in text
+    assert "cartpole" not in text and "1 of 1 rerun records agree to rtol 1e-05" in text
