@@ -3,8 +3,7 @@ release commit with the record's config (only `iterations` cut short), against t
 file's rounding (6 significant digits). A record may stay when every column agrees to --rtol at every iteration
 both have; one that parts is made again whole. The humanoid's runs are the longest, so its records are the ones
 worth checking. For two sets of runs of one config (one thread and two: `scripts/last_bits.sh`) the same report
-says how far a change that should touch only the last bits moves the first iteration (its largest relative
-difference).
+says where a change that should touch only the last bits first shows, and how far it moves the numbers there.
 
   python analysis/record_stays.py rerun --records results/beta/humanoid__* --tree RELEASE --runs-dir runs/stays
   python analysis/record_stays.py report --records results/beta/humanoid__* --reruns runs/stays \
@@ -159,7 +158,7 @@ def stays_table(records: List[str], reruns_dir: str, rtol: float) -> str:
     reruns = {point(n): os.path.join(reruns_dir, n) for n in sorted(os.listdir(reruns_dir))}
     rows = [
         "| record | iterations compared | verdict | first parting: iteration, column (record vs rerun) "
-        "| largest relative difference at the first iteration |"
+        "| largest relative difference there |"
     ]
     rows.append("|---|---|---|---|---|")
     stay = checked = 0
@@ -181,14 +180,13 @@ def stays_table(records: List[str], reruns_dir: str, rtol: float) -> str:
         if not common:
             rows.append(f"| `{name}` | 0 | no common iteration | | |")
             continue
-        difference, column = largest_difference(record_rows, rerun_rows, common[0])
-        largest = f"{difference:.1e} (`{column}`)" if difference else "0"
         parting = first_parting(record_rows, rerun_rows, rtol)
         if parting is None:
             stay += 1
-            rows.append(f"| `{name}` | {len(common)} | agrees | | {largest} |")
+            rows.append(f"| `{name}` | {len(common)} | agrees | | |")
         else:
             it, column, a, b = parting
+            largest = "{:.1e} (`{}`)".format(*largest_difference(record_rows, rerun_rows, it))
             rows.append(f"| `{name}` | {len(common)} | parts | {it}, `{column}` ({a} vs {b}) | {largest} |")
     rows.append("")
     rows.append(f"{stay} of {checked} rerun records agree to rtol {rtol:g} at every compared iteration and column.")

@@ -36,9 +36,8 @@ def test_a_rerun_within_rounding_stays_and_one_that_parts_is_made_again(tmp_path
     (records / "humanoid__beta10__x__s0__eeee").mkdir()
     assert record_stays.main(["report"] + argv + ["--reruns", str(reruns), "--out", str(out)]) == 0
     table = out.read_text()
-    # iteration 0: -222.014 vs -222.0141 is 4.5e-7 of 222.0141
-    assert "| `humanoid__beta0__capnone__full__cpu__s0__aaaa` | 2 | agrees | | 4.5e-07 (`mean_return`) |" in table
-    parted = "| 2 | parts | 1, `mean_return` (-224.89 vs -224.95) | 0 |"
+    assert "| `humanoid__beta0__capnone__full__cpu__s0__aaaa` | 2 | agrees | | |" in table
+    parted = "| 2 | parts | 1, `mean_return` (-224.89 vs -224.95) | 2.7e-04 (`mean_return`) |"  # 0.06 / 224.95
     assert f"| `humanoid__beta1__capnone__full__cpu__s0__bbbb` {parted}" in table
     assert "| `humanoid__beta10__x__s0__eeee` | 0 | not rerun | | |" in table
     assert "1 of 2 rerun records agree to rtol 1e-05" in table
