@@ -27,6 +27,7 @@ from typing import Annotated, Dict, List, Optional, Tuple, Union
 import tyro
 
 from stabilize_utils.cli import ConfigError, parse_cli, real_path, unwritable_reason
+from stabilize_utils.records import compact_number, read_json
 
 NOT_COMPARED = ("iteration", "wall_s", "sps")  # time, not arithmetic
 ITERATIONS = 20  # the first iterations made again
@@ -155,43 +156,52 @@ def first_parting(record: Dict[int, dict], rerun: Dict[int, dict], rtol: float):
 
 
 def stays_table(records: List[str], reruns_dir: str, rtol: float) -> str:
+    """One row per record that has a rerun (pairs that agree, and where the others first part), then the records
+    not rerun, the count, and the reruns' numerics signature."""
     reruns = {point(n): os.path.join(reruns_dir, n) for n in sorted(os.listdir(reruns_dir))}
     rows = [
         "| record | iterations compared | verdict | first parting: iteration, column (record vs rerun) "
         "| largest relative difference there |"
     ]
     rows.append("|---|---|---|---|---|")
-    stay = checked = 0
+    agree, missing, signatures = 0, [], set()
     added = set()  # settings the record's code did not write (added later, at their then implicit value)
     for folder in records:
         name = os.path.basename(os.path.normpath(folder))
         rerun = reruns.get(point(name))
         if rerun is None:
-            rows.append(f"| `{name}` | 0 | not rerun | | |")
+            missing.append(f"`{name}`")
             continue
         cfg, rerun_cfg = read_config(folder), read_config(rerun)
         differ = sorted(k for k in set(cfg) & set(rerun_cfg) if k != "iterations" and cfg[k] != rerun_cfg[k])
         if differ:
             raise ConfigError(f"{rerun}: its config differs from {folder}'s in {', '.join(differ)}")
         added.update(set(rerun_cfg) - set(cfg))
+        summary = os.path.join(rerun, "summary.json")  # absent: "not recorded"
+        numerics = ((read_json(summary) or {}).get("provenance") or {}).get("numerics")
+        signatures.add(numerics or "not recorded")
         record_rows, rerun_rows = read_rows(folder), read_rows(rerun)
         common = sorted(set(record_rows) & set(rerun_rows))
-        checked += 1
+        parting = first_parting(record_rows, rerun_rows, rtol) if common else None
         if not common:
             rows.append(f"| `{name}` | 0 | no common iteration | | |")
-            continue
-        parting = first_parting(record_rows, rerun_rows, rtol)
-        if parting is None:
-            stay += 1
+        elif parting is None:
+            agree += 1
             rows.append(f"| `{name}` | {len(common)} | agrees | | |")
         else:
             it, column, a, b = parting
             largest = "{:.1e} (`{}`)".format(*largest_difference(record_rows, rerun_rows, it))
-            rows.append(f"| `{name}` | {len(common)} | parts | {it}, `{column}` ({a} vs {b}) | {largest} |")
+            values = f"{compact_number(a)} vs {compact_number(b)}"
+            rows.append(f"| `{name}` | {len(common)} | parts | {it}, `{column}` ({values}) | {largest} |")
+    checked = len(records) - len(missing)
     rows.append("")
-    rows.append(f"{stay} of {checked} rerun records agree to rtol {rtol:g} at every compared iteration and column.")
+    rows.append(f"{agree} of {checked} rerun records agree to rtol {rtol:g} at every compared iteration and column.")
+    if missing:
+        rows.append(f"Not rerun yet: {', '.join(missing)}.")
     if added:
         rows.append(f"Settings in the reruns' config that the records' code did not write: {', '.join(sorted(added))}.")
+    if signatures:
+        rows.append(f"Reruns: {'; '.join(sorted(signatures))}.")
     return "\n".join(rows) + "\n"
 
 

@@ -39,7 +39,7 @@ def test_a_rerun_within_rounding_stays_and_one_that_parts_is_made_again(tmp_path
     assert "| `humanoid__beta0__capnone__full__cpu__s0__aaaa` | 2 | agrees | | |" in table
     parted = "| 2 | parts | 1, `mean_return` (-224.89 vs -224.95) | 2.7e-04 (`mean_return`) |"  # 0.06 / 224.95
     assert f"| `humanoid__beta1__capnone__full__cpu__s0__bbbb` {parted}" in table
-    assert "| `humanoid__beta10__x__s0__eeee` | 0 | not rerun | | |" in table
+    assert "Not rerun yet: `humanoid__beta10__x__s0__eeee`." in table and "Reruns: not recorded." in table
     assert "1 of 2 rerun records agree to rtol 1e-05" in table
     assert "did not write: stop_dwell." in table
     assert not (tmp_path / "table.md.tmp").exists()

@@ -374,5 +374,5 @@ def test_humanoid_stays_lists_each_humanoid_record_once_and_what_is_not_rerun(tm
     run("beta", "cartpole__beta0__capnone__full__cpu__s0__cc", "curves.csv", 0)
     run("release/humanoid_stays", "humanoid__beta0__capnone__full__cpu__s0__dd", "metrics.csv", 0)
     text = rt.humanoid_stays_block(rt.Records(str(tmp_path)))
-    assert text.count(f"| `{full}` | 1 | agrees |") == 1 and f"| `{blind}` | 0 | not rerun |" in text
+    assert text.count(f"| `{full}` | 1 | agrees |") == 1 and f"Not rerun yet: `{blind}`." in text
     assert "cartpole" not in text and "1 of 1 rerun records agree to rtol 1e-05" in text
