@@ -320,8 +320,10 @@ def peers_block(rec: Records) -> str:
     for task, beta in PEER_CELLS:
         for lib, _ in PEERS:
             runs = summaries[lib].get((task, beta), {})
+            if len(runs) < len(PEER_SEEDS):
+                seeds = [s for s in PEER_SEEDS if s not in runs]
+                missing.append(f"{lib} {name(task)} β = {beta:g} seed{'s' * (len(seeds) > 1)} {span(seeds)}")
             if not runs:
-                missing.append(f"{lib} {name(task)} β = {beta:g}")
                 continue
             best = [r["paper_cadence_best"] for r in runs.values()]
             pick = lambda key, field: [r[key][field] for r in runs.values()]  # noqa: E731

@@ -335,7 +335,8 @@ def test_peer_table_puts_each_implementation_beside_the_others_and_names_the_cel
         "7.00 ± 1.63 s | 0 1 2 |"
     )
     assert rows[1].startswith("| cartpole | 0 | rsl_rl | 1 of 2 [0.01, 0.99] | 5.50 ± 0.00 s / 0.90 ± 0.05 |")
-    assert len(rows) == 2 and "Not run yet: sb3 cartpole β = 0; ppo_stabilize cartpole β = 1;" in text
+    missing = "rsl_rl cartpole β = 0 seed 2; sb3 cartpole β = 0 seeds 0 1 2; ppo_stabilize cartpole β = 1 seeds 0 1 2;"
+    assert len(rows) == 2 and f"Not run yet: {missing}" in text
 
 
 def test_a_run_its_stopping_rule_ended_is_held_only_over_its_window_past_the_stop(tmp_path):
