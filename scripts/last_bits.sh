@@ -1,8 +1,8 @@
 #!/usr/bin/env bash
 # Does the flip reruns' change (two torch and MuJoCo threads where the release used one) touch only the last bits of
-# the arithmetic? Each task's first ITERATIONS (default 3) iterations (beta = 0, seed 0, the CPU preset) with one
+# the arithmetic? Each task's first ITERATIONS (default 10) iterations (beta = 0, seed 0, the CPU preset) with one
 # thread and with two, compared column by column by `analysis/record_stays.py report --rtol 0`: the first iteration
-# and column that differ and the largest relative difference there. About 15 core-minutes.
+# and column that differ and the largest relative difference there. About 30 core-minutes.
 #   bash scripts/last_bits.sh                 # runs/last_bits/threads1/, threads2/ and table.md
 #   TREE=/path/to/release bash scripts/last_bits.sh   # the runs made by the ppo_stabilize.py of another tree (e.g. a
 #                                                     # `git archive` of the release commit, as the flip reruns)
@@ -13,7 +13,7 @@ PYTHON="${PYTHON:-python}"
 TASKS=${TASKS:-"acrobot pendubot cartpole double_cartpole quadcopter franka humanoid"}
 RUNS=$(realpath -m "${RUNS:-runs/last_bits}")
 TREE=${TREE:-.}
-ITERATIONS=${ITERATIONS:-3}
+ITERATIONS=${ITERATIONS:-10}
 for threads in 1 2; do
   for task in $TASKS; do
     # shellcheck disable=SC2086
