@@ -307,6 +307,31 @@ def peer_summaries(rec: Records, parts) -> Dict[tuple, Dict[int, dict]]:
     return found
 
 
+def peer_reading(summaries: Dict[str, Dict[tuple, Dict[int, dict]]]) -> str:
+    """Per beta, which implementations meet the rule in at least one seed of every task, of some, of none."""
+    tasks = list(dict.fromkeys(task for task, _ in PEER_CELLS))
+    sentences = []
+    for beta in sorted({beta for _, beta in PEER_CELLS}):
+        groups: Dict[str, List[str]] = {}
+        for lib, _ in PEERS:
+            met = [
+                t for t in tasks if any(meets_rule(r["paper_cadence_best"]) for r in summaries[lib][(t, beta)].values())
+            ]
+            if met == tasks:
+                where = "in at least one seed of every task"
+            elif met:
+                where = f"in at least one seed of {' and '.join(map(name, met))} only"
+            else:
+                where = "in no seed of any task"
+            groups.setdefault(where, []).append(lib)
+        said = [
+            f"{', '.join(libs[:-1]) + ' and ' if len(libs) > 1 else ''}{libs[-1]} {where}"
+            for where, libs in groups.items()
+        ]
+        sentences.append(f"At β = {beta:g}: {'; '.join(said)}.")
+    return "Reading, where each PPO meets the rule at the paper-cadence best: " + " ".join(sentences)
+
+
 def peers_block(rec: Records) -> str:
     """RESULTS.md's peer table (docs/peers.md): the project's PPO beside rsl_rl's and Stable-Baselines3's on the same
     registered tasks, the CPU preset's budget, scored by the same eq. 7 code; and their speed from one idle run each."""
@@ -341,6 +366,8 @@ def peers_block(rec: Records) -> str:
     ]
     if missing:
         lines.append(f"Not run yet: {'; '.join(missing)} (docs/peers.md gives the commands).")
+    else:
+        lines.append("\n" + peer_reading(summaries))
     speed_path = rec.path("peers", "speed", "speed.json")
     if os.path.exists(speed_path):
         with open(speed_path) as f:

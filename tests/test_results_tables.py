@@ -377,3 +377,21 @@ def test_humanoid_stays_lists_each_humanoid_record_once_and_what_is_not_rerun(tm
     text = rt.humanoid_stays_block(rt.Records(str(tmp_path)))
     assert text.count(f"| `{full}` | 1 | agrees |") == 1 and f"Not rerun yet: `{blind}`." in text
     assert "cartpole" not in text and "1 of 1 rerun records agree to rtol 1e-05" in text
+
+
+def test_the_peer_reading_says_where_each_implementation_meets_the_rule_in_some_seed():
+    def runs(*dwells):
+        return {seed: dict(paper_cadence_best=dict(dwell=d, success_rate=1.0)) for seed, d in enumerate(dwells)}
+
+    cells = {
+        "ppo_stabilize": {("cartpole", 0.0): runs(6, 0, 0), ("pendubot", 0.0): runs(0, 5, 0)},
+        "rsl_rl": {("cartpole", 0.0): runs(7, 0, 0), ("pendubot", 0.0): runs(0, 0, 0)},
+        "sb3": {("cartpole", 0.0): runs(0, 0, 0), ("pendubot", 0.0): runs(0, 0, 0)},
+    }
+    for lib in cells:
+        cells[lib].update({(t, 1.0): runs(0, 0, 0) for t in ("cartpole", "pendubot")})
+    assert rt.peer_reading(cells) == (
+        "Reading, where each PPO meets the rule at the paper-cadence best: At β = 0: ppo_stabilize in at least one "
+        "seed of every task; rsl_rl in at least one seed of cartpole only; sb3 in no seed of any task. "
+        "At β = 1: ppo_stabilize, rsl_rl and sb3 in no seed of any task."
+    )
