@@ -269,7 +269,23 @@ def last_bits_block(rec: Records) -> str:
     if not (os.path.isdir(one) and os.path.isdir(two)):
         return "Not measured yet.\n"
     runs = [os.path.join(one, n) for n in sorted(os.listdir(one)) if os.path.isdir(os.path.join(one, n))]
-    return record_stays.stays_table(runs, two, 0.0)
+    partings = [
+        record_stays.first_parting(
+            record_stays.read_rows(r), record_stays.read_rows(os.path.join(two, os.path.basename(r))), 0.0
+        )
+        for r in runs
+        if os.path.isdir(os.path.join(two, os.path.basename(r)))
+    ]
+    columns = [p[1] for p in partings if p is not None]
+    reading = ""
+    if columns:
+        first, count = max(((c, columns.count(c)) for c in set(columns)), key=lambda item: item[1])
+        reading = (
+            f"\nIn {count} of {len(partings)} tasks the first number to differ is `{first}`: that iteration's rollout "
+            "statistics (the columns before it) are still identical, so the change enters through the update's "
+            "arithmetic.\n"
+        )
+    return record_stays.stays_table(runs, two, 0.0) + reading
 
 
 HUMANOID_RECORDS = ("beta", "no-velocity")  # the release figures with humanoid records (Figs. 2, 3)

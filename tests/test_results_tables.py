@@ -395,3 +395,18 @@ def test_the_peer_reading_says_where_each_implementation_meets_the_rule_in_some_
         "seed of every task; rsl_rl in at least one seed of cartpole only; sb3 in no seed of any task. "
         "At β = 1: ppo_stabilize, rsl_rl and sb3 in no seed of any task."
     )
+
+
+def test_last_bits_names_the_first_number_to_differ(tmp_path):
+    assert rt.last_bits_block(rt.Records(str(tmp_path))) == "Not measured yet.\n"
+    for threads, loss in ((1, "0.00139959"), (2, "0.00139915")):
+        for task in ("acrobot", "cartpole"):
+            run = tmp_path / "flip" / "last_bits" / f"threads{threads}" / f"{task}__beta0__s0__aa"
+            run.mkdir(parents=True)
+            (run / "config.json").write_text(json.dumps(dict(task=task, iterations=10)))
+            same = "0.00139959" if task == "cartpole" else loss  # cartpole: two threads change no bit
+            (run / "metrics.csv").write_text(f"iteration,sps,mean_return,policy_loss\n0,{threads},-3.5,{same}\n")
+    text = rt.last_bits_block(rt.Records(str(tmp_path)))
+    assert "| `acrobot__beta0__s0__aa` | 1 | parts | 0, `policy_loss` (0.00139959 vs 0.00139915) | 3.1e-04" in text
+    assert "| `cartpole__beta0__s0__aa` | 1 | agrees |" in text
+    assert "In 1 of 2 tasks the first number to differ is `policy_loss`" in text
