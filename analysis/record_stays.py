@@ -17,7 +17,6 @@ are time, not arithmetic).
 """
 
 import csv
-import json
 import os
 import subprocess
 import sys
@@ -81,11 +80,10 @@ def read_rows(folder: str) -> Dict[int, dict]:
 
 
 def read_config(folder: str) -> dict:
-    path = os.path.join(folder, "config.json")
-    if not os.path.isfile(path):
+    cfg = read_json(os.path.join(folder, "config.json"))
+    if cfg is None:
         raise ConfigError(f"{folder}: no config.json")
-    with open(path) as f:
-        return json.load(f)
+    return cfg
 
 
 def rerun_argv(cfg: dict, iterations: int, runs_dir: str) -> List[str]:
